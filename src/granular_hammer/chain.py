@@ -1,0 +1,117 @@
+"""The impact chain shared by every one-impact solver: safeguard, scan, vmap.
+
+A one-impact solver is a pure function
+``(start_depth, experiment, prefactors, confined, weight_factor) -> (rest_depth, solver_ok)``;
+this module turns it into a series (``lax.scan`` over blows) and a campaign
+(``vmap`` over experiments), and carries the flags that say whether the
+impactor came to rest at all.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from granular_hammer._types import Array
+from granular_hammer.forces import can_stop
+from granular_hammer.params import Experiment, ImpactorCannotStopError, Prefactors
+
+OneImpact = Callable[[Array, Experiment, Prefactors, Array, Array], tuple[Array, Array]]
+
+
+class ImpactSeries(NamedTuple):
+    """Rest depths after successive blows, with validity flags.
+
+    Attributes:
+        depth: z_N for N = 1..n [m] (``inf`` where the impactor never stops).
+        came_to_rest: False where the bed cannot stop the impactor (pure drag, or
+            weight larger than the resistance at rest) [bool].
+        solver_succeeded: False where a numerical solve failed (step budget) [bool].
+    """
+
+    depth: Array
+    came_to_rest: Array
+    solver_succeeded: Array
+
+    @property
+    def valid(self) -> Array:
+        """Both flags together, per series [bool]."""
+        return self.came_to_rest & jnp.all(self.solver_succeeded, axis=-1)
+
+
+def safeguard(experiment: Experiment, prefactors: Prefactors, confined, include_weight: bool):
+    """Flag a non-stopping impactor and return parameters that are safe to solve with.
+
+    When the impactor cannot stop, the solve still runs (inside ``jit`` it must)
+    with a unit friction prefactor and no weight, so that nothing turns into NaN;
+    the caller replaces the result by ``inf`` and the flag says why.
+    """
+    stops = can_stop(experiment.initial_depth, experiment, prefactors, confined, include_weight)
+    safe = Prefactors(
+        inertial=prefactors.inertial,
+        friction=jnp.where(stops, prefactors.friction, 1.0),
+        janssen_length=prefactors.janssen_length,
+        tip=prefactors.tip,
+    )
+    weight_factor = jnp.where(stops, 1.0 if include_weight else 0.0, 0.0)
+    return stops, safe, weight_factor
+
+
+def run_series(one_impact: OneImpact, experiment: Experiment, prefactors: Prefactors,
+               n_impacts: int, confined=False, include_weight: bool = False) -> ImpactSeries:
+    """Chain ``n_impacts`` blows of one experiment with ``lax.scan``."""
+    confined = jnp.asarray(confined, dtype=bool)
+    stops, safe, weight_factor = safeguard(experiment, prefactors, confined, include_weight)
+
+    def _step(depth, _):
+        next_depth, ok = one_impact(depth, experiment, safe, confined, weight_factor)
+        return next_depth, (next_depth, ok)
+
+    z0 = jnp.asarray(experiment.initial_depth, dtype=float)
+    _, (depths, solver_ok) = jax.lax.scan(_step, z0, None, length=n_impacts)
+    depths = jnp.where(stops, depths, jnp.inf)
+    return ImpactSeries(depths, stops, solver_ok)
+
+
+def _broadcast_leading(tree, n: int):
+    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, dtype=float), (n,)), tree)
+
+
+def run_campaign(one_impact: OneImpact, experiments: Experiment, prefactors: Prefactors,
+                 n_impacts: int, confined=False, include_weight: bool = False) -> ImpactSeries:
+    """``vmap`` of :func:`run_series` over a batch of experiments (leading axis).
+
+    ``prefactors`` may be shared (scalars) or per experiment (arrays of length
+    n_experiments); ``confined`` likewise. Series shorter than ``n_impacts`` are
+    handled by the caller with a mask.
+    """
+    n = jnp.shape(experiments.impactor_diameter)[0]
+    experiments = _broadcast_leading(experiments, n)
+    prefactors = _broadcast_leading(prefactors, n)
+    confined = jnp.broadcast_to(jnp.asarray(confined, dtype=bool), (n,))
+    return jax.vmap(
+        lambda e, p, c: run_series(one_impact, e, p, n_impacts, c, include_weight)
+    )(experiments, prefactors, confined)
+
+
+def check_series(series: ImpactSeries) -> ImpactSeries:
+    """Raise a clear error in eager use when a series is not valid; no-op under ``jit``."""
+    if isinstance(series.came_to_rest, jax.core.Tracer):
+        return series
+    if not bool(jnp.all(series.came_to_rest)):
+        raise ImpactorCannotStopError(
+            "the impactor never comes to rest: the quasi-static resistance at the initial "
+            "depth does not exceed the weight (or K_z = K_p = 0, pure inertial drag only "
+            "slows it exponentially); increase K_z or the initial depth, or leave the "
+            "weight out")
+    if not bool(jnp.all(series.solver_succeeded)):
+        raise RuntimeError(
+            "the ODE solver failed on at least one impact (step budget exhausted); "
+            "raise SolverOptions.max_steps or loosen the tolerances")
+    return series
+
+
+__all__ = ["ImpactSeries", "check_series", "run_campaign", "run_series", "safeguard"]

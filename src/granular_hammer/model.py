@@ -1,0 +1,183 @@
+"""The multi-impact model integrated with diffrax.
+
+One blow is an ODE in the normalised kinetic energy ``s = v^2 / v_i^2``, integrated
+from 1 (just after the collision) to 0 (at rest):
+``dz/ds = -m v_i^2 / (2 R(z, v_i^2 s))`` where ``R`` is the net resistance. The
+interval is fixed and the rest depth is the value at ``s = 0``, so no event is
+needed and gradients flow through an ordinary solve. The right-hand side is
+smooth and bounded while the resistance at rest stays positive, which the
+chain checks before solving.
+
+A time-domain solve with a terminal :class:`diffrax.Event` at ``v = 0`` is provided
+as an independent cross-check (:func:`time_domain_rest_depth`).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import diffrax
+import equinox as eqx
+import jax.numpy as jnp
+import optimistix as optx
+
+from granular_hammer.chain import ImpactSeries, check_series, run_campaign, run_series
+from granular_hammer.closed_form import closed_form_rest_depth
+from granular_hammer.forces import net_resistance, weight
+from granular_hammer.params import Experiment, Prefactors
+
+
+class SolverOptions(eqx.Module):
+    """How each blow is integrated.
+
+    Attributes:
+        solver: a diffrax solver (default Tsit5, 5th order explicit).
+        steps: fixed steps per blow when ``adaptive`` is False; 12 reproduces the
+            closed form to about 1e-10 m over 125 blows in the paper's hardest corner
+            (d 16 mm, m0 60 g, h 50 cm, plastic beads) and to 1e-14 m for Fig. 1b.
+        adaptive: use a PID controller with ``rtol``/``atol`` instead of fixed steps.
+        rtol, atol: tolerances of the adaptive controller (atol in metres).
+        max_steps: step budget per blow of the adaptive controller.
+        adjoint: diffrax adjoint; ``RecursiveCheckpointAdjoint`` for reverse mode,
+            ``diffrax.ForwardMode()`` for forward mode, ``DirectAdjoint`` for both.
+        include_weight: add the weight ``m g`` of the impactor and hammer.
+    """
+
+    solver: diffrax.AbstractSolver = diffrax.Tsit5()
+    steps: int = eqx.field(static=True, default=12)
+    adaptive: bool = eqx.field(static=True, default=False)
+    rtol: float = eqx.field(static=True, default=1e-10)
+    atol: float = eqx.field(static=True, default=1e-13)
+    max_steps: int = eqx.field(static=True, default=4096)
+    adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint()
+    include_weight: bool = eqx.field(static=True, default=False)
+
+    def __check_init__(self):
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps}")
+
+
+def _depth_rate(energy, depth, args):
+    experiment, prefactors, confined, weight_factor = args
+    v2 = experiment.impact_velocity**2
+    resistance = net_resistance(depth, v2 * energy, experiment, prefactors, confined) - (
+        weight_factor * weight(experiment.total_mass))
+    return -0.5 * experiment.total_mass * v2 / resistance
+
+
+_TERM = diffrax.ODETerm(_depth_rate)
+
+
+def _diffrax_rest_depth(options: SolverOptions):
+    if options.adaptive:
+        controller = diffrax.PIDController(rtol=options.rtol, atol=options.atol)
+        dt0, max_steps = None, options.max_steps
+    else:
+        controller = diffrax.ConstantStepSize()
+        dt0, max_steps = -1.0 / options.steps, options.steps
+
+    def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
+        solution = diffrax.diffeqsolve(
+            _TERM, options.solver, t0=1.0, t1=0.0, dt0=dt0, y0=start_depth,
+            args=(experiment, prefactors, confined, weight_factor),
+            stepsize_controller=controller, adjoint=options.adjoint, max_steps=max_steps,
+            saveat=diffrax.SaveAt(t1=True), throw=False)
+        ok = solution.result == diffrax.RESULTS.successful
+        return solution.ys[-1], ok
+
+    return one_impact
+
+
+Method = Literal["diffrax", "closed_form"]
+
+
+def _one_impact_solver(method: Method, options: SolverOptions):
+    if method == "diffrax":
+        return _diffrax_rest_depth(options)
+    if method == "closed_form":
+        return closed_form_rest_depth
+    raise ValueError(f"unknown method {method!r}; use 'diffrax' or 'closed_form'")
+
+
+def rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors, confined=False,
+               options: SolverOptions = SolverOptions()):
+    """Rest depth z_N [m] after one blow that starts at ``start_depth`` [m] (diffrax).
+
+    Returns ``(depth, solver_succeeded)``. Does not check that the impactor can stop;
+    :func:`impact_series` does.
+    """
+    weight_factor = 1.0 if options.include_weight else 0.0
+    return _diffrax_rest_depth(options)(jnp.asarray(start_depth, dtype=float), experiment,
+                                        prefactors, jnp.asarray(confined, dtype=bool),
+                                        jnp.asarray(weight_factor))
+
+
+def impact_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int,
+                  confined=False, options: SolverOptions = SolverOptions(),
+                  method: Method = "diffrax", check: bool = True) -> ImpactSeries:
+    """Rest depths z_1..z_n of one experiment, a ``lax.scan`` over blows.
+
+    Args:
+        experiment: the set-up (scalars).
+        prefactors: K_v, K_z, lambda, K_p.
+        n_impacts: number of blows (static).
+        confined: use the Janssen-like friction law.
+        options: integration options (diffrax method).
+        method: ``"diffrax"`` (integrator of record) or ``"closed_form"``.
+        check: in eager use, raise :class:`ImpactorCannotStopError` (or RuntimeError
+            for a solver failure) instead of returning flagged results.
+
+    Returns:
+        :class:`ImpactSeries` with depths [m] and validity flags.
+    """
+    series = run_series(_one_impact_solver(method, options), experiment, prefactors, n_impacts,
+                        confined, options.include_weight)
+    return check_series(series) if check else series
+
+
+def campaign_series(experiments: Experiment, prefactors: Prefactors, n_impacts: int,
+                    confined=False, options: SolverOptions = SolverOptions(),
+                    method: Method = "diffrax") -> ImpactSeries:
+    """Series for a batch of experiments (``vmap``; prefactors shared or per experiment).
+
+    Depth has shape ``(n_experiments, n_impacts)``; shorter measured series are
+    masked by the caller. Never raises: inspect ``ImpactSeries.valid``.
+    """
+    return run_campaign(_one_impact_solver(method, options), experiments, prefactors,
+                        n_impacts, confined, options.include_weight)
+
+
+def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,
+                           confined=False, include_weight: bool = False, rtol: float = 1e-12,
+                           atol: float = 1e-14, max_steps: int = 100_000):
+    """Rest depth [m] from ``m dv/dt = -R(z, v^2)`` in time, stopped by an event at v = 0.
+
+    An independent cross-check of the energy-domain solve (Dopri8, adaptive), not
+    meant for speed. Returns ``(depth, stop_time)``.
+    """
+    confined = jnp.asarray(confined, dtype=bool)
+    weight_factor = 1.0 if include_weight else 0.0
+    m, v_i = experiment.total_mass, experiment.impact_velocity
+
+    def vector_field(t, y, args):
+        z, v = y
+        force = net_resistance(z, v**2, experiment, prefactors, confined) - (
+            weight_factor * weight(m))
+        return jnp.stack([v, -force / m])
+
+    def velocity(t, y, args, **kwargs):
+        return y[1]
+
+    scale = experiment.friction_time(prefactors.inertial, prefactors.friction) + (
+        experiment.inertial_length(prefactors.inertial) / v_i)
+    event = diffrax.Event(velocity, root_finder=optx.Newton(rtol=1e-14, atol=1e-16))
+    solution = diffrax.diffeqsolve(
+        diffrax.ODETerm(vector_field), diffrax.Dopri8(), t0=0.0, t1=100.0 * scale,
+        dt0=None, y0=jnp.stack([jnp.asarray(start_depth, dtype=float), v_i]),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        event=event, max_steps=max_steps)
+    return solution.ys[-1, 0], solution.ts[-1]
+
+
+__all__ = ["ImpactSeries", "SolverOptions", "campaign_series", "impact_series", "rest_depth",
+           "time_domain_rest_depth"]

@@ -1,0 +1,158 @@
+"""Typed containers for one experiment's set-up and for the drag prefactors.
+
+Conventions: SI units throughout, depth ``z`` positive downwards and measured
+from the free surface to the tip of the impactor.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from granular_hammer._types import Array, ScalarLike
+
+GRAVITY = 9.81
+"""Gravitational acceleration g [m s^-2]."""
+
+
+class ImpactorCannotStopError(RuntimeError):
+    """The resistance of the bed cannot bring the impactor to rest."""
+
+
+def _concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def _check_positive(name: str, value, allow_inf: bool = False) -> None:
+    if not _concrete(value):
+        return
+    arr = jnp.asarray(value)
+    if arr.dtype == bool:
+        return
+    bad = ~(arr > 0) if allow_inf else ~((arr > 0) & jnp.isfinite(arr))
+    if bool(jnp.any(bad)):
+        raise ValueError(f"{name} must be {'> 0' if allow_inf else 'finite and > 0'}, got {value}")
+
+
+class Experiment(eqx.Module):
+    """Set-up of one hammering experiment (or a batch, with array fields).
+
+    Attributes:
+        impactor_diameter: outer diameter d of the cylinder [m].
+        impactor_mass: mass m0 of the cylinder without the hammer [kg].
+        hammer_mass: mass m_i of the dropped hammer [kg].
+        drop_height: fall height h of the hammer [m].
+        bulk_density: rho = phi rho_g of the bed [kg m^-3].
+        container_diameter: D [m]; ``inf`` for an unbounded bed.
+        initial_depth: tip depth z0 before the first blow [m].
+    """
+
+    impactor_diameter: Array
+    impactor_mass: Array
+    hammer_mass: Array
+    drop_height: Array
+    bulk_density: Array
+    container_diameter: Array = eqx.field(default=math.inf)
+    initial_depth: Array = eqx.field(default=0.05)
+
+    def __check_init__(self):
+        for name in ("impactor_diameter", "impactor_mass", "hammer_mass", "drop_height",
+                     "bulk_density"):
+            _check_positive(name, getattr(self, name))
+        _check_positive("container_diameter", self.container_diameter, allow_inf=True)
+        z0 = self.initial_depth
+        if _concrete(z0) and bool(jnp.any(~(jnp.asarray(z0) >= 0) | ~jnp.isfinite(z0))):
+            raise ValueError(f"initial_depth must be finite and >= 0, got {z0}")
+
+    # Derived quantities -------------------------------------------------
+    @property
+    def total_mass(self) -> Array:
+        """m = m0 + m_i, the mass set in motion by a blow [kg]."""
+        return self.impactor_mass + self.hammer_mass
+
+    @property
+    def impact_energy(self) -> Array:
+        """E = m_i g h [J]."""
+        return self.hammer_mass * GRAVITY * self.drop_height
+
+    @property
+    def impact_velocity(self) -> Array:
+        """v_i = sqrt(2 g h) m_i / m after a perfectly inelastic collision [m s^-1]."""
+        return jnp.sqrt(2.0 * GRAVITY * self.drop_height) * self.hammer_mass / self.total_mass
+
+    @property
+    def confinement(self) -> Array:
+        """d / D, zero for an unbounded bed [-]."""
+        return self.impactor_diameter / self.container_diameter
+
+    def inertial_length(self, inertial_prefactor: ScalarLike) -> Array:
+        """L0 = m / (2 K_v rho d^2) [m]."""
+        return self.total_mass / (2.0 * inertial_prefactor * self.bulk_density
+                                  * self.impactor_diameter**2)
+
+    def friction_time(self, inertial_prefactor: ScalarLike, friction_prefactor: ScalarLike) -> Array:
+        """T0 = sqrt(K_v d / (K_z g)) [s]."""
+        return jnp.sqrt(inertial_prefactor * self.impactor_diameter
+                        / (friction_prefactor * GRAVITY))
+
+    def crossover_depth(self, inertial_prefactor: ScalarLike, friction_prefactor: ScalarLike) -> Array:
+        """z_c = sqrt(3) v_i T0, depth scale of the linear-to-N^(1/3) crossover [m]."""
+        return math.sqrt(3.0) * self.impact_velocity * self.friction_time(
+            inertial_prefactor, friction_prefactor)
+
+    def crossover_impacts(self, inertial_prefactor: ScalarLike,
+                          friction_prefactor: ScalarLike) -> Array:
+        """N_c = sqrt(3) T0 v_i / L0, impact number of the crossover [-]."""
+        return self.crossover_depth(inertial_prefactor, friction_prefactor) / self.inertial_length(
+            inertial_prefactor)
+
+    def bagnold_number(self, depth: ScalarLike, speed: ScalarLike) -> Array:
+        """Ba = (d / z) v^2 / (g z), inertial over quasi-static resistance [-]."""
+        return (self.impactor_diameter / depth) * speed**2 / (GRAVITY * depth)
+
+
+class Prefactors(eqx.Module):
+    """Dimensionless prefactors of the granular resistance (and the Janssen length).
+
+    Attributes:
+        inertial: K_v, inertial drag ``K_v rho d^2 v^2`` [-].
+        friction: K_z, quasi-static friction ``K_z rho g d z^2`` (unbounded) or
+            ``K_z rho g d lambda^2 exp(z / lambda)`` (confined) [-].
+        janssen_length: lambda, e-folding depth of the confined law [m]; only
+            used where the confined law is selected.
+        tip: K_p, optional tip pressure ``K_p rho g d^2 z`` [-]; 0 (off) by default,
+            as in the paper.
+    """
+
+    inertial: Array
+    friction: Array
+    janssen_length: Array = eqx.field(default=math.inf)
+    tip: Array = eqx.field(default=0.0)
+
+    def __check_init__(self):
+        _check_positive("inertial (K_v)", self.inertial)
+        if _concrete(self.friction) and bool(jnp.any(~(jnp.asarray(self.friction) >= 0))):
+            raise ValueError(f"friction (K_z) must be >= 0, got {self.friction}")
+        _check_positive("janssen_length (lambda)", self.janssen_length, allow_inf=True)
+        if _concrete(self.tip) and bool(jnp.any(~(jnp.asarray(self.tip) >= 0))):
+            raise ValueError(f"tip (K_p) must be >= 0, got {self.tip}")
+
+    @property
+    def ratio(self) -> Array:
+        """K_v / K_z [-]."""
+        return self.inertial / self.friction
+
+
+def _as_float_array(x) -> Array:
+    return jnp.asarray(x, dtype=float)
+
+
+def stack_experiments(experiments: list[Experiment]) -> Experiment:
+    """Stack single experiments into one batched :class:`Experiment` (leading axis)."""
+    return jax.tree.map(lambda *xs: jnp.stack([_as_float_array(x) for x in xs]), *experiments)
+
+
+__all__ = ["GRAVITY", "Experiment", "ImpactorCannotStopError", "Prefactors", "stack_experiments"]
