@@ -9,7 +9,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from granular_hammer.closed_form import closed_form_series, closed_form_rest_depth  # noqa: E402
+from granular_hammer.closed_form import closed_form_rest_depth, closed_form_series  # noqa: E402
 from granular_hammer.model import (  # noqa: E402
     ImpactSeries,
     SolverOptions,

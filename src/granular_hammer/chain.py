@@ -61,17 +61,25 @@ def safeguard(experiment: Experiment, prefactors: Prefactors, confined, include_
 
 
 def run_series(one_impact: OneImpact, experiment: Experiment, prefactors: Prefactors,
-               n_impacts: int, confined=False, include_weight: bool = False) -> ImpactSeries:
-    """Chain ``n_impacts`` blows of one experiment with ``lax.scan``."""
+               n_impacts: int, confined=False, include_weight: bool = False,
+               increment_factors=None) -> ImpactSeries:
+    """Chain ``n_impacts`` blows of one experiment with ``lax.scan``.
+
+    ``increment_factors`` (shape ``(n_impacts,)``, optional) multiplies each blow's
+    penetration increment: impact-to-impact scatter, whose effect accumulates.
+    """
     confined = jnp.asarray(confined, dtype=bool)
     stops, safe, weight_factor = safeguard(experiment, prefactors, confined, include_weight)
+    if increment_factors is None:
+        increment_factors = jnp.ones(n_impacts)
 
-    def _step(depth, _):
+    def _step(depth, factor):
         next_depth, ok = one_impact(depth, experiment, safe, confined, weight_factor)
+        next_depth = depth + factor * (next_depth - depth)
         return next_depth, (next_depth, ok)
 
     z0 = jnp.asarray(experiment.initial_depth, dtype=float)
-    _, (depths, solver_ok) = jax.lax.scan(_step, z0, None, length=n_impacts)
+    _, (depths, solver_ok) = jax.lax.scan(_step, z0, increment_factors)
     depths = jnp.where(stops, depths, jnp.inf)
     return ImpactSeries(depths, stops, solver_ok)
 
@@ -81,20 +89,24 @@ def _broadcast_leading(tree, n: int):
 
 
 def run_campaign(one_impact: OneImpact, experiments: Experiment, prefactors: Prefactors,
-                 n_impacts: int, confined=False, include_weight: bool = False) -> ImpactSeries:
+                 n_impacts: int, confined=False, include_weight: bool = False,
+                 increment_factors=None) -> ImpactSeries:
     """``vmap`` of :func:`run_series` over a batch of experiments (leading axis).
 
     ``prefactors`` may be shared (scalars) or per experiment (arrays of length
-    n_experiments); ``confined`` likewise. Series shorter than ``n_impacts`` are
+    n_experiments); ``confined`` likewise; ``increment_factors`` has shape
+    ``(n_experiments, n_impacts)``. Series shorter than ``n_impacts`` are
     handled by the caller with a mask.
     """
     n = jnp.shape(experiments.impactor_diameter)[0]
     experiments = _broadcast_leading(experiments, n)
     prefactors = _broadcast_leading(prefactors, n)
     confined = jnp.broadcast_to(jnp.asarray(confined, dtype=bool), (n,))
+    if increment_factors is None:
+        increment_factors = jnp.ones((n, n_impacts))
     return jax.vmap(
-        lambda e, p, c: run_series(one_impact, e, p, n_impacts, c, include_weight)
-    )(experiments, prefactors, confined)
+        lambda e, p, c, f: run_series(one_impact, e, p, n_impacts, c, include_weight, f)
+    )(experiments, prefactors, confined, increment_factors)
 
 
 def check_series(series: ImpactSeries) -> ImpactSeries:

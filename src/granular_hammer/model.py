@@ -137,14 +137,16 @@ def impact_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int
 
 def campaign_series(experiments: Experiment, prefactors: Prefactors, n_impacts: int,
                     confined=False, options: SolverOptions = SolverOptions(),
-                    method: Method = "diffrax") -> ImpactSeries:
+                    method: Method = "diffrax", increment_factors=None) -> ImpactSeries:
     """Series for a batch of experiments (``vmap``; prefactors shared or per experiment).
 
     Depth has shape ``(n_experiments, n_impacts)``; shorter measured series are
-    masked by the caller. Never raises: inspect ``ImpactSeries.valid``.
+    masked by the caller. ``increment_factors`` ``(n_experiments, n_impacts)``
+    multiplies each blow's increment (impact-to-impact scatter). Never raises:
+    inspect ``ImpactSeries.valid``.
     """
     return run_campaign(_one_impact_solver(method, options), experiments, prefactors,
-                        n_impacts, confined, options.include_weight)
+                        n_impacts, confined, options.include_weight, increment_factors)
 
 
 def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,

@@ -1,0 +1,99 @@
+"""Synthetic data sets from the model: deterministic depths plus realistic noise.
+
+Noise sources, each optional: independent photo measurement error (Gaussian,
+``noise_m``), impact-to-impact scatter (each blow's increment multiplied by a
+log-normal factor of log-sd ``increment_scatter``; it accumulates along a
+series) and missed photos (``missing_fraction`` of the measurements dropped).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from granular_hammer.data import Dataset, validate_impacts
+from granular_hammer.model import SolverOptions, campaign_series
+from granular_hammer.params import ImpactorCannotStopError, Prefactors
+
+
+def _per_experiment(value, n, name):
+    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have one value per experiment")
+    return arr
+
+
+def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_length=None,
+                     n_impacts=125, noise_m: float = 0.0, increment_scatter: float = 0.0,
+                     missing_fraction: float = 0.0, seed: int = 0, method: str = "diffrax",
+                     options: SolverOptions = SolverOptions(), source: str = "<simulated>"
+                     ) -> Dataset:
+    """Simulate measured series for a validated experiment table.
+
+    Args:
+        experiments: validated table (see :mod:`granular_hammer.data`).
+        inertial, friction: K_v, K_z, scalars or one per experiment.
+        janssen_length: lambda [m]: None for the unbounded law everywhere, a scalar
+            for the confined law everywhere, or one per experiment with NaN meaning
+            unbounded for that experiment.
+        n_impacts: blows per experiment (scalar or one per experiment).
+        noise_m: sd of the photo measurement error [m]; 0 gives the model exactly.
+        increment_scatter: log-sd of the multiplicative scatter of each increment.
+        missing_fraction: probability that a photo is missing (never the last one).
+        seed: seed of numpy's random generator.
+        method, options: solver (``"diffrax"`` or ``"closed_form"``).
+
+    Returns:
+        :class:`Dataset` with the experiment table and the simulated impacts.
+
+    Raises:
+        ImpactorCannotStopError: an experiment whose impactor would never stop.
+    """
+    n_exp = len(experiments)
+    rng = np.random.default_rng(seed)
+    counts = _per_experiment(n_impacts, n_exp, "n_impacts").astype(int)
+    if np.any(counts < 1):
+        raise ValueError("n_impacts must be >= 1")
+    n_max = int(counts.max())
+    if janssen_length is None:
+        lam = np.full(n_exp, np.nan)
+    else:
+        lam = _per_experiment(janssen_length, n_exp, "janssen_length")
+    confined = np.isfinite(lam)
+    prefactors = Prefactors(
+        inertial=_per_experiment(inertial, n_exp, "inertial"),
+        friction=_per_experiment(friction, n_exp, "friction"),
+        janssen_length=np.where(confined, lam, np.inf),
+    )
+    factors = np.exp(increment_scatter * rng.standard_normal((n_exp, n_max)))
+    series = campaign_series(Dataset(experiments, pd.DataFrame()).experiment_batch(), prefactors,
+                             n_max, confined, options, method=method, increment_factors=factors)
+    rest = np.asarray(series.came_to_rest)
+    solved = np.asarray(series.solver_succeeded).all(axis=1)
+    ids = list(experiments["experiment_id"])
+    if not rest.all():
+        bad = [ids[i] for i in np.flatnonzero(~rest)]
+        raise ImpactorCannotStopError(
+            f"the impactor never comes to rest in experiment(s) {bad}: resistance at rest "
+            "does not exceed the weight, or K_z = 0")
+    if not solved.all():
+        bad = [ids[i] for i in np.flatnonzero(~solved)]
+        raise RuntimeError(f"the ODE solver failed (step budget) in experiment(s) {bad}")
+    depth = np.asarray(series.depth) + noise_m * rng.standard_normal((n_exp, n_max))
+    keep = np.arange(1, n_max + 1)[None, :] <= counts[:, None]
+    if missing_fraction > 0:
+        dropped = rng.random((n_exp, n_max)) < missing_fraction
+        last = np.zeros_like(keep)
+        last[np.arange(n_exp), counts - 1] = True
+        keep &= ~dropped | last
+    rows, cols = np.nonzero(keep)
+    impacts = pd.DataFrame({
+        "experiment_id": [ids[r] for r in rows],
+        "impact": (cols + 1).astype(int),
+        "depth_m": depth[rows, cols],
+    })
+    impacts = validate_impacts(impacts, source, experiments)
+    return Dataset(experiments.reset_index(drop=True), impacts.reset_index(drop=True), source)
+
+
+__all__ = ["simulate_dataset"]
