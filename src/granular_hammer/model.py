@@ -40,7 +40,10 @@ class SolverOptions(eqx.Module):
         max_steps: step budget per blow of the adaptive controller.
         adjoint: diffrax adjoint; ``RecursiveCheckpointAdjoint`` for reverse mode,
             ``diffrax.ForwardMode()`` for forward mode, ``DirectAdjoint`` for both.
-        include_weight: add the weight ``m g`` of the impactor and hammer.
+        include_weight: add the weight ``m g`` of the impactor and hammer. Where the
+            weight nearly balances the resistance at rest, the first blows go deep
+            and fixed steps lose accuracy (1e-7 m with 12 steps in the paper's
+            lightest corner): use ``adaptive=True`` there.
     """
 
     solver: diffrax.AbstractSolver = diffrax.Tsit5()
@@ -172,7 +175,7 @@ def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
 
     scale = experiment.friction_time(prefactors.inertial, prefactors.friction) + (
         experiment.inertial_length(prefactors.inertial) / v_i)
-    event = diffrax.Event(velocity, root_finder=optx.Newton(rtol=1e-14, atol=1e-16))
+    event = diffrax.Event(velocity, root_finder=optx.Newton(rtol=1e-12, atol=1e-14))
     solution = diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field), diffrax.Dopri8(), t0=0.0, t1=100.0 * scale,
         dt0=None, y0=jnp.stack([jnp.asarray(start_depth, dtype=float), v_i]),

@@ -11,6 +11,7 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from granular_hammer._types import Array, ScalarLike
 
@@ -29,11 +30,9 @@ def _concrete(x) -> bool:
 def _check_positive(name: str, value, allow_inf: bool = False) -> None:
     if not _concrete(value):
         return
-    arr = jnp.asarray(value)
-    if arr.dtype == bool:
-        return
-    bad = ~(arr > 0) if allow_inf else ~((arr > 0) & jnp.isfinite(arr))
-    if bool(jnp.any(bad)):
+    arr = np.asarray(value, dtype=float)
+    bad = ~(arr > 0) if allow_inf else ~((arr > 0) & np.isfinite(arr))
+    if bool(np.any(bad)):
         raise ValueError(f"{name} must be {'> 0' if allow_inf else 'finite and > 0'}, got {value}")
 
 
@@ -64,7 +63,7 @@ class Experiment(eqx.Module):
             _check_positive(name, getattr(self, name))
         _check_positive("container_diameter", self.container_diameter, allow_inf=True)
         z0 = self.initial_depth
-        if _concrete(z0) and bool(jnp.any(~(jnp.asarray(z0) >= 0) | ~jnp.isfinite(z0))):
+        if _concrete(z0) and bool(np.any(~(np.asarray(z0) >= 0) | ~np.isfinite(z0))):
             raise ValueError(f"initial_depth must be finite and >= 0, got {z0}")
 
     # Derived quantities -------------------------------------------------
@@ -134,10 +133,10 @@ class Prefactors(eqx.Module):
 
     def __check_init__(self):
         _check_positive("inertial (K_v)", self.inertial)
-        if _concrete(self.friction) and bool(jnp.any(~(jnp.asarray(self.friction) >= 0))):
+        if _concrete(self.friction) and bool(np.any(~(np.asarray(self.friction) >= 0))):
             raise ValueError(f"friction (K_z) must be >= 0, got {self.friction}")
         _check_positive("janssen_length (lambda)", self.janssen_length, allow_inf=True)
-        if _concrete(self.tip) and bool(jnp.any(~(jnp.asarray(self.tip) >= 0))):
+        if _concrete(self.tip) and bool(np.any(~(np.asarray(self.tip) >= 0))):
             raise ValueError(f"tip (K_p) must be >= 0, got {self.tip}")
 
     @property
