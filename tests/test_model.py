@@ -43,6 +43,15 @@ def test_tip_pressure_matches_closed_form(fig1b):
     assert bool(jnp.all(exact.depth < plain.depth))  # extra resistance, shallower
 
 
+@pytest.mark.parametrize("friction", [1e-4, 1e-2, 1.0])
+def test_weak_friction_stays_accurate(fig1b, friction):
+    # Inertia-dominated blows: dz/ds ~ 1/s, where fixed steps in s would be off by metres.
+    prefactors = gh.Prefactors(6.0, friction)
+    ode = gh.impact_series(fig1b, prefactors, 125)
+    exact = gh.closed_form_series(fig1b, prefactors, 125)
+    assert float(jnp.max(jnp.abs(ode.depth - exact.depth))) < 1e-8
+
+
 def test_adaptive_solver_matches_closed_form(fig1b, paper_prefactors):
     options = gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14)
     ode = gh.impact_series(fig1b, paper_prefactors, 125, options=options)

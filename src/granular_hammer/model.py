@@ -1,12 +1,17 @@
 """The multi-impact model integrated with diffrax.
 
-One blow is an ODE in the normalised kinetic energy ``s = v^2 / v_i^2``, integrated
-from 1 (just after the collision) to 0 (at rest):
-``dz/ds = -m v_i^2 / (2 R(z, v_i^2 s))`` where ``R`` is the net resistance. The
-interval is fixed and the rest depth is the value at ``s = 0``, so no event is
-needed and gradients flow through an ordinary solve. The right-hand side is
-smooth and bounded while the resistance at rest stays positive, which the
-chain checks before solving.
+One blow is an ODE for the depth ``z`` in a coordinate of the kinetic energy, with
+no time and no event: the rest depth is the value at the end of a fixed interval.
+In the normalised energy ``s = v^2 / v_i^2`` (from 1 after the collision to 0 at
+rest) it reads ``dz/ds = -m v_i^2 / (2 R(z, v_i^2 s))`` with ``R`` the net
+resistance. When inertia dominates the start of a blow (weak friction), ``dz/ds``
+behaves like ``1/s`` and fixed steps in ``s`` fail badly. We therefore integrate in
+the logarithmic coordinate ``x`` defined by
+``s = (F / A) expm1(x r)``, ``r = log1p(A / F)``, with ``A = K_v rho d^2 v_i^2``
+and ``F`` the quasi-static resistance at the start depth: ``x`` runs from 1 to 0,
+``dz/dx = -r L0 F e^{x r} / R`` is bounded by ``r L0`` (``L0`` the inertial length)
+and is exactly constant for a constant friction. It tends to the ``s`` coordinate
+when friction dominates.
 
 A time-domain solve with a terminal :class:`diffrax.Event` at ``v = 0`` is provided
 as an independent cross-check (:func:`time_domain_rest_depth`).
@@ -23,7 +28,7 @@ import optimistix as optx
 
 from granular_hammer.chain import ImpactSeries, check_series, run_campaign, run_series
 from granular_hammer.closed_form import closed_form_rest_depth
-from granular_hammer.forces import net_resistance, weight
+from granular_hammer.forces import inertial_drag, net_resistance, quasi_static_resistance, weight
 from granular_hammer.params import Experiment, Prefactors
 
 
@@ -32,9 +37,10 @@ class SolverOptions(eqx.Module):
 
     Attributes:
         solver: a diffrax solver (default Tsit5, 5th order explicit).
-        steps: fixed steps per blow when ``adaptive`` is False; 12 reproduces the
-            closed form to about 1e-10 m over 125 blows in the paper's hardest corner
-            (d 16 mm, m0 60 g, h 50 cm, plastic beads) and to 1e-14 m for Fig. 1b.
+        steps: fixed steps per blow when ``adaptive`` is False; 16 reproduces the
+            closed form to better than 1e-9 m over 125 blows at every corner of the
+            paper's ranges (tests/test_model.py) and stays accurate down to
+            K_z ~ 1e-6 (weak friction) where the energy coordinate itself fails.
         adaptive: use a PID controller with ``rtol``/``atol`` instead of fixed steps.
         rtol, atol: tolerances of the adaptive controller (atol in metres).
         max_steps: step budget per blow of the adaptive controller.
@@ -47,7 +53,7 @@ class SolverOptions(eqx.Module):
     """
 
     solver: diffrax.AbstractSolver = diffrax.Tsit5()
-    steps: int = eqx.field(static=True, default=12)
+    steps: int = eqx.field(static=True, default=16)
     adaptive: bool = eqx.field(static=True, default=False)
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-13)
@@ -60,12 +66,29 @@ class SolverOptions(eqx.Module):
             raise ValueError(f"steps must be >= 1, got {self.steps}")
 
 
-def _depth_rate(energy, depth, args):
-    experiment, prefactors, confined, weight_factor = args
-    v2 = experiment.impact_velocity**2
-    resistance = net_resistance(depth, v2 * energy, experiment, prefactors, confined) - (
-        weight_factor * weight(experiment.total_mass))
-    return -0.5 * experiment.total_mass * v2 / resistance
+def _log_energy_coordinate(start_depth, experiment, prefactors, confined, weight_factor):
+    """Scales of the coordinate ``x``: drag at impact ``A`` [N], reference ``F`` [N], span ``r``."""
+    drag = inertial_drag(experiment.impact_velocity**2, experiment.bulk_density,
+                         experiment.impactor_diameter, prefactors.inertial)
+    net_weight = weight_factor * weight(experiment.total_mass)
+    at_start = quasi_static_resistance(start_depth, experiment, prefactors, confined) - net_weight
+    # At z0 = 0 the unbounded friction vanishes: take the reference a little deeper.
+    offset = 0.1 * jnp.minimum(experiment.inertial_length(prefactors.inertial),
+                               experiment.impactor_diameter)
+    nearby = quasi_static_resistance(start_depth + offset, experiment, prefactors,
+                                     confined) - net_weight
+    reference = jnp.where(at_start > 1e-3 * nearby, at_start, nearby)
+    return drag, reference, jnp.log1p(drag / reference)
+
+
+def _depth_rate(x, depth, args):
+    experiment, prefactors, confined, weight_factor, drag, reference, span = args
+    energy = reference / drag * jnp.expm1(x * span)
+    resistance = net_resistance(depth, experiment.impact_velocity**2 * energy, experiment,
+                                prefactors, confined) - weight_factor * weight(
+        experiment.total_mass)
+    d_energy_dx = reference / drag * span * jnp.exp(x * span)
+    return -0.5 * experiment.total_mass * experiment.impact_velocity**2 / resistance * d_energy_dx
 
 
 _TERM = diffrax.ODETerm(_depth_rate)
@@ -80,9 +103,11 @@ def _diffrax_rest_depth(options: SolverOptions):
         dt0, max_steps = -1.0 / options.steps, options.steps
 
     def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
+        scales = _log_energy_coordinate(start_depth, experiment, prefactors, confined,
+                                        weight_factor)
         solution = diffrax.diffeqsolve(
             _TERM, options.solver, t0=1.0, t1=0.0, dt0=dt0, y0=start_depth,
-            args=(experiment, prefactors, confined, weight_factor),
+            args=(experiment, prefactors, confined, weight_factor, *scales),
             stepsize_controller=controller, adjoint=options.adjoint, max_steps=max_steps,
             saveat=diffrax.SaveAt(t1=True), throw=False)
         ok = solution.result == diffrax.RESULTS.successful
