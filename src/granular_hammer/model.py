@@ -46,6 +46,11 @@ class SolverOptions(eqx.Module):
         max_steps: step budget per blow of the adaptive controller.
         adjoint: diffrax adjoint; ``RecursiveCheckpointAdjoint`` for reverse mode,
             ``diffrax.ForwardMode()`` for forward mode, ``DirectAdjoint`` for both.
+        loop: ``"unrolled"`` (default) takes the fixed steps with the diffrax solver's own
+            ``step`` in straight-line code, which XLA fuses (several times faster,
+            and forward and reverse differentiable); ``"diffeqsolve"`` runs them
+            through :func:`diffrax.diffeqsolve`. Same arithmetic, same result.
+            Adaptive stepping always uses ``diffeqsolve``.
         include_weight: add the weight ``m g`` of the impactor and hammer. Where the
             weight nearly balances the resistance at rest, the first blows go deep
             and fixed steps lose accuracy (1e-7 m with 12 steps in the paper's
@@ -60,10 +65,13 @@ class SolverOptions(eqx.Module):
     max_steps: int = eqx.field(static=True, default=4096)
     adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint()
     include_weight: bool = eqx.field(static=True, default=False)
+    loop: str = eqx.field(static=True, default="unrolled")
 
     def __check_init__(self):
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
+        if self.loop not in ("unrolled", "diffeqsolve"):
+            raise ValueError(f"loop must be 'unrolled' or 'diffeqsolve', got {self.loop!r}")
 
 
 def _log_energy_coordinate(start_depth, experiment, prefactors, confined, weight_factor):
@@ -94,7 +102,29 @@ def _depth_rate(x, depth, args):
 _TERM = diffrax.ODETerm(_depth_rate)
 
 
+def _stepped_rest_depth(options: SolverOptions):
+    """Fixed steps of the diffrax solver, unrolled without ``diffeqsolve``'s loop machinery."""
+    steps = options.steps
+
+    def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
+        scales = _log_energy_coordinate(start_depth, experiment, prefactors, confined,
+                                        weight_factor)
+        args = (experiment, prefactors, confined, weight_factor, *scales)
+        solver = options.solver
+        depth = start_depth
+        state = solver.init(_TERM, 1.0, 1.0 - 1.0 / steps, depth, args)
+        for k in range(steps):
+            t0, t1 = 1.0 - k / steps, 1.0 - (k + 1) / steps
+            depth, _, _, state, _ = solver.step(_TERM, t0, t1, depth, args, state,
+                                                made_jump=False)
+        return depth, jnp.array(True)
+
+    return one_impact
+
+
 def _diffrax_rest_depth(options: SolverOptions):
+    if options.loop == "unrolled" and not options.adaptive:
+        return _stepped_rest_depth(options)
     if options.adaptive:
         controller = diffrax.PIDController(rtol=options.rtol, atol=options.atol)
         dt0, max_steps = None, options.max_steps

@@ -1,0 +1,330 @@
+"""Bayesian inference of the drag prefactors with numpyro, stored with ArviZ.
+
+Float64 throughout (the package enables ``jax_enable_x64`` on import).
+
+Model (hierarchical by default): population prefactors ``K_v``, ``K_z`` with
+log-normal priors; each experiment (a separate bed preparation) has its own
+``log K = log K_pop + tau eps`` with ``eps ~ N(0, 1)`` (non-centred) and an inferred
+spread ``tau``; where the confined law applies, ``lambda = (lambda/D) * D`` with one
+inferred ratio (Janssen-like length proportional to the container diameter), or one
+free ``lambda`` per container. Measured depths are the model's plus independent
+Gaussian photo error of inferred sd ``sigma``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+import numpyro.distributions as dist
+from numpyro.infer import MCMC, NUTS, init_to_median
+
+from granular_hammer.data import Dataset
+from granular_hammer.likelihood import campaign_depths
+from granular_hammer.model import SolverOptions
+
+ModelName = Literal["unbounded", "confined", "auto"]
+AUTO_CONFINEMENT = 0.3
+"""``--model auto`` uses the confined law where d/D >= this (walls matter above it)."""
+
+
+@dataclass(frozen=True)
+class Priors:
+    """Weakly informative priors, in log space, and why.
+
+    Granular drag prefactors are O(1-100) for slender bodies (the paper finds
+    K_v ~ 6, K_z ~ 15 by eye); the priors below are wide enough that the data,
+    not the prior, decide (a factor e = 2.7 per sd, centred away from the paper's
+    numbers on purpose).
+    """
+
+    log_inertial: tuple[float, float] = (math.log(4.0), 1.0)  # K_v: median 4, 95% in [0.6, 28]
+    log_friction: tuple[float, float] = (math.log(10.0), 1.0)  # K_z: median 10, 95% [1.4, 71]
+    spread: float = 0.3  # half-normal scale of the between-preparation log-sd
+    log_noise: tuple[float, float] = (math.log(0.5e-3), 1.0)  # sigma [m]: median 0.5 mm
+    log_janssen_ratio: tuple[float, float] = (math.log(0.4), 0.75)  # lambda/D: median 0.4
+
+
+@dataclass
+class Problem:
+    """A data set prepared for the numpyro model (arrays padded with a mask)."""
+
+    experiments: object
+    depth: jnp.ndarray
+    mask: jnp.ndarray
+    n_impacts: int
+    experiment_ids: list[str]
+    confined: np.ndarray
+    container_index: np.ndarray  # per experiment, index into containers (-1: none)
+    containers: np.ndarray  # distinct container diameters of confined experiments [m]
+    confinement: np.ndarray
+    model: str
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def any_confined(self) -> bool:
+        return bool(self.confined.any())
+
+
+def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
+    """Choose the friction law per experiment and pad the data.
+
+    ``unbounded``: the z^2 law everywhere; ``confined``: the Janssen-like law for
+    every experiment in a finite container (unbounded beds keep z^2); ``auto``: the
+    confined law where d/D >= 0.3.
+    """
+    arrays = dataset.to_arrays()
+    ratio = dataset.confinement()
+    has_walls = ratio > 0
+    if model == "unbounded":
+        confined = np.zeros(len(ratio), bool)
+    elif model == "confined":
+        confined = has_walls
+    elif model == "auto":
+        confined = ratio >= AUTO_CONFINEMENT
+    else:
+        raise ValueError(f"unknown model {model!r}; use unbounded, confined or auto")
+    notes = []
+    if model == "confined" and not confined.any():
+        raise ValueError("--model confined needs experiments with a container diameter")
+    if model == "auto":
+        notes.append(
+            f"model auto: confined law for {int(confined.sum())} experiment(s) with d/D >= "
+            f"{AUTO_CONFINEMENT} ({', '.join(np.asarray(arrays.experiment_ids)[confined]) or 'none'}),"
+            f" unbounded law for {int((~confined).sum())}")
+    big_d = np.asarray(arrays.experiments.container_diameter, float)
+    containers = np.unique(big_d[confined]) if confined.any() else np.zeros(0)
+    index = np.full(len(ratio), -1)
+    for k, value in enumerate(containers):
+        index[confined & (big_d == value)] = k
+    return Problem(arrays.experiments, jnp.asarray(arrays.depth), jnp.asarray(arrays.mask),
+                   arrays.n_impacts, arrays.experiment_ids, confined, index, containers, ratio,
+                   model, notes)
+
+
+def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bool = True,
+                   lambda_mode: Literal["janssen", "free"] = "janssen",
+                   method: str = "closed_form", options: SolverOptions = SolverOptions(),
+                   observed: bool = True):
+    """numpyro model of a campaign; see the module docstring."""
+    n_exp = len(problem.experiment_ids)
+    log_kv = numpyro.sample("log_K_v", dist.Normal(*priors.log_inertial))
+    log_kz = numpyro.sample("log_K_z", dist.Normal(*priors.log_friction))
+    kv = numpyro.deterministic("K_v", jnp.exp(log_kv))
+    kz = numpyro.deterministic("K_z", jnp.exp(log_kz))
+    numpyro.deterministic("K_v/K_z", kv / kz)
+    numpyro.deterministic("A", jnp.sqrt(3.0 * kv / kz))
+    numpyro.deterministic("B", 2.0 * jnp.sqrt(3.0) * jnp.sqrt(kv**3 / kz))
+    sigma = numpyro.sample("sigma_m", dist.LogNormal(*priors.log_noise))
+    if hierarchical:
+        tau_v = numpyro.sample("tau_K_v", dist.HalfNormal(priors.spread))
+        tau_z = numpyro.sample("tau_K_z", dist.HalfNormal(priors.spread))
+        with numpyro.plate("experiment", n_exp):
+            eps_v = numpyro.sample("eps_K_v", dist.Normal(0.0, 1.0))
+            eps_z = numpyro.sample("eps_K_z", dist.Normal(0.0, 1.0))
+        kv_e = jnp.exp(log_kv + tau_v * eps_v)
+        kz_e = jnp.exp(log_kz + tau_z * eps_z)
+    else:
+        kv_e = jnp.full(n_exp, kv)
+        kz_e = jnp.full(n_exp, kz)
+    numpyro.deterministic("K_v_experiment", kv_e)
+    numpyro.deterministic("K_z_experiment", kz_e)
+    lam_e = jnp.ones(n_exp)
+    if problem.any_confined:
+        big_d = jnp.asarray(problem.containers)
+        if lambda_mode == "janssen":
+            ratio = numpyro.sample("lambda/D", dist.LogNormal(*priors.log_janssen_ratio))
+            lam_c = numpyro.deterministic("lambda_m", ratio * big_d)
+        elif lambda_mode == "free":
+            with numpyro.plate("container", len(problem.containers)):
+                lam_c = numpyro.sample("lambda_m", dist.LogNormal(
+                    jnp.log(math.exp(priors.log_janssen_ratio[0]) * big_d),
+                    priors.log_janssen_ratio[1]))
+        else:
+            raise ValueError(f"unknown lambda_mode {lambda_mode!r}; use janssen or free")
+        lam_e = jnp.where(problem.confined, lam_c[jnp.maximum(problem.container_index, 0)], 1.0)
+    experiments = problem.experiments
+    numpyro.deterministic("z_c_m", experiments.crossover_depth(kv_e, kz_e))
+    numpyro.deterministic("N_c", experiments.crossover_impacts(kv_e, kz_e))
+    local = jnp.stack([kv_e, kz_e, lam_e], axis=1)
+    depth = campaign_depths(local, experiments, problem.n_impacts,
+                            jnp.asarray(problem.confined), method, options)
+    valid = jax.lax.stop_gradient(jnp.all(jnp.isfinite(depth), axis=1))
+    ok = jnp.all(valid)
+    # Double-where: never let a non-stopping impactor's inf depth reach the density.
+    mean = jnp.where(valid[:, None] & problem.mask, depth, problem.depth)
+    numpyro.deterministic("depth_model", mean)
+    numpyro.factor("impactor_stops", jnp.where(ok, 0.0, -jnp.inf))
+    with numpyro.handlers.mask(mask=problem.mask):
+        numpyro.sample("depth", dist.Normal(mean, sigma),
+                       obs=problem.depth if observed else None)
+
+
+@dataclass
+class InferenceSettings:
+    """Sampler settings (see ``granular-hammer infer --help``)."""
+
+    chains: int = 4
+    warmup: int = 1000
+    draws: int = 1000
+    seed: int = 0
+    model: ModelName = "auto"
+    hierarchical: bool = True
+    lambda_mode: Literal["janssen", "free"] = "janssen"
+    method: str = "closed_form"
+    dense_mass: bool = True
+    target_accept: float = 0.9
+    progress_bar: bool = True
+    chain_method: str = "vectorized"
+
+
+def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> MCMC:
+    """Run NUTS and return the numpyro :class:`MCMC` object."""
+    kernel = NUTS(campaign_model, dense_mass=settings.dense_mass,
+                  target_accept_prob=settings.target_accept, init_strategy=init_to_median(),
+                  max_tree_depth=8)
+    chain_method = settings.chain_method
+    if chain_method == "parallel" and jax.local_device_count() < settings.chains:
+        chain_method = "vectorized"
+    mcmc = MCMC(kernel, num_warmup=settings.warmup, num_samples=settings.draws,
+                num_chains=settings.chains, chain_method=chain_method,
+                progress_bar=settings.progress_bar and not os.environ.get("CI"))
+    mcmc.run(jax.random.PRNGKey(settings.seed), problem, priors, settings.hierarchical,
+             settings.lambda_mode, settings.method, SolverOptions(),
+             extra_fields=("diverging", "num_steps", "accept_prob", "potential_energy"))
+    return mcmc
+
+
+def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
+    """ArviZ InferenceData with posterior, sample_stats, posterior_predictive,
+    log_likelihood and observed_data; observations along one ``observation``
+    dimension with ``experiment`` and ``impact`` coordinates."""
+    import arviz as az
+
+    samples = mcmc.get_samples(group_by_chain=True)
+    stats = mcmc.get_extra_fields(group_by_chain=True)
+    mask = np.asarray(problem.mask)
+    rows, cols = np.nonzero(mask)
+    mean = np.asarray(samples.pop("depth_model"))[..., rows, cols]
+    sigma = np.asarray(samples["sigma_m"])[..., None]
+    observed = np.asarray(problem.depth)[rows, cols]
+    rng = np.random.default_rng(seed)
+    predictive = mean + sigma * rng.standard_normal(mean.shape)
+    log_lik = -0.5 * ((observed - mean) / sigma) ** 2 - np.log(sigma) - 0.5 * math.log(2 * math.pi)
+    exp_dims = {"K_v_experiment", "K_z_experiment", "eps_K_v", "eps_K_z", "z_c_m", "N_c"}
+    posterior, dims = {}, {}
+    for name, value in samples.items():
+        value = np.asarray(value)
+        posterior[name] = value
+        if name in exp_dims:
+            dims[name] = ["experiment"]
+        elif value.ndim == 3:
+            dims[name] = ["container"]
+    obs_coords = {"observation": np.arange(len(rows))}
+    coords = {"experiment": problem.experiment_ids, **obs_coords}
+    if problem.any_confined:
+        coords["container"] = [f"D={d * 1e3:.1f}mm" for d in problem.containers]
+    idata = az.from_dict(
+        posterior=posterior,
+        sample_stats={
+            "diverging": np.asarray(stats["diverging"]),
+            "n_steps": np.asarray(stats["num_steps"]),
+            "acceptance_rate": np.asarray(stats["accept_prob"]),
+            "lp": -np.asarray(stats["potential_energy"]),
+        },
+        posterior_predictive={"depth": predictive},
+        log_likelihood={"depth": log_lik},
+        observed_data={"depth": observed},
+        coords=coords,
+        dims={**dims, "depth": ["observation"]},
+    )
+    experiment_of_obs = np.asarray(problem.experiment_ids)[rows]
+    for group in ("posterior_predictive", "log_likelihood", "observed_data"):
+        ds = idata[group].assign_coords(experiment_id=("observation", experiment_of_obs),
+                                        impact=("observation", cols + 1))
+        setattr(idata, group, ds)
+    idata.posterior.attrs.update({
+        "model": problem.model, "confined_experiments": ",".join(
+            np.asarray(problem.experiment_ids)[problem.confined]),
+        "units": "K_v, K_z, A, B, N_c dimensionless; lambda_m, z_c_m, sigma_m in metres",
+        "float64": 1,
+    })
+    return idata
+
+
+SUMMARY_HEAD = ["K_v", "K_z", "K_v/K_z", "A", "B", "sigma_m", "tau_K_v", "tau_K_z",
+                "lambda/D", "lambda_m"]
+
+
+def summarize(idata):
+    """``az.summary`` (mean, sd, hdi_3%, hdi_97%, r_hat, ess_bulk, ess_tail, ...) with
+    the key rows first, then per-experiment K_v, K_z, z_c and N_c."""
+    import arviz as az
+
+    names = [n for n in SUMMARY_HEAD if n in idata.posterior]
+    names += ["K_v_experiment", "K_z_experiment", "z_c_m", "N_c"]
+    names = [n for n in names if n in idata.posterior]
+    table = az.summary(idata, var_names=names, hdi_prob=0.94, round_to="none")
+    return table
+
+
+@dataclass
+class Diagnostics:
+    max_r_hat: float
+    min_ess_bulk: float
+    min_ess_tail: float
+    divergences: int
+    n_samples: int
+
+    @property
+    def ok(self) -> bool:
+        return (self.max_r_hat <= 1.01 and self.min_ess_bulk >= 400 and self.min_ess_tail >= 400
+                and self.divergences == 0)
+
+    def verdict(self) -> str:
+        lines = [
+            f"diagnostics: max R-hat {self.max_r_hat:.3f} (want <= 1.01), min bulk ESS "
+            f"{self.min_ess_bulk:.0f}, min tail ESS {self.min_ess_tail:.0f} (want >= 400), "
+            f"divergences {self.divergences} of {self.n_samples}"]
+        if self.ok:
+            lines.append("verdict: OK - chains agree and the posterior is well explored")
+            return "\n".join(lines)
+        lines.append("verdict: CHECK -")
+        if self.max_r_hat > 1.01:
+            lines.append("  R-hat > 1.01: chains disagree; run longer (--warmup, --draws) or "
+                         "check for multimodality in the pair plot")
+        if min(self.min_ess_bulk, self.min_ess_tail) < 400:
+            lines.append("  ESS < 400: too few effective draws for stable intervals; raise "
+                         "--draws or --chains")
+        if self.divergences:
+            lines.append("  divergences: the sampler met curvature it could not follow; raise "
+                         "--target-accept (e.g. 0.95) or try --no-hierarchical")
+        return "\n".join(lines)
+
+
+def diagnose(idata, table) -> Diagnostics:
+    key = table.loc[[n for n in table.index if not n.startswith(("z_c_m", "N_c"))]]
+    divergences = int(np.asarray(idata.sample_stats["diverging"]).sum())
+    n = int(np.prod(np.asarray(idata.sample_stats["diverging"]).shape))
+    return Diagnostics(float(key["r_hat"].max()), float(key["ess_bulk"].min()),
+                       float(key["ess_tail"].min()), divergences, n)
+
+
+def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
+          priors: Priors = Priors()):
+    """Fit a data set: returns ``(idata, summary_table, diagnostics, problem)``."""
+    problem = prepare(dataset, settings.model)
+    mcmc = run_mcmc(problem, settings, priors)
+    idata = to_inference_data(mcmc, problem, settings.seed)
+    table = summarize(idata)
+    return idata, table, diagnose(idata, table), problem
+
+
+__all__ = ["Diagnostics", "InferenceSettings", "Priors", "Problem", "campaign_model", "diagnose",
+           "infer", "prepare", "run_mcmc", "summarize", "to_inference_data"]
