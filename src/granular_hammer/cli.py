@@ -51,6 +51,52 @@ def _cmd_validate(args) -> int:
     return 0
 
 
+def _cmd_infer(args) -> int:
+    import os
+
+    import numpyro
+
+    from granular_hammer.data import load_dataset
+
+    if min(args.chains, args.warmup, args.draws) < 1:
+        return _fail("--chains, --warmup and --draws must be >= 1")
+    dataset = load_dataset(_data_dir(args.data_dir))  # all checks before any computation
+    if args.chain_method == "parallel":
+        numpyro.set_host_device_count(min(args.chains, os.cpu_count() or 1))
+    from granular_hammer.inference import InferenceSettings, infer
+    from granular_hammer.plots import pair_plot, posterior_predictive_plot
+
+    settings = InferenceSettings(
+        chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
+        model=args.model, hierarchical=args.hierarchical, lambda_mode=args.lambda_mode,
+        method=args.solver, target_accept=args.target_accept, chain_method=args.chain_method)
+    print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
+          f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws), "
+          f"{'hierarchical' if settings.hierarchical else 'pooled'} model, solver "
+          f"{settings.method}, float64")
+    try:
+        idata, table, diagnostics, problem = infer(dataset, settings)
+    except ValueError as err:
+        return _fail(str(err))
+    for note in problem.notes:
+        print(note)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    idata.to_netcdf(str(out / "posterior.nc"))
+    table.to_csv(out / "summary.csv", index_label="parameter")
+    posterior_predictive_plot(idata, out / "posterior_predictive.png")
+    pair_plot(idata, out / "pair.png")
+    (out / "diagnostics.txt").write_text(diagnostics.verdict() + "\n")
+    shown = [n for n in ("K_v", "K_z", "K_v/K_z", "A", "B", "lambda/D", "sigma_m")
+             if n in table.index]
+    print(table.loc[shown, ["mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk",
+                            "ess_tail"]].to_string(float_format=lambda x: f"{x:.4g}"))
+    print(diagnostics.verdict())
+    print(f"wrote {out / 'posterior.nc'}, {out / 'summary.csv'}, posterior_predictive.png, "
+          "pair.png, diagnostics.txt")
+    return 0
+
+
 def _data_dir(given) -> Path:
     if given is not None:
         return Path(given)
@@ -87,6 +133,28 @@ def build_parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="check a data set and summarise it")
     val.add_argument("data_dir", nargs="?", default=None)
     val.set_defaults(func=_cmd_validate)
+    inf = sub.add_parser("infer", help="posterior of K_v, K_z (and lambda) from a data set")
+    inf.add_argument("data_dir", nargs="?", default=None,
+                     help="data-set folder (default: the shipped synthetic replica)")
+    inf.add_argument("--out", required=True, help="output folder")
+    inf.add_argument("--model", choices=["unbounded", "confined", "auto"], default="auto",
+                     help="friction law; auto: confined where d/D >= 0.3")
+    inf.add_argument("--chains", type=int, default=4)
+    inf.add_argument("--warmup", type=int, default=1000)
+    inf.add_argument("--draws", type=int, default=1000)
+    inf.add_argument("--seed", type=int, default=0)
+    inf.add_argument("--no-hierarchical", dest="hierarchical", action="store_false",
+                     help="pool all experiments (one K_v, one K_z)")
+    inf.add_argument("--lambda", dest="lambda_mode", choices=["janssen", "free"],
+                     default="janssen",
+                     help="janssen: lambda = (lambda/D) D with one inferred ratio; free: one "
+                          "lambda per container")
+    inf.add_argument("--solver", choices=["closed_form", "diffrax"], default="closed_form",
+                     help="one-impact solver inside the likelihood (same model)")
+    inf.add_argument("--target-accept", type=float, default=0.9)
+    inf.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
+                     default="vectorized")
+    inf.set_defaults(func=_cmd_infer)
     return parser
 
 

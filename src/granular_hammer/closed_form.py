@@ -7,7 +7,7 @@ In ``u = v^2`` the equation of motion is linear,
 and ``w`` = 1 when the weight is included. Its solution from ``u(z_{N-1}) = v_i^2`` is
 ``u(z) = (v_i^2 - u_p(z_{N-1})) exp(-a (z - z_{N-1})) + u_p(z)`` with the particular
 solution ``u_p``; the rest depth ``z_N`` is the first root of ``u``. The root is found
-by safeguarded Newton iterations and differentiated implicitly (custom JVP), so
+by a fixed number of safeguarded Newton iterations and differentiated implicitly (custom JVP), so
 forward and reverse mode both work.
 """
 
@@ -20,7 +20,7 @@ from granular_hammer.chain import ImpactSeries, check_series, run_campaign, run_
 from granular_hammer.forces import _safe_length, quasi_static_resistance, weight
 from granular_hammer.params import GRAVITY, Experiment, Prefactors
 
-_MAX_ITERATIONS = 60
+_NEWTON_ITERATIONS = 8
 
 
 def _particular_solution(z, experiment: Experiment, prefactors: Prefactors, confined,
@@ -72,29 +72,28 @@ def _residual(z, theta):
 
 @jax.custom_jvp
 def _root(theta):
+    return _newton(theta)[0]
+
+
+def _newton(theta):
+    """Safeguarded Newton: a fixed number of unrolled iterations (quadratic convergence
+    from the bracket midpoint reaches 1e-15 m in 4-5 across the paper's ranges), with a
+    bisection fallback; returns the root and whether the last step was negligible."""
     start_depth, experiment, prefactors, confined, weight_factor = theta
     lo = start_depth
     hi = _upper_bound(start_depth, experiment, prefactors, confined > 0.5, weight_factor)
     residual = lambda z: _residual(z, theta)  # noqa: E731
-    slope = jax.grad(residual)
-
-    def cond(state):
-        i, _, _, _, step = state
-        return (i < _MAX_ITERATIONS) & (jnp.abs(step) > 1e-15 * (1.0 + jnp.abs(hi)))
-
-    def body(state):
-        i, lo, hi, z, _ = state
-        u = residual(z)
+    z = 0.5 * (lo + hi)
+    step = jnp.inf
+    for _ in range(_NEWTON_ITERATIONS):
+        u, slope = jax.value_and_grad(residual)(z)
         lo = jnp.where(u > 0, z, lo)
         hi = jnp.where(u > 0, hi, z)
-        newton = z - u / slope(z)
-        inside = (newton > lo) & (newton < hi)
-        z_new = jnp.where(inside, newton, 0.5 * (lo + hi))
-        return i + 1, lo, hi, z_new, z_new - z
-
-    z_init = 0.5 * (lo + hi)
-    _, _, _, z, _ = jax.lax.while_loop(cond, body, (0, lo, hi, z_init, jnp.inf))
-    return z
+        newton = z - u / slope
+        z_new = jnp.where((newton >= lo) & (newton <= hi), newton, 0.5 * (lo + hi))
+        step, z = z_new - z, z_new
+    converged = jnp.abs(step) <= 1e-12 * (1.0 + jnp.abs(z))
+    return z, converged
 
 
 @_root.defjvp
@@ -110,13 +109,14 @@ def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
                            confined=False, weight_factor=0.0):
     """Rest depth z_N [m] after one blow from ``start_depth`` [m], in closed form.
 
-    Returns ``(rest_depth, True)``: the signature of a one-impact solver (the second
-    item reports solver success, which a root with a bracket always has). Call it
-    with prefactors that can stop the impactor (see :func:`granular_hammer.forces.can_stop`).
+    Returns ``(rest_depth, converged)``: the signature of a one-impact solver (the
+    second item is False if Newton's last step was not negligible). Call it with
+    prefactors that can stop the impactor (see :func:`granular_hammer.forces.can_stop`).
     """
     theta = (jnp.asarray(start_depth, dtype=float), experiment, prefactors,
              jnp.asarray(confined, dtype=float), jnp.asarray(weight_factor, dtype=float))
-    return _root(theta), jnp.array(True)
+    converged = jax.lax.stop_gradient(_newton(jax.lax.stop_gradient(theta))[1])
+    return _root(theta), converged
 
 
 def closed_form_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int,

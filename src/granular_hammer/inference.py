@@ -5,7 +5,7 @@ Float64 throughout (the package enables ``jax_enable_x64`` on import).
 Model (hierarchical by default): population prefactors ``K_v``, ``K_z`` with
 log-normal priors; each experiment (a separate bed preparation) has its own
 ``log K = log K_pop + tau eps`` with ``eps ~ N(0, 1)`` (non-centred) and an inferred
-spread ``tau``; where the confined law applies, ``lambda = (lambda/D) * D`` with one
+spread ``tau`` (centred parameterisation); where the confined law applies, ``lambda = (lambda/D) * D`` with one
 inferred ratio (Janssen-like length proportional to the container diameter), or one
 free ``lambda`` per container. Measured depths are the model's plus independent
 Gaussian photo error of inferred sd ``sigma``.
@@ -118,18 +118,19 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     log_kz = numpyro.sample("log_K_z", dist.Normal(*priors.log_friction))
     kv = numpyro.deterministic("K_v", jnp.exp(log_kv))
     kz = numpyro.deterministic("K_z", jnp.exp(log_kz))
-    numpyro.deterministic("K_v/K_z", kv / kz)
+    numpyro.deterministic("K_v_over_K_z", kv / kz)
     numpyro.deterministic("A", jnp.sqrt(3.0 * kv / kz))
     numpyro.deterministic("B", 2.0 * jnp.sqrt(3.0) * jnp.sqrt(kv**3 / kz))
     sigma = numpyro.sample("sigma_m", dist.LogNormal(*priors.log_noise))
     if hierarchical:
         tau_v = numpyro.sample("tau_K_v", dist.HalfNormal(priors.spread))
         tau_z = numpyro.sample("tau_K_z", dist.HalfNormal(priors.spread))
+        # Centred: each series pins its own prefactors tightly (~80 precise depths),
+        # the regime where the centred form samples well and the non-centred one
+        # turns into a funnel of tiny eps scales.
         with numpyro.plate("experiment", n_exp):
-            eps_v = numpyro.sample("eps_K_v", dist.Normal(0.0, 1.0))
-            eps_z = numpyro.sample("eps_K_z", dist.Normal(0.0, 1.0))
-        kv_e = jnp.exp(log_kv + tau_v * eps_v)
-        kz_e = jnp.exp(log_kz + tau_z * eps_z)
+            kv_e = jnp.exp(numpyro.sample("log_K_v_experiment", dist.Normal(log_kv, tau_v)))
+            kz_e = jnp.exp(numpyro.sample("log_K_z_experiment", dist.Normal(log_kz, tau_z)))
     else:
         kv_e = jnp.full(n_exp, kv)
         kz_e = jnp.full(n_exp, kz)
@@ -139,7 +140,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     if problem.any_confined:
         big_d = jnp.asarray(problem.containers)
         if lambda_mode == "janssen":
-            ratio = numpyro.sample("lambda/D", dist.LogNormal(*priors.log_janssen_ratio))
+            ratio = numpyro.sample("lambda_over_D", dist.LogNormal(*priors.log_janssen_ratio))
             lam_c = numpyro.deterministic("lambda_m", ratio * big_d)
         elif lambda_mode == "free":
             with numpyro.plate("container", len(problem.containers)):
@@ -184,19 +185,70 @@ class InferenceSettings:
     chain_method: str = "vectorized"
 
 
+def _model_args(problem, settings, priors):
+    return (problem, priors, settings.hierarchical, settings.lambda_mode, settings.method,
+            SolverOptions())
+
+
+def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()):
+    """Posterior mode (BFGS from the prior median, unconstrained space) and the inverse
+    Hessian there, to start NUTS close to the typical set with a sensible mass matrix.
+
+    Returns ``(init_values, inverse_mass_matrix, converged)``. Directions of
+    non-positive or tiny curvature (a hierarchical funnel near tau -> 0) get unit
+    variance, the prior's scale, so the matrix is always positive definite.
+    """
+    from jax.flatten_util import ravel_pytree
+    from numpyro.infer.util import constrain_fn, initialize_model
+    from scipy.optimize import minimize
+
+    info = initialize_model(jax.random.PRNGKey(settings.seed), campaign_model,
+                            model_args=_model_args(problem, settings, priors),
+                            init_strategy=init_to_median())
+    flat, unravel = ravel_pytree(info.param_info.z)
+    value_and_grad = jax.jit(jax.value_and_grad(lambda x: info.potential_fn(unravel(x))))
+    grad = jax.jit(jax.grad(lambda x: info.potential_fn(unravel(x))))
+
+    def objective(x):
+        value, gradient = value_and_grad(jnp.asarray(x))
+        return float(value), np.asarray(gradient, dtype=float)
+
+    result = minimize(objective, np.asarray(flat, dtype=float), jac=True, method="L-BFGS-B",
+                      options={"maxiter": 500})
+    converged = bool(result.success and np.isfinite(result.fun))
+    x = jnp.asarray(result.x) if np.isfinite(result.fun) else flat
+    # Hessian by central differences of the (exact) gradient.
+    step = 1e-5
+    eye = jnp.eye(x.size)
+    hessian = jnp.stack([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in eye])
+    hessian = 0.5 * (hessian + hessian.T)
+    eigenvalues, vectors = jnp.linalg.eigh(hessian)
+    inverse_mass = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
+    values = constrain_fn(campaign_model, _model_args(problem, settings, priors), {},
+                          unravel(x))
+    values = {k: v for k, v in values.items() if k in info.param_info.z}
+    return values, inverse_mass, converged
+
+
 def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> MCMC:
-    """Run NUTS and return the numpyro :class:`MCMC` object."""
+    """Run NUTS from the Laplace start and return the numpyro :class:`MCMC` object."""
+    from numpyro.infer import init_to_value
+
+    values, inverse_mass, _ = laplace_start(problem, settings, priors)
     kernel = NUTS(campaign_model, dense_mass=settings.dense_mass,
-                  target_accept_prob=settings.target_accept, init_strategy=init_to_median(),
-                  max_tree_depth=8)
+                  inverse_mass_matrix=inverse_mass if settings.dense_mass else None,
+                  target_accept_prob=settings.target_accept,
+                  init_strategy=init_to_value(values=values), max_tree_depth=8,
+                  # numpyro by default shrinks the estimate towards 1e-3 I, far too big
+                  # for prefactors known to 0.1%: it would cost 5x more leapfrog steps.
+                  regularize_mass_matrix=False)
     chain_method = settings.chain_method
     if chain_method == "parallel" and jax.local_device_count() < settings.chains:
         chain_method = "vectorized"
     mcmc = MCMC(kernel, num_warmup=settings.warmup, num_samples=settings.draws,
                 num_chains=settings.chains, chain_method=chain_method,
                 progress_bar=settings.progress_bar and not os.environ.get("CI"))
-    mcmc.run(jax.random.PRNGKey(settings.seed), problem, priors, settings.hierarchical,
-             settings.lambda_mode, settings.method, SolverOptions(),
+    mcmc.run(jax.random.PRNGKey(settings.seed), *_model_args(problem, settings, priors),
              extra_fields=("diverging", "num_steps", "accept_prob", "potential_energy"))
     return mcmc
 
@@ -217,7 +269,8 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
     rng = np.random.default_rng(seed)
     predictive = mean + sigma * rng.standard_normal(mean.shape)
     log_lik = -0.5 * ((observed - mean) / sigma) ** 2 - np.log(sigma) - 0.5 * math.log(2 * math.pi)
-    exp_dims = {"K_v_experiment", "K_z_experiment", "eps_K_v", "eps_K_z", "z_c_m", "N_c"}
+    exp_dims = {"K_v_experiment", "K_z_experiment", "log_K_v_experiment",
+                "log_K_z_experiment", "z_c_m", "N_c"}
     posterior, dims = {}, {}
     for name, value in samples.items():
         value = np.asarray(value)
@@ -258,8 +311,10 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
     return idata
 
 
-SUMMARY_HEAD = ["K_v", "K_z", "K_v/K_z", "A", "B", "sigma_m", "tau_K_v", "tau_K_z",
-                "lambda/D", "lambda_m"]
+SUMMARY_HEAD = ["K_v", "K_z", "K_v_over_K_z", "A", "B", "sigma_m", "tau_K_v", "tau_K_z",
+                "lambda_over_D", "lambda_m"]
+DISPLAY_NAMES = {"K_v_over_K_z": "K_v/K_z", "lambda_over_D": "lambda/D"}
+"""Summary rows use the physicist's names; netCDF forbids '/' in variable names."""
 
 
 def summarize(idata):
@@ -271,7 +326,7 @@ def summarize(idata):
     names += ["K_v_experiment", "K_z_experiment", "z_c_m", "N_c"]
     names = [n for n in names if n in idata.posterior]
     table = az.summary(idata, var_names=names, hdi_prob=0.94, round_to="none")
-    return table
+    return table.rename(index=DISPLAY_NAMES)
 
 
 @dataclass

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from functools import partial
 
+import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -30,7 +32,21 @@ def _series(local, experiment, n_impacts, confined, method, options):
     return jnp.where(series.valid, series.depth, jnp.inf)
 
 
+def forward_mode_options(options: SolverOptions) -> SolverOptions:
+    """The same solve, set up for forward-mode autodiff: diffrax's Runge-Kutta stage
+    loop as a plain ``lax`` loop (its default checkpointed loop is reverse-only) and
+    the ``ForwardMode`` adjoint for ``diffeqsolve``."""
+    solver = options.solver
+    if hasattr(solver, "scan_kind"):
+        solver = eqx.tree_at(lambda s: s.scan_kind, solver, "lax",
+                             is_leaf=lambda x: x is None)
+    return eqx.tree_at(lambda o: (o.solver, o.adjoint), options,
+                       (solver, diffrax.ForwardMode()))
+
+
 def _depths_and_jacobian(local, experiments, n_impacts, confined, method, options):
+    options = forward_mode_options(options)
+
     def one(loc, exp, conf):
         def with_value(p):
             depth = _series(p, exp, n_impacts, conf, method, options)

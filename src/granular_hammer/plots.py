@@ -1,0 +1,86 @@
+"""Figures (matplotlib, imported lazily; the Agg backend is used when no display)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from granular_hammer.units import to_mm
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _grid(n: int, width: float = 3.2, height: float = 2.6):
+    plt = _pyplot()
+    cols = min(n, 4)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    return fig, axes.flat
+
+
+def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
+    """z_N versus N per experiment: data, posterior-predictive median and 94% band."""
+    pp = idata.posterior_predictive["depth"].stack(sample=("chain", "draw")).values
+    obs = idata.observed_data["depth"].values
+    experiment = idata.observed_data["experiment_id"].values
+    impact = idata.observed_data["impact"].values
+    ids = list(dict.fromkeys(experiment))
+    fig, axes = _grid(len(ids))
+    for ax, exp_id in zip(axes, ids, strict=False):
+        sel = experiment == exp_id
+        n = impact[sel]
+        lo, mid, hi = np.quantile(pp[sel], [hdi[0], 0.5, hdi[1]], axis=1)
+        ax.fill_between(n, to_mm(lo), to_mm(hi), color="C0", alpha=0.3, lw=0,
+                        label="94% predictive")
+        ax.plot(n, to_mm(mid), color="C0", lw=1.2, label="posterior median")
+        ax.plot(n, to_mm(obs[sel]), "k.", ms=2.5, label="data")
+        ax.set_title(exp_id, fontsize=9)
+        ax.set_xlabel("impact number N")
+        ax.set_ylabel("depth $z_N$ [mm]")
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle("Posterior predictive check: depth after each blow")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return Path(path)
+
+
+def pair_plot(idata, path, reference=(0.4, 0.2)):
+    """Joint posterior of K_v and K_z, and the marginal of K_v/K_z against the paper."""
+    plt = _pyplot()
+    kv = idata.posterior["K_v"].values.ravel()
+    kz = idata.posterior["K_z"].values.ravel()
+    ratio = idata.posterior["K_v_over_K_z"].values.ravel()
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4))
+    axes[0].plot(kz, kv, ".", ms=1.5, alpha=0.4)
+    axes[0].set_xlabel("$K_z$")
+    axes[0].set_ylabel("$K_v$")
+    axes[0].set_title("joint posterior")
+    axes[1].hist(kv, bins=40, color="C0", alpha=0.8)
+    axes[1].set_xlabel("$K_v$")
+    axes[1].set_title(f"$K_v$ = {kv.mean():.2f} ± {kv.std():.2f}")
+    axes[2].hist(ratio, bins=40, color="C1", alpha=0.8, density=True, label="posterior")
+    ref, err = reference
+    axes[2].axvspan(ref - err, ref + err, color="0.8", alpha=0.6, label="paper 0.4 ± 0.2")
+    axes[2].axvline(ref, color="0.4")
+    axes[2].set_xlabel("$K_v/K_z$")
+    axes[2].set_title(f"$K_v/K_z$ = {ratio.mean():.3f} ± {ratio.std():.3f}")
+    axes[2].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+__all__ = ["pair_plot", "posterior_predictive_plot"]

@@ -1,0 +1,176 @@
+"""Inference: parameter recovery, log density and its gradient, ArviZ output, CLI."""
+
+import arviz as az
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+from jax.flatten_util import ravel_pytree
+from numpyro.infer import Predictive, init_to_median
+from numpyro.infer.util import initialize_model, log_density
+
+from granular_hammer.cli import main
+from granular_hammer.data import write_dataset
+from granular_hammer.inference import (
+    InferenceSettings,
+    Priors,
+    _model_args,
+    campaign_model,
+    infer,
+    prepare,
+)
+from granular_hammer.replica import replica_experiments
+from granular_hammer.simulate import simulate_dataset
+
+TRUE_KV, TRUE_KZ, TRUE_RATIO = 6.0, 15.0, 0.25  # lambda = 0.25 D where confined
+
+
+def _tiny_dataset(n_impacts=30, seed=1, noise=3e-4):
+    table = replica_experiments()
+    exps = table[table["experiment_id"].isin(
+        ["fig1b", "fig2a_h200", "fig2b_d16", "fig2c_steel", "fig4_dD40"])].reset_index(drop=True)
+    lam = np.where(exps["experiment_id"] == "fig4_dD40",
+                   TRUE_RATIO * exps["container_diameter_m"], np.nan)
+    return simulate_dataset(exps, TRUE_KV, TRUE_KZ, janssen_length=lam, n_impacts=n_impacts,
+                            noise_m=noise, seed=seed)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return _tiny_dataset()
+
+
+@pytest.fixture(scope="module")
+def pooled_fit(tiny):
+    settings = InferenceSettings(chains=2, warmup=300, draws=300, hierarchical=False,
+                                 progress_bar=False)
+    return infer(tiny, settings)
+
+
+def test_parameter_recovery(pooled_fit):
+    idata, table, diagnostics, problem = pooled_fit
+    assert problem.confined.tolist() == [False, False, False, False, True]
+    truth = {"K_v": TRUE_KV, "K_z": TRUE_KZ, "K_v/K_z": TRUE_KV / TRUE_KZ,
+             "lambda/D": TRUE_RATIO}
+    for name, value in truth.items():
+        lo, hi = table.loc[name, "hdi_3%"], table.loc[name, "hdi_97%"]
+        assert lo < value < hi, (name, lo, value, hi)
+    assert table.loc["K_v/K_z", "sd"] < 0.05  # far tighter than the paper's +- 0.2
+    assert diagnostics.divergences == 0
+    assert diagnostics.max_r_hat < 1.05
+
+
+def test_inference_data_groups_and_coordinates(pooled_fit, tmp_path):
+    idata = pooled_fit[0]
+    for group in ("posterior", "sample_stats", "posterior_predictive", "log_likelihood",
+                  "observed_data"):
+        assert group in idata.groups()
+    assert list(idata.posterior["K_v_experiment"].coords["experiment"].values)[0] == "fig1b"
+    obs = idata.observed_data
+    assert set(obs["experiment_id"].values) == {"fig1b", "fig2a_h200", "fig2b_d16",
+                                                "fig2c_steel", "fig4_dD40"}
+    assert obs["impact"].values.min() == 1 and obs["impact"].values.max() == 30
+    path = tmp_path / "posterior.nc"
+    idata.to_netcdf(str(path))
+    back = az.from_netcdf(str(path))
+    np.testing.assert_array_equal(back.posterior["K_v"].values, idata.posterior["K_v"].values)
+    loo = az.loo(back)
+    assert np.isfinite(loo.elpd_loo)
+
+
+def test_log_likelihood_matches_numpyro(pooled_fit, tiny):
+    idata, _, _, problem = pooled_fit
+    settings = InferenceSettings(hierarchical=False)
+    args = _model_args(problem, settings, Priors())
+    post = idata.posterior
+    params = {name: jnp.asarray(post[name].values[0, 0]) for name in
+              ("log_K_v", "log_K_z", "sigma_m", "lambda_over_D")}
+    _, trace = log_density(campaign_model, args, {}, params)
+    site = trace["depth"]
+    ours = idata.log_likelihood["depth"].values[0, 0]
+    theirs = np.asarray(site["fn"].log_prob(site["value"]))[np.asarray(problem.mask)]
+    np.testing.assert_allclose(ours, theirs, rtol=1e-10)
+
+
+@pytest.mark.parametrize("hierarchical", [True, False])
+def test_log_density_and_gradient_finite_over_prior_draws(tiny, hierarchical):
+    problem = prepare(tiny)
+    settings = InferenceSettings(hierarchical=hierarchical)
+    args = _model_args(problem, settings, Priors())
+    info = initialize_model(jax.random.PRNGKey(0), campaign_model, model_args=args)
+    flat, unravel = ravel_pytree(info.param_info.z)
+    potential = jax.jit(lambda x: info.potential_fn(unravel(x)))
+    grad = jax.jit(jax.grad(lambda x: info.potential_fn(unravel(x))))
+    prior = Predictive(campaign_model, num_samples=20)(jax.random.PRNGKey(1), *args,
+                                                       observed=False)
+    from numpyro.infer.util import unconstrain_fn
+
+    sites = list(info.param_info.z)
+    for k in range(20):
+        draw = {s: prior[s][k] for s in sites}
+        x = ravel_pytree(unconstrain_fn(campaign_model, args, {}, draw))[0]
+        value, gradient = potential(x), grad(x)
+        assert np.isfinite(value) and np.all(np.isfinite(gradient)), (k, draw)
+    # gradient against central finite differences at the last draw
+    for i in range(x.size):
+        e = jnp.zeros(x.size).at[i].set(1e-6)
+        fd = (potential(x + e) - potential(x - e)) / 2e-6
+        np.testing.assert_allclose(gradient[i], fd, rtol=1e-4, atol=1e-4 * abs(value) * 1e-3)
+
+
+def test_diffrax_and_closed_form_likelihoods_agree(tiny):
+    problem = prepare(tiny)
+    point, values = None, []
+    for method in ("closed_form", "diffrax"):
+        args = _model_args(problem, InferenceSettings(method=method), Priors())
+        info = initialize_model(jax.random.PRNGKey(0), campaign_model, model_args=args,
+                                init_strategy=init_to_median())
+        flat, unravel = ravel_pytree(info.param_info.z)
+        point = flat if point is None else point
+
+        def potential(x, f=info.potential_fn, u=unravel):
+            return f(u(x))
+
+        values.append((potential(point), jax.grad(potential)(point)))
+    np.testing.assert_allclose(values[0][0], values[1][0], rtol=1e-9)
+    np.testing.assert_allclose(values[0][1], values[1][1], rtol=1e-6, atol=1e-6)
+
+
+def test_infer_cli_end_to_end(tiny, tmp_path, capsys):
+    data = write_dataset(tiny, tmp_path / "data")
+    out = tmp_path / "out"
+    code = main(["infer", str(data), "--out", str(out), "--chains", "2", "--warmup", "150",
+                 "--draws", "150", "--no-hierarchical", "--model", "auto"])
+    captured = capsys.readouterr().out
+    assert code == 0
+    for name in ("posterior.nc", "summary.csv", "posterior_predictive.png", "pair.png",
+                 "diagnostics.txt"):
+        assert (out / name).is_file(), name
+    summary = pd.read_csv(out / "summary.csv", index_col=0)
+    for row in ("K_v", "K_z", "K_v/K_z", "lambda/D", "lambda_m[D=82.5mm]"):
+        assert row in summary.index
+    for column in ("mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk", "ess_tail"):
+        assert column in summary.columns
+    idata = az.from_netcdf(str(out / "posterior.nc"))
+    assert {"posterior", "sample_stats", "posterior_predictive", "log_likelihood",
+            "observed_data"} <= set(idata.groups())
+    assert "model auto: confined law for 1 experiment(s)" in captured
+    assert "diagnostics:" in captured and "verdict:" in captured
+
+
+def test_infer_cli_refuses_bad_data_and_writes_nothing(tmp_path, capsys):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "experiments.csv").write_text("experiment_id,impactor_diameter_m\na,0.05\n")
+    out = tmp_path / "out"
+    assert main(["infer", str(bad), "--out", str(out)]) == 2
+    assert "column impactor_mass_kg" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_model_confined_requires_walls(tmp_path):
+    table = replica_experiments().iloc[:2].reset_index(drop=True)
+    dataset = simulate_dataset(table, 6.0, 15.0, n_impacts=5)
+    with pytest.raises(ValueError, match="container"):
+        prepare(dataset, "confined")
