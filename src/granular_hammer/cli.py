@@ -69,10 +69,12 @@ def _cmd_infer(args) -> int:
     settings = InferenceSettings(
         chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
         model=args.model, hierarchical=args.hierarchical, lambda_mode=args.lambda_mode,
-        method=args.solver, target_accept=args.target_accept, chain_method=args.chain_method)
+        method=args.solver, target_accept=args.target_accept, chain_method=args.chain_method,
+        noise=args.noise)
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
           f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws), "
-          f"{'hierarchical' if settings.hierarchical else 'pooled'} model, solver "
+          f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.noise} "
+          f"noise, solver "
           f"{settings.method}, float64")
     try:
         idata, table, diagnostics, problem = infer(dataset, settings)
@@ -151,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "lambda per container")
     inf.add_argument("--solver", choices=["closed_form", "diffrax"], default="closed_form",
                      help="one-impact solver inside the likelihood (same model)")
+    inf.add_argument("--noise", choices=["process", "measurement"], default="process",
+                     help="process: impact-to-impact scatter plus photo error (Kalman filter); "
+                          "measurement: independent photo error only")
     inf.add_argument("--target-accept", type=float, default=0.9)
     inf.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
                      default="vectorized")

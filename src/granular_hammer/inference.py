@@ -49,6 +49,7 @@ class Priors:
     spread: float = 0.3  # half-normal scale of the between-preparation log-sd
     log_noise: tuple[float, float] = (math.log(0.5e-3), 1.0)  # sigma [m]: median 0.5 mm
     log_janssen_ratio: tuple[float, float] = (math.log(0.4), 0.75)  # lambda/D: median 0.4
+    increment_scatter: float = 0.2  # half-normal scale of the log-sd of each blow's increment
 
 
 @dataclass
@@ -111,8 +112,13 @@ def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
 def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bool = True,
                    lambda_mode: Literal["janssen", "free"] = "janssen",
                    method: str = "closed_form", options: SolverOptions = SolverOptions(),
-                   observed: bool = True):
-    """numpyro model of a campaign; see the module docstring."""
+                   observed: bool = True, noise: Literal["measurement", "process"] = "measurement"):
+    """numpyro model of a campaign; see the module docstring.
+
+    ``noise="process"`` adds impact-to-impact scatter (log-sd ``increment_scatter``
+    of each blow's increment) and marginalises the latent depths with an extended
+    Kalman filter (:mod:`granular_hammer.process_noise`).
+    """
     n_exp = len(problem.experiment_ids)
     log_kv = numpyro.sample("log_K_v", dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample("log_K_z", dist.Normal(*priors.log_friction))
@@ -153,6 +159,19 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     experiments = problem.experiments
     numpyro.deterministic("z_c_m", experiments.crossover_depth(kv_e, kz_e))
     numpyro.deterministic("N_c", experiments.crossover_impacts(kv_e, kz_e))
+    numpyro.deterministic("lambda_experiment_m", lam_e)
+    if noise == "process":
+        from granular_hammer.process_noise import campaign_log_likelihood
+
+        scatter = numpyro.sample("increment_scatter", dist.HalfNormal(priors.increment_scatter))
+        theta = jnp.stack([kv_e, kz_e, lam_e, jnp.full(n_exp, sigma), jnp.full(n_exp, scatter)],
+                          axis=1)
+        log_lik = campaign_log_likelihood(theta, experiments, problem.depth, problem.mask,
+                                          jnp.asarray(problem.confined), method, options)
+        numpyro.factor("depth", jnp.sum(log_lik))
+        return
+    if noise != "measurement":
+        raise ValueError(f"unknown noise model {noise!r}; use measurement or process")
     local = jnp.stack([kv_e, kz_e, lam_e], axis=1)
     depth = campaign_depths(local, experiments, problem.n_impacts,
                             jnp.asarray(problem.confined), method, options)
@@ -183,11 +202,12 @@ class InferenceSettings:
     target_accept: float = 0.9
     progress_bar: bool = True
     chain_method: str = "vectorized"
+    noise: Literal["measurement", "process"] = "process"
 
 
 def _model_args(problem, settings, priors):
     return (problem, priors, settings.hierarchical, settings.lambda_mode, settings.method,
-            SolverOptions())
+            SolverOptions(), True, settings.noise)
 
 
 def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()):
@@ -263,14 +283,19 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
     stats = mcmc.get_extra_fields(group_by_chain=True)
     mask = np.asarray(problem.mask)
     rows, cols = np.nonzero(mask)
-    mean = np.asarray(samples.pop("depth_model"))[..., rows, cols]
     sigma = np.asarray(samples["sigma_m"])[..., None]
     observed = np.asarray(problem.depth)[rows, cols]
     rng = np.random.default_rng(seed)
-    predictive = mean + sigma * rng.standard_normal(mean.shape)
-    log_lik = -0.5 * ((observed - mean) / sigma) ** 2 - np.log(sigma) - 0.5 * math.log(2 * math.pi)
+    if "depth_model" in samples:
+        mean = np.asarray(samples.pop("depth_model"))[..., rows, cols]
+        predictive = mean + sigma * rng.standard_normal(mean.shape)
+        log_lik = (-0.5 * ((observed - mean) / sigma) ** 2 - np.log(sigma)
+                   - 0.5 * math.log(2 * math.pi))
+    else:
+        predictive, log_lik = _process_noise_draws(samples, problem, rng)
+        predictive, log_lik = predictive[..., rows, cols], log_lik[..., rows, cols]
     exp_dims = {"K_v_experiment", "K_z_experiment", "log_K_v_experiment",
-                "log_K_z_experiment", "z_c_m", "N_c"}
+                "log_K_z_experiment", "z_c_m", "N_c", "lambda_experiment_m"}
     posterior, dims = {}, {}
     for name, value in samples.items():
         value = np.asarray(value)
@@ -303,7 +328,8 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
                                         impact=("observation", cols + 1))
         setattr(idata, group, ds)
     idata.posterior.attrs.update({
-        "model": problem.model, "confined_experiments": ",".join(
+        "model": problem.model, "noise": "measurement" if "depth_model" in mcmc.get_samples()
+        else "process", "confined_experiments": ",".join(
             np.asarray(problem.experiment_ids)[problem.confined]),
         "units": "K_v, K_z, A, B, N_c dimensionless; lambda_m, z_c_m, sigma_m in metres",
         "float64": 1,
@@ -311,8 +337,45 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
     return idata
 
 
-SUMMARY_HEAD = ["K_v", "K_z", "K_v_over_K_z", "A", "B", "sigma_m", "tau_K_v", "tau_K_z",
-                "lambda_over_D", "lambda_m"]
+def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 256):
+    """Posterior predictive series (simulated with increment scatter and photo error)
+    and per-observation one-step-ahead log densities, for every draw."""
+    from granular_hammer.model import campaign_series
+    from granular_hammer.params import Prefactors
+    from granular_hammer.process_noise import innovation_log_densities
+
+    shape = np.shape(samples["sigma_m"])
+    flat = {k: np.reshape(np.asarray(samples[k]), (-1,) + np.shape(samples[k])[2:])
+            for k in ("K_v_experiment", "K_z_experiment", "lambda_experiment_m", "sigma_m",
+                      "increment_scatter")}
+    n_draws, n_exp, n = flat["sigma_m"].shape[0], len(problem.experiment_ids), problem.n_impacts
+    confined = jnp.asarray(problem.confined)
+
+    @jax.jit
+    def one_draw(kv, kz, lam, sigma, scatter, factors, errors):
+        series = campaign_series(problem.experiments, Prefactors(kv, kz, lam), n, confined,
+                                 method="closed_form", increment_factors=jnp.exp(scatter * factors))
+        theta = jnp.stack([kv, kz, lam, jnp.full(n_exp, sigma), jnp.full(n_exp, scatter)], axis=1)
+        log_lik = jax.vmap(innovation_log_densities)(theta, problem.experiments, problem.depth,
+                                                     problem.mask, confined)
+        return series.depth + sigma * errors, log_lik
+
+    batched = jax.jit(jax.vmap(one_draw))
+    predictive = np.empty((n_draws, n_exp, n))
+    log_lik = np.empty((n_draws, n_exp, n))
+    for start in range(0, n_draws, chunk):
+        sl = slice(start, min(start + chunk, n_draws))
+        m = sl.stop - sl.start
+        pred, ll = batched(*(jnp.asarray(flat[k][sl]) for k in (
+            "K_v_experiment", "K_z_experiment", "lambda_experiment_m", "sigma_m",
+            "increment_scatter")), jnp.asarray(rng.standard_normal((m, n_exp, n))),
+            jnp.asarray(rng.standard_normal((m, n_exp, n))))
+        predictive[sl], log_lik[sl] = np.asarray(pred), np.asarray(ll)
+    return (predictive.reshape(shape + (n_exp, n)), log_lik.reshape(shape + (n_exp, n)))
+
+
+SUMMARY_HEAD = ["K_v", "K_z", "K_v_over_K_z", "A", "B", "sigma_m", "increment_scatter",
+                "tau_K_v", "tau_K_z", "lambda_over_D", "lambda_m"]
 DISPLAY_NAMES = {"K_v_over_K_z": "K_v/K_z", "lambda_over_D": "lambda/D"}
 """Summary rows use the physicist's names; netCDF forbids '/' in variable names."""
 

@@ -1,0 +1,145 @@
+"""Forward and gradient cost of the campaign model: diffrax path vs closed form (and a
+SciPy solve_ivp peer), measured side by side in one run.
+
+    python benchmarks/forward.py                 # 30 experiments x 125 impacts (issue 2)
+    python benchmarks/forward.py --sweep         # 1..1000 experiments x 10..1000 impacts
+    python benchmarks/forward.py --out benchmarks/results/forward.csv
+
+Prints cost per impact and the ratios diffrax / closed form; timings are medians of
+repeated calls after compilation (compile time reported separately).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import granular_hammer as gh
+from granular_hammer.likelihood import campaign_depths
+
+
+def campaign(n_experiments: int, seed: int = 0):
+    """Experiments spread over the paper's ranges."""
+    rng = np.random.default_rng(seed)
+    return gh.Experiment(
+        impactor_diameter=rng.uniform(0.016, 0.05, n_experiments),
+        impactor_mass=rng.uniform(0.06, 0.46, n_experiments),
+        hammer_mass=np.full(n_experiments, 0.209),
+        drop_height=rng.uniform(0.05, 0.5, n_experiments),
+        bulk_density=rng.choice([570.0, 1550.0, 4800.0], n_experiments),
+        initial_depth=np.full(n_experiments, 0.05),
+    )
+
+
+def _time(fn, *args, repeat=5):
+    start = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - start
+    runs = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        runs.append(time.perf_counter() - start)
+    return compile_s, float(np.median(runs))
+
+
+def scipy_peer(experiments, kv, kz, n_impacts):
+    """The same model with scipy solve_ivp (DOP853, terminal event at v = 0) per blow."""
+    from scipy.integrate import solve_ivp
+
+    e = jax.tree.map(np.asarray, experiments)
+    out = np.zeros((len(e.impactor_diameter), n_impacts))
+    for k in range(len(e.impactor_diameter)):
+        d, rho = e.impactor_diameter[k], e.bulk_density[k]
+        m = e.impactor_mass[k] + e.hammer_mass[k]
+        vi = np.sqrt(2 * 9.81 * e.drop_height[k]) * e.hammer_mass[k] / m
+
+        def rhs(t, y, d=d, rho=rho, m=m):
+            return [y[1], -(kv * rho * d**2 * y[1] ** 2 + kz * rho * 9.81 * d * y[0] ** 2) / m]
+
+        def stop(t, y):
+            return y[1]
+
+        stop.terminal, stop.direction = True, -1
+        z = e.initial_depth[k]
+        for n in range(n_impacts):
+            sol = solve_ivp(rhs, (0, 10.0), [z, vi], method="DOP853", events=stop,
+                            rtol=1e-10, atol=1e-13)
+            z = sol.y_events[0][0][0]
+            out[k, n] = z
+    return out
+
+
+def measure(n_experiments, n_impacts, with_scipy=False):
+    experiments = campaign(n_experiments)
+    confined = jnp.zeros(n_experiments, bool)
+    rows = {}
+    for method in ("diffrax", "closed_form"):
+        def forward(kv, kz, method=method):
+            local = jnp.stack([jnp.full(n_experiments, kv), jnp.full(n_experiments, kz),
+                               jnp.ones(n_experiments)], axis=1)
+            return jnp.sum(campaign_depths(local, experiments, n_impacts, confined, method))
+
+        def reverse(kv, kz, method=method):
+            return jnp.sum(gh.campaign_series(experiments, gh.Prefactors(kv, kz), n_impacts,
+                                              method=method).depth)
+
+        c_f, t_f = _time(jax.jit(forward), 6.0, 15.0)
+        c_g, t_g = _time(jax.jit(jax.grad(forward, argnums=(0, 1))), 6.0, 15.0)
+        c_r, t_r = _time(jax.jit(jax.grad(reverse, argnums=(0, 1))), 6.0, 15.0)
+        rows[method] = dict(forward_s=t_f, gradient_s=t_g, reverse_gradient_s=t_r,
+                            compile_forward_s=c_f, compile_gradient_s=c_g)
+    if with_scipy:
+        start = time.perf_counter()
+        scipy_peer(experiments, 6.0, 15.0, n_impacts)
+        rows["scipy"] = dict(forward_s=time.perf_counter() - start)
+    return rows
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--experiments", type=int, default=30)
+    parser.add_argument("--impacts", type=int, default=125)
+    parser.add_argument("--sweep", action="store_true")
+    parser.add_argument("--scipy", action="store_true", help="also time the SciPy peer")
+    parser.add_argument("--out", default=None, help="CSV file for the table")
+    args = parser.parse_args()
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
+          f"{platform.processor() or platform.machine()}, jax {jax.__version__}")
+    grid = ([(e, n) for e in (1, 10, 100, 1000) for n in (10, 100, 1000) if e * n <= 100_000]
+            if args.sweep else [(args.experiments, args.impacts)])
+    table = []
+    for n_exp, n_imp in grid:
+        rows = measure(n_exp, n_imp, with_scipy=args.scipy and n_exp * n_imp <= 3000)
+        work = n_exp * n_imp
+        d, c = rows["diffrax"], rows["closed_form"]
+        line = (f"{n_exp:5d} exp x {n_imp:5d} impacts | per impact: diffrax fwd "
+                f"{d['forward_s'] / work * 1e6:8.3f} us, grad {d['gradient_s'] / work * 1e6:8.3f} us"
+                f" | closed form fwd {c['forward_s'] / work * 1e6:8.3f} us, grad "
+                f"{c['gradient_s'] / work * 1e6:8.3f} us | ratio diffrax/closed: fwd "
+                f"{d['forward_s'] / c['forward_s']:5.2f}, grad {d['gradient_s'] / c['gradient_s']:5.2f}"
+                f" | plain reverse-mode grad: diffrax {d['reverse_gradient_s'] / work * 1e6:.3f} us,"
+                f" closed {c['reverse_gradient_s'] / work * 1e6:.3f} us")
+        if "scipy" in rows:
+            s = rows["scipy"]["forward_s"]
+            line += (f" | scipy {s / work * 1e6:.1f} us/impact, speed-up vs scipy: diffrax "
+                     f"{s / d['forward_s']:.0f}x, closed {s / c['forward_s']:.0f}x")
+        print(line, flush=True)
+        for method, r in rows.items():
+            table.append({"experiments": n_exp, "impacts": n_imp, "method": method, **r})
+    if args.out:
+        import pandas as pd
+
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(table).to_csv(args.out, index=False)
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Impact-to-impact scatter as a state-space model, marginalised by a scalar
+extended Kalman filter.
+
+Each blow's increment is multiplied by ``exp(eta)``, ``eta ~ N(0, s^2)``
+(grain-scale randomness that accumulates along a series), and each photo adds
+independent Gaussian error of sd ``sigma``. With the latent depth as the state,
+the filter propagates mean and variance through the one-impact map ``f`` and
+its derivative ``f'(z)`` (from ``jax.jvp`` of the differentiable solver):
+
+    mean:      m- = m + c1 (f(m) - m),          c1 = E[e^eta] = exp(s^2 / 2)
+    variance:  P- = (1 + c1 (f'(m) - 1))^2 P + c2 (f(m) - m)^2,   c2 = Var[e^eta]
+
+then conditions on the measured depth where there is one (mask), and sums the
+log densities of the innovations. ``s = 0`` recovers the measurement-only model.
+The gradient with respect to the per-experiment parameters is computed in forward
+mode (five tangents) and exposed through a ``custom_vjp``, as in
+:mod:`granular_hammer.likelihood`.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from granular_hammer.chain import safeguard
+from granular_hammer.likelihood import forward_mode_options
+from granular_hammer.model import SolverOptions, _one_impact_solver
+from granular_hammer.params import Experiment, Prefactors
+
+
+def series_log_likelihood(theta, experiment: Experiment, depth, mask, confined,
+                          method: str = "closed_form", options: SolverOptions = SolverOptions()):
+    """EKF log-likelihood of one measured series [nats]; see :func:`innovation_log_densities`."""
+    per_impact = innovation_log_densities(theta, experiment, depth, mask, confined, method,
+                                          options)
+    return jnp.sum(per_impact)
+
+
+def innovation_log_densities(theta, experiment: Experiment, depth, mask, confined,
+                             method: str = "closed_form",
+                             options: SolverOptions = SolverOptions()):
+    """Log density of each measured depth given the earlier ones (0 where missing;
+    ``-inf`` everywhere if the impactor cannot stop).
+
+    Args:
+        theta: ``(5,)``: K_v, K_z, lambda [m], sigma [m] (photo error), s (log-sd of
+            the increment factor).
+        experiment: the set-up (scalars).
+        depth, mask: ``(n_impacts,)`` measured depths [m] and where they exist.
+        confined: use the Janssen-like law.
+    """
+    kv, kz, lam, sigma, scatter = theta
+    prefactors = Prefactors(kv, kz, lam)
+    stops, safe, weight_factor = safeguard(experiment, prefactors, confined,
+                                           options.include_weight)
+    one_impact = _one_impact_solver(method, options)
+    c1 = jnp.exp(0.5 * scatter**2)
+    c2 = jnp.expm1(scatter**2) * jnp.exp(scatter**2)
+
+    def rest(z):
+        return one_impact(z, experiment, safe, confined, weight_factor)[0]
+
+    def step(carry, data):
+        mean, var = carry
+        y, observed = data
+        nxt, slope = jax.jvp(rest, (mean,), (jnp.ones_like(mean),))
+        increment = nxt - mean
+        mean_p = mean + c1 * increment
+        var_p = (1.0 + c1 * (slope - 1.0)) ** 2 * var + c2 * increment**2
+        innovation_var = var_p + sigma**2
+        residual = y - mean_p
+        log_density = -0.5 * (residual**2 / innovation_var + jnp.log(innovation_var)
+                              + math.log(2 * math.pi))
+        gain = var_p / innovation_var
+        mean = jnp.where(observed, mean_p + gain * residual, mean_p)
+        var = jnp.where(observed, (1.0 - gain) * var_p, var_p)
+        return (mean, var), jnp.where(observed, log_density, 0.0)
+
+    z0 = jnp.asarray(experiment.initial_depth, dtype=float)
+    _, per_impact = jax.lax.scan(step, (z0, jnp.zeros_like(z0)), (depth, mask))
+    return jnp.where(stops, per_impact, -jnp.inf)
+
+
+def _value_and_grad(theta, experiment, depth, mask, confined, method, options):
+    options = forward_mode_options(options)
+
+    def f(t):
+        value = series_log_likelihood(t, experiment, depth, mask, confined, method, options)
+        return value, value
+
+    grad, value = jax.jacfwd(f, has_aux=True)(theta)
+    return value, jnp.where(jnp.isfinite(value), grad, 0.0)
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(5, 6))
+def campaign_log_likelihood(theta, experiments, depth, mask, confined,
+                            method: str = "closed_form",
+                            options: SolverOptions = SolverOptions()):
+    """Per-experiment EKF log-likelihoods ``(n_experiments,)``; ``theta`` is
+    ``(n_experiments, 5)`` (see :func:`series_log_likelihood`). Reverse-mode
+    differentiable with respect to ``theta``."""
+    return jax.vmap(lambda t, e, d, k, c: series_log_likelihood(t, e, d, k, c, method, options))(
+        theta, experiments, depth, mask, confined)
+
+
+def _fwd(theta, experiments, depth, mask, confined, method, options):
+    value, grad = jax.vmap(
+        lambda t, e, d, k, c: _value_and_grad(t, e, d, k, c, method, options))(
+        theta, experiments, depth, mask, confined)
+    return value, (grad, experiments, depth, mask, confined)
+
+
+def _bwd(method, options, residuals, value_bar):
+    grad, experiments, depth, mask, confined = residuals
+    zeros = jax.tree.map(jnp.zeros_like, (experiments, depth))
+    return (value_bar[:, None] * grad, zeros[0], zeros[1],
+            jnp.zeros(jnp.shape(mask), dtype=jax.dtypes.float0),
+            jnp.zeros(jnp.shape(confined), dtype=jax.dtypes.float0))
+
+
+campaign_log_likelihood.defvjp(_fwd, _bwd)
+
+__all__ = ["campaign_log_likelihood", "innovation_log_densities", "series_log_likelihood"]
