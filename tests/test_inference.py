@@ -79,30 +79,46 @@ def test_inference_data_groups_and_coordinates(pooled_fit, tmp_path):
     assert np.isfinite(loo.elpd_loo)
 
 
-def test_log_likelihood_matches_numpyro(pooled_fit, tiny):
+def test_process_noise_log_likelihood_matches_numpyro(pooled_fit):
     idata, _, _, problem = pooled_fit
-    settings = InferenceSettings(hierarchical=False)
+    settings = InferenceSettings(hierarchical=False, noise="process")
     args = _model_args(problem, settings, Priors())
     post = idata.posterior
-    params = {name: jnp.asarray(post[name].values[0, 0]) for name in
+    params = {name: jnp.asarray(post[name].values[0, 3]) for name in
+              ("log_K_v", "log_K_z", "sigma_m", "lambda_over_D", "increment_scatter")}
+    _, trace = log_density(campaign_model, args, {}, params)
+    total = float(trace["depth"]["fn"].log_factor)
+    ours = idata.log_likelihood["depth"].values[0, 3]
+    assert ours.shape == (int(np.asarray(problem.mask).sum()),)
+    np.testing.assert_allclose(ours.sum(), total, rtol=1e-10)
+
+
+def test_measurement_noise_fit_and_log_likelihood(tiny):
+    settings = InferenceSettings(chains=1, warmup=150, draws=100, hierarchical=False,
+                                 progress_bar=False, noise="measurement")
+    idata, table, _, problem = infer(tiny, settings)
+    assert table.loc["K_v", "hdi_3%"] < TRUE_KV < table.loc["K_v", "hdi_97%"]
+    args = _model_args(problem, settings, Priors())
+    params = {name: jnp.asarray(idata.posterior[name].values[0, 0]) for name in
               ("log_K_v", "log_K_z", "sigma_m", "lambda_over_D")}
     _, trace = log_density(campaign_model, args, {}, params)
     site = trace["depth"]
-    ours = idata.log_likelihood["depth"].values[0, 0]
     theirs = np.asarray(site["fn"].log_prob(site["value"]))[np.asarray(problem.mask)]
-    np.testing.assert_allclose(ours, theirs, rtol=1e-10)
+    np.testing.assert_allclose(idata.log_likelihood["depth"].values[0, 0], theirs, rtol=1e-10)
 
 
+@pytest.mark.parametrize("noise", ["process", "measurement"])
 @pytest.mark.parametrize("hierarchical", [True, False])
-def test_log_density_and_gradient_finite_over_prior_draws(tiny, hierarchical):
+def test_log_density_and_gradient_finite_over_prior_draws(tiny, hierarchical, noise):
     problem = prepare(tiny)
-    settings = InferenceSettings(hierarchical=hierarchical)
+    settings = InferenceSettings(hierarchical=hierarchical, noise=noise)
     args = _model_args(problem, settings, Priors())
     info = initialize_model(jax.random.PRNGKey(0), campaign_model, model_args=args)
     flat, unravel = ravel_pytree(info.param_info.z)
     potential = jax.jit(lambda x: info.potential_fn(unravel(x)))
     grad = jax.jit(jax.grad(lambda x: info.potential_fn(unravel(x))))
-    prior = Predictive(campaign_model, num_samples=20)(jax.random.PRNGKey(1), *args,
+    prior_args = args[:6]  # without `observed` and `noise`: prior draws of the parameters
+    prior = Predictive(campaign_model, num_samples=20)(jax.random.PRNGKey(1), *prior_args,
                                                        observed=False)
     from numpyro.infer.util import unconstrain_fn
 
@@ -123,7 +139,7 @@ def test_diffrax_and_closed_form_likelihoods_agree(tiny):
     problem = prepare(tiny)
     point, values = None, []
     for method in ("closed_form", "diffrax"):
-        args = _model_args(problem, InferenceSettings(method=method), Priors())
+        args = _model_args(problem, InferenceSettings(method=method, noise="process"), Priors())
         info = initialize_model(jax.random.PRNGKey(0), campaign_model, model_args=args,
                                 init_strategy=init_to_median())
         flat, unravel = ravel_pytree(info.param_info.z)

@@ -5,7 +5,7 @@ Float64 throughout (the package enables ``jax_enable_x64`` on import).
 Model (hierarchical by default): population prefactors ``K_v``, ``K_z`` with
 log-normal priors; each experiment (a separate bed preparation) has its own
 ``log K = log K_pop + tau eps`` with ``eps ~ N(0, 1)`` (non-centred) and an inferred
-spread ``tau`` (centred parameterisation); where the confined law applies, ``lambda = (lambda/D) * D`` with one
+spread ``tau`` (K_z centred, K_v non-centred); where the confined law applies, ``lambda = (lambda/D) * D`` with one
 inferred ratio (Janssen-like length proportional to the container diameter), or one
 free ``lambda`` per container. Measured depths are the model's plus independent
 Gaussian photo error of inferred sd ``sigma``.
@@ -131,12 +131,13 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     if hierarchical:
         tau_v = numpyro.sample("tau_K_v", dist.HalfNormal(priors.spread))
         tau_z = numpyro.sample("tau_K_z", dist.HalfNormal(priors.spread))
-        # Centred: each series pins its own prefactors tightly (~80 precise depths),
-        # the regime where the centred form samples well and the non-centred one
-        # turns into a funnel of tiny eps scales.
+        # K_z is pinned by each series (~80 precise depths): centred. K_v is weakly
+        # identified per series, its spread can go to zero, and a centred K_v then
+        # becomes a funnel (hundreds of leapfrog steps): non-centred.
         with numpyro.plate("experiment", n_exp):
-            kv_e = jnp.exp(numpyro.sample("log_K_v_experiment", dist.Normal(log_kv, tau_v)))
+            eps_v = numpyro.sample("eps_K_v", dist.Normal(0.0, 1.0))
             kz_e = jnp.exp(numpyro.sample("log_K_z_experiment", dist.Normal(log_kz, tau_z)))
+        kv_e = jnp.exp(log_kv + tau_v * eps_v)
     else:
         kv_e = jnp.full(n_exp, kv)
         kz_e = jnp.full(n_exp, kz)
@@ -294,7 +295,7 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
     else:
         predictive, log_lik = _process_noise_draws(samples, problem, rng)
         predictive, log_lik = predictive[..., rows, cols], log_lik[..., rows, cols]
-    exp_dims = {"K_v_experiment", "K_z_experiment", "log_K_v_experiment",
+    exp_dims = {"K_v_experiment", "K_z_experiment", "eps_K_v",
                 "log_K_z_experiment", "z_c_m", "N_c", "lambda_experiment_m"}
     posterior, dims = {}, {}
     for name, value in samples.items():

@@ -1,0 +1,71 @@
+"""The Kalman-filter likelihood against brute-force marginalisation of the latent depths."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.special import logsumexp
+
+import granular_hammer as gh
+from granular_hammer.process_noise import innovation_log_densities, series_log_likelihood
+
+
+def _monte_carlo_log_likelihood(experiment, prefactors, depth, sigma, scatter, n_samples, seed):
+    """log p(y_1..y_n) = log E_eta[prod N(y_k | z_k(eta), sigma^2)], by simulation."""
+    rng = np.random.default_rng(seed)
+    n = len(depth)
+    factors = np.exp(scatter * rng.standard_normal((n_samples, n)))
+    batch = gh.stack_experiments([experiment] * n_samples)
+    series = gh.campaign_series(batch, prefactors, n, method="closed_form",
+                                increment_factors=factors)
+    z = np.asarray(series.depth)
+    log_p = (-0.5 * ((depth - z) / sigma) ** 2 - np.log(sigma) - 0.5 * np.log(2 * np.pi)).sum(1)
+    return logsumexp(log_p) - np.log(n_samples)
+
+
+@pytest.mark.parametrize("scatter", [0.02, 0.1])
+def test_kalman_filter_matches_brute_force_marginalisation(scatter):
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    prefactors = gh.Prefactors(6.0, 15.0)
+    sigma, n = 1.0e-3, 4
+    rng = np.random.default_rng(3)
+    truth = gh.campaign_series(gh.stack_experiments([experiment]), prefactors, n,
+                               method="closed_form",
+                               increment_factors=np.exp(scatter * rng.standard_normal((1, n))))
+    depth = np.asarray(truth.depth[0]) + sigma * rng.standard_normal(n)
+    theta = jnp.array([6.0, 15.0, 1.0, sigma, scatter])
+    ekf = float(series_log_likelihood(theta, experiment, jnp.asarray(depth), jnp.ones(n, bool),
+                                      False))
+    reference = _monte_carlo_log_likelihood(experiment, prefactors, depth, sigma, scatter,
+                                            200_000, seed=4)
+    # Linearisation and a Gaussian stand-in for the log-normal factor: small, stated error.
+    assert abs(ekf - reference) < 0.02, (ekf, reference)
+
+
+def test_zero_scatter_recovers_measurement_only_likelihood():
+    experiment = gh.Experiment(0.05, 0.46, 0.209, 0.255, 1550.0)
+    prefactors = gh.Prefactors(6.0, 15.0)
+    model = gh.closed_form_series(experiment, prefactors, 20).depth
+    depth = model + 3e-4 * jnp.asarray(np.random.default_rng(0).standard_normal(20))
+    mask = jnp.ones(20, bool).at[5].set(False)
+    per_impact = innovation_log_densities(jnp.array([6.0, 15.0, 1.0, 3e-4, 0.0]), experiment,
+                                          depth, mask, False)
+    expected = -0.5 * ((depth - model) / 3e-4) ** 2 - jnp.log(3e-4) - 0.5 * np.log(2 * np.pi)
+    np.testing.assert_allclose(per_impact, jnp.where(mask, expected, 0.0), rtol=1e-9, atol=1e-9)
+
+
+def test_filter_gradient_matches_finite_differences():
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
+    depth = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0, 0.025), 15,
+                                  confined=True).depth
+    mask = jnp.ones(15, bool)
+
+    def f(log_theta):
+        return series_log_likelihood(jnp.exp(log_theta), experiment, depth + 2e-4, mask, True)
+
+    x = jnp.log(jnp.array([5.0, 14.0, 0.03, 3e-4, 0.05]))
+    grad = jax.grad(f)(x)
+    for i in range(5):
+        e = jnp.zeros(5).at[i].set(1e-6)
+        fd = (f(x + e) - f(x - e)) / 2e-6
+        np.testing.assert_allclose(grad[i], fd, rtol=1e-5, atol=1e-6)
