@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Quick start, step 1: set up (first run only), then fit the shipped synthetic replica
-# campaign and write the posterior, summary, plots and report to results/.
+# campaign and write the posterior, summary, plots and diagnostics to results/.
+# Extra arguments are passed to `granular-hammer infer` (e.g. --draws 1000).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-.venv/bin/granular-hammer infer --out results "$@"
-.venv/bin/granular-hammer report results --out results/report
+.venv/bin/granular-hammer infer --out results --warmup 500 --draws 500 "$@"

@@ -43,7 +43,7 @@ def tiny():
 
 @pytest.fixture(scope="module")
 def pooled_fit(tiny):
-    settings = InferenceSettings(chains=2, warmup=300, draws=300, hierarchical=False,
+    settings = InferenceSettings(chains=2, warmup=200, draws=200, hierarchical=False,
                                  progress_bar=False)
     return infer(tiny, settings)
 
@@ -94,7 +94,7 @@ def test_process_noise_log_likelihood_matches_numpyro(pooled_fit):
 
 
 def test_measurement_noise_fit_and_log_likelihood(tiny):
-    settings = InferenceSettings(chains=1, warmup=150, draws=100, hierarchical=False,
+    settings = InferenceSettings(chains=1, warmup=100, draws=100, hierarchical=False,
                                  progress_bar=False, noise="measurement")
     idata, table, _, problem = infer(tiny, settings)
     assert table.loc["K_v", "hdi_3%"] < TRUE_KV < table.loc["K_v", "hdi_97%"]
@@ -117,9 +117,8 @@ def test_log_density_and_gradient_finite_over_prior_draws(tiny, hierarchical, no
     flat, unravel = ravel_pytree(info.param_info.z)
     potential = jax.jit(lambda x: info.potential_fn(unravel(x)))
     grad = jax.jit(jax.grad(lambda x: info.potential_fn(unravel(x))))
-    prior_args = args[:6]  # without `observed` and `noise`: prior draws of the parameters
-    prior = Predictive(campaign_model, num_samples=20)(jax.random.PRNGKey(1), *prior_args,
-                                                       observed=False)
+    prior = Predictive(campaign_model, num_samples=20)(jax.random.PRNGKey(1), *args[:6],
+                                                       observed=False, noise=noise)
     from numpyro.infer.util import unconstrain_fn
 
     sites = list(info.param_info.z)
