@@ -10,17 +10,20 @@ import granular_hammer as gh
 from granular_hammer.process_noise import innovation_log_densities, series_log_likelihood
 
 
-def _monte_carlo_log_likelihood(experiment, prefactors, depth, sigma, scatter, n_samples, seed):
+def _monte_carlo_log_likelihood(experiment, prefactors, depth, sigma, scatter, n_samples, seed,
+                                chunk=10_000):
     """log p(y_1..y_n) = log E_eta[prod N(y_k | z_k(eta), sigma^2)], by simulation."""
     rng = np.random.default_rng(seed)
     n = len(depth)
-    factors = np.exp(scatter * rng.standard_normal((n_samples, n)))
-    batch = gh.stack_experiments([experiment] * n_samples)
-    series = gh.campaign_series(batch, prefactors, n, method="closed_form",
-                                increment_factors=factors)
-    z = np.asarray(series.depth)
-    log_p = (-0.5 * ((depth - z) / sigma) ** 2 - np.log(sigma) - 0.5 * np.log(2 * np.pi)).sum(1)
-    return logsumexp(log_p) - np.log(n_samples)
+    batch = gh.stack_experiments([experiment] * chunk)
+    simulate = jax.jit(lambda f: gh.campaign_series(batch, prefactors, n, method="closed_form",
+                                                    increment_factors=f).depth)
+    log_p = []
+    for _ in range(n_samples // chunk):
+        z = np.asarray(simulate(jnp.exp(scatter * rng.standard_normal((chunk, n)))))
+        log_p.append((-0.5 * ((depth - z) / sigma) ** 2 - np.log(sigma)
+                      - 0.5 * np.log(2 * np.pi)).sum(1))
+    return logsumexp(np.concatenate(log_p)) - np.log(n_samples)
 
 
 @pytest.mark.parametrize("scatter", [0.02, 0.1])

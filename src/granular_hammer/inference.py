@@ -338,7 +338,7 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
     return idata
 
 
-def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 256):
+def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
     """Posterior predictive series (simulated with increment scatter and photo error)
     and per-observation one-step-ahead log densities, for every draw."""
     from granular_hammer.model import campaign_series

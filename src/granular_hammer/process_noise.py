@@ -52,6 +52,7 @@ def innovation_log_densities(theta, experiment: Experiment, depth, mask, confine
         depth, mask: ``(n_impacts,)`` measured depths [m] and where they exist.
         confined: use the Janssen-like law.
     """
+    options = forward_mode_options(options)  # the filter takes f'(z) by forward mode
     kv, kz, lam, sigma, scatter = theta
     prefactors = Prefactors(kv, kz, lam)
     stops, safe, weight_factor = safeguard(experiment, prefactors, confined,
