@@ -33,6 +33,7 @@ def campaign(n_experiments: int, seed: int = 0):
         hammer_mass=np.full(n_experiments, 0.209),
         drop_height=rng.uniform(0.05, 0.5, n_experiments),
         bulk_density=rng.choice([570.0, 1550.0, 4800.0], n_experiments),
+        container_diameter=np.full(n_experiments, np.inf),
         initial_depth=np.full(n_experiments, 0.05),
     )
 
