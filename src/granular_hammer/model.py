@@ -105,12 +105,18 @@ _TERM = diffrax.ODETerm(_depth_rate)
 def _stepped_rest_depth(options: SolverOptions):
     """Fixed steps of the diffrax solver, unrolled without ``diffeqsolve``'s loop machinery."""
     steps = options.steps
+    solver = options.solver
+    # The RK stage loop is checkpointed (reverse mode only) by default; an adjoint
+    # other than RecursiveCheckpointAdjoint asks for forward mode too.
+    if (not isinstance(options.adjoint, diffrax.RecursiveCheckpointAdjoint)
+            and getattr(solver, "scan_kind", "") is None):
+        solver = eqx.tree_at(lambda s: s.scan_kind, solver, "bounded",
+                             is_leaf=lambda x: x is None)
 
     def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
         scales = _log_energy_coordinate(start_depth, experiment, prefactors, confined,
                                         weight_factor)
         args = (experiment, prefactors, confined, weight_factor, *scales)
-        solver = options.solver
         depth = start_depth
         state = solver.init(_TERM, 1.0, 1.0 - 1.0 / steps, depth, args)
         for k in range(steps):
