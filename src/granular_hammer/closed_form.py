@@ -20,7 +20,7 @@ from granular_hammer.chain import ImpactSeries, check_series, run_campaign, run_
 from granular_hammer.forces import _safe_length, quasi_static_resistance, weight
 from granular_hammer.params import GRAVITY, Experiment, Prefactors
 
-_NEWTON_ITERATIONS = 8
+_NEWTON_ITERATIONS = 20
 
 
 def _particular_solution(z, experiment: Experiment, prefactors: Prefactors, confined,
@@ -61,7 +61,12 @@ def _upper_bound(start_depth, experiment, prefactors, confined, weight_factor):
     lam = _safe_length(prefactors.janssen_length, confined)
     log_law = lam * jnp.log1p(0.5 * m * v2 / (k * lam**3) * jnp.exp(-start_depth / lam))
     friction_bound = jnp.where(weight_factor > 0, jnp.inf, jnp.where(confined, log_law, cubic))
-    return start_depth + jnp.minimum(energy_bound, friction_bound)
+    # Resistance frozen at its start value (it only grows): exact L0 log1p(drag / R0),
+    # the tight bound when inertia dominates (weak friction).
+    drag = prefactors.inertial * rho * d**2 * v2
+    frozen_bound = jnp.where(at_rest > 0, experiment.inertial_length(prefactors.inertial)
+                             * jnp.log1p(drag / jnp.where(at_rest > 0, at_rest, 1.0)), jnp.inf)
+    return start_depth + jnp.minimum(jnp.minimum(energy_bound, friction_bound), frozen_bound)
 
 
 def _residual(z, theta):
@@ -77,7 +82,8 @@ def _root(theta):
 
 def _newton(theta):
     """Safeguarded Newton: a fixed number of unrolled iterations (quadratic convergence
-    from the bracket midpoint reaches 1e-15 m in 4-5 across the paper's ranges), with a
+    from the bracket midpoint reaches 1e-15 m in 4-5 across the paper's ranges; weak
+    friction, K_z ~ 1e-4, needs more, hence 20), with a
     bisection fallback; returns the root and whether the last step was negligible."""
     start_depth, experiment, prefactors, confined, weight_factor = theta
     lo = start_depth
