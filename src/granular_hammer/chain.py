@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -60,14 +61,31 @@ def safeguard(experiment: Experiment, prefactors: Prefactors, confined, include_
     return stops, safe, weight_factor
 
 
+def as_arrays(tree):
+    """Every float leaf of a parameter pytree as a float64 array.
+
+    Passed through :func:`equinox.filter_jit`, Python floats would be static (one
+    compilation per value); arrays are traced (one compilation per shape).
+    """
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=float), tree)
+
+
 def run_series(one_impact: OneImpact, experiment: Experiment, prefactors: Prefactors,
                n_impacts: int, confined=False, include_weight: bool = False,
                increment_factors=None) -> ImpactSeries:
-    """Chain ``n_impacts`` blows of one experiment with ``lax.scan``.
+    """Chain ``n_impacts`` blows of one experiment with ``lax.scan`` (jit-compiled).
 
     ``increment_factors`` (shape ``(n_impacts,)``, optional) multiplies each blow's
     penetration increment: impact-to-impact scatter, whose effect accumulates.
+    ``one_impact`` must be a stable function object (module level or cached): it is
+    part of the compilation key.
     """
+    return _jit_series(one_impact, as_arrays(experiment), as_arrays(prefactors), n_impacts,
+                       confined, include_weight, increment_factors)
+
+
+def _run_series(one_impact, experiment, prefactors, n_impacts, confined, include_weight,
+                increment_factors) -> ImpactSeries:
     confined = jnp.asarray(confined, dtype=bool)
     stops, safe, weight_factor = safeguard(experiment, prefactors, confined, include_weight)
     if increment_factors is None:
@@ -104,8 +122,22 @@ def run_campaign(one_impact: OneImpact, experiments: Experiment, prefactors: Pre
     confined = jnp.broadcast_to(jnp.asarray(confined, dtype=bool), (n,))
     if increment_factors is None:
         increment_factors = jnp.ones((n, n_impacts))
+    return _jit_campaign(one_impact, experiments, prefactors, n_impacts, confined,
+                         include_weight, increment_factors)
+
+
+@eqx.filter_jit
+def _jit_series(one_impact, experiment, prefactors, n_impacts, confined, include_weight,
+                increment_factors):
+    return _run_series(one_impact, experiment, prefactors, n_impacts, confined,
+                       include_weight, increment_factors)
+
+
+@eqx.filter_jit
+def _jit_campaign(one_impact, experiments, prefactors, n_impacts, confined, include_weight,
+                  increment_factors):
     return jax.vmap(
-        lambda e, p, c, f: run_series(one_impact, e, p, n_impacts, c, include_weight, f)
+        lambda e, p, c, f: _run_series(one_impact, e, p, n_impacts, c, include_weight, f)
     )(experiments, prefactors, confined, increment_factors)
 
 
@@ -126,4 +158,4 @@ def check_series(series: ImpactSeries) -> ImpactSeries:
     return series
 
 
-__all__ = ["ImpactSeries", "check_series", "run_campaign", "run_series", "safeguard"]
+__all__ = ["ImpactSeries", "as_arrays", "check_series", "run_campaign", "run_series", "safeguard"]

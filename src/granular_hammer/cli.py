@@ -60,7 +60,8 @@ def _cmd_infer(args) -> int:
 
     if min(args.chains, args.warmup, args.draws) < 1:
         return _fail("--chains, --warmup and --draws must be >= 1")
-    dataset = load_dataset(_data_dir(args.data_dir))  # all checks before any computation
+    data_dir = _data_dir(args.data_dir)
+    dataset = load_dataset(data_dir)  # all checks before any computation
     if args.chain_method == "parallel":
         numpyro.set_host_device_count(min(args.chains, os.cpu_count() or 1))
     from granular_hammer.inference import InferenceSettings, infer
@@ -84,6 +85,13 @@ def _cmd_infer(args) -> int:
         print(note)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    from granular_hammer.data import write_dataset
+
+    write_dataset(dataset, out / "data")  # `report OUT_DIR` reads the data from here
+    if (data_dir / "truth.json").exists():  # simulated data keep their label and truths
+        import shutil
+
+        shutil.copy(data_dir / "truth.json", out / "data" / "truth.json")
     idata.to_netcdf(str(out / "posterior.nc"))
     table.to_csv(out / "summary.csv", index_label="parameter")
     posterior_predictive_plot(idata, out / "posterior_predictive.png")
@@ -95,7 +103,21 @@ def _cmd_infer(args) -> int:
                             "ess_tail"]].to_string(float_format=lambda x: f"{x:.4g}"))
     print(diagnostics.verdict())
     print(f"wrote {out / 'posterior.nc'}, {out / 'summary.csv'}, posterior_predictive.png, "
-          "pair.png, diagnostics.txt")
+          "pair.png, diagnostics.txt, data/")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from granular_hammer.report import resolve_inputs, write_report
+
+    source = _data_dir(args.source)
+    inputs = resolve_inputs(source)  # validates the data before anything is written
+    written = write_report(inputs, args.out)
+    what = "data set and posterior" if inputs.posterior_dir is not None else "data set"
+    print(f"report on the {what} in {source}: {len(inputs.dataset.experiments)} experiments")
+    for note in inputs.notes:
+        print(note)
+    print("wrote " + ", ".join(str(p) for p in written.values()))
     return 0
 
 
@@ -160,6 +182,14 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
                      default="vectorized")
     inf.set_defaults(func=_cmd_infer)
+
+    rep = sub.add_parser("report", help="the paper's analysis: master curve, z_c and N_c "
+                                        "scaling, alpha vs d/D, figures and a report page")
+    rep.add_argument("source", nargs="?", default=None,
+                     help="a data-set folder, or an `infer` output folder (adds the posterior); "
+                          "default: the shipped synthetic replica")
+    rep.add_argument("--out", required=True, help="output folder")
+    rep.set_defaults(func=_cmd_report)
     return parser
 
 

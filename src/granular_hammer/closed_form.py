@@ -7,7 +7,7 @@ In ``u = v^2`` the equation of motion is linear,
 and ``w`` = 1 when the weight is included. Its solution from ``u(z_{N-1}) = v_i^2`` is
 ``u(z) = (v_i^2 - u_p(z_{N-1})) exp(-a (z - z_{N-1})) + u_p(z)`` with the particular
 solution ``u_p``; the rest depth ``z_N`` is the first root of ``u``. The root is found
-by a fixed number of safeguarded Newton iterations and differentiated implicitly (custom JVP), so
+by safeguarded Newton iterations and differentiated implicitly (custom JVP), so
 forward and reverse mode both work.
 """
 
@@ -77,38 +77,50 @@ def _residual(z, theta):
 
 @jax.custom_jvp
 def _root(theta):
-    return _newton(theta)[0]
+    """``(z_N, converged)``: the root and a 0/1 flag (a float, so it can ride the JVP)."""
+    return _newton(theta)
 
 
 def _newton(theta):
-    """Safeguarded Newton: a fixed number of unrolled iterations (quadratic convergence
-    from the bracket midpoint reaches 1e-15 m in 4-5 across the paper's ranges; weak
-    friction, K_z ~ 1e-4, needs more, hence 20), with a
-    bisection fallback; returns the root and whether the last step was negligible."""
+    """Safeguarded Newton in a ``lax.while_loop``: stops when the step is negligible
+    (quadratic convergence from the bracket midpoint reaches 1e-15 m in 4-5
+    iterations across the paper's ranges; weak friction, K_z ~ 1e-4, needs more), at
+    most ``_NEWTON_ITERATIONS``, with a bisection fallback whenever Newton leaves the
+    bracket. A loop, not unrolled code: the custom JVP never differentiates through
+    it, and the compiled program stays small."""
     start_depth, experiment, prefactors, confined, weight_factor = theta
     lo = start_depth
     hi = _upper_bound(start_depth, experiment, prefactors, confined > 0.5, weight_factor)
-    residual = lambda z: _residual(z, theta)  # noqa: E731
-    z = 0.5 * (lo + hi)
-    step = jnp.inf
-    for _ in range(_NEWTON_ITERATIONS):
-        u, slope = jax.value_and_grad(residual)(z)
+    residual_and_slope = jax.value_and_grad(lambda z: _residual(z, theta))
+
+    def negligible(step, z):
+        return jnp.abs(step) <= 1e-12 * (1.0 + jnp.abs(z))
+
+    def cond(carry):
+        k, z, _, _, step = carry
+        return (k < _NEWTON_ITERATIONS) & ~negligible(step, z)
+
+    def body(carry):
+        k, z, lo, hi, _ = carry
+        u, slope = residual_and_slope(z)
         lo = jnp.where(u > 0, z, lo)
         hi = jnp.where(u > 0, hi, z)
         newton = z - u / slope
         z_new = jnp.where((newton >= lo) & (newton <= hi), newton, 0.5 * (lo + hi))
-        step, z = z_new - z, z_new
-    converged = jnp.abs(step) <= 1e-12 * (1.0 + jnp.abs(z))
-    return z, converged
+        return k + 1, z_new, lo, hi, z_new - z
+
+    start = (jnp.array(0), 0.5 * (lo + hi), lo, hi, jnp.asarray(jnp.inf, dtype=float))
+    _, z, _, _, step = jax.lax.while_loop(cond, body, start)
+    return z, jnp.where(negligible(step, z), 1.0, 0.0)
 
 
 @_root.defjvp
 def _root_jvp(primals, tangents):
     (theta,), (theta_dot,) = primals, tangents
-    z = _root(theta)
+    z, converged = _root(theta)
     slope = jax.grad(_residual)(z, theta)
     _, residual_dot = jax.jvp(lambda th: _residual(z, th), (theta,), (theta_dot,))
-    return z, -residual_dot / slope
+    return (z, converged), (-residual_dot / slope, jnp.zeros_like(converged))
 
 
 def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,
@@ -121,8 +133,8 @@ def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     """
     theta = (jnp.asarray(start_depth, dtype=float), experiment, prefactors,
              jnp.asarray(confined, dtype=float), jnp.asarray(weight_factor, dtype=float))
-    converged = jax.lax.stop_gradient(_newton(jax.lax.stop_gradient(theta))[1])
-    return _root(theta), converged
+    depth, converged = _root(theta)
+    return depth, jax.lax.stop_gradient(converged) > 0.5
 
 
 def closed_form_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int,

@@ -19,14 +19,17 @@ as an independent cross-check (:func:`time_domain_rest_depth`).
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from granular_hammer.chain import ImpactSeries, check_series, run_campaign, run_series
+from granular_hammer.chain import (ImpactSeries, as_arrays, check_series, run_campaign,
+                                   run_series)
 from granular_hammer.closed_form import closed_form_rest_depth
 from granular_hammer.forces import inertial_drag, net_resistance, quasi_static_resistance, weight
 from granular_hammer.params import Experiment, Prefactors
@@ -46,10 +49,10 @@ class SolverOptions(eqx.Module):
         max_steps: step budget per blow of the adaptive controller.
         adjoint: diffrax adjoint; ``RecursiveCheckpointAdjoint`` for reverse mode,
             ``diffrax.ForwardMode()`` for forward mode, ``DirectAdjoint`` for both.
-        loop: ``"unrolled"`` (default) takes the fixed steps with the diffrax solver's own
-            ``step`` in straight-line code, which XLA fuses (several times faster,
-            and forward and reverse differentiable); ``"diffeqsolve"`` runs them
-            through :func:`diffrax.diffeqsolve`. Same arithmetic, same result.
+        loop: ``"scan"`` (default) takes the fixed steps with the diffrax solver's own
+            ``step`` inside a ``lax.scan`` (faster than ``diffeqsolve``'s loop, small
+            to compile, forward and reverse differentiable); ``"diffeqsolve"`` runs
+            them through :func:`diffrax.diffeqsolve`. Same arithmetic, same result.
             Adaptive stepping always uses ``diffeqsolve``.
         include_weight: add the weight ``m g`` of the impactor and hammer. Where the
             weight nearly balances the resistance at rest, the first blows go deep
@@ -65,13 +68,13 @@ class SolverOptions(eqx.Module):
     max_steps: int = eqx.field(static=True, default=4096)
     adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint()
     include_weight: bool = eqx.field(static=True, default=False)
-    loop: str = eqx.field(static=True, default="unrolled")
+    loop: str = eqx.field(static=True, default="scan")
 
     def __check_init__(self):
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
-        if self.loop not in ("unrolled", "diffeqsolve"):
-            raise ValueError(f"loop must be 'unrolled' or 'diffeqsolve', got {self.loop!r}")
+        if self.loop not in ("scan", "diffeqsolve"):
+            raise ValueError(f"loop must be 'scan' or 'diffeqsolve', got {self.loop!r}")
 
 
 def _log_energy_coordinate(start_depth, experiment, prefactors, confined, weight_factor):
@@ -103,7 +106,8 @@ _TERM = diffrax.ODETerm(_depth_rate)
 
 
 def _stepped_rest_depth(options: SolverOptions):
-    """Fixed steps of the diffrax solver, unrolled without ``diffeqsolve``'s loop machinery."""
+    """Fixed steps of the diffrax solver in a ``lax.scan``, without ``diffeqsolve``'s loop
+    machinery. (Unrolling the steps in Python compiled 4x slower for the same speed.)"""
     steps = options.steps
     solver = options.solver
     # The RK stage loop is checkpointed (reverse mode only) by default; an adjoint
@@ -117,19 +121,26 @@ def _stepped_rest_depth(options: SolverOptions):
         scales = _log_energy_coordinate(start_depth, experiment, prefactors, confined,
                                         weight_factor)
         args = (experiment, prefactors, confined, weight_factor, *scales)
-        depth = start_depth
-        state = solver.init(_TERM, 1.0, 1.0 - 1.0 / steps, depth, args)
-        for k in range(steps):
-            t0, t1 = 1.0 - k / steps, 1.0 - (k + 1) / steps
+        state = solver.init(_TERM, 1.0, 1.0 - 1.0 / steps, start_depth, args)
+
+        def _step(carry, k):
+            depth, state = carry
+            t0, t1 = 1.0 - k / steps, 1.0 - (k + 1.0) / steps
             depth, _, _, state, _ = solver.step(_TERM, t0, t1, depth, args, state,
                                                 made_jump=False)
+            return (depth, state), None
+
+        (depth, _), _ = jax.lax.scan(_step, (start_depth, state),
+                                     jnp.arange(steps, dtype=float))
         return depth, jnp.array(True)
 
     return one_impact
 
 
+@functools.lru_cache(maxsize=64)
 def _diffrax_rest_depth(options: SolverOptions):
-    if options.loop == "unrolled" and not options.adaptive:
+    """One-impact solver for ``options`` (cached: the function is a compilation key)."""
+    if options.loop == "scan" and not options.adaptive:
         return _stepped_rest_depth(options)
     if options.adaptive:
         controller = diffrax.PIDController(rtol=options.rtol, atol=options.atol)
@@ -171,9 +182,14 @@ def rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors, conf
     :func:`impact_series` does.
     """
     weight_factor = 1.0 if options.include_weight else 0.0
-    return _diffrax_rest_depth(options)(jnp.asarray(start_depth, dtype=float), experiment,
-                                        prefactors, jnp.asarray(confined, dtype=bool),
-                                        jnp.asarray(weight_factor))
+    return _jit_call(_diffrax_rest_depth(options), jnp.asarray(start_depth, dtype=float),
+                     as_arrays(experiment), as_arrays(prefactors),
+                     jnp.asarray(confined, dtype=bool), jnp.asarray(weight_factor))
+
+
+@eqx.filter_jit
+def _jit_call(function, *args):
+    return function(*args)
 
 
 def impact_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int,
@@ -221,7 +237,14 @@ def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     An independent cross-check of the energy-domain solve (Dopri8, adaptive), not
     meant for speed. Returns ``(depth, stop_time)``.
     """
-    confined = jnp.asarray(confined, dtype=bool)
+    return _time_domain(jnp.asarray(start_depth, dtype=float), as_arrays(experiment),
+                        as_arrays(prefactors), jnp.asarray(confined, dtype=bool),
+                        include_weight, rtol, atol, max_steps)
+
+
+@eqx.filter_jit
+def _time_domain(start_depth, experiment, prefactors, confined, include_weight, rtol, atol,
+                 max_steps):
     weight_factor = 1.0 if include_weight else 0.0
     m, v_i = experiment.total_mass, experiment.impact_velocity
 
@@ -239,7 +262,7 @@ def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     event = diffrax.Event(velocity, root_finder=optx.Newton(rtol=1e-12, atol=1e-14))
     solution = diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field), diffrax.Dopri8(), t0=0.0, t1=100.0 * scale,
-        dt0=None, y0=jnp.stack([jnp.asarray(start_depth, dtype=float), v_i]),
+        dt0=None, y0=jnp.stack([start_depth, v_i]),
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
         event=event, max_steps=max_steps)
     return solution.ys[-1, 0], solution.ts[-1]

@@ -1,0 +1,151 @@
+"""Full posterior vs a SciPy least-squares point fit of the same campaign, side by side.
+
+    python benchmarks/inference.py                       # 12 experiments x 100 impacts
+    python benchmarks/inference.py --hierarchical        # the campaign default model
+    python benchmarks/inference.py --out benchmarks/results/inference.csv
+
+The campaign is simulated (unbounded replica set-ups, K_v = 6, K_z = 15, 0.3 mm photo
+error, 10% increment scatter). The posterior is ``granular_hammer.inference.infer``
+(NUTS, dense mass matrix from the Laplace start, chains vectorised, process-noise
+likelihood); its wall time is reported with and without compilation (the second,
+identical run reuses the compiled code). The peer is the model written with SciPy:
+``solve_ivp`` (DOP853, terminal event at v = 0) per blow, blows chained in Python,
+and ``scipy.optimize.least_squares`` on (log K_v, log K_z) with finite-difference
+Jacobians. Prints the ratio posterior time / point-fit time and ESS per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+
+import granular_hammer as gh  # noqa: F401  (float64)
+from granular_hammer.inference import InferenceSettings, infer
+from granular_hammer.replica import replica_experiments
+from granular_hammer.simulate import simulate_dataset
+
+GRAVITY = 9.81
+
+
+def campaign(n_experiments: int, n_impacts: int, seed: int = 0):
+    table = replica_experiments()
+    table = table[table["container_diameter_m"].isna()].reset_index(drop=True)
+    table = table.iloc[np.arange(n_experiments) % len(table)].reset_index(drop=True)
+    table["experiment_id"] = [f"e{k:02d}_{i}" for k, i in enumerate(table["experiment_id"])]
+    return simulate_dataset(table, 6.0, 15.0, n_impacts=n_impacts, noise_m=3e-4,
+                            increment_scatter=0.1, seed=seed, method="closed_form")
+
+
+def scipy_series(row, kv: float, kz: float, n_impacts: int) -> np.ndarray:
+    """One experiment's z_1..z_n with solve_ivp and a terminal event per blow."""
+    from scipy.integrate import solve_ivp
+
+    d, rho = row.impactor_diameter_m, row.bulk_density_kg_m3
+    m = row.impactor_mass_kg + row.hammer_mass_kg
+    vi = np.sqrt(2 * GRAVITY * row.drop_height_m) * row.hammer_mass_kg / m
+
+    def rhs(t, y):
+        return [y[1], -(kv * rho * d**2 * y[1] ** 2 + kz * rho * GRAVITY * d * y[0] ** 2) / m]
+
+    def stop(t, y):
+        return y[1]
+
+    stop.terminal, stop.direction = True, -1
+    z, out = row.initial_depth_m, np.empty(n_impacts)
+    for n in range(n_impacts):
+        sol = solve_ivp(rhs, (0.0, 10.0), [z, vi], method="DOP853", events=stop,
+                        rtol=1e-10, atol=1e-13)
+        z = sol.y_events[0][0][0]
+        out[n] = z
+    return out
+
+
+def scipy_point_fit(dataset) -> dict:
+    from scipy.optimize import least_squares
+
+    arrays = dataset.to_arrays()
+    rows = list(dataset.experiments.itertuples())
+
+    def residuals(log_k):
+        kv, kz = np.exp(log_k)
+        model = np.stack([scipy_series(r, kv, kz, arrays.n_impacts) for r in rows])
+        return (model - arrays.depth)[arrays.mask]
+
+    start = time.perf_counter()
+    fit = least_squares(residuals, x0=np.log([4.0, 10.0]), x_scale=1.0, xtol=1e-8)
+    seconds = time.perf_counter() - start
+    jac = fit.jac
+    cov = np.linalg.inv(jac.T @ jac) * np.sum(fit.fun**2) / (fit.fun.size - 2)
+    kv, kz = np.exp(fit.x)
+    return {"seconds": seconds, "K_v": kv, "K_z": kz, "K_v/K_z": kv / kz,
+            "K_v/K_z_sd": kv / kz * np.sqrt(cov[0, 0] + cov[1, 1] - 2 * cov[0, 1]),
+            "evaluations": int(fit.nfev + 2 * fit.njev if fit.njev else fit.nfev)}
+
+
+def posterior(dataset, settings: InferenceSettings) -> dict:
+    start = time.perf_counter()
+    idata, table, diagnostics, _ = infer(dataset, settings)
+    first = time.perf_counter() - start
+    start = time.perf_counter()
+    idata, table, diagnostics, _ = infer(dataset, settings)
+    second = time.perf_counter() - start
+    steps = np.asarray(idata.sample_stats["n_steps"])
+    return {"seconds_with_compile": first, "seconds_compiled": second,
+            "K_v/K_z": table.loc["K_v/K_z", "mean"], "K_v/K_z_sd": table.loc["K_v/K_z", "sd"],
+            "ess_bulk": table.loc["K_v/K_z", "ess_bulk"],
+            "ess_per_s": table.loc["K_v/K_z", "ess_bulk"] / second,
+            "ess_per_s_with_compile": table.loc["K_v/K_z", "ess_bulk"] / first,
+            "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences,
+            "mean_leapfrog_steps": float(steps.mean())}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--experiments", type=int, default=12)
+    parser.add_argument("--impacts", type=int, default=100)
+    parser.add_argument("--chains", type=int, default=4)
+    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--draws", type=int, default=1000)
+    parser.add_argument("--hierarchical", action="store_true")
+    parser.add_argument("--skip-scipy", action="store_true")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
+          f"{platform.processor() or platform.machine()}, jax {jax.__version__}", flush=True)
+    dataset = campaign(args.experiments, args.impacts)
+    settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
+                                 hierarchical=args.hierarchical, progress_bar=False)
+    bayes = posterior(dataset, settings)
+    print(f"posterior ({'hierarchical' if args.hierarchical else 'pooled'}, {args.chains} x "
+          f"({args.warmup} + {args.draws})): {bayes['seconds_with_compile']:.1f} s with "
+          f"compilation, {bayes['seconds_compiled']:.1f} s compiled; K_v/K_z "
+          f"{bayes['K_v/K_z']:.4f} ± {bayes['K_v/K_z_sd']:.4f}, ESS {bayes['ess_bulk']:.0f} "
+          f"({bayes['ess_per_s']:.1f}/s), R-hat {bayes['max_r_hat']:.3f}, divergences "
+          f"{bayes['divergences']}, {bayes['mean_leapfrog_steps']:.1f} leapfrog steps/iter",
+          flush=True)
+    rows = [{"method": "numpyro NUTS posterior", **bayes}]
+    if not args.skip_scipy:
+        point = scipy_point_fit(dataset)
+        print(f"scipy least_squares point fit: {point['seconds']:.1f} s "
+              f"({point['evaluations']} model evaluations); K_v/K_z {point['K_v/K_z']:.4f} "
+              f"± {point['K_v/K_z_sd']:.4f} (least-squares sd)", flush=True)
+        print(f"ratio posterior / point fit: {bayes['seconds_with_compile'] / point['seconds']:.2f}"
+              f" with compilation, {bayes['seconds_compiled'] / point['seconds']:.2f} compiled "
+              "(target <= 1)")
+        rows.append({"method": "scipy least_squares", **point})
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        frame = pd.DataFrame(rows)
+        frame.insert(0, "campaign", f"{args.experiments}x{args.impacts}")
+        frame.to_csv(args.out, index=False)
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

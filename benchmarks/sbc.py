@@ -1,0 +1,170 @@
+"""Simulation-based calibration (Talts et al. 2018) of the two noise models.
+
+Each replication draws the pooled model's parameters (K_v, K_z, photo error sigma,
+increment scatter) from the priors, simulates a small campaign **with process
+noise** (each blow's increment scattered, photo error, a few missed photos),
+fits it with the process-noise model and with the measurement-only model, and
+records the rank of the truth among thinned posterior draws and whether the
+central 50% and 94% intervals cover it. A calibrated model gives uniform ranks
+and coverage at the nominal rates; the measurement-only model, misspecified for
+such data, is expected to under-cover.
+
+    python benchmarks/sbc.py --replications 40 --out benchmarks/results/sbc
+
+writes ``sbc_replications.csv`` (one row per replication, model and parameter),
+``sbc_coverage.csv`` (coverage with binomial sd, chi-square of the rank
+histogram) and ``sbc_ranks.png``. ``--quick`` is a smoke run (tests use it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import granular_hammer as gh  # noqa: F401  (enables float64)
+from granular_hammer.inference import InferenceSettings, Priors, infer
+from granular_hammer.params import ImpactorCannotStopError
+from granular_hammer.replica import replica_experiments
+from granular_hammer.simulate import simulate_dataset
+
+EXPERIMENTS = ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2c_steel"]
+PARAMETERS = ["K_v", "K_z", "K_v_over_K_z"]
+
+
+def draw_truth(rng: np.random.Generator, priors: Priors) -> dict[str, float]:
+    """One draw of the pooled process-noise model's prior."""
+    kv = math.exp(rng.normal(*priors.log_inertial))
+    kz = math.exp(rng.normal(*priors.log_friction))
+    return {"K_v": kv, "K_z": kz, "K_v_over_K_z": kv / kz,
+            "sigma_m": math.exp(rng.normal(*priors.log_noise)),
+            "increment_scatter": abs(rng.normal(0.0, priors.increment_scatter))}
+
+
+def rank_and_coverage(draws: np.ndarray, truth: float) -> dict[str, float]:
+    lo50, hi50, lo94, hi94 = np.quantile(draws, [0.25, 0.75, 0.03, 0.97])
+    return {"rank": int(np.sum(draws < truth)), "n_draws": int(draws.size),
+            "in50": bool(lo50 <= truth <= hi50), "in94": bool(lo94 <= truth <= hi94),
+            "posterior_mean": float(draws.mean()), "posterior_sd": float(draws.std())}
+
+
+def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int, thin: int,
+        seed: int, out: Path) -> pd.DataFrame:
+    priors = Priors()
+    table = replica_experiments()
+    table = table[table["experiment_id"].isin(EXPERIMENTS)].reset_index(drop=True)
+    rng = np.random.default_rng(seed)
+    rows = []
+    out.mkdir(parents=True, exist_ok=True)
+    for r in range(replications):
+        truth = draw_truth(rng, priors)
+        try:
+            data = simulate_dataset(table, truth["K_v"], truth["K_z"], n_impacts=n_impacts,
+                                    noise_m=truth["sigma_m"],
+                                    increment_scatter=truth["increment_scatter"],
+                                    missing_fraction=0.03, seed=seed * 100_000 + r,
+                                    method="closed_form")
+        except ImpactorCannotStopError:
+            continue  # not reachable with positive K_z; kept for safety
+        for noise in ("process", "measurement"):
+            settings = InferenceSettings(chains=chains, warmup=warmup, draws=draws,
+                                         seed=seed + r, hierarchical=False, noise=noise,
+                                         progress_bar=False)
+            start = time.perf_counter()
+            idata, summary, diagnostics, _ = infer(data, settings)
+            seconds = time.perf_counter() - start
+            for name in PARAMETERS:
+                values = np.asarray(idata.posterior[name]).reshape(chains, -1)[:, ::thin]
+                row = {"replication": r, "model": noise, "parameter": name,
+                       "truth": truth[name], "sigma_true_m": truth["sigma_m"],
+                       "scatter_true": truth["increment_scatter"],
+                       "divergences": diagnostics.divergences,
+                       "max_r_hat": diagnostics.max_r_hat, "seconds": seconds}
+                row.update(rank_and_coverage(values.ravel(), truth[name]))
+                rows.append(row)
+        frame = pd.DataFrame(rows)
+        frame.to_csv(out / "sbc_replications.csv", index=False)  # survives an interruption
+        done = frame[frame.replication == r]
+        print(f"[{r + 1}/{replications}] K_v={truth['K_v']:.3g} K_z={truth['K_z']:.3g} "
+              f"sigma={1e3 * truth['sigma_m']:.2g} mm scatter={truth['increment_scatter']:.2g}: "
+              + "; ".join(f"{m} 94%-cover {int(g.in94.sum())}/{len(g)} ({g.seconds.iloc[0]:.0f} s)"
+                          for m, g in done.groupby("model")), flush=True)
+    return pd.DataFrame(rows)
+
+
+def coverage_table(frame: pd.DataFrame, bins: int = 10) -> pd.DataFrame:
+    from scipy.stats import chi2
+
+    rows = []
+    for (model, name), g in frame.groupby(["model", "parameter"]):
+        n = len(g)
+        counts = np.histogram(g["rank"] / g["n_draws"], bins=bins, range=(0, 1))[0]
+        expected = n / bins
+        stat = float(np.sum((counts - expected) ** 2 / expected))
+        rows.append({"model": model, "parameter": name, "replications": n,
+                     "coverage50": g.in50.mean(),
+                     "coverage50_sd": math.sqrt(0.25 / n),
+                     "coverage94": g.in94.mean(),
+                     "coverage94_sd": math.sqrt(0.94 * 0.06 / n),
+                     "rank_chi2": stat, "rank_chi2_p": float(chi2.sf(stat, bins - 1)),
+                     "divergent_fits": int((g.divergences > 0).sum()),
+                     "median_seconds": float(g.seconds.median())})
+    return pd.DataFrame(rows)
+
+
+def rank_plot(frame: pd.DataFrame, path: Path, bins: int = 10) -> None:
+    from granular_hammer.plots import _pyplot
+
+    plt = _pyplot()
+    models = sorted(frame.model.unique())
+    fig, axes = plt.subplots(len(models), len(PARAMETERS), figsize=(10, 3 * len(models)),
+                             squeeze=False)
+    for i, model in enumerate(models):
+        for j, name in enumerate(PARAMETERS):
+            g = frame[(frame.model == model) & (frame.parameter == name)]
+            ax = axes[i, j]
+            ax.hist(g["rank"] / g["n_draws"], bins=bins, range=(0, 1), color="C0", alpha=0.8)
+            n = len(g)
+            ax.axhline(n / bins, color="k", lw=1)
+            band = 1.96 * math.sqrt(n / bins * (1 - 1 / bins))
+            ax.axhspan(n / bins - band, n / bins + band, color="0.85", zorder=0)
+            ax.set_title(f"{model}: {name.replace('_over_', '/')} "
+                         f"(94% cover {g.in94.mean():.2f})", fontsize=9)
+            ax.set_xlabel("normalised rank of the truth")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--replications", type=int, default=40)
+    parser.add_argument("--impacts", type=int, default=30)
+    parser.add_argument("--warmup", type=int, default=200)
+    parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--chains", type=int, default=2)
+    parser.add_argument("--thin", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--out", default="benchmarks/results/sbc")
+    parser.add_argument("--quick", action="store_true", help="2 replications, tiny chains")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.replications, args.impacts, args.warmup, args.draws, args.thin = 2, 15, 40, 40, 1
+    out = Path(args.out)
+    frame = run(args.replications, args.impacts, args.warmup, args.draws, args.chains,
+                args.thin, args.seed, out)
+    table = coverage_table(frame)
+    table.to_csv(out / "sbc_coverage.csv", index=False, float_format="%.4g")
+    rank_plot(frame, out / "sbc_ranks.png")
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    print(f"wrote {out / 'sbc_replications.csv'}, {out / 'sbc_coverage.csv'}, "
+          f"{out / 'sbc_ranks.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

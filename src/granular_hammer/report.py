@@ -1,0 +1,238 @@
+"""``granular-hammer report``: the paper's analysis of a data set, as a short paper.
+
+Writes ``phenomenology.csv`` (one row per experiment), the figures of the paper
+regenerated from the data (:mod:`granular_hammer.paper_figures`) and
+``report.md``, a page that shows them with the key numbers. Given the output
+folder of ``infer`` (it holds ``posterior.nc`` and a copy of the data in
+``data/``), the report adds the ODE posterior and compares it with the scaling
+fits and with the paper's estimates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granular_hammer import paper_figures as figures
+from granular_hammer.data import Dataset, load_dataset
+from granular_hammer.phenomenology import (
+    CONFINEMENT_THRESHOLD,
+    ScalingPrefactors,
+    fit_dataset,
+    scaling_prefactors,
+)
+
+PAPER = {"A": 1.1, "B": 15.0, "K_v/K_z": (0.4, 0.2), "sqrt(K_v^3/K_z)": (4.0, 3.0),
+         "K_v": 6.0, "K_z": 15.0}
+"""The paper's estimates, for comparison (A, B from its Fig. 3 fits)."""
+
+
+@dataclass
+class ReportInputs:
+    """What a report is made from: the data, and optionally an ``infer`` output folder."""
+
+    dataset: Dataset
+    posterior_dir: Path | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def resolve_inputs(folder: Path) -> ReportInputs:
+    """A data-set folder, or an ``infer`` output folder (``posterior.nc`` + ``data/``)."""
+    folder = Path(folder)
+    if (folder / "posterior.nc").exists():
+        data_dir = folder / "data"
+        if not (data_dir / "experiments.csv").exists():
+            raise FileNotFoundError(
+                f"{folder} holds posterior.nc but no data/ copy of the data set; re-run "
+                "`granular-hammer infer` (it writes OUT_DIR/data) or pass the data-set folder")
+        return ReportInputs(load_dataset(data_dir), folder)
+    return ReportInputs(load_dataset(folder))
+
+
+def _fmt(value, sd=None, digits=3) -> str:
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    if sd is None:
+        return f"{value:.{digits}g}"
+    return f"{value:.{digits}g} ± {sd:.2g}"
+
+
+def _posterior_rows(posterior_dir: Path) -> tuple[pd.DataFrame, np.ndarray, str]:
+    import arviz as az
+
+    summary = pd.read_csv(posterior_dir / "summary.csv", index_col=0)
+    idata = az.from_netcdf(str(posterior_dir / "posterior.nc"))
+    ratio = np.asarray(idata.posterior["K_v_over_K_z"]).ravel()
+    verdict_file = posterior_dir / "diagnostics.txt"
+    verdict = verdict_file.read_text().strip() if verdict_file.exists() else ""
+    return summary, ratio, verdict
+
+
+def _truth(dataset: Dataset) -> dict | None:
+    """The generator's truths when the data folder carries a ``truth.json`` (simulated)."""
+    import json
+
+    path = Path(str(dataset.source)) / "truth.json"
+    if not path.exists():
+        return None
+    return json.loads(path.read_text())
+
+
+def _truth_value(truth: dict, name: str) -> float:
+    kv, kz = truth.get("K_v", np.nan), truth.get("K_z", np.nan)
+    values = {"K_v": kv, "K_z": kz, "K_v/K_z": kv / kz, "A": math.sqrt(3 * kv / kz),
+              "B": 2 * math.sqrt(3) * math.sqrt(kv**3 / kz),
+              "lambda/D": truth.get("janssen_ratio", np.nan),
+              "increment_scatter": truth.get("increment_scatter", np.nan),
+              "sigma_m": truth.get("measurement_noise_m", np.nan)}
+    return float(values.get(name, np.nan))
+
+
+def _markdown_table(frame: pd.DataFrame) -> str:
+    header = "| " + " | ".join(frame.columns) + " |"
+    rule = "|" + "|".join("---" for _ in frame.columns) + "|"
+    body = ["| " + " | ".join(str(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join([header, rule, *body])
+
+
+def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
+    """Fit, plot and write the report into ``out``; returns the files written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dataset = inputs.dataset
+    table = fit_dataset(dataset)
+    written = {"phenomenology": out / "phenomenology.csv"}
+    table.to_csv(written["phenomenology"], index=False, float_format="%.6g")
+
+    try:
+        scaling: ScalingPrefactors | None = scaling_prefactors(table)
+    except ValueError as err:
+        scaling = None
+        inputs.notes.append(f"scaling fits skipped: {err}")
+
+    written["fig1b"] = figures.figure_single_series(dataset, out / "fig1b_series.png")
+    written["fig2a"] = figures.figure_energy(dataset, out / "fig2a_energy.png")
+    written["fig2b"] = figures.figure_diameter(dataset, out / "fig2b_diameter.png")
+    written["fig2c"] = figures.figure_density(dataset, out / "fig2c_density.png")
+    written["fig3a"] = figures.figure_master_curve(dataset, table, out / "fig3a_master_curve.png")
+    if scaling is not None:
+        written["fig3bc"] = figures.figure_crossover_scaling(table, scaling,
+                                                             out / "fig3bc_scaling.png")
+    written["fig4"] = figures.figure_confinement(dataset, table, out / "fig4_confinement.png")
+
+    posterior = None
+    if inputs.posterior_dir is not None:
+        posterior = _posterior_rows(inputs.posterior_dir)
+        written["ratio"] = figures.figure_ratio(posterior[1], scaling, out / "ratio.png")
+
+    written["report"] = out / "report.md"
+    written["report"].write_text(_page(dataset, table, scaling, posterior, written, inputs))
+    return written
+
+
+def _page(dataset, table, scaling, posterior, written, inputs) -> str:
+    n_exp, n_depths = len(dataset.experiments), len(dataset.impacts)
+    ratio = dataset.confinement()
+    n_confined = int(np.sum(ratio >= CONFINEMENT_THRESHOLD))
+    truth = _truth(dataset)
+    lines = ["# Penetration by successive impacts: analysis of a campaign", ""]
+    lines += [f"Data: `{dataset.source}`, {n_exp} experiments, {n_depths} measured depths "
+              f"({n_exp - n_confined} with d/D < {CONFINEMENT_THRESHOLD}, {n_confined} "
+              "confined)."]
+    if truth is not None:
+        stated = ", ".join(f"{k} = {truth[k]}" for k in ("K_v", "K_z", "janssen_ratio")
+                           if k in truth)
+        lines += ["", f"**These data are synthetic** (`truth.json` beside them: {stated}; "
+                  "the shipped replica is described in `data/README.md`)."]
+    lines += ["", "## 1. Two regimes and a master curve", "",
+              "Each series is fitted by least squares with the paper's master curve "
+              "`(z_N - z_0)/z_c = (N/N_c)/(1 + N/N_c)^(2/3)` for the crossover depth `z_c` and "
+              "the crossover impact number `N_c`, and with its confined form "
+              "`(N/N_c)^(alpha+2/3)/(1+N/N_c)^(2/3)` for the large-N exponent `alpha`. The "
+              "uncertainties are least-squares ones (residual-scaled covariance): they treat "
+              "the residuals as independent and are a lower bound when increments scatter.",
+              "", f"![single series]({written['fig1b'].name})",
+              f"![energy]({written['fig2a'].name})",
+              f"![diameter]({written['fig2b'].name})",
+              f"![density]({written['fig2c'].name})",
+              f"![master curve]({written['fig3a'].name})", ""]
+    shown = table[["experiment_id", "d_over_D", "z_c_m", "z_c_m_sd", "N_c", "N_c_sd", "alpha",
+                   "alpha_sd"]].copy()
+    shown["z_c [mm]"] = [_fmt(1e3 * v, 1e3 * s) for v, s in zip(shown.z_c_m, shown.z_c_m_sd,
+                                                              strict=True)]
+    shown["N_c"] = [_fmt(v, s) for v, s in zip(table.N_c, table.N_c_sd, strict=True)]
+    shown["alpha"] = [_fmt(v, s) for v, s in zip(table.alpha, table.alpha_sd, strict=True)]
+    shown["d/D"] = [f"{v:.2f}" for v in shown.d_over_D]
+    lines += [_markdown_table(shown[["experiment_id", "d/D", "z_c [mm]", "N_c", "alpha"]]), ""]
+
+    lines += ["## 2. Crossover scaling: A and B", ""]
+    if scaling is None:
+        lines += ["Not enough unbounded experiments for the scaling fits.", ""]
+    else:
+        lines += [
+            f"Over the {scaling.A.n_points} unbounded experiments, `z_c/d = A v_i/sqrt(g d)` "
+            f"gives **A = {_fmt(scaling.A.slope, scaling.A.slope_sd)}** (paper: {PAPER['A']}) "
+            f"and `N_c = B rho v_i d^(5/2)/(m sqrt g)` gives "
+            f"**B = {_fmt(scaling.B.slope, scaling.B.slope_sd)}** (paper: {PAPER['B']}).",
+            "Through `A = sqrt(3 K_v/K_z)` and `B = 2 sqrt(3) sqrt(K_v^3/K_z)` they imply "
+            f"K_v/K_z = {_fmt(scaling.ratio, scaling.ratio_sd)} (paper 0.4 ± 0.2), "
+            f"sqrt(K_v^3/K_z) = {_fmt(scaling.root, scaling.root_sd)} (paper 4 ± 3), "
+            f"K_v = {_fmt(scaling.inertial, scaling.inertial_sd)}, "
+            f"K_z = {_fmt(scaling.friction, scaling.friction_sd)}."
+            + ("" if truth is None else
+               f" The generator's truths give A = {_truth_value(truth, 'A'):.3g} and "
+               f"B = {_truth_value(truth, 'B'):.3g}."), "",
+            f"![scaling]({written['fig3bc'].name})", ""]
+    lines += ["## 3. Confinement", "",
+              f"For d/D >= {CONFINEMENT_THRESHOLD} the walls change the law towards `ln N`: "
+              "the fitted exponent alpha drops below 1/3.", "",
+              f"![confinement]({written['fig4'].name})", ""]
+    small = table[table.d_over_D < CONFINEMENT_THRESHOLD].alpha
+    big = table[table.d_over_D >= CONFINEMENT_THRESHOLD].alpha
+    lines += [f"Mean alpha: {_fmt(small.mean())} for d/D < {CONFINEMENT_THRESHOLD} "
+              f"({small.size} series), {_fmt(big.mean()) if big.size else 'n/a'} above "
+              f"({big.size} series).", ""]
+
+    lines += ["## 4. The ODE model's posterior", ""]
+    if posterior is None:
+        lines += ["No posterior given: run `granular-hammer infer DATA_DIR --out OUT` and then "
+                  "`granular-hammer report OUT --out REPORT` to compare the Bayesian fit of "
+                  "the full impact-by-impact model with the scaling estimates above.", ""]
+    else:
+        summary, ratio_draws, verdict = posterior
+        rows = [n for n in ("K_v", "K_z", "K_v/K_z", "A", "B", "lambda/D", "increment_scatter",
+                            "sigma_m") if n in summary.index]
+        post = summary.loc[rows, ["mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk"]]
+        post = post.reset_index().rename(columns={post.index.name or "index": "parameter"})
+        if truth is not None:
+            post["truth"] = [_truth_value(truth, name) for name in post["parameter"]]
+        post = post.map(lambda v: f"{v:.4g}" if isinstance(v, float) else v)
+        lines += [
+            "The posterior of the impact-by-impact model (hierarchical, with process noise "
+            "unless the infer run said otherwise) uses every depth, not two fitted numbers "
+            "per series:", "", _markdown_table(post), "",
+            f"K_v/K_z = {ratio_draws.mean():.3f} ± {ratio_draws.std():.3f} (posterior mean ± "
+            "sd), against the paper's 0.4 ± 0.2 by eye"
+            + (f" and {_fmt(scaling.ratio, scaling.ratio_sd)} from the scaling fit above."
+               if scaling is not None else "."),
+            "", f"![ratio]({written['ratio'].name})", "", "```", verdict, "```", ""]
+    lines += ["## Caveats", "",
+              "- The master curve is an interpolation between the asymptotes `z_N - z_0 = N L0` "
+              "and `z_N^3 - z_0^3 = 3 N (T0 v_i)^2 L0`; with `z_0` comparable to `z_N` (50 mm "
+              "in the paper) and the pure-drag increment only a scaling estimate, the fitted "
+              "z_c and N_c are not exactly `sqrt(3) v_i T0` and `sqrt(3) T0 v_i/L0`, so A and B "
+              "carry a bias of their own besides their sd: on simulated data compare them "
+              "with the truths quoted in section 2; the ODE posterior has no such bias.",
+              "- Least-squares sd assume independent residuals; impact-to-impact scatter makes "
+              "them correlated.", ""]
+    lines += [f"- {note}" for note in inputs.notes]
+    lines += ["", "Files: " + ", ".join(f"`{p.name}`" for p in written.values()), ""]
+    return "\n".join(lines)
+
+
+__all__ = ["PAPER", "ReportInputs", "resolve_inputs", "write_report"]
+

@@ -1,0 +1,148 @@
+"""The paper's phenomenological analysis: master-curve fits, A and B, alpha, report."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import granular_hammer as gh
+from granular_hammer.cli import main
+from granular_hammer.data import Dataset, write_dataset
+from granular_hammer.phenomenology import (
+    fit_dataset,
+    fit_series,
+    fit_through_origin,
+    master_curve,
+    scaling_prefactors,
+)
+from granular_hammer.replica import replica_experiments
+from granular_hammer.simulate import simulate_dataset
+
+KV, KZ = 6.0, 15.0
+
+
+def test_fit_series_recovers_master_curve_parameters():
+    rng = np.random.default_rng(0)
+    n = np.arange(1, 101, dtype=float)
+    truth = {"z_c": 0.04, "n_c": 6.0, "alpha": 0.2}
+    noise = 2e-4
+    depth = 0.05 + master_curve(n, truth["z_c"], truth["n_c"], truth["alpha"])
+    depth += noise * rng.standard_normal(n.size)
+    fit = fit_series(n, depth, 0.05, free_alpha=True)
+    assert abs(fit.crossover_depth - truth["z_c"]) < 4 * fit.crossover_depth_sd
+    assert abs(fit.crossover_impacts - truth["n_c"]) < 4 * fit.crossover_impacts_sd
+    assert abs(fit.alpha - truth["alpha"]) < 4 * fit.alpha_sd
+    assert fit.residual_sd == pytest.approx(noise, rel=0.3)
+    fixed = fit_series(n, 0.05 + master_curve(n, 0.04, 6.0), 0.05)
+    assert fixed.alpha == pytest.approx(1 / 3)
+    assert fixed.crossover_depth == pytest.approx(0.04, rel=1e-6)
+
+
+def test_fit_series_refuses_too_short_series():
+    with pytest.raises(ValueError, match="at least 4"):
+        fit_series([1, 2, 3], [0.051, 0.052, 0.053], 0.05, free_alpha=True)
+
+
+def test_fit_through_origin_matches_closed_form_and_inflates_for_scatter():
+    x = np.array([1.0, 2.0, 3.0, 4.0])
+    fit = fit_through_origin(x, 2.5 * x)
+    assert fit.slope == pytest.approx(2.5) and fit.slope_sd == pytest.approx(0.0, abs=1e-12)
+    y = 2.5 * x + np.array([0.1, -0.2, 0.15, -0.05])
+    loose = fit_through_origin(x, y, np.full(4, 1e-3))  # sd far below the scatter
+    expected = np.sum(x * y) / np.sum(x * x)
+    residual_var = np.sum((y - expected * x) ** 2) / 3 / np.sum(x * x)
+    assert loose.slope == pytest.approx(expected)
+    assert loose.slope_sd == pytest.approx(math.sqrt(residual_var))
+
+
+def _master_curve_campaign(experiments: pd.DataFrame, n_impacts: int, noise: float, seed=0):
+    """Series that follow the master curve with the paper's z_c and N_c exactly."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _, row in experiments.iterrows():
+        e = gh.Experiment(row.impactor_diameter_m, row.impactor_mass_kg, row.hammer_mass_kg,
+                          row.drop_height_m, row.bulk_density_kg_m3)
+        z_c, n_c = float(e.crossover_depth(KV, KZ)), float(e.crossover_impacts(KV, KZ))
+        n = np.arange(1, n_impacts + 1)
+        depth = row.initial_depth_m + master_curve(n, z_c, n_c) + noise * rng.standard_normal(
+            n.size)
+        rows += [{"experiment_id": row.experiment_id, "impact": int(k), "depth_m": float(z)}
+                 for k, z in zip(n, depth, strict=True)]
+    return Dataset(experiments, pd.DataFrame(rows))
+
+
+def test_scaling_fits_recover_A_and_B_of_the_paper_identification():
+    # z_c = sqrt(3) v_i T0 and N_c = sqrt(3) T0 v_i / L0 give A = sqrt(3 K_v/K_z) and
+    # B = 2 sqrt(3) sqrt(K_v^3/K_z); the pipeline (fits, then scaling) must return them.
+    experiments = replica_experiments()
+    experiments = experiments[experiments["container_diameter_m"].isna()].reset_index(drop=True)
+    table = fit_dataset(_master_curve_campaign(experiments, 80, noise=3e-4))
+    fits = scaling_prefactors(table)
+    a_true, b_true = math.sqrt(3 * KV / KZ), 2 * math.sqrt(3) * math.sqrt(KV**3 / KZ)
+    assert abs(fits.A.slope - a_true) < 3 * fits.A.slope_sd, (fits.A, a_true)
+    assert abs(fits.B.slope - b_true) < 3 * fits.B.slope_sd, (fits.B, b_true)
+    assert abs(fits.ratio - KV / KZ) < 3 * fits.ratio_sd
+    assert abs(fits.inertial - KV) < 3 * fits.inertial_sd
+    assert abs(fits.friction - KZ) < 3 * fits.friction_sd
+
+
+def test_alpha_one_third_unbounded_and_lower_when_confined():
+    # The ODE model itself (closed form), deep series from a shallow start so that
+    # z_N >> z_0 as the paper's N^(1/3) argument assumes.
+    base = dict(impactor_diameter_m=0.033, impactor_mass_kg=0.21, hammer_mass_kg=0.209,
+                drop_height_m=0.255, bulk_density_kg_m3=1550.0, initial_depth_m=0.002)
+    experiments = pd.DataFrame([
+        {"experiment_id": "open", **base, "container_diameter_m": np.nan},
+        {"experiment_id": "walls35", **base, "container_diameter_m": 0.033 / 0.35},
+        {"experiment_id": "walls40", **base, "container_diameter_m": 0.033 / 0.40},
+    ])
+    lam = np.array([np.nan, 0.25 * 0.033 / 0.35, 0.25 * 0.033 / 0.40])
+    data = simulate_dataset(experiments, KV, KZ, janssen_length=lam, n_impacts=400,
+                            noise_m=0.0, method="closed_form")
+    table = fit_dataset(data).set_index("experiment_id")
+    assert abs(table.loc["open", "alpha"] - 1 / 3) < 0.02
+    for exp_id in ("walls35", "walls40"):
+        assert table.loc[exp_id, "alpha"] < 0.25
+        assert table.loc[exp_id, "alpha"] + 3 * table.loc[exp_id, "alpha_sd"] < 1 / 3
+
+
+def _tiny(tmp_path):
+    table = replica_experiments()
+    keep = ["fig2a_h100", "fig2a_h300", "fig2b_d16", "fig2b_d40", "fig2c_plastic",
+            "fig2c_steel", "fig2c_glass", "fig4_dD40"]
+    exps = table[table["experiment_id"].isin(keep)].reset_index(drop=True)
+    lam = np.where(exps["experiment_id"] == "fig4_dD40", 0.25 * exps["container_diameter_m"],
+                   np.nan)
+    data = simulate_dataset(exps, KV, KZ, janssen_length=lam, n_impacts=25, noise_m=3e-4,
+                            seed=2, method="closed_form")
+    return write_dataset(data, tmp_path / "data")
+
+
+def test_report_cli_writes_every_figure_and_table(tmp_path, capsys):
+    data = _tiny(tmp_path)
+    out = tmp_path / "report"
+    assert main(["report", str(data), "--out", str(out)]) == 0
+    for name in ("phenomenology.csv", "report.md", "fig1b_series.png", "fig2a_energy.png",
+                 "fig2b_diameter.png", "fig2c_density.png", "fig3a_master_curve.png",
+                 "fig3bc_scaling.png", "fig4_confinement.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    table = pd.read_csv(out / "phenomenology.csv")
+    assert list(table.columns[:7]) == ["experiment_id", "z_c_m", "z_c_m_sd", "N_c", "N_c_sd",
+                                       "alpha", "alpha_sd"]
+    assert len(table) == 8 and table["z_c_m"].notna().all()
+    page = (out / "report.md").read_text()
+    assert "A = " in page and "B = " in page and "![confinement](fig4_confinement.png)" in page
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_report_refuses_bad_data_and_writes_nothing(tmp_path, capsys):
+    data = _tiny(tmp_path)
+    impacts = (data / "impacts.csv").read_text().splitlines()
+    impacts[3] = impacts[3].rsplit(",", 1)[0] + ",abc"
+    (data / "impacts.csv").write_text("\n".join(impacts) + "\n")
+    out = tmp_path / "report"
+    assert main(["report", str(data), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "impacts.csv" in err and "row 4" in err and "depth_m" in err
+    assert not out.exists()
