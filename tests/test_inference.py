@@ -152,15 +152,27 @@ def test_diffrax_and_closed_form_likelihoods_agree(tiny):
     np.testing.assert_allclose(values[0][1], values[1][1], rtol=1e-6, atol=1e-6)
 
 
-def test_infer_cli_end_to_end(tiny, tmp_path, capsys):
-    data = write_dataset(tiny, tmp_path / "data")
-    out = tmp_path / "out"
-    code = main(["infer", str(data), "--out", str(out), "--chains", "2", "--warmup", "150",
-                 "--draws", "150", "--no-hierarchical", "--model", "auto"])
-    captured = capsys.readouterr().out
+@pytest.fixture(scope="module")
+def cli_run(tiny, tmp_path_factory):
+    """``infer`` through the CLI on the tiny data set (shared by the CLI tests below)."""
+    import contextlib
+    import io
+
+    root = tmp_path_factory.mktemp("cli")
+    data = write_dataset(tiny, root / "data")
+    out = root / "out"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        code = main(["infer", str(data), "--out", str(out), "--chains", "2", "--warmup", "150",
+                     "--draws", "150", "--no-hierarchical", "--model", "auto"])
+    return code, out, stdout.getvalue(), root
+
+
+def test_infer_cli_end_to_end(cli_run):
+    code, out, captured, _ = cli_run
     assert code == 0
     for name in ("posterior.nc", "summary.csv", "posterior_predictive.png", "pair.png",
-                 "diagnostics.txt"):
+                 "diagnostics.txt", "data/experiments.csv", "data/impacts.csv"):
         assert (out / name).is_file(), name
     summary = pd.read_csv(out / "summary.csv", index_col=0)
     for row in ("K_v", "K_z", "K_v/K_z", "lambda/D", "lambda_m[D=82.5mm]"):
@@ -172,6 +184,55 @@ def test_infer_cli_end_to_end(tiny, tmp_path, capsys):
             "observed_data"} <= set(idata.groups())
     assert "model auto: confined law for 1 experiment(s)" in captured
     assert "diagnostics:" in captured and "verdict:" in captured
+
+
+def test_report_from_infer_output_adds_the_posterior(cli_run, capsys):
+    _, out, _, root = cli_run
+    report = root / "report"
+    assert main(["report", str(out), "--out", str(report)]) == 0
+    page = (report / "report.md").read_text()
+    assert (report / "ratio.png").is_file() and (report / "phenomenology.csv").is_file()
+    assert "## 4. The ODE model's posterior" in page and "| K_v/K_z |" in page
+    assert "report on the data set and posterior" in capsys.readouterr().out
+
+
+PLANNED = ["--impactor-diameter-m", "0.033", "--impactor-mass-kg", "0.21", "--hammer-mass-kg",
+           "0.209", "--bulk-density-kg-m3", "1550", "--target-depth-m", "0.09"]
+
+
+def test_plan_cli_answers_both_questions_and_moves_the_right_way(cli_run, capsys):
+    import json
+
+    _, out, _, root = cli_run
+    medians = {}
+    for h in ("0.1", "0.4"):
+        plan = root / f"plan_h{h}"
+        assert main(["plan", str(out), *PLANNED, "--drop-height-m", h, "--draws", "200",
+                     "--out", str(plan)]) == 0
+        result = json.loads((plan / "plan.json").read_text())
+        assert result["hdi_3%"] <= result["median"] <= result["hdi_97%"]
+        assert (plan / "plan.png").is_file()
+        medians[h] = result["median"]
+    assert medians["0.4"] < medians["0.1"]  # a higher drop needs fewer blows
+    n_blows = int(medians["0.1"])
+    plan = root / "plan_height"
+    assert main(["plan", str(out), *PLANNED, "--impacts", str(n_blows), "--draws", "200",
+                 "--out", str(plan)]) == 0
+    height = json.loads((plan / "plan.json").read_text())
+    # the drop height that reaches 90 mm in the blows a 10 cm drop needs is about 10 cm
+    assert 0.08 < height["median"] < 0.125, height
+    assert "94% interval" in capsys.readouterr().out
+
+
+def test_plan_cli_refuses_bad_requests(cli_run, capsys):
+    _, out, _, root = cli_run
+    assert main(["plan", str(out), *PLANNED[:-2], "--target-depth-m", "0.01",
+                 "--drop-height-m", "0.2", "--out", str(root / "p1")]) == 2
+    assert "deeper than --initial-depth-m" in capsys.readouterr().err
+    assert main(["plan", str(root / "nowhere"), *PLANNED, "--drop-height-m", "0.2",
+                 "--out", str(root / "p2")]) == 2
+    assert "posterior.nc: not found" in capsys.readouterr().err
+    assert not (root / "p1").exists() and not (root / "p2").exists()
 
 
 def test_infer_cli_refuses_bad_data_and_writes_nothing(tmp_path, capsys):

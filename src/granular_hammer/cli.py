@@ -121,6 +121,128 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _cmd_compare(args) -> int:
+    from granular_hammer.data import load_dataset
+
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    for model in models:
+        if model not in ("unbounded", "confined", "auto"):
+            return _fail(f"--models: unknown model {model!r} (unbounded, confined, auto)")
+    if len(models) < 2:
+        return _fail("--models needs two models to compare, e.g. unbounded,confined")
+    if not 0.1 <= args.fraction <= 0.9:
+        return _fail("--fraction must be between 0.1 and 0.9")
+    dataset = load_dataset(_data_dir(args.data_dir))
+    if "confined" in models and not (dataset.confinement() > 0).any():
+        return _fail("no experiment has a container diameter: the confined law cannot be "
+                     "compared on these data")
+    from granular_hammer.compare import compare_models
+    from granular_hammer.inference import InferenceSettings
+
+    settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
+                                 seed=args.seed, hierarchical=args.hierarchical,
+                                 noise=args.noise)
+    fits = 2 * len(models) if args.lfo else len(models)
+    print(f"comparing {' vs '.join(models)} on {len(dataset.experiments)} experiments: "
+          f"{fits} fits of {settings.chains} x ({settings.warmup} + {settings.draws})")
+    per, totals, _ = compare_models(dataset, settings, tuple(models), args.fraction, args.lfo)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    per.to_csv(out / "comparison.csv", float_format="%.6g")
+    totals.to_csv(out / "comparison_totals.csv", index=False, float_format="%.6g")
+    from granular_hammer.report import comparison_markdown
+
+    (out / "comparison.md").write_text(comparison_markdown(per, totals, args.fraction))
+    print(totals.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
+    print(per.to_string(float_format=lambda x: f"{x:.2f}"))
+    print(f"wrote {out / 'comparison.csv'}, comparison_totals.csv, comparison.md")
+    return 0
+
+
+def _cmd_plan(args) -> int:
+    import json
+    import math
+
+    import numpy as np
+
+    values = {"--impactor-diameter-m": args.impactor_diameter_m,
+              "--impactor-mass-kg": args.impactor_mass_kg,
+              "--hammer-mass-kg": args.hammer_mass_kg,
+              "--bulk-density-kg-m3": args.bulk_density_kg_m3,
+              "--target-depth-m": args.target_depth_m}
+    if args.impacts is None:
+        values["--drop-height-m"] = args.drop_height_m
+    for name, value in values.items():
+        if value is None or not value > 0 or not math.isfinite(value):
+            return _fail(f"{name} must be given and > 0")
+    if args.initial_depth_m < 0:
+        return _fail("--initial-depth-m must be >= 0")
+    if args.target_depth_m <= args.initial_depth_m:
+        return _fail(f"--target-depth-m ({args.target_depth_m}) must be deeper than "
+                     f"--initial-depth-m ({args.initial_depth_m})")
+    if args.container_diameter_m is not None and (
+            args.container_diameter_m <= args.impactor_diameter_m):
+        return _fail("--container-diameter-m must be larger than --impactor-diameter-m")
+    if args.impacts is not None and args.impacts < 1:
+        return _fail("--impacts must be >= 1")
+    posterior_file = Path(args.posterior_dir) / "posterior.nc"
+    if not posterior_file.exists():
+        return _fail(f"{posterior_file}: not found (run `granular-hammer infer` first)")
+
+    import arviz as az
+
+    from granular_hammer.plan import (
+        Setup,
+        drop_height_for,
+        impacts_to_reach,
+        interval,
+        plan_plot,
+        posterior_worlds,
+    )
+
+    setup = Setup(args.impactor_diameter_m, args.impactor_mass_kg, args.hammer_mass_kg,
+                  args.drop_height_m or 0.0, args.bulk_density_kg_m3,
+                  args.container_diameter_m or math.inf, args.initial_depth_m)
+    posterior = az.from_netcdf(str(posterior_file)).posterior
+    try:
+        worlds = posterior_worlds(posterior, setup, args.draws, args.seed)
+    except ValueError as err:
+        return _fail(str(err))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    target_mm = 1e3 * args.target_depth_m
+    if args.impacts is None:
+        answer = impacts_to_reach(setup, worlds, args.target_depth_m, args.max_impacts,
+                                  args.seed)
+        question = (f"blows to reach {target_mm:.1f} mm from {1e3 * args.initial_depth_m:.1f} "
+                    f"mm with h = {100 * args.drop_height_m:.1f} cm")
+        quantity, unit, scale = "impacts", "", 1.0
+        figure = plan_plot(answer, out / "plan.png", "blows needed", question)
+    else:
+        answer = drop_height_for(setup, worlds, args.target_depth_m, args.impacts,
+                                 seed=args.seed)
+        question = f"drop height to reach {target_mm:.1f} mm in {args.impacts} blows"
+        quantity, unit, scale = "drop_height_m", " cm", 100.0
+        figure = plan_plot(answer * 100.0, out / "plan.png", "drop height h [cm]", question)
+    mid, lo, hi = interval(answer)
+    beyond = float(np.mean(~np.isfinite(answer)))
+    result = {"question": question, "quantity": quantity, "median": mid, "hdi_3%": lo,
+              "hdi_97%": hi, "fraction_beyond_range": beyond, "draws": worlds.n,
+              "confined_law": worlds.confined, "setup": setup.__dict__}
+    (out / "plan.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    np.savetxt(out / "plan_draws.csv", answer, header=quantity, comments="", fmt="%.8g")
+
+    def show(x):
+        return "beyond range" if not np.isfinite(x) else f"{scale * x:.4g}{unit}"
+
+    law = "confined (Janssen-like)" if worlds.confined else "unbounded"
+    print(f"{question} ({law} law, {worlds.n} posterior draws):")
+    print(f"  median {show(mid)}, 94% interval [{show(lo)}, {show(hi)}]"
+          + (f"; {100 * beyond:.0f}% of draws beyond the search range" if beyond else ""))
+    print(f"wrote {out / 'plan.json'}, {out / 'plan_draws.csv'}, {figure}")
+    return 0
+
+
 def _data_dir(given) -> Path:
     if given is not None:
         return Path(given)
@@ -190,6 +312,47 @@ def build_parser() -> argparse.ArgumentParser:
                           "default: the shipped synthetic replica")
     rep.add_argument("--out", required=True, help="output folder")
     rep.set_defaults(func=_cmd_report)
+
+    cmp_ = sub.add_parser("compare", help="unbounded vs confined friction: PSIS-LOO and "
+                                           "leave-future-out, per experiment and overall")
+    cmp_.add_argument("data_dir", nargs="?", default=None)
+    cmp_.add_argument("--out", required=True)
+    cmp_.add_argument("--models", default="unbounded,confined",
+                      help="two models, comma separated (unbounded, confined, auto)")
+    cmp_.add_argument("--chains", type=int, default=2)
+    cmp_.add_argument("--warmup", type=int, default=500)
+    cmp_.add_argument("--draws", type=int, default=500)
+    cmp_.add_argument("--seed", type=int, default=0)
+    cmp_.add_argument("--fraction", type=float, default=0.5,
+                      help="leave-future-out: fit the first FRACTION of each series")
+    cmp_.add_argument("--no-lfo", dest="lfo", action="store_false",
+                      help="PSIS-LOO only (half the fits)")
+    cmp_.add_argument("--no-hierarchical", dest="hierarchical", action="store_false")
+    cmp_.add_argument("--noise", choices=["process", "measurement"], default="process")
+    cmp_.set_defaults(func=_cmd_compare)
+
+    plan = sub.add_parser(
+        "plan", help="from a posterior: blows needed to reach a depth, or the drop height "
+                     "that reaches it in N blows, with credible intervals")
+    plan.add_argument("posterior_dir", help="an `infer` output folder (posterior.nc)")
+    plan.add_argument("--target-depth-m", type=float, required=True, help="depth to reach [m]")
+    plan.add_argument("--impactor-diameter-m", type=float, required=True)
+    plan.add_argument("--impactor-mass-kg", type=float, required=True)
+    plan.add_argument("--hammer-mass-kg", type=float, required=True)
+    plan.add_argument("--bulk-density-kg-m3", type=float, required=True)
+    plan.add_argument("--drop-height-m", type=float, default=None,
+                      help="drop height [m] (asks: how many blows?)")
+    plan.add_argument("--impacts", type=int, default=None,
+                      help="number of blows (asks: which drop height?)")
+    plan.add_argument("--container-diameter-m", type=float, default=None,
+                      help="D [m]; omit for an unbounded bed")
+    plan.add_argument("--initial-depth-m", type=float, default=0.05)
+    plan.add_argument("--max-impacts", type=int, default=2000,
+                      help="search range for the number of blows")
+    plan.add_argument("--draws", type=int, default=1000, help="posterior draws to use")
+    plan.add_argument("--seed", type=int, default=0)
+    plan.add_argument("--out", required=True, help="output folder")
+    plan.set_defaults(func=_cmd_plan)
     return parser
 
 

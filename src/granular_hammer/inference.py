@@ -228,7 +228,9 @@ def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors 
                             init_strategy=init_to_median())
     flat, unravel = ravel_pytree(info.param_info.z)
     value_and_grad = jax.jit(jax.value_and_grad(lambda x: info.potential_fn(unravel(x))))
-    grad = jax.jit(jax.grad(lambda x: info.potential_fn(unravel(x))))
+
+    def grad(x):
+        return value_and_grad(x)[1]
 
     def objective(x):
         value, gradient = value_and_grad(jnp.asarray(x))
@@ -364,14 +366,17 @@ def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
     batched = jax.jit(jax.vmap(one_draw))
     predictive = np.empty((n_draws, n_exp, n))
     log_lik = np.empty((n_draws, n_exp, n))
+    chunk = min(chunk, n_draws)
     for start in range(0, n_draws, chunk):
-        sl = slice(start, min(start + chunk, n_draws))
-        m = sl.stop - sl.start
-        pred, ll = batched(*(jnp.asarray(flat[k][sl]) for k in (
+        # Every call has the same shape (the last chunk is padded): one compilation.
+        index = np.minimum(np.arange(start, start + chunk), n_draws - 1)
+        m = min(start + chunk, n_draws) - start
+        pred, ll = batched(*(jnp.asarray(flat[k][index]) for k in (
             "K_v_experiment", "K_z_experiment", "lambda_experiment_m", "sigma_m",
-            "increment_scatter")), jnp.asarray(rng.standard_normal((m, n_exp, n))),
-            jnp.asarray(rng.standard_normal((m, n_exp, n))))
-        predictive[sl], log_lik[sl] = np.asarray(pred), np.asarray(ll)
+            "increment_scatter")), jnp.asarray(rng.standard_normal((chunk, n_exp, n))),
+            jnp.asarray(rng.standard_normal((chunk, n_exp, n))))
+        predictive[start:start + m] = np.asarray(pred)[:m]
+        log_lik[start:start + m] = np.asarray(ll)[:m]
     return (predictive.reshape(shape + (n_exp, n)), log_lik.reshape(shape + (n_exp, n)))
 
 

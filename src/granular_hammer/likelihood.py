@@ -58,7 +58,6 @@ def _depths_and_jacobian(local, experiments, n_impacts, confined, method, option
     return jax.vmap(one)(local, experiments, confined)
 
 
-@partial(jax.custom_vjp, nondiff_argnums=(2, 4, 5))
 def campaign_depths(local, experiments: Experiment, n_impacts: int, confined,
                     method: str = "diffrax", options: SolverOptions = SolverOptions()):
     """Depths ``(n_experiments, n_impacts)`` [m]; a whole row is ``inf`` where the
@@ -73,7 +72,19 @@ def campaign_depths(local, experiments: Experiment, n_impacts: int, confined,
         method, options: solver choice (static).
 
     Differentiable in reverse mode with respect to ``local`` (and only ``local``).
+    Compiled once per shape (numpyro traces models eagerly: without ``jit`` each
+    trace would compile the scan again).
     """
+    return _jit_campaign_depths(local, experiments, n_impacts, confined, method, options)
+
+
+@eqx.filter_jit
+def _jit_campaign_depths(local, experiments, n_impacts, confined, method, options):
+    return _campaign_depths(local, experiments, n_impacts, confined, method, options)
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(2, 4, 5))
+def _campaign_depths(local, experiments, n_impacts, confined, method, options):
     def one(loc, exp, conf):
         return _series(loc, exp, n_impacts, conf, method, options)
 
@@ -95,6 +106,6 @@ def _bwd(n_impacts, method, options, residuals, depth_bar):
     return local_bar, experiments_bar, confined_bar
 
 
-campaign_depths.defvjp(_fwd, _bwd)
+_campaign_depths.defvjp(_fwd, _bwd)
 
 __all__ = ["campaign_depths"]

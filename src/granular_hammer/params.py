@@ -149,9 +149,15 @@ def _as_float_array(x) -> Array:
     return jnp.asarray(x, dtype=float)
 
 
+def _stack(*values) -> Array:
+    if all(_concrete(x) for x in values):  # one host array, not one device array per value
+        return jnp.asarray(np.stack([np.asarray(x, dtype=float) for x in values]))
+    return jnp.stack([_as_float_array(x) for x in values])
+
+
 def stack_experiments(experiments: list[Experiment]) -> Experiment:
     """Stack single experiments into one batched :class:`Experiment` (leading axis)."""
-    return jax.tree.map(lambda *xs: jnp.stack([_as_float_array(x) for x in xs]), *experiments)
+    return jax.tree.map(_stack, *experiments)
 
 
 __all__ = ["GRAVITY", "Experiment", "ImpactorCannotStopError", "Prefactors", "stack_experiments"]

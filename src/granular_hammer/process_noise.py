@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from functools import partial
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -96,13 +97,23 @@ def _value_and_grad(theta, experiment, depth, mask, confined, method, options):
     return value, jnp.where(jnp.isfinite(value), grad, 0.0)
 
 
-@partial(jax.custom_vjp, nondiff_argnums=(5, 6))
 def campaign_log_likelihood(theta, experiments, depth, mask, confined,
                             method: str = "closed_form",
                             options: SolverOptions = SolverOptions()):
     """Per-experiment EKF log-likelihoods ``(n_experiments,)``; ``theta`` is
     ``(n_experiments, 5)`` (see :func:`series_log_likelihood`). Reverse-mode
-    differentiable with respect to ``theta``."""
+    differentiable with respect to ``theta``; compiled once per shape."""
+    return _jit_campaign_log_likelihood(theta, experiments, depth, mask, confined, method,
+                                        options)
+
+
+@eqx.filter_jit
+def _jit_campaign_log_likelihood(theta, experiments, depth, mask, confined, method, options):
+    return _campaign_log_likelihood(theta, experiments, depth, mask, confined, method, options)
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(5, 6))
+def _campaign_log_likelihood(theta, experiments, depth, mask, confined, method, options):
     return jax.vmap(lambda t, e, d, k, c: series_log_likelihood(t, e, d, k, c, method, options))(
         theta, experiments, depth, mask, confined)
 
@@ -122,6 +133,6 @@ def _bwd(method, options, residuals, value_bar):
             jnp.zeros(jnp.shape(confined), dtype=jax.dtypes.float0))
 
 
-campaign_log_likelihood.defvjp(_fwd, _bwd)
+_campaign_log_likelihood.defvjp(_fwd, _bwd)
 
 __all__ = ["campaign_log_likelihood", "innovation_log_densities", "series_log_likelihood"]

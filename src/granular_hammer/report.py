@@ -220,6 +220,10 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
             + (f" and {_fmt(scaling.ratio, scaling.ratio_sd)} from the scaling fit above."
                if scaling is not None else "."),
             "", f"![ratio]({written['ratio'].name})", "", "```", verdict, "```", ""]
+    comparison = (inputs.posterior_dir / "comparison.md") if inputs.posterior_dir else None
+    if comparison is not None and comparison.exists():
+        lines += [comparison.read_text().replace("## Model comparison", "## 5. Model comparison"),
+                  ""]
     lines += ["## Caveats", "",
               "- The master curve is an interpolation between the asymptotes `z_N - z_0 = N L0` "
               "and `z_N^3 - z_0^3 = 3 N (T0 v_i)^2 L0`; with `z_0` comparable to `z_N` (50 mm "
@@ -234,5 +238,20 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["PAPER", "ReportInputs", "resolve_inputs", "write_report"]
+def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float) -> str:
+    """The model-comparison tables (``granular-hammer compare``) as Markdown."""
+    lines = ["## Model comparison: unbounded vs confined friction", "",
+             "PSIS-LOO (ArviZ) on the pointwise log-likelihood, and leave-future-out: each "
+             f"model refitted on the first {fraction:.0%} of every series predicts the rest "
+             "(joint predictive density of the future blows). Higher elpd is better; "
+             "differences of a few nats are within noise (compare with `dse`).", ""]
+    shown = totals.copy()
+    shown = shown.map(lambda v: f"{v:.2f}" if isinstance(v, float) else v)
+    lines += [_markdown_table(shown), ""]
+    table = per.reset_index().map(lambda v: f"{v:.2f}" if isinstance(v, float) else v)
+    lines += ["Per experiment:", "", _markdown_table(table), ""]
+    return "\n".join(lines)
+
+
+__all__ = ["PAPER", "ReportInputs", "comparison_markdown", "resolve_inputs", "write_report"]
 

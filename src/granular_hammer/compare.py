@@ -1,0 +1,144 @@
+"""Model comparison: unbounded versus confined friction, by PSIS-LOO and by
+leave-future-out prediction (``granular-hammer compare``).
+
+* **PSIS-LOO** (ArviZ) on the pointwise log-likelihood of each fit. With process
+  noise the pointwise terms are the Kalman filter's one-step-ahead densities
+  ``log p(y_k | y_<k, theta)``, whose sum is the exact log-likelihood.
+* **Leave-future-out**: because blows are sequential, the honest test of a model is
+  to predict the rest of each series from its beginning. Each model is refitted on
+  the first ``fraction`` of every series; the score of experiment ``e`` is
+  ``log mean_s p(y_future | y_past, theta_s)`` over the refit's draws, with the joint
+  predictive density of the future blows from the same filter (it conditions each
+  future blow on the measured ones before it). With ``increment_scatter = 0`` the
+  filter reduces to independent photo errors, so the measurement-only model is
+  scored the same way.
+
+Both come per experiment and in total; a positive ``elpd_diff`` favours the model
+in its column name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+from scipy.special import logsumexp
+
+from granular_hammer.data import Dataset
+from granular_hammer.inference import InferenceSettings, infer, prepare
+from granular_hammer.process_noise import innovation_log_densities
+
+
+def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]]:
+    """Each series cut to its first ``fraction`` of blows (at least 3 blows kept)."""
+    cut, keep = {}, []
+    for exp_id, rows in dataset.impacts.groupby("experiment_id", sort=False):
+        last = int(rows["impact"].max())
+        cut[exp_id] = max(3, int(math.floor(fraction * last)))
+        keep.append(rows[rows["impact"] <= cut[exp_id]])
+    impacts = pd.concat(keep).sort_index()
+    return Dataset(dataset.experiments, impacts, dataset.source + f" (first {fraction:.0%})"), cut
+
+
+def _theta_draws(posterior, n_exp: int, thin: int) -> np.ndarray:
+    """``(draws, experiments, 5)``: K_v, K_z, lambda, sigma, scatter per draw."""
+    def flat(name, per_experiment):
+        value = np.asarray(posterior[name])
+        value = value.reshape((-1,) + value.shape[2:])[::thin]
+        return value if per_experiment else np.repeat(value[:, None], n_exp, axis=1)
+
+    scatter = (flat("increment_scatter", False) if "increment_scatter" in posterior
+               else np.zeros_like(flat("sigma_m", False)))
+    return np.stack([flat("K_v_experiment", True), flat("K_z_experiment", True),
+                     flat("lambda_experiment_m", True), flat("sigma_m", False), scatter],
+                    axis=-1)
+
+
+def future_log_density(posterior, dataset: Dataset, model: str, cut: dict[str, int],
+                       thin: int = 1) -> pd.Series:
+    """Per experiment: ``log mean_s p(y_{k > cut} | y_{k <= cut}, theta_s)`` [nats]."""
+    problem = prepare(dataset, model)
+    theta = _theta_draws(posterior, len(problem.experiment_ids), thin)
+    impact = jnp.arange(1, problem.n_impacts + 1)
+    future = jnp.asarray([impact > cut[i] for i in problem.experiment_ids])
+    confined = jnp.asarray(problem.confined)
+
+    @jax.jit
+    def one_draw(t):
+        per_impact = jax.vmap(innovation_log_densities)(t, problem.experiments, problem.depth,
+                                                        problem.mask, confined)
+        return jnp.sum(jnp.where(future & problem.mask, per_impact, 0.0), axis=1)
+
+    scores = np.stack([np.asarray(one_draw(jnp.asarray(t))) for t in theta])  # (draws, exp)
+    values = logsumexp(scores, axis=0) - math.log(scores.shape[0])
+    return pd.Series(values, index=problem.experiment_ids, name=model)
+
+
+def pointwise_loo(idata) -> tuple[pd.Series, object]:
+    """Per-experiment PSIS-LOO elpd and the ArviZ ``ELPDData`` of the whole fit."""
+    import arviz as az
+
+    loo = az.loo(idata, pointwise=True, var_name="depth")
+    experiment = idata.log_likelihood["experiment_id"].values
+    per = pd.Series(np.asarray(loo.loo_i), index=experiment).groupby(level=0, sort=False).sum()
+    return per, loo
+
+
+def compare_models(dataset: Dataset, settings: InferenceSettings,
+                   models=("unbounded", "confined"), fraction: float = 0.5,
+                   leave_future_out: bool = True):
+    """Fit each model (and its truncated refit) and tabulate LOO and LFO.
+
+    Returns ``(per_experiment, totals, fits)``: per-experiment elpd columns
+    ``loo_<model>``, ``lfo_<model>`` and differences; totals per model (elpd, se,
+    p_loo, Pareto k > 0.7 count, LFO elpd); the fitted InferenceData per model.
+    """
+    import warnings
+
+    ratio = pd.Series(dataset.confinement(), index=dataset.experiment_ids)
+    per = pd.DataFrame({"d_over_D": ratio})
+    totals, fits = [], {}
+    if leave_future_out:
+        past, cut = truncate(dataset, fraction)
+    for model in models:
+        idata, _, diagnostics, _ = infer(dataset, replace(settings, model=model))
+        fits[model] = idata
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # ArviZ warns on high Pareto k: counted below
+            loo_e, loo = pointwise_loo(idata)
+        per[f"loo_{model}"] = loo_e
+        row = {"model": model, "elpd_loo": float(loo.elpd_loo), "se": float(loo.se),
+               "p_loo": float(loo.p_loo),
+               "pareto_k_over_0.7": int(np.sum(np.asarray(loo.pareto_k) > 0.7)),
+               "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences}
+        if leave_future_out:
+            past_idata, _, past_diag, _ = infer(past, replace(settings, model=model))
+            lfo_e = future_log_density(past_idata.posterior, dataset, model, cut)
+            per[f"lfo_{model}"] = lfo_e
+            row["elpd_lfo"] = float(lfo_e.sum())
+            row["lfo_divergences"] = past_diag.divergences
+        totals.append(row)
+    if len(models) == 2:
+        a, b = models
+        per[f"loo_diff_{b}_minus_{a}"] = per[f"loo_{b}"] - per[f"loo_{a}"]
+        if leave_future_out:
+            per[f"lfo_diff_{b}_minus_{a}"] = per[f"lfo_{b}"] - per[f"lfo_{a}"]
+    per.index.name = "experiment_id"
+    totals = pd.DataFrame(totals)
+    if len(fits) > 1:
+        import arviz as az
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ranked = az.compare(fits, ic="loo", var_name="depth")
+        totals["loo_rank"] = [int(ranked.loc[m, "rank"]) for m in totals["model"]]
+        totals["elpd_diff"] = [float(ranked.loc[m, "elpd_diff"]) for m in totals["model"]]
+        totals["dse"] = [float(ranked.loc[m, "dse"]) for m in totals["model"]]
+    return per, totals, fits
+
+
+__all__ = ["compare_models", "future_log_density", "pointwise_loo", "truncate"]

@@ -1,0 +1,175 @@
+"""Design questions answered from a posterior: ``granular-hammer plan``.
+
+* How many blows does this impactor need to reach depth X with this hammer and drop
+  height?
+* Which drop height reaches depth X in N blows?
+
+Each posterior draw is a plausible world: the population prefactors, and for a
+hierarchical fit a new bed preparation drawn around them (``log K ~ N(log K_pop,
+tau)``), the impact-to-impact scatter of the fit (each blow's increment times
+``exp(s eta)``) and, where the bed is confined, ``lambda = (lambda/D) D``. The
+answer is simulated in every world (closed form, ``vmap`` over draws), so its
+spread is the posterior predictive uncertainty: credible intervals are quantiles
+over draws. For the drop height the scatter of each world is held fixed (common
+random numbers) while the height is bisected: the depth after N blows then grows
+monotonically with the height.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from granular_hammer.model import campaign_series
+from granular_hammer.params import Experiment, Prefactors
+
+
+@dataclass(frozen=True)
+class Setup:
+    """The planned experiment (SI units); ``container_diameter`` inf when unbounded."""
+
+    impactor_diameter: float
+    impactor_mass: float
+    hammer_mass: float
+    drop_height: float
+    bulk_density: float
+    container_diameter: float = math.inf
+    initial_depth: float = 0.05
+
+    def experiment(self, n: int, drop_height=None) -> Experiment:
+        h = jnp.full(n, self.drop_height) if drop_height is None else jnp.asarray(drop_height)
+        return Experiment(jnp.full(n, self.impactor_diameter), jnp.full(n, self.impactor_mass),
+                          jnp.full(n, self.hammer_mass), h, jnp.full(n, self.bulk_density),
+                          jnp.full(n, self.container_diameter), jnp.full(n, self.initial_depth))
+
+
+@dataclass
+class Worlds:
+    """Per-draw prefactors for a new preparation, and the increment scatter."""
+
+    inertial: np.ndarray
+    friction: np.ndarray
+    janssen_length: np.ndarray
+    scatter: np.ndarray
+    confined: bool
+
+    @property
+    def n(self) -> int:
+        return self.inertial.size
+
+
+def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0,
+                     confinement_threshold: float = 0.3) -> Worlds:
+    """Draws for a new experiment from an ArviZ posterior group (``idata.posterior``).
+
+    The confined law is used when ``d/D >= confinement_threshold`` (as ``--model
+    auto``); it needs ``lambda_over_D`` in the posterior (a fit that had confined
+    experiments with ``--lambda janssen``).
+    """
+    rng = np.random.default_rng(seed)
+
+    def flat(name):
+        return np.asarray(posterior[name]).reshape(-1)
+
+    total = flat("K_v").size
+    pick = rng.choice(total, size=min(n_draws, total), replace=False)
+    log_kv, log_kz = np.log(flat("K_v")[pick]), np.log(flat("K_z")[pick])
+    if "tau_K_v" in posterior:  # a new preparation scatters around the population
+        log_kv = log_kv + flat("tau_K_v")[pick] * rng.standard_normal(pick.size)
+        log_kz = log_kz + flat("tau_K_z")[pick] * rng.standard_normal(pick.size)
+    scatter = flat("increment_scatter")[pick] if "increment_scatter" in posterior else \
+        np.zeros(pick.size)
+    confined = setup.impactor_diameter / setup.container_diameter >= confinement_threshold
+    lam = np.ones(pick.size)
+    if confined:
+        if "lambda_over_D" not in posterior:
+            raise ValueError(
+                f"d/D = {setup.impactor_diameter / setup.container_diameter:.2f} needs the "
+                "confined law, but the posterior has no lambda_over_D (fit a campaign with "
+                "confined experiments, --lambda janssen)")
+        lam = flat("lambda_over_D")[pick] * setup.container_diameter
+    return Worlds(np.exp(log_kv), np.exp(log_kz), lam, scatter, bool(confined))
+
+
+def _depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_height=None):
+    factors = jnp.exp(jnp.asarray(worlds.scatter)[:, None] * noise)
+    series = campaign_series(setup.experiment(worlds.n, drop_height),
+                             Prefactors(jnp.asarray(worlds.inertial),
+                                        jnp.asarray(worlds.friction),
+                                        jnp.asarray(worlds.janssen_length)),
+                             n_impacts, jnp.full(worlds.n, worlds.confined),
+                             method="closed_form", increment_factors=factors)
+    return jnp.where(series.valid[:, None], series.depth, jnp.inf)
+
+
+def impacts_to_reach(setup: Setup, worlds: Worlds, target_depth: float,
+                     max_impacts: int = 2000, seed: int = 0) -> np.ndarray:
+    """Blows needed to reach ``target_depth`` [m] in each world (``inf`` if more than
+    ``max_impacts``)."""
+    noise = jax.random.normal(jax.random.PRNGKey(seed), (worlds.n, max_impacts))
+    depth = np.asarray(_depth_paths(setup, worlds, max_impacts, noise))
+    reached = depth >= target_depth
+    first = np.argmax(reached, axis=1) + 1.0
+    return np.where(reached.any(axis=1), first, np.inf)
+
+
+def drop_height_for(setup: Setup, worlds: Worlds, target_depth: float, n_impacts: int,
+                    bounds=(1e-3, 20.0), iterations: int = 45, seed: int = 0) -> np.ndarray:
+    """Drop height [m] that brings each world to ``target_depth`` [m] after ``n_impacts``
+    blows (bisection in log h; ``nan`` where even ``bounds[1]`` falls short)."""
+    noise = jax.random.normal(jax.random.PRNGKey(seed), (worlds.n, n_impacts))
+
+    @jax.jit
+    def final_depth(h):
+        return _depth_paths(setup, worlds, n_impacts, noise, h)[:, -1]
+
+    lo = np.full(worlds.n, math.log(bounds[0]))
+    hi = np.full(worlds.n, math.log(bounds[1]))
+    reachable = np.asarray(final_depth(jnp.exp(hi))) >= target_depth
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        deep = np.asarray(final_depth(jnp.exp(mid))) >= target_depth
+        hi, lo = np.where(deep, mid, hi), np.where(deep, lo, mid)
+    return np.where(reachable, np.exp(0.5 * (lo + hi)), np.nan)
+
+
+def interval(values: np.ndarray, prob: float = 0.94) -> tuple[float, float, float]:
+    """Median and central credible interval (``inf``/``nan`` entries count as beyond)."""
+    v = np.where(np.isnan(values), np.inf, values)
+    lo, mid, hi = np.quantile(v, [(1 - prob) / 2, 0.5, (1 + prob) / 2])
+    return float(mid), float(lo), float(hi)
+
+
+def plan_plot(values: np.ndarray, path, xlabel: str, title: str) -> Path:
+    from granular_hammer.plots import _pyplot
+
+    plt = _pyplot()
+    finite = values[np.isfinite(values)]
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    if finite.size:
+        discrete = np.allclose(finite, np.round(finite))
+        bins = (np.arange(finite.min() - 0.5, finite.max() + 1.5) if discrete
+                and finite.max() - finite.min() < 80 else 40)
+        ax.hist(finite, bins=bins, color="C0", alpha=0.8, density=True)
+        mid, lo, hi = interval(values)
+        for x, style in ((lo, ":"), (mid, "-"), (hi, ":")):
+            if np.isfinite(x):
+                ax.axvline(x, color="k", ls=style, lw=1)
+    beyond = 1.0 - finite.size / max(values.size, 1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("predictive density")
+    ax.set_title(title + (f" ({100 * beyond:.0f}% of draws beyond range)" if beyond else ""),
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+__all__ = ["Setup", "Worlds", "drop_height_for", "impacts_to_reach", "interval", "plan_plot",
+           "posterior_worlds"]

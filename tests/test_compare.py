@@ -1,0 +1,82 @@
+"""Model comparison: leave-future-out scores against a hand computation; the CLI table."""
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+import granular_hammer as gh
+from granular_hammer.cli import main
+from granular_hammer.compare import future_log_density, truncate
+from granular_hammer.data import write_dataset
+from granular_hammer.replica import replica_experiments
+from granular_hammer.simulate import simulate_dataset
+
+KV, KZ, RATIO = 6.0, 15.0, 0.25
+
+
+def _data(n_impacts=20, seed=4):
+    table = replica_experiments()
+    exps = table[table["experiment_id"].isin(["fig2a_h200", "fig2c_steel", "fig4_dD40"])]
+    exps = exps.reset_index(drop=True)
+    lam = np.where(exps["experiment_id"] == "fig4_dD40", RATIO * exps["container_diameter_m"],
+                   np.nan)
+    return simulate_dataset(exps, KV, KZ, janssen_length=lam, n_impacts=n_impacts,
+                            noise_m=3e-4, increment_scatter=0.05, seed=seed,
+                            method="closed_form")
+
+
+def test_truncate_keeps_the_first_part_of_every_series():
+    data = _data()
+    past, cut = truncate(data, 0.5)
+    assert cut == {"fig2a_h200": 10, "fig2c_steel": 10, "fig4_dD40": 10}
+    assert past.impacts.groupby("experiment_id")["impact"].max().max() <= 10
+
+
+def test_future_log_density_without_scatter_is_independent_gaussian_errors():
+    data = _data()
+    sigma = 3e-4
+    lam = RATIO * 0.033 / 0.4
+    kv = np.array([5.0, 6.5, 6.0])
+    kz = np.array([14.0, 16.0, 15.0])
+    posterior = xr.Dataset({
+        "K_v_experiment": (("chain", "draw", "experiment"), kv[None, None]),
+        "K_z_experiment": (("chain", "draw", "experiment"), kz[None, None]),
+        "lambda_experiment_m": (("chain", "draw", "experiment"),
+                                np.array([1.0, 1.0, lam])[None, None]),
+        "sigma_m": (("chain", "draw"), np.array([[sigma]])),
+    })
+    cut = {"fig2a_h200": 12, "fig2c_steel": 8, "fig4_dD40": 15}
+    scores = future_log_density(posterior, data, "auto", cut)
+    batch = data.experiment_batch()
+    for k, exp_id in enumerate(data.experiment_ids):
+        e = gh.Experiment(*(float(np.asarray(getattr(batch, f))[k]) for f in (
+            "impactor_diameter", "impactor_mass", "hammer_mass", "drop_height", "bulk_density",
+            "container_diameter", "initial_depth")))
+        model = np.asarray(gh.closed_form_series(e, gh.Prefactors(kv[k], kz[k], lam), 20,
+                                                 confined=exp_id == "fig4_dD40").depth)
+        rows = data.impacts[(data.impacts.experiment_id == exp_id)
+                            & (data.impacts.impact > cut[exp_id])]
+        y, z = rows.depth_m.to_numpy(), model[rows.impact.to_numpy() - 1]
+        expected = np.sum(-0.5 * ((y - z) / sigma) ** 2 - np.log(sigma)
+                          - 0.5 * np.log(2 * np.pi))
+        np.testing.assert_allclose(scores[exp_id], expected, rtol=1e-9)
+
+
+def test_compare_cli_writes_loo_and_lfo_tables(tmp_path, capsys):
+    data = write_dataset(_data(), tmp_path / "data")
+    out = tmp_path / "cmp"
+    assert main(["compare", str(data), "--out", str(out), "--chains", "1", "--warmup", "80",
+                 "--draws", "80", "--no-hierarchical"]) == 0
+    per = pd.read_csv(out / "comparison.csv", index_col=0)
+    totals = pd.read_csv(out / "comparison_totals.csv")
+    assert list(totals["model"]) == ["unbounded", "confined"]
+    for column in ("elpd_loo", "se", "p_loo", "elpd_lfo", "elpd_diff", "dse"):
+        assert totals[column].notna().all(), column
+    for column in ("loo_unbounded", "loo_confined", "lfo_unbounded", "lfo_confined",
+                   "loo_diff_confined_minus_unbounded", "lfo_diff_confined_minus_unbounded"):
+        assert per[column].notna().all(), column
+    # the unbounded beds get the same law in both models; the narrow one does not
+    assert abs(per.loc["fig2a_h200", "lfo_diff_confined_minus_unbounded"]) < 5.0
+    assert per.loc["fig4_dD40", "lfo_diff_confined_minus_unbounded"] > 5.0
+    assert "Model comparison" in (out / "comparison.md").read_text()
+    assert "wrote" in capsys.readouterr().out
