@@ -10,6 +10,10 @@ and coverage at the nominal rates; the measurement-only model, misspecified for
 such data, is expected to under-cover.
 
     python benchmarks/sbc.py --replications 40 --out benchmarks/results/sbc
+    # or one process per core, then pool:
+    python benchmarks/sbc.py --replications 20 --seed 1 --out /tmp/sbc1 &
+    python benchmarks/sbc.py --replications 20 --seed 2 --out /tmp/sbc2
+    python benchmarks/sbc.py --merge /tmp/sbc1 /tmp/sbc2 --out benchmarks/results/sbc
 
 writes ``sbc_replications.csv`` (one row per replication, model and parameter),
 ``sbc_coverage.csv`` (coverage with binomial sd, chi-square of the rank
@@ -151,7 +155,25 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", default="benchmarks/results/sbc")
     parser.add_argument("--quick", action="store_true", help="2 replications, tiny chains")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="DIR",
+                        help="only pool the sbc_replications.csv of earlier runs (e.g. one "
+                             "per core, different --seed) into --out")
     args = parser.parse_args(argv)
+    if args.merge:
+        frames = []
+        for k, folder in enumerate(args.merge):
+            frame = pd.read_csv(Path(folder) / "sbc_replications.csv")
+            frame["replication"] = frame["replication"] + 100_000 * k
+            frames.append(frame)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        frame = pd.concat(frames, ignore_index=True)
+        frame.to_csv(out / "sbc_replications.csv", index=False)
+        table = coverage_table(frame)
+        table.to_csv(out / "sbc_coverage.csv", index=False, float_format="%.4g")
+        rank_plot(frame, out / "sbc_ranks.png")
+        print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+        return 0
     if args.quick:
         args.replications, args.impacts, args.warmup, args.draws, args.thin = 2, 15, 40, 40, 1
     out = Path(args.out)

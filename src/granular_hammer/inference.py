@@ -133,7 +133,9 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         tau_z = numpyro.sample("tau_K_z", dist.HalfNormal(priors.spread))
         # K_z is pinned by each series (~80 precise depths): centred. K_v is weakly
         # identified per series, its spread can go to zero, and a centred K_v then
-        # becomes a funnel (hundreds of leapfrog steps): non-centred.
+        # becomes a funnel: on the replica (1 chain, 40 + 40) centred K_v took 114
+        # leapfrog steps per iteration with tau_K_v collapsing to 7e-5, non-centred 69
+        # with tau_K_v = 0.11 +- 0.08 (truth 0.15).
         with numpyro.plate("experiment", n_exp):
             eps_v = numpyro.sample("eps_K_v", dist.Normal(0.0, 1.0))
             kz_e = jnp.exp(numpyro.sample("log_K_z_experiment", dist.Normal(log_kz, tau_z)))
@@ -200,6 +202,7 @@ class InferenceSettings:
     lambda_mode: Literal["janssen", "free"] = "janssen"
     method: str = "closed_form"
     dense_mass: bool = True
+    adapt_mass: bool = False
     target_accept: float = 0.9
     progress_bar: bool = True
     chain_method: str = "vectorized"
@@ -262,6 +265,10 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
                   inverse_mass_matrix=inverse_mass if settings.dense_mass else None,
                   target_accept_prob=settings.target_accept,
                   init_strategy=init_to_value(values=values), max_tree_depth=8,
+                  # The Laplace inverse Hessian is kept as the mass matrix by default:
+                  # re-estimating it from warm-up windows on the hierarchical replica
+                  # gave a degenerate matrix (every draw divergent, chains frozen).
+                  adapt_mass_matrix=settings.adapt_mass,
                   # numpyro by default shrinks the estimate towards 1e-3 I, far too big
                   # for prefactors known to 0.1%: it would cost 5x more leapfrog steps.
                   regularize_mass_matrix=False)

@@ -1,0 +1,34 @@
+"""The benchmark scripts run (smoke runs, marked slow: `pytest -m slow`)."""
+
+import runpy
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+BENCHMARKS = Path(__file__).parent.parent / "benchmarks"
+
+
+@pytest.mark.slow
+def test_sbc_quick_run_writes_ranks_and_coverage(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["sbc.py", "--quick", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit) as exit_info:
+        runpy.run_path(str(BENCHMARKS / "sbc.py"), run_name="__main__")
+    assert exit_info.value.code == 0
+    coverage = pd.read_csv(tmp_path / "sbc_coverage.csv")
+    assert set(coverage["model"]) == {"process", "measurement"}
+    assert (tmp_path / "sbc_ranks.png").is_file()
+    ranks = pd.read_csv(tmp_path / "sbc_replications.csv")
+    assert ranks["rank"].between(0, ranks["n_draws"]).all()
+
+
+@pytest.mark.slow
+def test_inference_benchmark_small_run(tmp_path, monkeypatch):
+    out = tmp_path / "inference.csv"
+    monkeypatch.setattr(sys, "argv", ["inference.py", "--experiments", "3", "--impacts", "20",
+                                      "--chains", "1", "--warmup", "50", "--draws", "50",
+                                      "--out", str(out)])
+    runpy.run_path(str(BENCHMARKS / "inference.py"), run_name="__main__")
+    table = pd.read_csv(out)
+    assert list(table["method"]) == ["numpyro NUTS posterior", "scipy least_squares"]
