@@ -52,29 +52,18 @@ def _time(fn, *args, repeat=5):
 
 def scipy_peer(experiments, kv, kz, n_impacts):
     """The same model with scipy solve_ivp (DOP853, terminal event at v = 0) per blow."""
-    from scipy.integrate import solve_ivp
+    from types import SimpleNamespace
+
+    from inference import scipy_series  # the peer shared with benchmarks/inference.py
 
     e = jax.tree.map(np.asarray, experiments)
-    out = np.zeros((len(e.impactor_diameter), n_impacts))
-    for k in range(len(e.impactor_diameter)):
-        d, rho = e.impactor_diameter[k], e.bulk_density[k]
-        m = e.impactor_mass[k] + e.hammer_mass[k]
-        vi = np.sqrt(2 * 9.81 * e.drop_height[k]) * e.hammer_mass[k] / m
-
-        def rhs(t, y, d=d, rho=rho, m=m):
-            return [y[1], -(kv * rho * d**2 * y[1] ** 2 + kz * rho * 9.81 * d * y[0] ** 2) / m]
-
-        def stop(t, y):
-            return y[1]
-
-        stop.terminal, stop.direction = True, -1
-        z = e.initial_depth[k]
-        for n in range(n_impacts):
-            sol = solve_ivp(rhs, (0, 10.0), [z, vi], method="DOP853", events=stop,
-                            rtol=1e-10, atol=1e-13)
-            z = sol.y_events[0][0][0]
-            out[k, n] = z
-    return out
+    rows = [SimpleNamespace(impactor_diameter_m=e.impactor_diameter[k],
+                            impactor_mass_kg=e.impactor_mass[k],
+                            hammer_mass_kg=e.hammer_mass[k], drop_height_m=e.drop_height[k],
+                            bulk_density_kg_m3=e.bulk_density[k],
+                            initial_depth_m=e.initial_depth[k])
+            for k in range(len(e.impactor_diameter))]
+    return np.stack([scipy_series(r, kv, kz, n_impacts) for r in rows])
 
 
 def measure(n_experiments, n_impacts, with_scipy=False):
@@ -117,7 +106,7 @@ def main():
             if args.sweep else [(args.experiments, args.impacts)])
     table = []
     for n_exp, n_imp in grid:
-        rows = measure(n_exp, n_imp, with_scipy=args.scipy and n_exp * n_imp <= 3000)
+        rows = measure(n_exp, n_imp, with_scipy=args.scipy and n_exp * n_imp <= 10_000)
         work = n_exp * n_imp
         d, c = rows["diffrax"], rows["closed_form"]
         line = (f"{n_exp:5d} exp x {n_imp:5d} impacts | per impact: diffrax fwd "
