@@ -32,6 +32,7 @@ import pandas as pd
 
 import granular_hammer as gh  # noqa: F401  (enables float64)
 from granular_hammer.inference import InferenceSettings, Priors, infer
+from granular_hammer.data import DataError
 from granular_hammer.params import ImpactorCannotStopError
 from granular_hammer.replica import replica_experiments
 from granular_hammer.simulate import simulate_dataset
@@ -62,7 +63,7 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
     table = replica_experiments()
     table = table[table["experiment_id"].isin(EXPERIMENTS)].reset_index(drop=True)
     rng = np.random.default_rng(seed)
-    rows = []
+    rows, skipped = [], []
     out.mkdir(parents=True, exist_ok=True)
     for r in range(replications):
         truth = draw_truth(rng, priors)
@@ -72,8 +73,12 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
                                     increment_scatter=truth["increment_scatter"],
                                     missing_fraction=0.03, seed=seed * 100_000 + r,
                                     method="closed_form")
-        except ImpactorCannotStopError:
-            continue  # not reachable with positive K_z; kept for safety
+        except (ImpactorCannotStopError, DataError) as err:
+            # A prior draw whose photo error puts a depth above z0 is refused by the data
+            # checks: skipped and counted (a small conditioning of the prior on the data).
+            print(f"[{r + 1}/{replications}] skipped: {err}", flush=True)
+            skipped.append(r)
+            continue
         for noise in ("process", "measurement"):
             settings = InferenceSettings(chains=chains, warmup=warmup, draws=draws,
                                          seed=seed + r, hierarchical=False, noise=noise,
@@ -97,6 +102,7 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
               f"sigma={1e3 * truth['sigma_m']:.2g} mm scatter={truth['increment_scatter']:.2g}: "
               + "; ".join(f"{m} 94%-cover {int(g.in94.sum())}/{len(g)} ({g.seconds.iloc[0]:.0f} s)"
                           for m, g in done.groupby("model")), flush=True)
+    (out / "sbc_skipped.txt").write_text(f"{len(skipped)} of {replications} draws skipped\n")
     return pd.DataFrame(rows)
 
 
