@@ -31,8 +31,8 @@ import numpy as np
 import pandas as pd
 
 import granular_hammer as gh  # noqa: F401  (enables float64)
-from granular_hammer.inference import InferenceSettings, Priors, infer
 from granular_hammer.data import DataError
+from granular_hammer.inference import InferenceSettings, Priors, infer
 from granular_hammer.params import ImpactorCannotStopError
 from granular_hammer.replica import replica_experiments
 from granular_hammer.simulate import simulate_dataset

@@ -9,7 +9,6 @@ import pytest
 from jax.test_util import check_grads
 
 import granular_hammer as gh
-from granular_hammer.closed_form import closed_form_campaign
 
 BOTH_MODES = gh.SolverOptions(adjoint=diffrax.DirectAdjoint())
 

@@ -5,9 +5,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import paper_corners
 
 import granular_hammer as gh
+from conftest import paper_corners
 from granular_hammer.closed_form import closed_form_campaign, friction_only_depths
 
 TOLERANCE = 1e-9  # [m], the agreement the issue asks for over 125 blows

@@ -28,8 +28,7 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from granular_hammer.chain import (ImpactSeries, as_arrays, check_series, run_campaign,
-                                   run_series)
+from granular_hammer.chain import ImpactSeries, as_arrays, check_series, run_campaign, run_series
 from granular_hammer.closed_form import closed_form_rest_depth
 from granular_hammer.forces import inertial_drag, net_resistance, quasi_static_resistance, weight
 from granular_hammer.params import Experiment, Prefactors
