@@ -28,9 +28,10 @@ from numpyro.infer import MCMC, NUTS, init_to_median
 from granular_hammer.data import Dataset
 from granular_hammer.likelihood import campaign_depths
 from granular_hammer.model import SolverOptions
+from granular_hammer.params import CONFINED_ABOVE
 
 ModelName = Literal["unbounded", "confined", "auto"]
-AUTO_CONFINEMENT = 0.3
+AUTO_CONFINEMENT = CONFINED_ABOVE
 """``--model auto`` uses the confined law where d/D >= this (walls matter above it)."""
 
 

@@ -18,6 +18,10 @@ from granular_hammer._types import Array, ScalarLike
 GRAVITY = 9.81
 """Gravitational acceleration g [m s^-2]."""
 
+CONFINED_ABOVE = 0.3
+"""d/D from which the walls change the law (the paper's Fig. 4): the Janssen-like
+friction is used from here on by ``--model auto``, ``plan`` and the phenomenology."""
+
 
 class ImpactorCannotStopError(RuntimeError):
     """The resistance of the bed cannot bring the impactor to rest."""
@@ -160,4 +164,4 @@ def stack_experiments(experiments: list[Experiment]) -> Experiment:
     return jax.tree.map(_stack, *experiments)
 
 
-__all__ = ["GRAVITY", "Experiment", "ImpactorCannotStopError", "Prefactors", "stack_experiments"]
+__all__ = ["CONFINED_ABOVE", "GRAVITY", "Experiment", "ImpactorCannotStopError", "Prefactors", "stack_experiments"]

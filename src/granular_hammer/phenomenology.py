@@ -29,12 +29,12 @@ import pandas as pd
 from scipy.optimize import OptimizeWarning, curve_fit
 
 from granular_hammer.data import Dataset
-from granular_hammer.params import GRAVITY
+from granular_hammer.params import CONFINED_ABOVE, GRAVITY
 
 UNBOUNDED_EXPONENT = 1.0 / 3.0
 """alpha of the unbounded master curve (``z_N ~ N^(1/3)`` at large N)."""
 
-CONFINEMENT_THRESHOLD = 0.3
+CONFINEMENT_THRESHOLD = CONFINED_ABOVE
 """d/D from which the paper sees the walls change the law (also ``--model auto``)."""
 
 
@@ -106,18 +106,15 @@ def fit_series(impact, depth, initial_depth, free_alpha: bool = False) -> Series
         residual_sd=float(np.sqrt(np.mean(residual**2))), n_points=int(impact.size))
 
 
-def scaling_variables(experiments: pd.DataFrame) -> pd.DataFrame:
-    """Per experiment: v_i, ``v_i/sqrt(g d)`` (z_c/d axis) and ``rho v_i d^(5/2)/(m sqrt g)``."""
-    d = experiments["impactor_diameter_m"].to_numpy(float)
-    m_i = experiments["hammer_mass_kg"].to_numpy(float)
-    m = experiments["impactor_mass_kg"].to_numpy(float) + m_i
-    rho = experiments["bulk_density_kg_m3"].to_numpy(float)
-    v_i = np.sqrt(2.0 * GRAVITY * experiments["drop_height_m"].to_numpy(float)) * m_i / m
-    big_d = experiments["container_diameter_m"].to_numpy(float)
-    confinement = np.where(np.isfinite(big_d), d / np.where(np.isfinite(big_d), big_d, 1.0), 0.0)
+def scaling_variables(dataset: Dataset) -> pd.DataFrame:
+    """Per experiment: d/D, v_i, ``v_i/sqrt(g d)`` (z_c/d axis) and
+    ``rho v_i d^(5/2)/(m sqrt g)`` (N_c axis), from :class:`~granular_hammer.params.Experiment`."""
+    e = dataset.experiment_batch()
+    d, v_i = np.asarray(e.impactor_diameter), np.asarray(e.impact_velocity)
+    m, rho = np.asarray(e.total_mass), np.asarray(e.bulk_density)
     return pd.DataFrame({
-        "experiment_id": experiments["experiment_id"].to_numpy(),
-        "d_over_D": confinement,
+        "experiment_id": dataset.experiment_ids,
+        "d_over_D": dataset.confinement(),
         "impact_velocity_m_s": v_i,
         "froude": v_i / np.sqrt(GRAVITY * d),
         "crossover_scale": rho * v_i * d**2.5 / (m * math.sqrt(GRAVITY)),
@@ -134,7 +131,7 @@ def fit_dataset(dataset: Dataset) -> pd.DataFrame:
     ``n_impacts`` and the rms residuals [m]. A series that cannot be fitted gets NaN
     and a reason in ``note``.
     """
-    table = scaling_variables(dataset.experiments)
+    table = scaling_variables(dataset)
     z0 = dict(zip(dataset.experiments["experiment_id"],
                   dataset.experiments["initial_depth_m"].to_numpy(float), strict=True))
     rows = []

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from granular_hammer.model import campaign_series
-from granular_hammer.params import Experiment, Prefactors
+from granular_hammer.params import CONFINED_ABOVE, Experiment, Prefactors
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ class Worlds:
 
 
 def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0,
-                     confinement_threshold: float = 0.3) -> Worlds:
+                     confinement_threshold: float = CONFINED_ABOVE) -> Worlds:
     """Draws for a new experiment from an ArviZ posterior group (``idata.posterior``).
 
     The confined law is used when ``d/D >= confinement_threshold`` (as ``--model
