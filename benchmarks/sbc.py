@@ -150,6 +150,14 @@ def rank_plot(frame: pd.DataFrame, path: Path, bins: int = 10) -> None:
     plt.close(fig)
 
 
+def write_summary(frame: pd.DataFrame, out: Path) -> None:
+    """``sbc_coverage.csv`` and ``sbc_ranks.png`` from the per-replication rows."""
+    table = coverage_table(frame)
+    table.to_csv(out / "sbc_coverage.csv", index=False, float_format="%.4g")
+    rank_plot(frame, out / "sbc_ranks.png")
+    print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--replications", type=int, default=40)
@@ -175,20 +183,14 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         frame = pd.concat(frames, ignore_index=True)
         frame.to_csv(out / "sbc_replications.csv", index=False)
-        table = coverage_table(frame)
-        table.to_csv(out / "sbc_coverage.csv", index=False, float_format="%.4g")
-        rank_plot(frame, out / "sbc_ranks.png")
-        print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+        write_summary(frame, out)
         return 0
     if args.quick:
         args.replications, args.impacts, args.warmup, args.draws, args.thin = 2, 15, 40, 40, 1
     out = Path(args.out)
     frame = run(args.replications, args.impacts, args.warmup, args.draws, args.chains,
                 args.thin, args.seed, out)
-    table = coverage_table(frame)
-    table.to_csv(out / "sbc_coverage.csv", index=False, float_format="%.4g")
-    rank_plot(frame, out / "sbc_ranks.png")
-    print(table.to_string(index=False, float_format=lambda x: f"{x:.3g}"))
+    write_summary(frame, out)
     print(f"wrote {out / 'sbc_replications.csv'}, {out / 'sbc_coverage.csv'}, "
           f"{out / 'sbc_ranks.png'}")
     return 0
