@@ -7,9 +7,11 @@
 The campaign is simulated (unbounded replica set-ups, K_v = 6, K_z = 15, 0.3 mm photo
 error, 10% increment scatter). The posterior is ``granular_hammer.inference.infer``
 (NUTS, dense mass matrix from the Laplace start, chains vectorised, process-noise
-likelihood); its wall time is reported with and without compilation (the second,
-identical run reuses the compiled code). The peer is the model written with SciPy:
-``solve_ivp`` (DOP853, terminal event at v = 0) per blow, blows chained in Python,
+likelihood); it is run twice and both wall times are reported. Both include
+compilation: numpyro builds a new sampler for every call (the data are closed over),
+so the second run shows the run-to-run spread, not a compiled-only time; compare two
+``--warmup/--draws`` settings to separate the fixed cost from the sampling. The peer
+is the model written with SciPy: ``solve_ivp`` (DOP853, terminal event at v = 0) per blow, blows chained in Python,
 and ``scipy.optimize.least_squares`` on (log K_v, log K_z) with finite-difference
 Jacobians. Prints the ratio posterior time / point-fit time and ESS per second.
 """
@@ -96,11 +98,11 @@ def posterior(dataset, settings: InferenceSettings) -> dict:
     idata, table, diagnostics, _ = infer(dataset, settings)
     second = time.perf_counter() - start
     steps = np.asarray(idata.sample_stats["n_steps"])
-    return {"seconds_with_compile": first, "seconds_compiled": second,
+    return {"seconds_first_run": first, "seconds_second_run": second,
             "K_v/K_z": table.loc["K_v/K_z", "mean"], "K_v/K_z_sd": table.loc["K_v/K_z", "sd"],
             "ess_bulk": table.loc["K_v/K_z", "ess_bulk"],
             "ess_per_s": table.loc["K_v/K_z", "ess_bulk"] / second,
-            "ess_per_s_with_compile": table.loc["K_v/K_z", "ess_bulk"] / first,
+            "ess_per_s_first_run": table.loc["K_v/K_z", "ess_bulk"] / first,
             "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences,
             "mean_leapfrog_steps": float(steps.mean())}
 
@@ -123,8 +125,8 @@ def main():
                                  hierarchical=args.hierarchical, progress_bar=False)
     bayes = posterior(dataset, settings)
     print(f"posterior ({'hierarchical' if args.hierarchical else 'pooled'}, {args.chains} x "
-          f"({args.warmup} + {args.draws})): {bayes['seconds_with_compile']:.1f} s with "
-          f"compilation, {bayes['seconds_compiled']:.1f} s compiled; K_v/K_z "
+          f"({args.warmup} + {args.draws})): {bayes['seconds_first_run']:.1f} s, "
+          f"again {bayes['seconds_second_run']:.1f} s (both compile); K_v/K_z "
           f"{bayes['K_v/K_z']:.4f} ± {bayes['K_v/K_z_sd']:.4f}, ESS {bayes['ess_bulk']:.0f} "
           f"({bayes['ess_per_s']:.1f}/s), R-hat {bayes['max_r_hat']:.3f}, divergences "
           f"{bayes['divergences']}, {bayes['mean_leapfrog_steps']:.1f} leapfrog steps/iter",
@@ -135,9 +137,9 @@ def main():
         print(f"scipy least_squares point fit: {point['seconds']:.1f} s "
               f"({point['evaluations']} model evaluations); K_v/K_z {point['K_v/K_z']:.4f} "
               f"± {point['K_v/K_z_sd']:.4f} (least-squares sd)", flush=True)
-        print(f"ratio posterior / point fit: {bayes['seconds_with_compile'] / point['seconds']:.2f}"
-              f" with compilation, {bayes['seconds_compiled'] / point['seconds']:.2f} compiled "
-              "(target <= 1)")
+        print(f"ratio posterior / point fit: {bayes['seconds_first_run'] / point['seconds']:.2f}"
+              f" (second run {bayes['seconds_second_run'] / point['seconds']:.2f}), compilation "
+              "included (target <= 1)")
         rows.append({"method": "scipy least_squares", **point})
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
