@@ -11,7 +11,8 @@ likelihood); it is run twice and both wall times are reported. Both include
 compilation: numpyro builds a new sampler for every call (the data are closed over),
 so the second run shows the run-to-run spread, not a compiled-only time; compare two
 ``--warmup/--draws`` settings to separate the fixed cost from the sampling. The peer
-is the model written with SciPy: ``solve_ivp`` (DOP853, terminal event at v = 0) per blow, blows chained in Python,
+is the model written with SciPy: ``solve_ivp`` (DOP853, terminal event at v = 0) per
+blow, blows chained in Python,
 and ``scipy.optimize.least_squares`` on (log K_v, log K_z) with finite-difference
 Jacobians. Prints the ratio posterior time / point-fit time and ESS per second.
 """
