@@ -1,6 +1,7 @@
 """The diffrax model against independent references: closed forms, a time-domain
 event solve, exact friction-only identities and asymptotic scalings."""
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 import granular_hammer as gh
 from conftest import paper_corners
 from granular_hammer.closed_form import closed_form_campaign, friction_only_depths
+from granular_hammer.solvers import UnrolledERK
 
 TOLERANCE = 1e-9  # [m], the agreement the issue asks for over 125 blows
 
@@ -69,6 +71,25 @@ def test_step_convergence_order(fig1b):
         for n in (4, 8, 16)]
     orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all(orders > 3.5), orders
+
+
+@pytest.mark.parametrize("options", [
+    dict(loop="scan"), dict(loop="diffeqsolve"),
+    dict(adaptive=True, rtol=1e-12, atol=1e-14), dict(steps=3, base=diffrax.Dopri8())])
+def test_unrolled_stages_equal_the_diffrax_solver(fig1b, options):
+    """UnrolledERK is diffrax's tableau with the stage loop written out: same numbers."""
+    base = options.pop("base", diffrax.Tsit5())
+    prefactors = gh.Prefactors(6.0, 15.0)
+    looped = gh.impact_series(fig1b, prefactors, 60, options=gh.SolverOptions(
+        solver=base, **options)).depth
+    unrolled = gh.impact_series(fig1b, prefactors, 60, options=gh.SolverOptions(
+        solver=UnrolledERK(base), **options)).depth
+    np.testing.assert_allclose(unrolled, looped, rtol=1e-14, atol=0)
+
+
+def test_unrolled_solver_refuses_implicit_tableaus():
+    with pytest.raises(ValueError, match="explicit"):
+        UnrolledERK(diffrax.Kvaerno5())
 
 
 @pytest.mark.parametrize("confined", [False, True])

@@ -32,13 +32,16 @@ from granular_hammer.chain import ImpactSeries, as_arrays, check_series, run_cam
 from granular_hammer.closed_form import closed_form_rest_depth
 from granular_hammer.forces import inertial_drag, net_resistance, quasi_static_resistance, weight
 from granular_hammer.params import Experiment, Prefactors
+from granular_hammer.solvers import UnrolledERK
 
 
 class SolverOptions(eqx.Module):
     """How each blow is integrated.
 
     Attributes:
-        solver: a diffrax solver (default Tsit5, 5th order explicit).
+        solver: a diffrax solver (default :class:`~granular_hammer.solvers.UnrolledERK`
+            with the Tsit5 tableau: 5th order explicit, stages written out; any diffrax
+            solver such as ``diffrax.Tsit5()`` gives the same result, slower).
         steps: fixed steps per blow when ``adaptive`` is False; 16 reproduces the
             closed form to better than 1e-9 m over 125 blows at every corner of the
             paper's ranges (tests/test_model.py) and stays accurate down to
@@ -59,7 +62,7 @@ class SolverOptions(eqx.Module):
             lightest corner): use ``adaptive=True`` there.
     """
 
-    solver: diffrax.AbstractSolver = diffrax.Tsit5()
+    solver: diffrax.AbstractSolver = UnrolledERK()
     steps: int = eqx.field(static=True, default=16)
     adaptive: bool = eqx.field(static=True, default=False)
     rtol: float = eqx.field(static=True, default=1e-10)
@@ -92,13 +95,24 @@ def _log_energy_coordinate(start_depth, experiment, prefactors, confined, weight
 
 
 def _depth_rate(x, depth, args):
-    experiment, prefactors, confined, weight_factor, drag, reference, span = args
-    energy = reference / drag * jnp.expm1(x * span)
-    resistance = net_resistance(depth, experiment.impact_velocity**2 * energy, experiment,
-                                prefactors, confined) - weight_factor * weight(
-        experiment.total_mass)
-    d_energy_dx = reference / drag * span * jnp.exp(x * span)
-    return -0.5 * experiment.total_mass * experiment.impact_velocity**2 / resistance * d_energy_dx
+    # In x the energy is s = (F / A) expm1(x r), so the drag is A s = F expm1(x r) and
+    # dz/dx = -(m v_i^2 / 2) (ds/dx) / R = -c e^{x r} / (F (e^{x r} - 1) + F_qs(z) - W)
+    # with c = m v_i^2 F r / (2 A): one exponential per evaluation (e - 1 instead of
+    # expm1 costs at most F * 1e-16 in a resistance of at least F).
+    experiment, prefactors, confined, net_weight, reference, span, scale = args
+    growth = jnp.exp(x * span)
+    resistance = (reference * (growth - 1.0)
+                  + quasi_static_resistance(depth, experiment, prefactors, confined) - net_weight)
+    return -scale * growth / resistance
+
+
+def _rate_args(start_depth, experiment, prefactors, confined, weight_factor):
+    """Everything the rate needs that is constant during one blow, computed once."""
+    drag, reference, span = _log_energy_coordinate(start_depth, experiment, prefactors,
+                                                   confined, weight_factor)
+    scale = 0.5 * experiment.total_mass * experiment.impact_velocity**2 * reference * span / drag
+    net_weight = weight_factor * weight(experiment.total_mass)
+    return experiment, prefactors, confined, net_weight, reference, span, scale
 
 
 _TERM = diffrax.ODETerm(_depth_rate)
@@ -117,9 +131,7 @@ def _stepped_rest_depth(options: SolverOptions):
                              is_leaf=lambda x: x is None)
 
     def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
-        scales = _log_energy_coordinate(start_depth, experiment, prefactors, confined,
-                                        weight_factor)
-        args = (experiment, prefactors, confined, weight_factor, *scales)
+        args = _rate_args(start_depth, experiment, prefactors, confined, weight_factor)
         state = solver.init(_TERM, 1.0, 1.0 - 1.0 / steps, start_depth, args)
 
         def _step(carry, k):
@@ -149,11 +161,9 @@ def _diffrax_rest_depth(options: SolverOptions):
         dt0, max_steps = -1.0 / options.steps, options.steps
 
     def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
-        scales = _log_energy_coordinate(start_depth, experiment, prefactors, confined,
-                                        weight_factor)
         solution = diffrax.diffeqsolve(
             _TERM, options.solver, t0=1.0, t1=0.0, dt0=dt0, y0=start_depth,
-            args=(experiment, prefactors, confined, weight_factor, *scales),
+            args=_rate_args(start_depth, experiment, prefactors, confined, weight_factor),
             stepsize_controller=controller, adjoint=options.adjoint, max_steps=max_steps,
             saveat=diffrax.SaveAt(t1=True), throw=False)
         ok = solution.result == diffrax.RESULTS.successful

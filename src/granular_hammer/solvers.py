@@ -1,0 +1,100 @@
+"""A diffrax solver for small ODEs: explicit Runge-Kutta with the stages written out.
+
+diffrax's Runge-Kutta solvers run their stages in a loop (``eqxi.while_loop``) so
+that any tableau, implicit stages and reverse-mode checkpointing fit one code
+path. For a scalar ODE solved millions of times (one blow = a few steps) that
+loop costs more than the arithmetic: every stage is a separate loop iteration
+with its own small kernels. :class:`UnrolledERK` takes the Butcher tableau of
+any diffrax explicit RK solver (Tsit5 by default) and writes the stages out as
+straight-line code, which XLA fuses. Same tableau, same arithmetic: the result
+agrees with the wrapped diffrax solver to rounding (tests/test_model.py), and it
+is a :class:`diffrax.AbstractSolver`, so ``diffeqsolve`` (constant or adaptive
+steps, any adjoint) accepts it as well.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax
+import numpy as np
+
+
+def _weighted_sum(weights, stages):
+    """``sum_i w_i k_i`` over the non-zero weights (Python floats, unrolled)."""
+    total = None
+    for w, k in zip(np.asarray(weights, dtype=float), stages):
+        if w != 0.0:
+            total = float(w) * k if total is None else total + float(w) * k
+    return 0.0 if total is None else total
+
+
+class UnrolledERK(diffrax.AbstractSolver):
+    """Explicit Runge-Kutta from ``base``'s tableau, stages unrolled (ODE terms only).
+
+    Attributes:
+        base: a diffrax explicit Runge-Kutta solver whose tableau is used
+            (``diffrax.Tsit5()``, ``diffrax.Dopri5()``, ``diffrax.Dopri8()``, ...).
+
+    Dense output is linear between steps (the model only needs the end point).
+    """
+
+    base: diffrax.AbstractERK = eqx.field(default_factory=diffrax.Tsit5)
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
+
+    def __check_init__(self):
+        tableau = getattr(self.base, "tableau", None)
+        if not isinstance(tableau, diffrax.ButcherTableau) or tableau.implicit:
+            raise ValueError(f"UnrolledERK needs an explicit Runge-Kutta solver, got {self.base!r}")
+
+    def order(self, terms):
+        return self.base.order(terms)
+
+    def init(self, terms, t0, t1, y0, args):
+        # The stage at t0, reused across steps when the tableau is FSAL.
+        return terms.vf(t0, y0, args)
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        tableau = self.base.tableau
+        # Stages as increments through the term's own control (diffeqsolve wraps the
+        # term when it integrates backwards in time, so vf alone is not dy/dt then).
+        control = terms.contr(t0, t1)
+        h = t1 - t0
+
+        def increment(t, y):
+            return terms.vf_prod(t, y, args, control)
+
+        if made_jump is False:
+            f0 = solver_state
+        elif made_jump is True:
+            f0 = terms.vf(t0, y0, args)
+        else:
+            f0 = jax.lax.cond(made_jump, lambda: terms.vf(t0, y0, args), lambda: solver_state)
+        stages = [terms.prod(f0, control)]
+        y_stage = y0
+        f_last = f0
+        n_stages = len(tableau.a_lower)
+        for i, (c, a) in enumerate(zip(np.asarray(tableau.c, dtype=float), tableau.a_lower)):
+            y_stage = y0 + _weighted_sum(a, stages)
+            t_stage = t0 + float(c) * h
+            if tableau.fsal and i == n_stages - 1:
+                f_last = terms.vf(t_stage, y_stage, args)  # kept for the next step
+                stages.append(terms.prod(f_last, control))
+            else:
+                stages.append(increment(t_stage, y_stage))
+        if tableau.ssal:  # the last stage is evaluated at the solution itself
+            y1 = y_stage
+        else:
+            y1 = y0 + _weighted_sum(tableau.b_sol, stages)
+        f1 = f_last if tableau.fsal else terms.vf(t1, y1, args)
+        y_error = _weighted_sum(tableau.b_error, stages)
+        return y1, y_error, dict(y0=y0, y1=y1), f1, diffrax.RESULTS.successful
+
+
+__all__ = ["UnrolledERK"]
