@@ -25,7 +25,7 @@ import numpy as np
 def _weighted_sum(weights, stages):
     """``sum_i w_i k_i`` over the non-zero weights (Python floats, unrolled)."""
     total = None
-    for w, k in zip(np.asarray(weights, dtype=float), stages):
+    for w, k in zip(np.asarray(weights, dtype=float), stages, strict=True):
         if w != 0.0:
             total = float(w) * k if total is None else total + float(w) * k
     return 0.0 if total is None else total
@@ -80,7 +80,8 @@ class UnrolledERK(diffrax.AbstractSolver):
         y_stage = y0
         f_last = f0
         n_stages = len(tableau.a_lower)
-        for i, (c, a) in enumerate(zip(np.asarray(tableau.c, dtype=float), tableau.a_lower)):
+        nodes = np.asarray(tableau.c, dtype=float)
+        for i, (c, a) in enumerate(zip(nodes, tableau.a_lower, strict=True)):
             y_stage = y0 + _weighted_sum(a, stages)
             t_stage = t0 + float(c) * h
             if tableau.fsal and i == n_stages - 1:
