@@ -15,8 +15,8 @@ from granular_hammer.data import write_dataset
 from granular_hammer.inference import (
     InferenceSettings,
     Priors,
-    _model_args,
-    campaign_model,
+    _model_of,
+    bound_model,
     infer,
     prepare,
 )
@@ -82,11 +82,11 @@ def test_inference_data_groups_and_coordinates(pooled_fit, tmp_path):
 def test_process_noise_log_likelihood_matches_numpyro(pooled_fit):
     idata, _, _, problem = pooled_fit
     settings = InferenceSettings(hierarchical=False, noise="process")
-    args = _model_args(problem, settings, Priors())
+    model, args = _model_of(settings, Priors()), (problem,)
     post = idata.posterior
     params = {name: jnp.asarray(post[name].values[0, 3]) for name in
               ("log_K_v", "log_K_z", "sigma_m", "lambda_over_D", "increment_scatter")}
-    _, trace = log_density(campaign_model, args, {}, params)
+    _, trace = log_density(model, args, {}, params)
     total = float(trace["depth"]["fn"].log_factor)
     ours = idata.log_likelihood["depth"].values[0, 3]
     assert ours.shape == (int(np.asarray(problem.mask).sum()),)
@@ -98,10 +98,10 @@ def test_measurement_noise_fit_and_log_likelihood(tiny):
                                  progress_bar=False, noise="measurement")
     idata, table, _, problem = infer(tiny, settings)
     assert table.loc["K_v", "hdi_3%"] < TRUE_KV < table.loc["K_v", "hdi_97%"]
-    args = _model_args(problem, settings, Priors())
+    model, args = _model_of(settings, Priors()), (problem,)
     params = {name: jnp.asarray(idata.posterior[name].values[0, 0]) for name in
               ("log_K_v", "log_K_z", "sigma_m", "lambda_over_D")}
-    _, trace = log_density(campaign_model, args, {}, params)
+    _, trace = log_density(model, args, {}, params)
     site = trace["depth"]
     theirs = np.asarray(site["fn"].log_prob(site["value"]))[np.asarray(problem.mask)]
     np.testing.assert_allclose(idata.log_likelihood["depth"].values[0, 0], theirs, rtol=1e-10)
@@ -112,19 +112,19 @@ def test_measurement_noise_fit_and_log_likelihood(tiny):
 def test_log_density_and_gradient_finite_over_prior_draws(tiny, hierarchical, noise):
     problem = prepare(tiny)
     settings = InferenceSettings(hierarchical=hierarchical, noise=noise)
-    args = _model_args(problem, settings, Priors())
-    info = initialize_model(jax.random.PRNGKey(0), campaign_model, model_args=args)
+    model, args = _model_of(settings, Priors()), (problem,)
+    info = initialize_model(jax.random.PRNGKey(0), model, model_args=args)
     flat, unravel = ravel_pytree(info.param_info.z)
     potential = jax.jit(lambda x: info.potential_fn(unravel(x)))
     grad = jax.jit(jax.grad(lambda x: info.potential_fn(unravel(x))))
-    prior = Predictive(campaign_model, num_samples=20)(jax.random.PRNGKey(1), *args[:6],
-                                                       observed=False, noise=noise)
+    prior_model = bound_model(Priors(), hierarchical, noise=noise, observed=False)
+    prior = Predictive(prior_model, num_samples=20)(jax.random.PRNGKey(1), problem)
     from numpyro.infer.util import unconstrain_fn
 
     sites = list(info.param_info.z)
     for k in range(20):
         draw = {s: prior[s][k] for s in sites}
-        x = ravel_pytree(unconstrain_fn(campaign_model, args, {}, draw))[0]
+        x = ravel_pytree(unconstrain_fn(model, args, {}, draw))[0]
         value, gradient = potential(x), grad(x)
         assert np.isfinite(value) and np.all(np.isfinite(gradient)), (k, draw)
     # gradient against central finite differences at the last draw
@@ -138,8 +138,8 @@ def test_diffrax_and_closed_form_likelihoods_agree(tiny):
     problem = prepare(tiny)
     point, values = None, []
     for method in ("closed_form", "diffrax"):
-        args = _model_args(problem, InferenceSettings(method=method, noise="process"), Priors())
-        info = initialize_model(jax.random.PRNGKey(0), campaign_model, model_args=args,
+        model = _model_of(InferenceSettings(method=method, noise="process"), Priors())
+        info = initialize_model(jax.random.PRNGKey(0), model, model_args=(problem,),
                                 init_strategy=init_to_median())
         flat, unravel = ravel_pytree(info.param_info.z)
         point = flat if point is None else point

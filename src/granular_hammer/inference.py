@@ -13,10 +13,11 @@ Gaussian photo error of inferred sd ``sigma``.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -55,23 +56,32 @@ class Priors:
 
 @dataclass
 class Problem:
-    """A data set prepared for the numpyro model (arrays padded with a mask)."""
+    """A data set prepared for the numpyro model (arrays padded with a mask).
+
+    A JAX pytree: the arrays are leaves and the rest (ids, number of blows, model
+    name, notes, whether any law is confined) is static, so compiled samplers and
+    likelihoods are reused for every data set of the same shape (SBC, refits).
+    """
 
     experiments: object
     depth: jnp.ndarray
     mask: jnp.ndarray
-    n_impacts: int
-    experiment_ids: list[str]
     confined: np.ndarray
     container_index: np.ndarray  # per experiment, index into containers (-1: none)
     containers: np.ndarray  # distinct container diameters of confined experiments [m]
     confinement: np.ndarray
+    n_impacts: int
+    experiment_ids: tuple[str, ...]
     model: str
-    notes: list[str] = field(default_factory=list)
+    any_confined: bool
+    notes: tuple[str, ...] = ()
 
-    @property
-    def any_confined(self) -> bool:
-        return bool(self.confined.any())
+
+jax.tree_util.register_dataclass(
+    Problem,
+    data_fields=["experiments", "depth", "mask", "confined", "container_index", "containers",
+                 "confinement"],
+    meta_fields=["n_impacts", "experiment_ids", "model", "any_confined", "notes"])
 
 
 def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
@@ -106,8 +116,8 @@ def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
     for k, value in enumerate(containers):
         index[confined & (big_d == value)] = k
     return Problem(arrays.experiments, jnp.asarray(arrays.depth), jnp.asarray(arrays.mask),
-                   arrays.n_impacts, arrays.experiment_ids, confined, index, containers, ratio,
-                   model, notes)
+                   confined, index, containers, np.asarray(ratio, dtype=float), arrays.n_impacts,
+                   tuple(arrays.experiment_ids), model, bool(confined.any()), tuple(notes))
 
 
 def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bool = True,
@@ -120,7 +130,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     of each blow's increment) and marginalises the latent depths with an extended
     Kalman filter (:mod:`granular_hammer.process_noise`).
     """
-    n_exp = len(problem.experiment_ids)
+    n_exp = problem.depth.shape[0]
     log_kv = numpyro.sample("log_K_v", dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample("log_K_z", dist.Normal(*priors.log_friction))
     kv = numpyro.deterministic("K_v", jnp.exp(log_kv))
@@ -210,9 +220,68 @@ class InferenceSettings:
     noise: Literal["measurement", "process"] = "process"
 
 
-def _model_args(problem, settings, priors):
-    return (problem, priors, settings.hierarchical, settings.lambda_mode, settings.method,
-            SolverOptions(), True, settings.noise)
+@functools.lru_cache(maxsize=32)
+def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
+                lambda_mode: str = "janssen", method: str = "closed_form",
+                noise: str = "process", observed: bool = True):
+    """:func:`campaign_model` with everything but the data bound: ``model(problem)``.
+
+    Cached, so that one configuration is one function object: compiled samplers
+    and potentials (keyed on the function and the data's shapes) are reused.
+    """
+    return functools.partial(campaign_model, priors=priors, hierarchical=hierarchical,
+                             lambda_mode=lambda_mode, method=method, options=SolverOptions(),
+                             observed=observed, noise=noise)
+
+
+def _model_of(settings: InferenceSettings, priors: Priors):
+    return bound_model(priors, settings.hierarchical, settings.lambda_mode, settings.method,
+                       settings.noise)
+
+
+def _shape_key(problem: Problem):
+    """Tree structure (with the static fields) and leaf shapes: what a compilation sees."""
+    leaves, treedef = jax.tree.flatten(problem)
+    return treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+
+
+class _Potential(NamedTuple):
+    """Compiled pieces of one model on data of one shape (see :func:`_potential`)."""
+
+    start: jnp.ndarray  # flat unconstrained start (prior medians; data-independent)
+    unravel: object
+    value_and_grad: object  # (problem, x) -> (potential, gradient)
+    constrain: object  # (problem, x) -> constrained sample-site values
+
+
+_POTENTIALS: dict = {}
+
+
+def _potential(model, problem: Problem, seed: int) -> _Potential:
+    from jax.flatten_util import ravel_pytree
+    from numpyro.infer.util import constrain_fn, initialize_model, potential_energy
+
+    key = (model, seed, _shape_key(problem))
+    if key in _POTENTIALS:
+        return _POTENTIALS[key]
+    info = initialize_model(jax.random.PRNGKey(seed), model, model_args=(problem,),
+                            init_strategy=init_to_median())
+    flat, unravel = ravel_pytree(info.param_info.z)
+    names = tuple(info.param_info.z)
+
+    @jax.jit
+    def value_and_grad(data, x):
+        return jax.value_and_grad(lambda y: potential_energy(model, (data,), {}, unravel(y)))(x)
+
+    @jax.jit
+    def constrain(data, x):
+        values = constrain_fn(model, (data,), {}, unravel(x))
+        return {k: v for k, v in values.items() if k in names}
+
+    if len(_POTENTIALS) > 16:
+        _POTENTIALS.clear()
+    _POTENTIALS[key] = _Potential(flat, unravel, value_and_grad, constrain)
+    return _POTENTIALS[key]
 
 
 def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()):
@@ -222,28 +291,23 @@ def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors 
     Returns ``(init_values, inverse_mass_matrix, converged)``. Directions of
     non-positive or tiny curvature (a hierarchical funnel near tau -> 0) get unit
     variance, the prior's scale, so the matrix is always positive definite.
+    Compiled once per model and data shape.
     """
-    from jax.flatten_util import ravel_pytree
-    from numpyro.infer.util import constrain_fn, initialize_model
     from scipy.optimize import minimize
 
-    info = initialize_model(jax.random.PRNGKey(settings.seed), campaign_model,
-                            model_args=_model_args(problem, settings, priors),
-                            init_strategy=init_to_median())
-    flat, unravel = ravel_pytree(info.param_info.z)
-    value_and_grad = jax.jit(jax.value_and_grad(lambda x: info.potential_fn(unravel(x))))
+    pot = _potential(_model_of(settings, priors), problem, settings.seed)
 
     def grad(x):
-        return value_and_grad(x)[1]
+        return pot.value_and_grad(problem, x)[1]
 
     def objective(x):
-        value, gradient = value_and_grad(jnp.asarray(x))
+        value, gradient = pot.value_and_grad(problem, jnp.asarray(x))
         return float(value), np.asarray(gradient, dtype=float)
 
-    result = minimize(objective, np.asarray(flat, dtype=float), jac=True, method="L-BFGS-B",
-                      options={"maxiter": 500})
+    result = minimize(objective, np.asarray(pot.start, dtype=float), jac=True,
+                      method="L-BFGS-B", options={"maxiter": 500})
     converged = bool(result.success and np.isfinite(result.fun))
-    x = jnp.asarray(result.x) if np.isfinite(result.fun) else flat
+    x = jnp.asarray(result.x) if np.isfinite(result.fun) else pot.start
     # Hessian by central differences of the (exact) gradient.
     step = 1e-5
     eye = jnp.eye(x.size)
@@ -251,35 +315,67 @@ def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors 
     hessian = 0.5 * (hessian + hessian.T)
     eigenvalues, vectors = jnp.linalg.eigh(hessian)
     inverse_mass = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
-    values = constrain_fn(campaign_model, _model_args(problem, settings, priors), {},
-                          unravel(x))
-    values = {k: v for k, v in values.items() if k in info.param_info.z}
+    values = dict(pot.constrain(problem, x))
     return values, inverse_mass, converged
 
 
-def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> MCMC:
-    """Run NUTS from the Laplace start and return the numpyro :class:`MCMC` object."""
+_SAMPLERS: dict = {}
+
+
+def _sampler(model, settings: InferenceSettings, chain_method: str, problem: Problem,
+             values, inverse_mass) -> MCMC:
+    """One numpyro MCMC per configuration and data shape, run again for new data
+    (``jit_model_args``: the data are arguments of the compiled sampler)."""
     from numpyro.infer import init_to_value
 
+    key = (model, settings.chains, settings.warmup, settings.draws, settings.dense_mass,
+           settings.adapt_mass, settings.target_accept, chain_method,
+           settings.progress_bar and not os.environ.get("CI"), _shape_key(problem))
+    mcmc = _SAMPLERS.get(key)
+    if mcmc is None:
+        kernel = NUTS(model, dense_mass=settings.dense_mass,
+                      inverse_mass_matrix=inverse_mass if settings.dense_mass else None,
+                      target_accept_prob=settings.target_accept,
+                      init_strategy=init_to_value(values=values), max_tree_depth=8,
+                      # The Laplace inverse Hessian is kept as the mass matrix by default:
+                      # re-estimating it from warm-up windows on the hierarchical replica
+                      # gave a degenerate matrix (every draw divergent, chains frozen).
+                      adapt_mass_matrix=settings.adapt_mass,
+                      # numpyro by default shrinks the estimate towards 1e-3 I, far too
+                      # big for prefactors known to 0.1%: 5x more leapfrog steps.
+                      regularize_mass_matrix=False)
+        mcmc = MCMC(kernel, num_warmup=settings.warmup, num_samples=settings.draws,
+                    num_chains=settings.chains, chain_method=chain_method,
+                    progress_bar=key[-2], jit_model_args=True)
+        if len(_SAMPLERS) > 8:
+            _SAMPLERS.clear()
+        _SAMPLERS[key] = mcmc
+    elif settings.dense_mass:
+        # numpyro reads the kernel's starting mass matrix when a run initialises; the
+        # state it builds is an argument of the compiled sampler, so a new matrix
+        # costs no compilation.
+        mcmc.sampler._inverse_mass_matrix = inverse_mass
+    return mcmc
+
+
+def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> MCMC:
+    """Run NUTS from the Laplace start and return the numpyro :class:`MCMC` object.
+
+    Repeated fits of data of the same shape with the same settings reuse the
+    compiled sampler (only the first pays for compilation)."""
+    from numpyro.infer.util import unconstrain_fn
+
     values, inverse_mass, _ = laplace_start(problem, settings, priors)
-    kernel = NUTS(campaign_model, dense_mass=settings.dense_mass,
-                  inverse_mass_matrix=inverse_mass if settings.dense_mass else None,
-                  target_accept_prob=settings.target_accept,
-                  init_strategy=init_to_value(values=values), max_tree_depth=8,
-                  # The Laplace inverse Hessian is kept as the mass matrix by default:
-                  # re-estimating it from warm-up windows on the hierarchical replica
-                  # gave a degenerate matrix (every draw divergent, chains frozen).
-                  adapt_mass_matrix=settings.adapt_mass,
-                  # numpyro by default shrinks the estimate towards 1e-3 I, far too big
-                  # for prefactors known to 0.1%: it would cost 5x more leapfrog steps.
-                  regularize_mass_matrix=False)
     chain_method = settings.chain_method
     if chain_method == "parallel" and jax.local_device_count() < settings.chains:
         chain_method = "vectorized"
-    mcmc = MCMC(kernel, num_warmup=settings.warmup, num_samples=settings.draws,
-                num_chains=settings.chains, chain_method=chain_method,
-                progress_bar=settings.progress_bar and not os.environ.get("CI"))
-    mcmc.run(jax.random.PRNGKey(settings.seed), *_model_args(problem, settings, priors),
+    model = _model_of(settings, priors)
+    mcmc = _sampler(model, settings, chain_method, problem, values, inverse_mass)
+    start = unconstrain_fn(model, (problem,), {}, values)
+    if settings.chains > 1:
+        start = jax.tree.map(lambda v: jnp.broadcast_to(v, (settings.chains,) + jnp.shape(v)),
+                             start)
+    mcmc.run(jax.random.PRNGKey(settings.seed), problem, init_params=start,
              extra_fields=("diverging", "num_steps", "accept_prob", "potential_energy"))
     return mcmc
 
@@ -348,30 +444,34 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
     return idata
 
 
-def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
-    """Posterior predictive series (simulated with increment scatter and photo error)
-    and per-observation one-step-ahead log densities, for every draw."""
+def _one_predictive_draw(problem: Problem, kv, kz, lam, sigma, scatter, factors, errors):
     from granular_hammer.model import campaign_series
     from granular_hammer.params import Prefactors
     from granular_hammer.process_noise import innovation_log_densities
 
+    n_exp = problem.depth.shape[0]
+    confined = jnp.asarray(problem.confined)
+    series = campaign_series(problem.experiments, Prefactors(kv, kz, lam), problem.n_impacts,
+                             confined, method="closed_form",
+                             increment_factors=jnp.exp(scatter * factors))
+    theta = jnp.stack([kv, kz, lam, jnp.full(n_exp, sigma), jnp.full(n_exp, scatter)], axis=1)
+    log_lik = jax.vmap(innovation_log_densities)(theta, problem.experiments, problem.depth,
+                                                 problem.mask, confined)
+    return series.depth + sigma * errors, log_lik
+
+
+# Draws in chunks, the data an argument: compiled once per data shape.
+_predictive_chunk = jax.jit(jax.vmap(_one_predictive_draw, in_axes=(None,) + (0,) * 7))
+
+
+def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
+    """Posterior predictive series (simulated with increment scatter and photo error)
+    and per-observation one-step-ahead log densities, for every draw."""
     shape = np.shape(samples["sigma_m"])
     flat = {k: np.reshape(np.asarray(samples[k]), (-1,) + np.shape(samples[k])[2:])
             for k in ("K_v_experiment", "K_z_experiment", "lambda_experiment_m", "sigma_m",
                       "increment_scatter")}
     n_draws, n_exp, n = flat["sigma_m"].shape[0], len(problem.experiment_ids), problem.n_impacts
-    confined = jnp.asarray(problem.confined)
-
-    @jax.jit
-    def one_draw(kv, kz, lam, sigma, scatter, factors, errors):
-        series = campaign_series(problem.experiments, Prefactors(kv, kz, lam), n, confined,
-                                 method="closed_form", increment_factors=jnp.exp(scatter * factors))
-        theta = jnp.stack([kv, kz, lam, jnp.full(n_exp, sigma), jnp.full(n_exp, scatter)], axis=1)
-        log_lik = jax.vmap(innovation_log_densities)(theta, problem.experiments, problem.depth,
-                                                     problem.mask, confined)
-        return series.depth + sigma * errors, log_lik
-
-    batched = jax.jit(jax.vmap(one_draw))
     predictive = np.empty((n_draws, n_exp, n))
     log_lik = np.empty((n_draws, n_exp, n))
     chunk = min(chunk, n_draws)
@@ -379,7 +479,7 @@ def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
         # Every call has the same shape (the last chunk is padded): one compilation.
         index = np.minimum(np.arange(start, start + chunk), n_draws - 1)
         m = min(start + chunk, n_draws) - start
-        pred, ll = batched(*(jnp.asarray(flat[k][index]) for k in (
+        pred, ll = _predictive_chunk(problem, *(jnp.asarray(flat[k][index]) for k in (
             "K_v_experiment", "K_z_experiment", "lambda_experiment_m", "sigma_m",
             "increment_scatter")), jnp.asarray(rng.standard_normal((chunk, n_exp, n))),
             jnp.asarray(rng.standard_normal((chunk, n_exp, n))))
