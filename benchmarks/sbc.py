@@ -80,9 +80,11 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
             skipped.append(r)
             continue
         for noise in ("process", "measurement"):
+            # One chain: numpyro's single-chain progress-bar loop reuses the compiled
+            # sampler from one fit to the next (its silent loop recompiles each time).
             settings = InferenceSettings(chains=chains, warmup=warmup, draws=draws,
                                          seed=seed + r, hierarchical=False, noise=noise,
-                                         progress_bar=False)
+                                         progress_bar=chains == 1)
             start = time.perf_counter()
             idata, summary, diagnostics, _ = infer(data, settings)
             seconds = time.perf_counter() - start
