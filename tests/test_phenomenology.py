@@ -87,6 +87,27 @@ def test_scaling_fits_recover_A_and_B_of_the_paper_identification():
     assert abs(fits.friction - KZ) < 3 * fits.friction_sd
 
 
+def test_ode_data_fix_K_z_through_the_late_regime_but_bias_the_early_one():
+    """A and B from data simulated with the ODE model itself (shallow start, 300 blows,
+    noise-free). The identification K_z = 3 B / (2 A^3) uses only the N^(1/3) regime,
+    which the model obeys exactly (z_N^3 - z_0^3 = 3 N m v_i^2 / (2 K_z rho g d) when
+    z_N >> z_0): it returns the true K_z within its sd. A = sqrt(3 K_v/K_z) alone rests
+    on the paper's early increment z_N - z_{N-1} = L0, but the model's first blows go
+    L0 ln(drag / friction) deep (tests/test_model.py): A and K_v/K_z come out biased
+    low, by far more than their sd. The master-curve identification is a scaling
+    argument, not an estimator of K_v/K_z; the ODE posterior is."""
+    experiments = replica_experiments()
+    experiments = experiments[experiments["container_diameter_m"].isna()].reset_index(drop=True)
+    experiments["initial_depth_m"] = 0.002
+    data = simulate_dataset(experiments, KV, KZ, n_impacts=300, noise_m=0.0,
+                            method="closed_form")
+    fits = scaling_prefactors(fit_dataset(data))
+    assert abs(fits.friction - KZ) < 2 * fits.friction_sd, (fits.friction, fits.friction_sd)
+    assert fits.friction_sd < 0.15 * KZ
+    assert fits.ratio + 5 * fits.ratio_sd < KV / KZ, (fits.ratio, fits.ratio_sd)
+    assert fits.A.slope + 5 * fits.A.slope_sd < math.sqrt(3 * KV / KZ)
+
+
 def test_alpha_one_third_unbounded_and_lower_when_confined():
     # The ODE model itself (closed form), deep series from a shallow start so that
     # z_N >> z_0 as the paper's N^(1/3) argument assumes.

@@ -230,7 +230,12 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
               "in the paper) and the pure-drag increment only a scaling estimate, the fitted "
               "z_c and N_c are not exactly `sqrt(3) v_i T0` and `sqrt(3) T0 v_i/L0`, so A and B "
               "carry a bias of their own besides their sd: on simulated data compare them "
-              "with the truths quoted in section 2; the ODE posterior has no such bias.",
+              "with the truths quoted in section 2; the ODE posterior has no such bias. "
+              "Of the two, `K_z = 3 B / (2 A^3)` rests on the N^(1/3) regime alone and is "
+              "unbiased on the model's own data when z_N >> z_0; `A = sqrt(3 K_v/K_z)` rests "
+              "on an early increment of exactly L0, while the model's first blows go "
+              "L0 ln(drag/friction) deep, so A and K_v/K_z from the scaling fits come out "
+              "low (tests/test_phenomenology.py).",
               "- Least-squares sd assume independent residuals; impact-to-impact scatter makes "
               "them correlated.", ""]
     lines += [f"- {note}" for note in inputs.notes]
