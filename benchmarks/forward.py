@@ -4,9 +4,13 @@ SciPy solve_ivp peer), measured side by side in one run.
     python benchmarks/forward.py                 # 30 experiments x 125 impacts (issue 2)
     python benchmarks/forward.py --sweep         # 1..1000 experiments x 10..1000 impacts
     python benchmarks/forward.py --out benchmarks/results/forward.csv
+    python benchmarks/forward.py --accuracy      # error and cost against the step count
 
 Prints cost per impact and the ratios diffrax / closed form; timings are medians of
-repeated calls after compilation (compile time reported separately).
+repeated calls after compilation (compile time reported separately). "diffrax" is
+the package default (``UnrolledERK``: diffrax's Tsit5 tableau, stages written out,
+16 fixed steps per blow); "diffrax_stage_loop" is the same solve with
+``diffrax.Tsit5()`` itself, whose stages run in a loop.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import platform
 import time
 from pathlib import Path
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -66,24 +71,31 @@ def scipy_peer(experiments, kv, kz, n_impacts):
     return np.stack([scipy_series(r, kv, kz, n_impacts) for r in rows])
 
 
-def measure(n_experiments, n_impacts, with_scipy=False):
+SOLVERS = {"diffrax": ("diffrax", gh.SolverOptions()),
+           "diffrax_stage_loop": ("diffrax", gh.SolverOptions(solver=diffrax.Tsit5())),
+           "closed_form": ("closed_form", gh.SolverOptions())}
+
+
+def measure(n_experiments, n_impacts, with_scipy=False, solvers=SOLVERS, reverse_mode=True):
     experiments = campaign(n_experiments)
     confined = jnp.zeros(n_experiments, bool)
     rows = {}
-    for method in ("diffrax", "closed_form"):
-        def forward(kv, kz, method=method):
+    for name, (method, options) in solvers.items():
+        def forward(kv, kz, method=method, options=options):
             local = jnp.stack([jnp.full(n_experiments, kv), jnp.full(n_experiments, kz),
                                jnp.ones(n_experiments)], axis=1)
-            return jnp.sum(campaign_depths(local, experiments, n_impacts, confined, method))
+            return jnp.sum(campaign_depths(local, experiments, n_impacts, confined, method,
+                                           options))
 
-        def reverse(kv, kz, method=method):
+        def reverse(kv, kz, method=method, options=options):
             return jnp.sum(gh.campaign_series(experiments, gh.Prefactors(kv, kz), n_impacts,
-                                              method=method).depth)
+                                              options=options, method=method).depth)
 
         c_f, t_f = _time(jax.jit(forward), 6.0, 15.0)
         c_g, t_g = _time(jax.jit(jax.grad(forward, argnums=(0, 1))), 6.0, 15.0)
-        c_r, t_r = _time(jax.jit(jax.grad(reverse, argnums=(0, 1))), 6.0, 15.0)
-        rows[method] = dict(forward_s=t_f, gradient_s=t_g, reverse_gradient_s=t_r,
+        c_r, t_r = (_time(jax.jit(jax.grad(reverse, argnums=(0, 1))), 6.0, 15.0)
+                    if reverse_mode else (float("nan"), float("nan")))
+        rows[name] = dict(forward_s=t_f, gradient_s=t_g, reverse_gradient_s=t_r,
                             compile_forward_s=c_f, compile_gradient_s=c_g)
     if with_scipy:
         start = time.perf_counter()
@@ -92,22 +104,70 @@ def measure(n_experiments, n_impacts, with_scipy=False):
     return rows
 
 
+def accuracy_table(n_impacts: int = 125, steps=(4, 6, 8, 12, 16, 24)):
+    """Max |z_N(diffrax) - z_N(closed form)| over the paper's 16 corners and 125 blows
+    (K_z = 15 and a weak K_z = 1), and the cost per impact at 30 experiments, per step
+    count: the data for choosing the fixed step count."""
+    import itertools
+
+    from granular_hammer.closed_form import closed_form_campaign
+
+    corners = np.array(list(itertools.product([0.016, 0.05], [0.06, 0.46], [570.0, 4800.0],
+                                              [0.05, 0.5])))
+    experiments = gh.Experiment(corners[:, 0], corners[:, 1], np.full(16, 0.209), corners[:, 3],
+                                corners[:, 2], initial_depth=np.full(16, 0.05))
+    table = []
+    for n in steps:
+        options = gh.SolverOptions(steps=n)
+        errors = {}
+        for kz in (15.0, 1.0):
+            prefactors = gh.Prefactors(6.0, kz)
+            ode = gh.campaign_series(experiments, prefactors, n_impacts, options=options).depth
+            exact = closed_form_campaign(experiments, prefactors, n_impacts).depth
+            errors[kz] = float(jnp.max(jnp.abs(ode - exact)))
+        cost = measure(30, 125, solvers={"diffrax": ("diffrax", options)})["diffrax"]
+        row = {"steps": n, "max_error_m_Kz15": errors[15.0], "max_error_m_Kz1": errors[1.0],
+               "forward_us_per_impact": cost["forward_s"] / 3750 * 1e6,
+               "gradient_us_per_impact": cost["gradient_s"] / 3750 * 1e6}
+        print(f"{n:3d} steps: max error {row['max_error_m_Kz15']:.1e} m (K_z 15), "
+              f"{row['max_error_m_Kz1']:.1e} m (K_z 1); forward "
+              f"{row['forward_us_per_impact']:.2f} us, gradient "
+              f"{row['gradient_us_per_impact']:.2f} us per impact", flush=True)
+        table.append(row)
+    return table
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--experiments", type=int, default=30)
     parser.add_argument("--impacts", type=int, default=125)
     parser.add_argument("--sweep", action="store_true")
     parser.add_argument("--scipy", action="store_true", help="also time the SciPy peer")
+    parser.add_argument("--accuracy", action="store_true",
+                        help="error against the closed form and cost per step count")
     parser.add_argument("--out", default=None, help="CSV file for the table")
     args = parser.parse_args()
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
           f"{platform.processor() or platform.machine()}, jax {jax.__version__}")
-    grid = ([(e, n) for e in (1, 10, 100, 1000) for n in (10, 100, 1000) if e * n <= 100_000]
+    if args.accuracy:
+        table = accuracy_table()
+        if args.out:
+            import pandas as pd
+
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            pd.DataFrame(table).to_csv(args.out, index=False)
+            print(f"wrote {args.out}")
+        return
+    grid = ([(e, n) for e in (1, 10, 100, 1000) for n in (10, 100, 1000)]
             if args.sweep else [(args.experiments, args.impacts)])
     table = []
     for n_exp, n_imp in grid:
-        rows = measure(n_exp, n_imp, with_scipy=args.scipy and n_exp * n_imp <= 10_000)
         work = n_exp * n_imp
+        big = work > 100_000  # 1000 x 1000: the default solver and the closed form only
+        rows = measure(n_exp, n_imp, with_scipy=args.scipy and work <= 10_000,
+                       solvers={k: v for k, v in SOLVERS.items()
+                                if not (big and k == "diffrax_stage_loop")},
+                       reverse_mode=not big)
         d, c = rows["diffrax"], rows["closed_form"]
         line = (f"{n_exp:5d} exp x {n_imp:5d} impacts | per impact: diffrax fwd "
                 f"{d['forward_s'] / work * 1e6:8.3f} us, grad {d['gradient_s'] / work * 1e6:8.3f} us"
@@ -116,6 +176,12 @@ def main():
                 f"{d['forward_s'] / c['forward_s']:5.2f}, grad {d['gradient_s'] / c['gradient_s']:5.2f}"
                 f" | plain reverse-mode grad: diffrax {d['reverse_gradient_s'] / work * 1e6:.3f} us,"
                 f" closed {c['reverse_gradient_s'] / work * 1e6:.3f} us")
+        if "diffrax_stage_loop" in rows:
+            loop = rows["diffrax_stage_loop"]
+            line += (f" | diffrax.Tsit5 stage loop fwd {loop['forward_s'] / work * 1e6:.3f} us, "
+                     f"grad {loop['gradient_s'] / work * 1e6:.3f} us (unrolled is "
+                     f"{loop['forward_s'] / d['forward_s']:.1f}x / "
+                     f"{loop['gradient_s'] / d['gradient_s']:.1f}x faster)")
         if "scipy" in rows:
             s = rows["scipy"]["forward_s"]
             line += (f" | scipy {s / work * 1e6:.1f} us/impact, speed-up vs scipy: diffrax "

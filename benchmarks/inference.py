@@ -7,10 +7,11 @@
 The campaign is simulated (unbounded replica set-ups, K_v = 6, K_z = 15, 0.3 mm photo
 error, 10% increment scatter). The posterior is ``granular_hammer.inference.infer``
 (NUTS, dense mass matrix from the Laplace start, chains vectorised, process-noise
-likelihood); it is run twice and both wall times are reported. Both include
-compilation: numpyro builds a new sampler for every call (the data are closed over),
-so the second run shows the run-to-run spread, not a compiled-only time; compare two
-``--warmup/--draws`` settings to separate the fixed cost from the sampling. The peer
+likelihood); it is run twice and both wall times are reported, with the seconds
+spent compiling in each (XLA tracing, lowering and compilation, summed from
+``jax.monitoring``). The second run reuses the compiled potential, sampler and
+predictive draws of the first (same data shape); numpyro still recompiles its sample
+collection loop, which the compile column shows. The peer
 is the model written with SciPy: ``solve_ivp`` (DOP853, terminal event at v = 0) per
 blow, blows chained in Python,
 and ``scipy.optimize.least_squares`` on (log K_v, log K_z) with finite-difference
@@ -34,6 +35,18 @@ from granular_hammer.replica import replica_experiments
 from granular_hammer.simulate import simulate_dataset
 
 GRAVITY = 9.81
+_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
+                   "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/backend_compile_duration")
+_compile_seconds = [0.0]
+
+
+def _on_event(event: str, duration: float, **_) -> None:
+    if event in _COMPILE_EVENTS:
+        _compile_seconds[0] += duration
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_event)
 
 
 def campaign(n_experiments: int, n_impacts: int, seed: int = 0):
@@ -92,14 +105,18 @@ def scipy_point_fit(dataset) -> dict:
 
 
 def posterior(dataset, settings: InferenceSettings) -> dict:
+    _compile_seconds[0] = 0.0
     start = time.perf_counter()
     idata, table, diagnostics, _ = infer(dataset, settings)
-    first = time.perf_counter() - start
+    first, compile_first = time.perf_counter() - start, _compile_seconds[0]
+    _compile_seconds[0] = 0.0
     start = time.perf_counter()
     idata, table, diagnostics, _ = infer(dataset, settings)
-    second = time.perf_counter() - start
+    second, compile_second = time.perf_counter() - start, _compile_seconds[0]
     steps = np.asarray(idata.sample_stats["n_steps"])
     return {"seconds_first_run": first, "seconds_second_run": second,
+            "compile_seconds_first_run": compile_first,
+            "compile_seconds_second_run": compile_second,
             "K_v/K_z": table.loc["K_v/K_z", "mean"], "K_v/K_z_sd": table.loc["K_v/K_z", "sd"],
             "ess_bulk": table.loc["K_v/K_z", "ess_bulk"],
             "ess_per_s": table.loc["K_v/K_z", "ess_bulk"] / second,
@@ -126,8 +143,10 @@ def main():
                                  hierarchical=args.hierarchical, progress_bar=False)
     bayes = posterior(dataset, settings)
     print(f"posterior ({'hierarchical' if args.hierarchical else 'pooled'}, {args.chains} x "
-          f"({args.warmup} + {args.draws})): {bayes['seconds_first_run']:.1f} s, "
-          f"again {bayes['seconds_second_run']:.1f} s (both compile); K_v/K_z "
+          f"({args.warmup} + {args.draws})): {bayes['seconds_first_run']:.1f} s "
+          f"({bayes['compile_seconds_first_run']:.1f} s compiling), again "
+          f"{bayes['seconds_second_run']:.1f} s ({bayes['compile_seconds_second_run']:.1f} s "
+          "compiling); K_v/K_z "
           f"{bayes['K_v/K_z']:.4f} ± {bayes['K_v/K_z_sd']:.4f}, ESS {bayes['ess_bulk']:.0f} "
           f"({bayes['ess_per_s']:.1f}/s), R-hat {bayes['max_r_hat']:.3f}, divergences "
           f"{bayes['divergences']}, {bayes['mean_leapfrog_steps']:.1f} leapfrog steps/iter",
@@ -139,8 +158,9 @@ def main():
               f"({point['evaluations']} model evaluations); K_v/K_z {point['K_v/K_z']:.4f} "
               f"± {point['K_v/K_z_sd']:.4f} (least-squares sd)", flush=True)
         print(f"ratio posterior / point fit: {bayes['seconds_first_run'] / point['seconds']:.2f}"
-              f" (second run {bayes['seconds_second_run'] / point['seconds']:.2f}), compilation "
-              "included (target <= 1)")
+              f" with compilation (target <= 1); second run "
+              f"{bayes['seconds_second_run'] / point['seconds']:.2f}; without any compiling "
+              f"{(bayes['seconds_first_run'] - bayes['compile_seconds_first_run']) / point['seconds']:.2f}")
         rows.append({"method": "scipy least_squares", **point})
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
