@@ -13,6 +13,7 @@ from numpyro.infer.util import initialize_model, log_density
 from granular_hammer.cli import main
 from granular_hammer.data import write_dataset
 from granular_hammer.inference import (
+    Diagnostics,
     InferenceSettings,
     Priors,
     _model_of,
@@ -250,3 +251,12 @@ def test_model_confined_requires_walls(tmp_path):
     dataset = simulate_dataset(table, 6.0, 15.0, n_impacts=5)
     with pytest.raises(ValueError, match="container"):
         prepare(dataset, "confined")
+
+
+def test_verdict_says_why_with_one_chain():
+    one_chain = Diagnostics(float("nan"), 500.0, 500.0, 0, 1000)
+    assert not one_chain.ok
+    assert "one" in one_chain.verdict() and "chains disagree" not in one_chain.verdict()
+    disagree = Diagnostics(1.2, 500.0, 500.0, 0, 1000).verdict()
+    assert "chains disagree" in disagree
+    assert Diagnostics(1.001, 500.0, 500.0, 0, 1000).ok

@@ -310,6 +310,8 @@ def write_dataset(dataset: Dataset, folder) -> Path:
 
 def summarize_dataset(dataset: Dataset) -> str:
     """A one-screen text summary: experiments, series lengths, regimes covered."""
+    from granular_hammer.params import CONFINED_ABOVE as walls
+
     e = dataset.experiments
     counts = dataset.impacts.groupby("experiment_id").size().reindex(dataset.experiment_ids)
     counts = counts.fillna(0).astype(int)
@@ -331,8 +333,8 @@ def summarize_dataset(dataset: Dataset) -> str:
         " kg/m3",
         f"  impact energy E = m_i g h: {energy.min():.3g}-{energy.max():.3g} J",
         f"  confinement d/D: unbounded {int((confinement == 0).sum())}, "
-        f"d/D < 0.3: {int(((confinement > 0) & (confinement < 0.3)).sum())}, "
-        f"d/D >= 0.3: {int((confinement >= 0.3).sum())}"
+        f"d/D < {walls}: {int(((confinement > 0) & (confinement < walls)).sum())}, "
+        f"d/D >= {walls}: {int((confinement >= walls).sum())}"
         + (f" (max {confinement.max():.2f})" if confinement.max() > 0 else ""),
     ]
     width = max(len(i) for i in dataset.experiment_ids)

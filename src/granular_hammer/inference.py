@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import jax
@@ -528,7 +528,10 @@ class Diagnostics:
             lines.append("verdict: OK - chains agree and the posterior is well explored")
             return "\n".join(lines)
         lines.append("verdict: CHECK -")
-        if self.max_r_hat > 1.01:
+        if math.isnan(self.max_r_hat):
+            lines.append("  R-hat undefined: it compares chains, and this run has one; run "
+                         "--chains 2 or more")
+        elif self.max_r_hat > 1.01:
             lines.append("  R-hat > 1.01: chains disagree; run longer (--warmup, --draws) or "
                          "check for multimodality in the pair plot")
         if min(self.min_ess_bulk, self.min_ess_tail) < 400:
