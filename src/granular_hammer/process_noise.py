@@ -15,6 +15,18 @@ log densities of the innovations. ``s = 0`` recovers the measurement-only model.
 The gradient with respect to the per-experiment parameters is computed in forward
 mode (five tangents) and exposed through a ``custom_vjp``, as in
 :mod:`granular_hammer.likelihood`.
+
+Why a filter rather than sampling the latent depths (non-centred ``eta``): the
+latent route adds one variable per blow (1200 for a 12 x 100 campaign, against 4
+to 30 parameters here) and a funnel between ``s`` and the ``eta`` as ``s -> 0``,
+which is where real data often sit; NUTS would need far more leapfrog steps per
+iteration in far more dimensions. The filter's approximations (linearising the
+one-blow map, a Gaussian in place of the log-normal factor) cost 0.02 nats or less
+against a 200 000-sample Monte Carlo marginal for ``s`` up to 0.1
+(tests/test_process_noise.py), and the simulation-based calibration finds its
+intervals at their nominal coverage (benchmarks/README.md). The latent route was
+not implemented; it stays the reference to build if ``s`` of 0.3 or more (where
+the linearisation is least safe) turn out to matter.
 """
 
 from __future__ import annotations
