@@ -298,8 +298,10 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--solver", choices=["closed_form", "diffrax"], default="closed_form",
                      help="one-impact solver inside the likelihood (same model)")
     inf.add_argument("--noise", choices=["process", "measurement"], default="process",
-                     help="process: impact-to-impact scatter plus photo error (Kalman filter); "
-                          "measurement: independent photo error only")
+                     help="process (default): impact-to-impact scatter plus photo error (Kalman "
+                          "filter); it contains the measurement-only model at scatter 0, so "
+                          "the data decide how much scatter there is. measurement: "
+                          "independent photo error only")
     inf.add_argument("--target-accept", type=float, default=0.9)
     inf.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
                      default="vectorized")
