@@ -58,6 +58,16 @@ def _theta_draws(posterior, n_exp: int, thin: int) -> np.ndarray:
                     axis=-1)
 
 
+@jax.jit
+def _future_scores(problem, future, theta):
+    """Per experiment, the filter's log density of the blows marked ``future`` given
+    the ones before them (one draw). The data are an argument: one compilation per
+    data shape."""
+    per_impact = jax.vmap(innovation_log_densities)(theta, problem.experiments, problem.depth,
+                                                    problem.mask, jnp.asarray(problem.confined))
+    return jnp.sum(jnp.where(future & problem.mask, per_impact, 0.0), axis=1)
+
+
 def future_log_density(posterior, dataset: Dataset, model: str, cut: dict[str, int],
                        thin: int = 1) -> pd.Series:
     """Per experiment: ``log mean_s p(y_{k > cut} | y_{k <= cut}, theta_s)`` [nats]."""
@@ -65,15 +75,8 @@ def future_log_density(posterior, dataset: Dataset, model: str, cut: dict[str, i
     theta = _theta_draws(posterior, len(problem.experiment_ids), thin)
     impact = jnp.arange(1, problem.n_impacts + 1)
     future = jnp.asarray([impact > cut[i] for i in problem.experiment_ids])
-    confined = jnp.asarray(problem.confined)
-
-    @jax.jit
-    def one_draw(t):
-        per_impact = jax.vmap(innovation_log_densities)(t, problem.experiments, problem.depth,
-                                                        problem.mask, confined)
-        return jnp.sum(jnp.where(future & problem.mask, per_impact, 0.0), axis=1)
-
-    scores = np.stack([np.asarray(one_draw(jnp.asarray(t))) for t in theta])  # (draws, exp)
+    scores = np.stack([np.asarray(_future_scores(problem, future, jnp.asarray(t)))
+                       for t in theta])  # (draws, exp)
     values = logsumexp(scores, axis=0) - math.log(scores.shape[0])
     return pd.Series(values, index=problem.experiment_ids, name=model)
 
