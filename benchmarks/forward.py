@@ -104,7 +104,7 @@ def measure(n_experiments, n_impacts, with_scipy=False, solvers=SOLVERS, reverse
     return rows
 
 
-def accuracy_table(n_impacts: int = 125, steps=(4, 6, 8, 12, 16, 24)):
+def accuracy_table(n_impacts: int = 125, steps=(4, 6, 8, 12, 16, 24), n_timed: int = 30):
     """Max |z_N(diffrax) - z_N(closed form)| over the paper's 16 corners and 125 blows
     (K_z = 15 and a weak K_z = 1), and the cost per impact at 30 experiments, per step
     count: the data for choosing the fixed step count."""
@@ -125,10 +125,11 @@ def accuracy_table(n_impacts: int = 125, steps=(4, 6, 8, 12, 16, 24)):
             ode = gh.campaign_series(experiments, prefactors, n_impacts, options=options).depth
             exact = closed_form_campaign(experiments, prefactors, n_impacts).depth
             errors[kz] = float(jnp.max(jnp.abs(ode - exact)))
-        cost = measure(30, 125, solvers={"diffrax": ("diffrax", options)})["diffrax"]
+        cost = measure(n_timed, n_impacts, solvers={"diffrax": ("diffrax", options)})["diffrax"]
+        work = n_timed * n_impacts
         row = {"steps": n, "max_error_m_Kz15": errors[15.0], "max_error_m_Kz1": errors[1.0],
-               "forward_us_per_impact": cost["forward_s"] / 3750 * 1e6,
-               "gradient_us_per_impact": cost["gradient_s"] / 3750 * 1e6}
+               "forward_us_per_impact": cost["forward_s"] / work * 1e6,
+               "gradient_us_per_impact": cost["gradient_s"] / work * 1e6}
         print(f"{n:3d} steps: max error {row['max_error_m_Kz15']:.1e} m (K_z 15), "
               f"{row['max_error_m_Kz1']:.1e} m (K_z 1); forward "
               f"{row['forward_us_per_impact']:.2f} us, gradient "

@@ -28,6 +28,7 @@ def test_small_sbc_process_noise_covers_measurement_only_does_not(tmp_path):
     ratio = frame[frame.parameter == "K_v_over_K_z"]
     process = ratio[ratio.model == "process"]
     measurement = ratio[ratio.model == "measurement"]
+    print(sbc.coverage_table(frame).to_string())  # shown with -s, and on failure
     n = len(process)
     # A few prior draws are refused by the data checks (a depth above z0) and skipped.
     assert n >= 15, n
@@ -38,7 +39,6 @@ def test_small_sbc_process_noise_covers_measurement_only_does_not(tmp_path):
     # (0.46 in the committed 26-replication run, 4 of 19 with this seed).
     assert measurement.in94.mean() <= 0.75, measurement.in94.mean()
     assert process.in94.mean() - measurement.in94.mean() >= 0.2
-    print(sbc.coverage_table(frame).to_string())
     # Ranks of the truth among the posterior draws: not piled at the ends for the
     # calibrated model (a U-shape is what over-confidence looks like).
     extreme = ((process["rank"] == 0) | (process["rank"] == process["n_draws"])).mean()

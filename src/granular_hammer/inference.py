@@ -328,9 +328,10 @@ def _sampler(model, settings: InferenceSettings, chain_method: str, problem: Pro
     (``jit_model_args``: the data are arguments of the compiled sampler)."""
     from numpyro.infer import init_to_value
 
+    progress = settings.progress_bar and not os.environ.get("CI")
     key = (model, settings.chains, settings.warmup, settings.draws, settings.dense_mass,
-           settings.adapt_mass, settings.target_accept, chain_method,
-           settings.progress_bar and not os.environ.get("CI"), _shape_key(problem))
+           settings.adapt_mass, settings.target_accept, chain_method, progress,
+           _shape_key(problem))
     mcmc = _SAMPLERS.get(key)
     if mcmc is None:
         kernel = NUTS(model, dense_mass=settings.dense_mass,
@@ -346,7 +347,7 @@ def _sampler(model, settings: InferenceSettings, chain_method: str, problem: Pro
                       regularize_mass_matrix=False)
         mcmc = MCMC(kernel, num_warmup=settings.warmup, num_samples=settings.draws,
                     num_chains=settings.chains, chain_method=chain_method,
-                    progress_bar=key[-2], jit_model_args=True)
+                    progress_bar=progress, jit_model_args=True)
         if len(_SAMPLERS) > 8:
             _SAMPLERS.clear()
         _SAMPLERS[key] = mcmc

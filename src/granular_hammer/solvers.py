@@ -62,38 +62,28 @@ class UnrolledERK(diffrax.AbstractSolver):
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         tableau = self.base.tableau
-        # Stages as increments through the term's own control (diffeqsolve wraps the
-        # term when it integrates backwards in time, so vf alone is not dy/dt then).
+        # Stages as increments, the vector field times the term's own control:
+        # diffeqsolve wraps the term when it integrates backwards in time, so the
+        # vector field alone is not dy/dt there.
         control = terms.contr(t0, t1)
         h = t1 - t0
-
-        def increment(t, y):
-            return terms.vf_prod(t, y, args, control)
-
         if made_jump is False:
-            f0 = solver_state
+            f = solver_state
         elif made_jump is True:
-            f0 = terms.vf(t0, y0, args)
+            f = terms.vf(t0, y0, args)
         else:
-            f0 = jax.lax.cond(made_jump, lambda: terms.vf(t0, y0, args), lambda: solver_state)
-        stages = [terms.prod(f0, control)]
+            f = jax.lax.cond(made_jump, lambda: terms.vf(t0, y0, args), lambda: solver_state)
+        stages = [terms.prod(f, control)]
         y_stage = y0
-        f_last = f0
-        n_stages = len(tableau.a_lower)
-        nodes = np.asarray(tableau.c, dtype=float)
-        for i, (c, a) in enumerate(zip(nodes, tableau.a_lower, strict=True)):
+        for c, a in zip(np.asarray(tableau.c, dtype=float), tableau.a_lower, strict=True):
             y_stage = y0 + _weighted_sum(a, stages)
-            t_stage = t0 + float(c) * h
-            if tableau.fsal and i == n_stages - 1:
-                f_last = terms.vf(t_stage, y_stage, args)  # kept for the next step
-                stages.append(terms.prod(f_last, control))
-            else:
-                stages.append(increment(t_stage, y_stage))
+            f = terms.vf(t0 + float(c) * h, y_stage, args)
+            stages.append(terms.prod(f, control))
         if tableau.ssal:  # the last stage is evaluated at the solution itself
             y1 = y_stage
         else:
             y1 = y0 + _weighted_sum(tableau.b_sol, stages)
-        f1 = f_last if tableau.fsal else terms.vf(t1, y1, args)
+        f1 = f if tableau.fsal else terms.vf(t1, y1, args)  # FSAL: last stage is at y1
         y_error = _weighted_sum(tableau.b_error, stages)
         return y1, y_error, dict(y0=y0, y1=y1), f1, diffrax.RESULTS.successful
 
