@@ -7,11 +7,14 @@
 The campaign is simulated (unbounded replica set-ups, K_v = 6, K_z = 15, 0.3 mm photo
 error, 10% increment scatter). The posterior is ``granular_hammer.inference.infer``
 (NUTS, dense mass matrix from the Laplace start, chains vectorised, process-noise
-likelihood); it is run twice and both wall times are reported, with the seconds
+likelihood); it is run three times and the wall times are reported, with the seconds
 spent compiling in each (XLA tracing, lowering and compilation, summed from
-``jax.monitoring``). The second run reuses the compiled potential, sampler and
-predictive draws of the first (same data shape); numpyro still recompiles its sample
-collection loop, which the compile column shows. The peer
+``jax.monitoring``): first (nothing compiled), second in the same process (the
+compiled potential, sampler and predictive draws are reused; numpyro re-traces its
+sample collection loop), third after every in-memory cache is cleared, i.e. what a
+new ``granular-hammer infer`` process on data of the same shape costs. JAX's
+persistent compilation cache, which the command line switches on, starts empty in a
+temporary folder (``--no-compile-cache`` leaves it off). The peer
 is the model written with SciPy: ``solve_ivp`` (DOP853, terminal event at v = 0) per
 blow, blows chained in Python,
 and ``scipy.optimize.least_squares`` on (log K_v, log K_z) with finite-difference
@@ -104,19 +107,36 @@ def scipy_point_fit(dataset) -> dict:
             "evaluations": int(fit.nfev + 2 * fit.njev if fit.njev else fit.nfev)}
 
 
+def _fresh_process_state() -> None:
+    """Forget every compiled program held in memory (JAX's and the package's own
+    caches), as a new process would; the compilation cache on disk stays."""
+    from granular_hammer import inference
+
+    jax.clear_caches()
+    inference._POTENTIALS.clear()
+    inference._SAMPLERS.clear()
+    inference.bound_model.cache_clear()
+
+
 def posterior(dataset, settings: InferenceSettings) -> dict:
-    _compile_seconds[0] = 0.0
-    start = time.perf_counter()
-    idata, table, diagnostics, _ = infer(dataset, settings)
-    first, compile_first = time.perf_counter() - start, _compile_seconds[0]
-    _compile_seconds[0] = 0.0
-    start = time.perf_counter()
-    idata, table, diagnostics, _ = infer(dataset, settings)
-    second, compile_second = time.perf_counter() - start, _compile_seconds[0]
+    """Three timed fits: the first (nothing compiled yet), the second in the same
+    process, the third after :func:`_fresh_process_state` (a new process finding
+    the disk cache warm; without the cache it compiles everything again)."""
+    runs = []
+    for k in range(3):
+        if k == 2:
+            _fresh_process_state()
+        _compile_seconds[0] = 0.0
+        start = time.perf_counter()
+        idata, table, diagnostics, _ = infer(dataset, settings)
+        runs.append((time.perf_counter() - start, _compile_seconds[0]))
     steps = np.asarray(idata.sample_stats["n_steps"])
+    (first, compile_first), (second, compile_second), (third, compile_third) = runs
     return {"seconds_first_run": first, "seconds_second_run": second,
+            "seconds_new_process_run": third,
             "compile_seconds_first_run": compile_first,
             "compile_seconds_second_run": compile_second,
+            "compile_seconds_new_process_run": compile_third,
             "K_v/K_z": table.loc["K_v/K_z", "mean"], "K_v/K_z_sd": table.loc["K_v/K_z", "sd"],
             "ess_bulk": table.loc["K_v/K_z", "ess_bulk"],
             "ess_per_s": table.loc["K_v/K_z", "ess_bulk"] / second,
@@ -134,10 +154,20 @@ def main():
     parser.add_argument("--draws", type=int, default=1000)
     parser.add_argument("--hierarchical", action="store_true")
     parser.add_argument("--skip-scipy", action="store_true")
+    parser.add_argument("--no-compile-cache", action="store_true",
+                        help="leave JAX's persistent compilation cache off (the command "
+                             "line switches it on; here it starts empty in a temporary "
+                             "folder)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
           f"{platform.processor() or platform.machine()}, jax {jax.__version__}", flush=True)
+    if not args.no_compile_cache:
+        import tempfile
+
+        from granular_hammer.compile_cache import enable_compilation_cache
+
+        enable_compilation_cache(tempfile.mkdtemp(prefix="gh-bench-cache-"))
     dataset = campaign(args.experiments, args.impacts)
     settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
                                  hierarchical=args.hierarchical, progress_bar=False)
@@ -146,7 +176,9 @@ def main():
           f"({args.warmup} + {args.draws})): {bayes['seconds_first_run']:.1f} s "
           f"({bayes['compile_seconds_first_run']:.1f} s compiling), again "
           f"{bayes['seconds_second_run']:.1f} s ({bayes['compile_seconds_second_run']:.1f} s "
-          "compiling); K_v/K_z "
+          f"compiling), as a new process {bayes['seconds_new_process_run']:.1f} s "
+          f"({bayes['compile_seconds_new_process_run']:.1f} s compiling; compilation cache "
+          f"{'off' if args.no_compile_cache else 'on'}); K_v/K_z "
           f"{bayes['K_v/K_z']:.4f} ± {bayes['K_v/K_z_sd']:.4f}, ESS {bayes['ess_bulk']:.0f} "
           f"({bayes['ess_per_s']:.1f}/s), R-hat {bayes['max_r_hat']:.3f}, divergences "
           f"{bayes['divergences']}, {bayes['mean_leapfrog_steps']:.1f} leapfrog steps/iter",
@@ -159,7 +191,8 @@ def main():
               f"± {point['K_v/K_z_sd']:.4f} (least-squares sd)", flush=True)
         print(f"ratio posterior / point fit: {bayes['seconds_first_run'] / point['seconds']:.2f}"
               f" with compilation (target <= 1); second run "
-              f"{bayes['seconds_second_run'] / point['seconds']:.2f}; without any compiling "
+              f"{bayes['seconds_second_run'] / point['seconds']:.2f}; new process "
+              f"{bayes['seconds_new_process_run'] / point['seconds']:.2f}; without any compiling "
               f"{(bayes['seconds_first_run'] - bayes['compile_seconds_first_run']) / point['seconds']:.2f}")
         rows.append({"method": "scipy least_squares", **point})
     if args.out:

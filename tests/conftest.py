@@ -10,6 +10,17 @@ import pytest  # noqa: E402
 import granular_hammer as gh  # noqa: E402
 
 
+def pytest_configure(config):
+    """A fresh persistent compilation cache per session: fits of the same shape
+    (numpyro recompiles its sampling loop for every run) load what an earlier test
+    compiled, as the command line does across runs."""
+    import tempfile
+
+    from granular_hammer.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache(tempfile.mkdtemp(prefix="granular-hammer-jax-cache-"))
+
+
 def paper_corners(initial_depth=0.05):
     """The 16 corners of the paper's ranges: d 16-50 mm, m0 60-460 g, rho 570-4800, h 5-50 cm."""
     rows = list(itertools.product([0.016, 0.05], [0.06, 0.46], [570.0, 4800.0], [0.05, 0.5]))

@@ -28,6 +28,8 @@ def test_diffrax_matches_closed_form_over_paper_ranges(confined, include_weight)
     ode = gh.campaign_series(experiments, prefactors, 125, confined, options)
     exact = closed_form_campaign(experiments, prefactors, 125, confined, include_weight)
     np.testing.assert_array_equal(ode.came_to_rest, exact.came_to_rest)
+    # Newton converged on every blow (rounding at the root once made it bisect away).
+    assert np.all(np.asarray(exact.solver_succeeded)[np.asarray(exact.came_to_rest)])
     valid = np.asarray(ode.valid)
     # Heavy impactors in light beds cannot rest at z0 once the weight counts.
     assert valid.sum() >= (16 if not include_weight else 6)

@@ -72,3 +72,28 @@ def test_filter_gradient_matches_finite_differences():
         e = jnp.zeros(5).at[i].set(1e-6)
         fd = (f(x + e) - f(x - e)) / 2e-6
         np.testing.assert_allclose(grad[i], fd, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("confined", [False, True])
+@pytest.mark.parametrize("include_weight", [False, True])
+def test_closed_form_slope_matches_ode_filter(confined, include_weight):
+    """The closed form's own dz_N/dz_{N-1} (implicit function theorem) and its
+    derivatives against the ODE solver differentiated by jax.jvp, filter and all."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
+    options = gh.SolverOptions(include_weight=include_weight, adaptive=include_weight,
+                               rtol=1e-12, atol=1e-14)
+    depth = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0, 0.025), 15,
+                                  confined=confined, include_weight=include_weight).depth
+    mask = jnp.ones(15, bool).at[4].set(False)
+    theta = jnp.array([5.0, 14.0, 0.03, 3e-4, 0.05])
+
+    def f(t, method):
+        return series_log_likelihood(t, experiment, depth + 2e-4, mask, confined, method,
+                                     options)
+
+    # Forward mode, as the likelihood does it (the adaptive ODE loop is forward-only).
+    exact = f(theta, "closed_form"), jax.jacfwd(f)(theta, "closed_form")
+    ode = f(theta, "diffrax"), jax.jacfwd(f)(theta, "diffrax")
+    assert np.isfinite(exact[0])
+    np.testing.assert_allclose(exact[0], ode[0], rtol=1e-10)
+    np.testing.assert_allclose(exact[1], ode[1], rtol=1e-6, atol=1e-6 * np.abs(exact[1]).max())

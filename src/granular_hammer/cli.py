@@ -1,4 +1,8 @@
-"""Command line: ``granular-hammer simulate|validate|infer|report``."""
+"""Command line: ``granular-hammer simulate|validate|infer|report|compare|plan``.
+
+Every command uses JAX's persistent compilation cache
+(:mod:`granular_hammer.compile_cache`; ``GRANULAR_HAMMER_JAX_CACHE=off`` disables it).
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from granular_hammer.compile_cache import enable_compilation_cache
 from granular_hammer.data import DataError, DataWarning
 
 
@@ -257,7 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="granular-hammer",
         description="Penetration of a cylinder into sand by successive impacts: simulate, "
-                    "validate, infer and report.")
+                    "validate, infer and report.",
+        epilog="Compiled programs are cached in $XDG_CACHE_HOME/granular-hammer/jax "
+               "(~/.cache/...): later runs on data of the same shape skip most of the "
+               "compilation. GRANULAR_HAMMER_JAX_CACHE=DIR moves the cache, "
+               "GRANULAR_HAMMER_JAX_CACHE=off disables it.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     sim = sub.add_parser("simulate", help="simulate a data set from an experiment table")
@@ -360,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    enable_compilation_cache()  # before anything compiles; GRANULAR_HAMMER_JAX_CACHE=off
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DataWarning)
         try:

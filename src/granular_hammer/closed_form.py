@@ -1,126 +1,198 @@
 """Closed-form solution of one impact: the oracle of the ODE model, and a fast solver.
 
 In ``u = v^2`` the equation of motion is linear,
-``du/dz = -a u - b z^2 - q z + 2 g w`` (unbounded) or
-``du/dz = -a u - c exp(z / lambda) - q z + 2 g w`` (confined), with
-``a = 1 / L0``, ``b = 2 K_z rho g d / m``, ``c = b lambda^2``, ``q = 2 K_p rho g d^2 / m``
-and ``w`` = 1 when the weight is included. Its solution from ``u(z_{N-1}) = v_i^2`` is
-``u(z) = (v_i^2 - u_p(z_{N-1})) exp(-a (z - z_{N-1})) + u_p(z)`` with the particular
-solution ``u_p``; the rest depth ``z_N`` is the first root of ``u``. The root is found
-by safeguarded Newton iterations and differentiated implicitly (custom JVP), so
-forward and reverse mode both work.
+``du/dz = -a u - Q(z) + g_w`` with ``Q(z) = b z^2 + q z`` (unbounded) or
+``Q(z) = c exp(z / lambda) + q z`` (confined), ``a = 1 / L0``,
+``b = 2 K_z rho g d / m``, ``c = b lambda^2``, ``q = 2 K_p rho g d^2 / m`` and
+``g_w = 2 g`` when the weight is included (0 otherwise). Its solution from
+``u(z_{N-1}) = v_i^2`` is ``u(z) = (v_i^2 - u_p(z_{N-1})) exp(-a (z - z_{N-1})) + u_p(z)``
+with the particular solution ``u_p``; the rest depth ``z_N`` is the first root of
+``u``. The root is found by safeguarded Newton iterations and differentiated
+implicitly (custom JVP), so forward and reverse mode both work.
+
+Everything is written in the coefficients of that equation
+(:class:`ImpactCoefficients`, computed once per series), and
+:func:`rest_depth_and_slope` returns the root together with ``dz_N / dz_{N-1}``,
+which the Kalman filter needs: both follow from the equation itself, since along a
+solution ``du/dz = -a u - Q + g_w``, so at the root ``du/dz = g_w - Q(z_N)`` and
+``du/dz_{N-1} = (a v_i^2 + Q(z_{N-1}) - g_w) exp(-a (z_N - z_{N-1}))``.
 """
 
 from __future__ import annotations
 
+from functools import partial
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
+from granular_hammer._types import Array
 from granular_hammer.chain import ImpactSeries, check_series, run_campaign, run_series
-from granular_hammer.forces import _safe_length, quasi_static_resistance, weight
+from granular_hammer.forces import _safe_length
 from granular_hammer.params import GRAVITY, Experiment, Prefactors
 
 _NEWTON_ITERATIONS = 20
 
 
-def _particular_solution(z, experiment: Experiment, prefactors: Prefactors, confined,
-                         weight_factor):
+class ImpactCoefficients(NamedTuple):
+    """Coefficients of ``du/dz = -a u - Q(z) + g_w`` for one set-up and prefactors.
+
+    Attributes:
+        drag: ``a = 1 / L0 = 2 K_v rho d^2 / m`` [1/m].
+        friction: ``b = 2 K_z rho g d / m`` [1/(m s^2)].
+        tip: ``q = 2 K_p rho g d^2 / m`` [1/s^2].
+        janssen_length: ``lambda`` [m] (1 where not confined, never used there).
+        speed_sq: impact speed squared ``v_i^2`` [m^2/s^2].
+        weight: ``g_w`` = 2 g with the weight included, else 0 [m/s^2].
+        confined: 1.0 for the Janssen-like law, 0.0 for the unbounded one.
+    """
+
+    drag: Array
+    friction: Array
+    tip: Array
+    janssen_length: Array
+    speed_sq: Array
+    weight: Array
+    confined: Array
+
+
+def impact_coefficients(experiment: Experiment, prefactors: Prefactors, confined=False,
+                        weight_factor=0.0) -> ImpactCoefficients:
+    """:class:`ImpactCoefficients` of a set-up (differentiable in every input)."""
     m = experiment.total_mass
     rho, d = experiment.bulk_density, experiment.impactor_diameter
-    a = 1.0 / experiment.inertial_length(prefactors.inertial)
-    b = 2.0 * prefactors.friction * rho * GRAVITY * d / m
-    q = 2.0 * prefactors.tip * rho * GRAVITY * d**2 / m
-    lam = _safe_length(prefactors.janssen_length, confined)
-    unbounded = -b * (z**2 / a - 2.0 * z / a**2 + 2.0 / a**3)
-    walls = -b * lam**2 / (a + 1.0 / lam) * jnp.exp(z / lam)
-    tip = -q * (z / a - 1.0 / a**2)
-    return jnp.where(confined, walls, unbounded) + tip + 2.0 * GRAVITY * weight_factor / a
+    return ImpactCoefficients(
+        drag=1.0 / experiment.inertial_length(prefactors.inertial),
+        friction=2.0 * prefactors.friction * rho * GRAVITY * d / m,
+        tip=2.0 * prefactors.tip * rho * GRAVITY * d**2 / m,
+        janssen_length=_safe_length(prefactors.janssen_length, confined),
+        speed_sq=experiment.impact_velocity**2,
+        weight=2.0 * GRAVITY * jnp.asarray(weight_factor, dtype=float),
+        confined=jnp.asarray(confined, dtype=float),
+    )
+
+
+def _resistance(z, c: ImpactCoefficients):
+    """``Q(z)``: twice the quasi-static resistance per unit mass [m/s^2]."""
+    lam = c.janssen_length
+    friction = jnp.where(c.confined > 0.5, c.friction * lam**2 * jnp.exp(z / lam),
+                         c.friction * z**2)
+    return friction + c.tip * z
+
+
+def _particular_solution(z, c: ImpactCoefficients):
+    ia, lam = 1.0 / c.drag, c.janssen_length
+    unbounded = -c.friction * ia * (z**2 - 2.0 * z * ia + 2.0 * ia**2)
+    walls = -c.friction * lam**2 / (c.drag + 1.0 / lam) * jnp.exp(z / lam)
+    tip = -c.tip * ia * (z - ia)
+    return jnp.where(c.confined > 0.5, walls, unbounded) + tip + c.weight * ia
+
+
+def _speed_sq(z, start_depth, start_speed_sq, c: ImpactCoefficients):
+    """``u(z)`` along the advance that starts at ``(start_depth, start_speed_sq)``."""
+    return ((start_speed_sq - _particular_solution(start_depth, c))
+            * jnp.exp(-c.drag * (z - start_depth)) + _particular_solution(z, c))
 
 
 def speed_sq_along_path(z, start_depth, start_speed_sq, experiment: Experiment,
                         prefactors: Prefactors, confined=False, weight_factor=0.0):
     """Exact ``v^2(z)`` [m^2 s^-2] during one advance that starts at ``start_depth`` [m]."""
-    a = 1.0 / experiment.inertial_length(prefactors.inertial)
-    u_start = _particular_solution(start_depth, experiment, prefactors, confined, weight_factor)
-    u_here = _particular_solution(z, experiment, prefactors, confined, weight_factor)
-    return (start_speed_sq - u_start) * jnp.exp(-a * (z - start_depth)) + u_here
+    c = impact_coefficients(experiment, prefactors, confined, weight_factor)
+    return _speed_sq(z, start_depth, start_speed_sq, c)
 
 
-def _upper_bound(start_depth, experiment, prefactors, confined, weight_factor):
+def _residual(z, start_depth, c: ImpactCoefficients):
+    return _speed_sq(z, start_depth, c.speed_sq, c)
+
+
+def _upper_bound(start_depth, c: ImpactCoefficients):
     """A depth the impactor cannot pass [m], from energy with drag dropped."""
-    m, v2 = experiment.total_mass, experiment.impact_velocity**2
-    rho, d, kz = experiment.bulk_density, experiment.impactor_diameter, prefactors.friction
-    k = kz * rho * GRAVITY * d
+    v2, lam = c.speed_sq, c.janssen_length
     # Work against (resistance at start - weight) over the whole advance.
-    at_rest = (quasi_static_resistance(start_depth, experiment, prefactors, confined)
-               - weight_factor * weight(m))
-    energy_bound = jnp.where(at_rest > 0, 0.5 * m * v2 / jnp.where(at_rest > 0, at_rest, 1.0),
-                             jnp.inf)
+    at_rest = _resistance(start_depth, c) - c.weight
+    stopping = at_rest > 0
+    at_rest = jnp.where(stopping, at_rest, 1.0)
+    energy_bound = jnp.where(stopping, v2 / at_rest, jnp.inf)
     # Friction-only closed forms (valid bounds without the weight; the tip only helps).
-    cubic = jnp.cbrt(start_depth**3 + 1.5 * m * v2 / k) - start_depth
-    lam = _safe_length(prefactors.janssen_length, confined)
-    log_law = lam * jnp.log1p(0.5 * m * v2 / (k * lam**3) * jnp.exp(-start_depth / lam))
-    friction_bound = jnp.where(weight_factor > 0, jnp.inf, jnp.where(confined, log_law, cubic))
+    cubic = jnp.cbrt(start_depth**3 + 3.0 * v2 / c.friction) - start_depth
+    log_law = lam * jnp.log1p(v2 / (c.friction * lam**3) * jnp.exp(-start_depth / lam))
+    friction_bound = jnp.where(c.weight > 0, jnp.inf,
+                               jnp.where(c.confined > 0.5, log_law, cubic))
     # Resistance frozen at its start value (it only grows): exact L0 log1p(drag / R0),
     # the tight bound when inertia dominates (weak friction).
-    drag = prefactors.inertial * rho * d**2 * v2
-    frozen_bound = jnp.where(at_rest > 0, experiment.inertial_length(prefactors.inertial)
-                             * jnp.log1p(drag / jnp.where(at_rest > 0, at_rest, 1.0)), jnp.inf)
+    frozen_bound = jnp.where(stopping, jnp.log1p(c.drag * v2 / at_rest) / c.drag, jnp.inf)
     return start_depth + jnp.minimum(jnp.minimum(energy_bound, friction_bound), frozen_bound)
 
 
-def _residual(z, theta):
-    start_depth, experiment, prefactors, confined, weight_factor = theta
-    return speed_sq_along_path(z, start_depth, experiment.impact_velocity**2, experiment,
-                               prefactors, confined > 0.5, weight_factor)
-
-
-@jax.custom_jvp
-def _root(theta):
-    """``(z_N, converged)``: the root and a 0/1 flag (a float, so it can ride the JVP)."""
-    return _newton(theta)
-
-
-def _newton(theta):
+def _newton(start_depth, c: ImpactCoefficients, guess):
     """Safeguarded Newton in a ``lax.while_loop``: stops when the step is negligible
     (quadratic convergence from the bracket midpoint reaches 1e-15 m in 4-5
     iterations across the paper's ranges; weak friction, K_z ~ 1e-4, needs more), at
     most ``_NEWTON_ITERATIONS``, with a bisection fallback whenever Newton leaves the
-    bracket. A loop, not unrolled code: the custom JVP never differentiates through
-    it, and the compiled program stays small."""
-    start_depth, experiment, prefactors, confined, weight_factor = theta
+    bracket. ``guess`` starts the iteration where it lies inside the bracket (the
+    midpoint otherwise). A loop, not unrolled code: the custom JVP never
+    differentiates through it, and unrolled iterations measured slower."""
     lo = start_depth
-    hi = _upper_bound(start_depth, experiment, prefactors, confined > 0.5, weight_factor)
-    residual_and_slope = jax.value_and_grad(lambda z: _residual(z, theta))
+    hi = _upper_bound(start_depth, c)
 
-    def negligible(step, z):
-        return jnp.abs(step) <= 1e-12 * (1.0 + jnp.abs(z))
+    def tolerance(z):
+        return 1e-12 * (1.0 + jnp.abs(z))
 
     def cond(carry):
         k, z, _, _, step = carry
-        return (k < _NEWTON_ITERATIONS) & ~negligible(step, z)
+        return (k < _NEWTON_ITERATIONS) & (jnp.abs(step) > tolerance(z))
 
     def body(carry):
         k, z, lo, hi, _ = carry
-        u, slope = residual_and_slope(z)
+        u = _residual(z, start_depth, c)
+        slope = -c.drag * u - _resistance(z, c) + c.weight  # du/dz from the equation
         lo = jnp.where(u > 0, z, lo)
         hi = jnp.where(u > 0, hi, z)
         newton = z - u / slope
-        z_new = jnp.where((newton >= lo) & (newton <= hi), newton, 0.5 * (lo + hi))
+        # At the root, rounding can put the Newton point a few ulps past the bracket
+        # edge that z itself just became; rejecting it would bisect away from the
+        # root and never converge. Within the tolerance it is clipped instead.
+        inside = (newton >= lo - tolerance(z)) & (newton <= hi + tolerance(z))
+        z_new = jnp.where(inside, jnp.clip(newton, lo, hi), 0.5 * (lo + hi))
         return k + 1, z_new, lo, hi, z_new - z
 
-    start = (jnp.array(0), 0.5 * (lo + hi), lo, hi, jnp.asarray(jnp.inf, dtype=float))
+    z = jnp.where((guess > lo) & (guess < hi), guess, 0.5 * (lo + hi))
+    start = (jnp.array(0), z, lo, hi, jnp.asarray(jnp.inf, dtype=float))
     _, z, _, _, step = jax.lax.while_loop(cond, body, start)
-    return z, jnp.where(negligible(step, z), 1.0, 0.0)
+    return z, jnp.where(jnp.abs(step) <= tolerance(z), 1.0, 0.0)
 
 
-@_root.defjvp
-def _root_jvp(primals, tangents):
-    (theta,), (theta_dot,) = primals, tangents
-    z, converged = _root(theta)
-    slope = jax.grad(_residual)(z, theta)
-    _, residual_dot = jax.jvp(lambda th: _residual(z, th), (theta,), (theta_dot,))
-    return (z, converged), (-residual_dot / slope, jnp.zeros_like(converged))
+def _slope_at_root(z, start_depth, c: ImpactCoefficients):
+    """``dz_N / dz_{N-1}`` at the root ``z`` (implicit function theorem)."""
+    push = ((c.drag * c.speed_sq + _resistance(start_depth, c) - c.weight)
+            * jnp.exp(-c.drag * (z - start_depth)))
+    return push / (_resistance(z, c) - c.weight)
+
+
+@jax.custom_jvp
+def rest_depth_and_slope(start_depth, c: ImpactCoefficients, guess=jnp.inf):
+    """Rest depth ``z_N`` [m] after one blow from ``start_depth``, ``dz_N / dz_{N-1}``,
+    and a 0/1 convergence flag (a float, so it can ride the JVP).
+
+    ``guess`` (not differentiated) may start Newton closer to the root, e.g. the
+    previous blow's increment added to ``start_depth``. Differentiable to first
+    order in ``start_depth`` and the coefficients, the slope included, which is
+    what a filter's gradient needs.
+    """
+    z, converged = _newton(start_depth, c, guess)
+    return z, _slope_at_root(z, start_depth, c), converged
+
+
+@rest_depth_and_slope.defjvp
+def _rest_depth_and_slope_jvp(primals, tangents):
+    start_depth, c, guess = primals
+    start_dot, c_dot, _ = tangents
+    z, slope, converged = rest_depth_and_slope(start_depth, c, guess)
+    _, residual_dot = jax.jvp(lambda s, k: _residual(z, s, k), (start_depth, c),
+                              (start_dot, c_dot))
+    z_dot = residual_dot / (_resistance(z, c) - c.weight)  # -R_theta / R_z
+    _, slope_dot = jax.jvp(_slope_at_root, (z, start_depth, c), (z_dot, start_dot, c_dot))
+    return (z, slope, converged), (z_dot, slope_dot, jnp.zeros_like(converged))
 
 
 def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,
@@ -131,9 +203,8 @@ def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     second item is False if Newton's last step was not negligible). Call it with
     prefactors that can stop the impactor (see :func:`granular_hammer.forces.can_stop`).
     """
-    theta = (jnp.asarray(start_depth, dtype=float), experiment, prefactors,
-             jnp.asarray(confined, dtype=float), jnp.asarray(weight_factor, dtype=float))
-    depth, converged = _root(theta)
+    c = impact_coefficients(experiment, prefactors, confined, weight_factor)
+    depth, _, converged = rest_depth_and_slope(jnp.asarray(start_depth, dtype=float), c)
     return depth, jax.lax.stop_gradient(converged) > 0.5
 
 
@@ -170,9 +241,12 @@ def friction_only_depths(experiment: Experiment, prefactors: Prefactors, n_impac
 
 
 __all__ = [
+    "ImpactCoefficients",
     "closed_form_campaign",
     "closed_form_rest_depth",
     "closed_form_series",
     "friction_only_depths",
+    "impact_coefficients",
+    "rest_depth_and_slope",
     "speed_sq_along_path",
 ]

@@ -5,7 +5,8 @@ Each blow's increment is multiplied by ``exp(eta)``, ``eta ~ N(0, s^2)``
 (grain-scale randomness that accumulates along a series), and each photo adds
 independent Gaussian error of sd ``sigma``. With the latent depth as the state,
 the filter propagates mean and variance through the one-impact map ``f`` and
-its derivative ``f'(z)`` (from ``jax.jvp`` of the differentiable solver):
+its derivative ``f'(z)`` (returned with the root by the closed form, by ``jax.jvp``
+of the ODE solver otherwise):
 
     mean:      m- = m + c1 (f(m) - m),          c1 = E[e^eta] = exp(s^2 / 2)
     variance:  P- = (1 + c1 (f'(m) - 1))^2 P + c2 (f(m) - m)^2,   c2 = Var[e^eta]
@@ -39,6 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from granular_hammer.chain import safeguard
+from granular_hammer.closed_form import impact_coefficients, rest_depth_and_slope
 from granular_hammer.likelihood import forward_mode_options
 from granular_hammer.model import SolverOptions, _one_impact_solver
 from granular_hammer.params import Experiment, Prefactors
@@ -56,7 +58,7 @@ def innovation_log_densities(theta, experiment: Experiment, depth, mask, confine
                              method: str = "closed_form",
                              options: SolverOptions = SolverOptions()):
     """Log density of each measured depth given the earlier ones (0 where missing;
-    ``-inf`` everywhere if the impactor cannot stop).
+    ``-inf`` everywhere if the impactor cannot stop, NaN where a solve failed).
 
     Args:
         theta: ``(5,)``: K_v, K_z, lambda [m], sigma [m] (photo error), s (log-sd of
@@ -65,22 +67,35 @@ def innovation_log_densities(theta, experiment: Experiment, depth, mask, confine
         depth, mask: ``(n_impacts,)`` measured depths [m] and where they exist.
         confined: use the Janssen-like law.
     """
-    options = forward_mode_options(options)  # the filter takes f'(z) by forward mode
     kv, kz, lam, sigma, scatter = theta
     prefactors = Prefactors(kv, kz, lam)
     stops, safe, weight_factor = safeguard(experiment, prefactors, confined,
                                            options.include_weight)
-    one_impact = _one_impact_solver(method, options)
     c1 = jnp.exp(0.5 * scatter**2)
     c2 = jnp.expm1(scatter**2) * jnp.exp(scatter**2)
+    if method == "closed_form":
+        # The root and its slope in one call, with the blow's coefficients computed
+        # once per series: 3-4x faster than differentiating the generic solver twice.
+        coefficients = impact_coefficients(experiment, safe, confined, weight_factor)
 
-    def rest(z):
-        return one_impact(z, experiment, safe, confined, weight_factor)[0]
+        def rest_and_slope(z):
+            nxt, slope, converged = rest_depth_and_slope(z, coefficients)
+            return nxt, slope, jax.lax.stop_gradient(converged) > 0.5
+    else:
+        options = forward_mode_options(options)  # the filter takes f'(z) by forward mode
+        one_impact = _one_impact_solver(method, options)
+
+        def rest_and_slope(z):
+            def rest(x):
+                return one_impact(x, experiment, safe, confined, weight_factor)
+
+            nxt, slope, ok = jax.jvp(rest, (z,), (jnp.ones_like(z),), has_aux=True)
+            return nxt, slope, ok
 
     def step(carry, data):
         mean, var = carry
         y, observed = data
-        nxt, slope = jax.jvp(rest, (mean,), (jnp.ones_like(mean),))
+        nxt, slope, solved = rest_and_slope(mean)
         increment = nxt - mean
         mean_p = mean + c1 * increment
         var_p = (1.0 + c1 * (slope - 1.0)) ** 2 * var + c2 * increment**2
@@ -91,7 +106,9 @@ def innovation_log_densities(theta, experiment: Experiment, depth, mask, confine
         gain = var_p / innovation_var
         mean = jnp.where(observed, mean_p + gain * residual, mean_p)
         var = jnp.where(observed, (1.0 - gain) * var_p, var_p)
-        return (mean, var), jnp.where(observed, log_density, 0.0)
+        # A failed solve (Newton or the ODE step budget), measured blow or not, makes
+        # the density NaN: the sampler rejects the point and counts it as divergent.
+        return (mean, var), jnp.where(solved, jnp.where(observed, log_density, 0.0), jnp.nan)
 
     z0 = jnp.asarray(experiment.initial_depth, dtype=float)
     _, per_impact = jax.lax.scan(step, (z0, jnp.zeros_like(z0)), (depth, mask))
