@@ -6,7 +6,7 @@
 
 The campaign is simulated (unbounded replica set-ups, K_v = 6, K_z = 15, 0.3 mm photo
 error, 10% increment scatter). The posterior is ``granular_hammer.inference.infer``
-(NUTS, dense mass matrix from the Laplace start, chains vectorised, process-noise
+(NUTS, dense mass matrix from the Laplace start, one CPU device per chain, process-noise
 likelihood); it is run three times and the wall times are reported, with the seconds
 spent compiling in each (XLA tracing, lowering and compilation, summed from
 ``jax.monitoring``): first (nothing compiled), second in the same process (the
@@ -153,6 +153,10 @@ def main():
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--draws", type=int, default=1000)
     parser.add_argument("--hierarchical", action="store_true")
+    parser.add_argument("--chain-method", default="parallel",
+                        choices=["parallel", "vectorized", "sequential"],
+                        help="parallel (default, as the command line): one CPU device per "
+                             "chain")
     parser.add_argument("--skip-scipy", action="store_true")
     parser.add_argument("--no-compile-cache", action="store_true",
                         help="leave JAX's persistent compilation cache off (the command "
@@ -160,7 +164,12 @@ def main():
                              "folder)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
+    if args.chain_method == "parallel" and args.chains > 1:
+        import numpyro
+
+        numpyro.set_host_device_count(args.chains)  # before JAX starts its CPU backend
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}) x "
+          f"{jax.local_device_count()}, chains {args.chain_method}, "
           f"{platform.processor() or platform.machine()}, jax {jax.__version__}", flush=True)
     if not args.no_compile_cache:
         import tempfile
@@ -170,7 +179,8 @@ def main():
         enable_compilation_cache(tempfile.mkdtemp(prefix="gh-bench-cache-"))
     dataset = campaign(args.experiments, args.impacts)
     settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
-                                 hierarchical=args.hierarchical, progress_bar=False)
+                                 hierarchical=args.hierarchical, progress_bar=False,
+                                 chain_method=args.chain_method)
     bayes = posterior(dataset, settings)
     print(f"posterior ({'hierarchical' if args.hierarchical else 'pooled'}, {args.chains} x "
           f"({args.warmup} + {args.draws})): {bayes['seconds_first_run']:.1f} s "

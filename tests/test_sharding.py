@@ -38,3 +38,52 @@ def test_sharded_campaign_matches_single_device():
                             text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "devices used: 4" in result.stdout, result.stdout
+
+
+PREDICTIVE = textwrap.dedent("""
+    import jax, numpy as np
+    import granular_hammer as gh
+    from granular_hammer import inference
+    from granular_hammer.replica import replica_experiments
+    from granular_hammer.simulate import simulate_dataset
+    assert len(jax.devices()) == 4, jax.devices()
+    table = replica_experiments().iloc[:3]
+    data = simulate_dataset(table, 6.0, 15.0, n_impacts=12, noise_m=3e-4, seed=0,
+                            method="closed_form")
+    problem = inference.prepare(data)
+    rng = np.random.default_rng(1)
+    n_exp = len(problem.experiment_ids)
+    samples = {"K_v_experiment": rng.uniform(5, 7, (2, 7, n_exp)),
+               "K_z_experiment": rng.uniform(13, 17, (2, 7, n_exp)),
+               "lambda_experiment_m": np.full((2, 7, n_exp), 0.02),
+               "sigma_m": rng.uniform(2e-4, 4e-4, (2, 7)),
+               "increment_scatter": rng.uniform(0.0, 0.1, (2, 7))}
+    # 14 draws in chunks of 8 over 4 devices: padding and the split both exercised.
+    # (Rounding differs in the last bits with the width of the vectorised batch.)
+    pred, ll = inference._process_noise_draws(samples, problem, np.random.default_rng(2), 6)
+    rng = np.random.default_rng(2)
+    flat = {k: v.reshape((14,) + v.shape[2:]) for k, v in samples.items()}
+    one = jax.jit(inference._vmapped_draws)
+    for start in range(0, 14, 8):
+        index = np.minimum(np.arange(start, start + 8), 13)
+        args = [flat[k][index] for k in ("K_v_experiment", "K_z_experiment",
+                                          "lambda_experiment_m", "sigma_m",
+                                          "increment_scatter")]
+        args += [rng.standard_normal((8, n_exp, 12)) for _ in range(2)]
+        p, l = one(problem, *args)
+        m = min(start + 8, 14) - start
+        np.testing.assert_allclose(pred.reshape(14, n_exp, 12)[start:start + m],
+                                   np.asarray(p)[:m], rtol=1e-11)
+        np.testing.assert_allclose(ll.reshape(14, n_exp, 12)[start:start + m],
+                                   np.asarray(l)[:m], rtol=1e-11)
+    print("ok")
+""")
+
+
+def test_predictive_draws_split_over_devices_match_one_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    result = subprocess.run([sys.executable, "-c", PREDICTIVE], env=env, capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "ok" in result.stdout, result.stdout

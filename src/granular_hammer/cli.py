@@ -57,18 +57,12 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_infer(args) -> int:
-    import os
-
-    import numpyro
-
     from granular_hammer.data import load_dataset
 
     if min(args.chains, args.warmup, args.draws) < 1:
         return _fail("--chains, --warmup and --draws must be >= 1")
     data_dir = _data_dir(args.data_dir)
     dataset = load_dataset(data_dir)  # all checks before any computation
-    if args.chain_method == "parallel":
-        numpyro.set_host_device_count(min(args.chains, os.cpu_count() or 1))
     from granular_hammer.inference import InferenceSettings, infer
     from granular_hammer.plots import pair_plot, posterior_predictive_plot
 
@@ -77,8 +71,14 @@ def _cmd_infer(args) -> int:
         model=args.model, hierarchical=args.hierarchical, lambda_mode=args.lambda_mode,
         method=args.solver, target_accept=args.target_accept, chain_method=args.chain_method,
         noise=args.noise)
+    import jax
+
+    from granular_hammer.inference import effective_chain_method
+
+    chain_method = effective_chain_method(settings)
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
-          f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws), "
+          f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws) "
+          f"{chain_method} on {jax.local_device_count()} {jax.default_backend()} device(s), "
           f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.noise} "
           f"noise, solver "
           f"{settings.method}, float64")
@@ -313,7 +313,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "independent photo error only")
     inf.add_argument("--target-accept", type=float, default=0.9)
     inf.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
-                     default="vectorized")
+                     default="parallel",
+                     help="parallel (default): one CPU device per chain, run on threads "
+                          "(2x faster than vectorized for 4 chains on 2 cores); vectorized: "
+                          "all chains in one program, in lockstep")
     inf.set_defaults(func=_cmd_infer)
 
     rep = sub.add_parser("report", help="the paper's analysis: master curve, z_c and N_c "
@@ -369,6 +372,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "chain_method", None) == "parallel" and getattr(args, "chains", 1) > 1:
+        # One host device per chain; must come before JAX starts its CPU backend.
+        import numpyro
+
+        numpyro.set_host_device_count(args.chains)
     enable_compilation_cache()  # before anything compiles; GRANULAR_HAMMER_JAX_CACHE=off
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DataWarning)

@@ -216,7 +216,7 @@ class InferenceSettings:
     adapt_mass: bool = False
     target_accept: float = 0.9
     progress_bar: bool = True
-    chain_method: str = "vectorized"
+    chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
     noise: Literal["measurement", "process"] = "process"
 
 
@@ -359,6 +359,15 @@ def _sampler(model, settings: InferenceSettings, chain_method: str, problem: Pro
     return mcmc
 
 
+def effective_chain_method(settings: InferenceSettings) -> str:
+    """``settings.chain_method``, except that "parallel" needs a device per chain and
+    becomes "vectorized" without them (on CPU, ``numpyro.set_host_device_count(n)``
+    before JAX starts gives n; the command line does it)."""
+    if settings.chain_method == "parallel" and jax.local_device_count() < settings.chains:
+        return "vectorized"
+    return settings.chain_method
+
+
 def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> MCMC:
     """Run NUTS from the Laplace start and return the numpyro :class:`MCMC` object.
 
@@ -367,9 +376,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     from numpyro.infer.util import unconstrain_fn
 
     values, inverse_mass, _ = laplace_start(problem, settings, priors)
-    chain_method = settings.chain_method
-    if chain_method == "parallel" and jax.local_device_count() < settings.chains:
-        chain_method = "vectorized"
+    chain_method = effective_chain_method(settings)
     model = _model_of(settings, priors)
     mcmc = _sampler(model, settings, chain_method, problem, values, inverse_mass)
     start = unconstrain_fn(model, (problem,), {}, values)
@@ -461,8 +468,21 @@ def _one_predictive_draw(problem: Problem, kv, kz, lam, sigma, scatter, factors,
     return series.depth + sigma * errors, log_lik
 
 
-# Draws in chunks, the data an argument: compiled once per data shape.
-_predictive_chunk = jax.jit(jax.vmap(_one_predictive_draw, in_axes=(None,) + (0,) * 7))
+_vmapped_draws = jax.vmap(_one_predictive_draw, in_axes=(None,) + (0,) * 7)
+
+
+@functools.lru_cache(maxsize=4)
+def _predictive_chunk(mesh):
+    """Draws in chunks, the data an argument: compiled once per data shape. Each
+    chunk is split along the draws over ``mesh`` (the local devices: one per chain
+    with parallel chains on CPU) with ``shard_map``, so that every device runs its
+    part on its own, Newton loops included, without cross-device traffic."""
+    from jax.sharding import PartitionSpec
+
+    draws = PartitionSpec("draw")
+    return jax.jit(jax.shard_map(_vmapped_draws, mesh=mesh,
+                                 in_specs=(PartitionSpec(),) + (draws,) * 7,
+                                 out_specs=(draws, draws), check_vma=False))
 
 
 def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
@@ -475,15 +495,23 @@ def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
     n_draws, n_exp, n = flat["sigma_m"].shape[0], len(problem.experiment_ids), problem.n_impacts
     predictive = np.empty((n_draws, n_exp, n))
     log_lik = np.empty((n_draws, n_exp, n))
-    chunk = min(chunk, n_draws)
+    from jax.sharding import Mesh
+
+    mesh = Mesh(np.array(jax.local_devices()), ("draw",))
+    n_dev = mesh.devices.size
+    chunk = n_dev * -(-min(chunk, n_draws) // n_dev)
+    pending = []
     for start in range(0, n_draws, chunk):
         # Every call has the same shape (the last chunk is padded): one compilation.
         index = np.minimum(np.arange(start, start + chunk), n_draws - 1)
-        m = min(start + chunk, n_draws) - start
-        pred, ll = _predictive_chunk(problem, *(jnp.asarray(flat[k][index]) for k in (
+        args = [jnp.asarray(flat[name][index]) for name in (
             "K_v_experiment", "K_z_experiment", "lambda_experiment_m", "sigma_m",
-            "increment_scatter")), jnp.asarray(rng.standard_normal((chunk, n_exp, n))),
-            jnp.asarray(rng.standard_normal((chunk, n_exp, n))))
+            "increment_scatter")]
+        args += [jnp.asarray(rng.standard_normal((chunk, n_exp, n))) for _ in range(2)]
+        # Dispatch is asynchronous: results are read once everything is queued.
+        pending.append((start, _predictive_chunk(mesh)(problem, *args)))
+    for start, (pred, ll) in pending:
+        m = min(start + chunk, n_draws) - start
         predictive[start:start + m] = np.asarray(pred)[:m]
         log_lik[start:start + m] = np.asarray(ll)[:m]
     return (predictive.reshape(shape + (n_exp, n)), log_lik.reshape(shape + (n_exp, n)))
