@@ -6,5 +6,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-.venv/bin/granular-hammer infer --out results --chains 2 --chain-method parallel --warmup 500 --draws 1000 "$@"
+.venv/bin/granular-hammer infer --out results "$@"  # 4 parallel chains x (1000 + 1000)
 .venv/bin/granular-hammer report results --out results/report

@@ -20,7 +20,6 @@ solution ``du/dz = -a u - Q + g_w``, so at the root ``du/dz = g_w - Q(z_N)`` and
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
