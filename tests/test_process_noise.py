@@ -97,3 +97,19 @@ def test_closed_form_slope_matches_ode_filter(confined, include_weight):
     assert np.isfinite(exact[0])
     np.testing.assert_allclose(exact[0], ode[0], rtol=1e-10)
     np.testing.assert_allclose(exact[1], ode[1], rtol=1e-6, atol=1e-6 * np.abs(exact[1]).max())
+
+
+def test_a_failed_newton_solve_is_not_silent(monkeypatch):
+    """One Newton iteration cannot converge: every blow's density must become NaN
+    (NUTS then treats the point as divergent) instead of a wrong finite number."""
+    from granular_hammer import closed_form
+
+    experiment = gh.Experiment(0.05, 0.46, 0.209, 0.255, 1550.0)
+    depth = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0), 10).depth
+    theta = jnp.array([6.0, 15.0, 1.0, 3e-4, 0.05])
+    mask = jnp.ones(10, bool).at[3].set(False)
+    good = innovation_log_densities(theta, experiment, depth, mask, False)
+    assert np.all(np.isfinite(good))
+    monkeypatch.setattr(closed_form, "_NEWTON_ITERATIONS", 1)
+    bad = innovation_log_densities(theta, experiment, depth, mask, False)
+    assert np.all(np.isnan(bad))
