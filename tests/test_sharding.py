@@ -31,13 +31,19 @@ SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_sharded_campaign_matches_single_device():
+def _on_four_cpu_devices(script: str) -> str:
+    """Run ``script`` in a new interpreter with 4 forced CPU devices; its stdout."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
                JAX_PLATFORMS="cpu")
-    result = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+    result = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                             text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "devices used: 4" in result.stdout, result.stdout
+    return result.stdout
+
+
+def test_sharded_campaign_matches_single_device():
+    out = _on_four_cpu_devices(SCRIPT)
+    assert "devices used: 4" in out, out
 
 
 PREDICTIVE = textwrap.dedent("""
@@ -81,9 +87,5 @@ PREDICTIVE = textwrap.dedent("""
 
 
 def test_predictive_draws_split_over_devices_match_one_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
-    result = subprocess.run([sys.executable, "-c", PREDICTIVE], env=env, capture_output=True,
-                            text=True, timeout=600)
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert "ok" in result.stdout, result.stdout
+    out = _on_four_cpu_devices(PREDICTIVE)
+    assert "ok" in out, out
