@@ -228,3 +228,20 @@ def test_parameter_validation():
         gh.Prefactors(6.0, 15.0, janssen_length=-1.0)
     with pytest.raises(ValueError, match="steps"):
         gh.SolverOptions(steps=0)
+
+
+# K_z = 1e4 with K_v = 0.01 is far outside the paper's ranges: there the terms are
+# ~1e10 times the residual and the closed form is only good to ~1e-7 m.
+@pytest.mark.parametrize("kz, atol", [(0.01, TOLERANCE), (1.0, TOLERANCE), (15.0, TOLERANCE),
+                                      (1e4, 2e-7)])
+def test_weak_drag_newton_converges_and_matches_the_ode(kz, atol):
+    """K_v = 0.01: the closed form's two terms are ~1e8 times their sum, so Newton
+    must stop at the residual's rounding floor instead of running out of iterations
+    (it did: the sampler saw NaN/inf there and reported spurious divergences)."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    prefactors = gh.Prefactors(0.01, kz)
+    exact = gh.closed_form_series(experiment, prefactors, 30)
+    assert np.all(np.asarray(exact.solver_succeeded))
+    ode = gh.impact_series(experiment, prefactors, 30,
+                           options=gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
+    np.testing.assert_allclose(exact.depth, ode.depth, rtol=0, atol=atol)

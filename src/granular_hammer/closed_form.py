@@ -31,6 +31,7 @@ from granular_hammer.forces import _safe_length
 from granular_hammer.params import GRAVITY, Experiment, Prefactors
 
 _NEWTON_ITERATIONS = 20
+_FLOOR_ULPS = 64.0
 
 
 class ImpactCoefficients(NamedTuple):
@@ -104,6 +105,13 @@ def _residual(z, start_depth, c: ImpactCoefficients):
     return _speed_sq(z, start_depth, c.speed_sq, c)
 
 
+def _residual_terms(z, start_depth, c: ImpactCoefficients):
+    """The two terms whose sum is the residual; their size sets its rounding floor."""
+    decayed = ((c.speed_sq - _particular_solution(start_depth, c))
+               * jnp.exp(-c.drag * (z - start_depth)))
+    return decayed, _particular_solution(z, c)
+
+
 def _upper_bound(start_depth, c: ImpactCoefficients):
     """A depth the impactor cannot pass [m], from energy with drag dropped."""
     v2, lam = c.speed_sq, c.janssen_length
@@ -125,9 +133,10 @@ def _upper_bound(start_depth, c: ImpactCoefficients):
 
 def _newton(start_depth, c: ImpactCoefficients, guess):
     """Safeguarded Newton in a ``lax.while_loop``: stops when the step is negligible
-    (quadratic convergence from the bracket midpoint reaches 1e-15 m in 4-5
-    iterations across the paper's ranges; weak friction, K_z ~ 1e-4, needs more), at
-    most ``_NEWTON_ITERATIONS``, with a bisection fallback whenever Newton leaves the
+    or the residual is down to the rounding error of its terms (quadratic
+    convergence from the bracket midpoint reaches 1e-15 m in 4-5 iterations across
+    the paper's ranges; weak friction, K_z ~ 1e-4, needs more), at most
+    ``_NEWTON_ITERATIONS``, with a bisection fallback whenever Newton leaves the
     bracket. ``guess`` starts the iteration where it lies inside the bracket (the
     midpoint otherwise). A loop, not unrolled code: the custom JVP never
     differentiates through it, and unrolled iterations measured slower."""
@@ -138,12 +147,18 @@ def _newton(start_depth, c: ImpactCoefficients, guess):
         return 1e-12 * (1.0 + jnp.abs(z))
 
     def cond(carry):
-        k, z, _, _, step = carry
-        return (k < _NEWTON_ITERATIONS) & (jnp.abs(step) > tolerance(z))
+        k, z, _, _, step, at_floor = carry
+        return (k < _NEWTON_ITERATIONS) & (jnp.abs(step) > tolerance(z)) & ~at_floor
 
     def body(carry):
-        k, z, lo, hi, _ = carry
-        u = _residual(z, start_depth, c)
+        k, z, lo, hi, _, _ = carry
+        decayed, particular = _residual_terms(z, start_depth, c)
+        u = decayed + particular
+        # Weak drag (K_v ~ 0.01) makes both terms ~1e8 times u's scale: the residual
+        # then cannot get below its rounding error and Newton would never meet the
+        # step tolerance. Within 64 ulps of the terms the root is as exact as it gets.
+        at_floor = jnp.abs(u) <= _FLOOR_ULPS * jnp.finfo(u.dtype).eps * (
+            jnp.abs(decayed) + jnp.abs(particular))
         slope = -c.drag * u - _resistance(z, c) + c.weight  # du/dz from the equation
         lo = jnp.where(u > 0, z, lo)
         hi = jnp.where(u > 0, hi, z)
@@ -153,12 +168,12 @@ def _newton(start_depth, c: ImpactCoefficients, guess):
         # root and never converge. Within the tolerance it is clipped instead.
         inside = (newton >= lo - tolerance(z)) & (newton <= hi + tolerance(z))
         z_new = jnp.where(inside, jnp.clip(newton, lo, hi), 0.5 * (lo + hi))
-        return k + 1, z_new, lo, hi, z_new - z
+        return k + 1, z_new, lo, hi, z_new - z, at_floor
 
     z = jnp.where((guess > lo) & (guess < hi), guess, 0.5 * (lo + hi))
-    start = (jnp.array(0), z, lo, hi, jnp.asarray(jnp.inf, dtype=float))
-    _, z, _, _, step = jax.lax.while_loop(cond, body, start)
-    return z, jnp.where(jnp.abs(step) <= tolerance(z), 1.0, 0.0)
+    start = (jnp.array(0), z, lo, hi, jnp.asarray(jnp.inf, dtype=float), jnp.array(False))
+    _, z, _, _, step, at_floor = jax.lax.while_loop(cond, body, start)
+    return z, jnp.where((jnp.abs(step) <= tolerance(z)) | at_floor, 1.0, 0.0)
 
 
 def _slope_at_root(z, start_depth, c: ImpactCoefficients):
