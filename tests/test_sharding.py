@@ -89,3 +89,35 @@ PREDICTIVE = textwrap.dedent("""
 def test_predictive_draws_split_over_devices_match_one_device():
     out = _on_four_cpu_devices(PREDICTIVE)
     assert "ok" in out, out
+
+
+CHAINS = textwrap.dedent("""
+    import jax, numpy as np
+    import granular_hammer as gh
+    from granular_hammer import inference
+    from granular_hammer.replica import replica_experiments
+    from granular_hammer.simulate import simulate_dataset
+    assert len(jax.devices()) == 4, jax.devices()
+    table = replica_experiments().iloc[:3]
+    data = simulate_dataset(table, 6.0, 15.0, n_impacts=12, noise_m=3e-4, seed=0,
+                            method="closed_form")
+    problem = inference.prepare(data)
+    draws = {}
+    for method in ("parallel", "vectorized"):
+        settings = inference.InferenceSettings(chains=4, warmup=40, draws=40,
+                                               hierarchical=False, progress_bar=False,
+                                               chain_method=method)
+        assert inference.effective_chain_method(settings) == method
+        mcmc = inference.run_mcmc(problem, settings)
+        draws[method] = np.asarray(mcmc.get_samples(group_by_chain=True)["K_v"])
+    assert draws["parallel"].shape == (4, 40)
+    np.testing.assert_allclose(draws["parallel"], draws["vectorized"], rtol=1e-8)
+    print("ok")
+""")
+
+
+def test_parallel_chains_match_vectorised_chains():
+    """The default chain method (one device per chain) samples what the vectorised
+    one does; the single-device test process only ever exercises the fallback."""
+    out = _on_four_cpu_devices(CHAINS)
+    assert "ok" in out, out
