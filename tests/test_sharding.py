@@ -46,7 +46,8 @@ def test_sharded_campaign_matches_single_device():
     assert "devices used: 4" in out, out
 
 
-PREDICTIVE = textwrap.dedent("""
+# A 3-experiment x 12-blow problem, built in each subprocess below.
+TINY_PROBLEM = textwrap.dedent("""
     import jax, numpy as np
     import granular_hammer as gh
     from granular_hammer import inference
@@ -57,6 +58,9 @@ PREDICTIVE = textwrap.dedent("""
     data = simulate_dataset(table, 6.0, 15.0, n_impacts=12, noise_m=3e-4, seed=0,
                             method="closed_form")
     problem = inference.prepare(data)
+""")
+
+PREDICTIVE = TINY_PROBLEM + textwrap.dedent("""
     rng = np.random.default_rng(1)
     n_exp = len(problem.experiment_ids)
     samples = {"K_v_experiment": rng.uniform(5, 7, (2, 7, n_exp)),
@@ -91,17 +95,7 @@ def test_predictive_draws_split_over_devices_match_one_device():
     assert "ok" in out, out
 
 
-CHAINS = textwrap.dedent("""
-    import jax, numpy as np
-    import granular_hammer as gh
-    from granular_hammer import inference
-    from granular_hammer.replica import replica_experiments
-    from granular_hammer.simulate import simulate_dataset
-    assert len(jax.devices()) == 4, jax.devices()
-    table = replica_experiments().iloc[:3]
-    data = simulate_dataset(table, 6.0, 15.0, n_impacts=12, noise_m=3e-4, seed=0,
-                            method="closed_form")
-    problem = inference.prepare(data)
+CHAINS = TINY_PROBLEM + textwrap.dedent("""
     draws = {}
     for method in ("parallel", "vectorized"):
         settings = inference.InferenceSettings(chains=4, warmup=40, draws=40,
