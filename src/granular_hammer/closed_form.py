@@ -88,10 +88,19 @@ def _particular_solution(z, c: ImpactCoefficients):
     return jnp.where(c.confined > 0.5, walls, unbounded) + tip + c.weight * ia
 
 
+def _speed_sq_terms(z, start_depth, start_speed_sq, c: ImpactCoefficients):
+    """The two terms whose sum is ``u(z)`` along the advance that starts at
+    ``(start_depth, start_speed_sq)``: the decayed start and the particular
+    solution. Their size, not the sum's, sets the rounding error of ``u``."""
+    decayed = ((start_speed_sq - _particular_solution(start_depth, c))
+               * jnp.exp(-c.drag * (z - start_depth)))
+    return decayed, _particular_solution(z, c)
+
+
 def _speed_sq(z, start_depth, start_speed_sq, c: ImpactCoefficients):
     """``u(z)`` along the advance that starts at ``(start_depth, start_speed_sq)``."""
-    return ((start_speed_sq - _particular_solution(start_depth, c))
-            * jnp.exp(-c.drag * (z - start_depth)) + _particular_solution(z, c))
+    decayed, particular = _speed_sq_terms(z, start_depth, start_speed_sq, c)
+    return decayed + particular
 
 
 def speed_sq_along_path(z, start_depth, start_speed_sq, experiment: Experiment,
@@ -103,13 +112,6 @@ def speed_sq_along_path(z, start_depth, start_speed_sq, experiment: Experiment,
 
 def _residual(z, start_depth, c: ImpactCoefficients):
     return _speed_sq(z, start_depth, c.speed_sq, c)
-
-
-def _residual_terms(z, start_depth, c: ImpactCoefficients):
-    """The two terms whose sum is the residual; their size sets its rounding floor."""
-    decayed = ((c.speed_sq - _particular_solution(start_depth, c))
-               * jnp.exp(-c.drag * (z - start_depth)))
-    return decayed, _particular_solution(z, c)
 
 
 def _upper_bound(start_depth, c: ImpactCoefficients):
@@ -131,15 +133,15 @@ def _upper_bound(start_depth, c: ImpactCoefficients):
     return start_depth + jnp.minimum(jnp.minimum(energy_bound, friction_bound), frozen_bound)
 
 
-def _newton(start_depth, c: ImpactCoefficients, guess):
+def _newton(start_depth, c: ImpactCoefficients):
     """Safeguarded Newton in a ``lax.while_loop``: stops when the step is negligible
     or the residual is down to the rounding error of its terms (quadratic
     convergence from the bracket midpoint reaches 1e-15 m in 4-5 iterations across
     the paper's ranges; weak friction, K_z ~ 1e-4, needs more), at most
-    ``_NEWTON_ITERATIONS``, with a bisection fallback whenever Newton leaves the
-    bracket. ``guess`` starts the iteration where it lies inside the bracket (the
-    midpoint otherwise). A loop, not unrolled code: the custom JVP never
-    differentiates through it, and unrolled iterations measured slower."""
+    ``_NEWTON_ITERATIONS``, starting from the bracket's midpoint, with a bisection
+    fallback whenever Newton leaves the bracket. A loop, not unrolled code: the
+    custom JVP never differentiates through it, and unrolled iterations measured
+    slower."""
     lo = start_depth
     hi = _upper_bound(start_depth, c)
 
@@ -152,7 +154,7 @@ def _newton(start_depth, c: ImpactCoefficients, guess):
 
     def body(carry):
         k, z, lo, hi, _, _ = carry
-        decayed, particular = _residual_terms(z, start_depth, c)
+        decayed, particular = _speed_sq_terms(z, start_depth, c.speed_sq, c)
         u = decayed + particular
         # Weak drag (K_v ~ 0.01) makes both terms ~1e8 times u's scale: the residual
         # then cannot get below its rounding error and Newton would never meet the
@@ -170,8 +172,8 @@ def _newton(start_depth, c: ImpactCoefficients, guess):
         z_new = jnp.where(inside, jnp.clip(newton, lo, hi), 0.5 * (lo + hi))
         return k + 1, z_new, lo, hi, z_new - z, at_floor
 
-    z = jnp.where((guess > lo) & (guess < hi), guess, 0.5 * (lo + hi))
-    start = (jnp.array(0), z, lo, hi, jnp.asarray(jnp.inf, dtype=float), jnp.array(False))
+    start = (jnp.array(0), 0.5 * (lo + hi), lo, hi, jnp.asarray(jnp.inf, dtype=float),
+             jnp.array(False))
     _, z, _, _, step, at_floor = jax.lax.while_loop(cond, body, start)
     return z, jnp.where((jnp.abs(step) <= tolerance(z)) | at_floor, 1.0, 0.0)
 
@@ -184,24 +186,22 @@ def _slope_at_root(z, start_depth, c: ImpactCoefficients):
 
 
 @jax.custom_jvp
-def rest_depth_and_slope(start_depth, c: ImpactCoefficients, guess=jnp.inf):
+def rest_depth_and_slope(start_depth, c: ImpactCoefficients):
     """Rest depth ``z_N`` [m] after one blow from ``start_depth``, ``dz_N / dz_{N-1}``,
     and a 0/1 convergence flag (a float, so it can ride the JVP).
 
-    ``guess`` (not differentiated) may start Newton closer to the root, e.g. the
-    previous blow's increment added to ``start_depth``. Differentiable to first
-    order in ``start_depth`` and the coefficients, the slope included, which is
-    what a filter's gradient needs.
+    Differentiable to first order in ``start_depth`` and the coefficients, the
+    slope included, which is what a filter's gradient needs.
     """
-    z, converged = _newton(start_depth, c, guess)
+    z, converged = _newton(start_depth, c)
     return z, _slope_at_root(z, start_depth, c), converged
 
 
 @rest_depth_and_slope.defjvp
 def _rest_depth_and_slope_jvp(primals, tangents):
-    start_depth, c, guess = primals
-    start_dot, c_dot, _ = tangents
-    z, slope, converged = rest_depth_and_slope(start_depth, c, guess)
+    start_depth, c = primals
+    start_dot, c_dot = tangents
+    z, slope, converged = rest_depth_and_slope(start_depth, c)
     _, residual_dot = jax.jvp(lambda s, k: _residual(z, s, k), (start_depth, c),
                               (start_dot, c_dot))
     z_dot = residual_dot / (_resistance(z, c) - c.weight)  # -R_theta / R_z
