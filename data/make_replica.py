@@ -4,11 +4,10 @@ Writes data/replica/{experiments.csv, impacts.csv, truth.json, truth_per_experim
 """
 
 import argparse
-import json
 from pathlib import Path
 
 import granular_hammer
-from granular_hammer.data import write_dataset
+from granular_hammer.data import write_dataset, write_json
 from granular_hammer.replica import TRUTH, make_replica
 
 
@@ -24,7 +23,7 @@ def main() -> None:
             "package_version": granular_hammer.__version__, "model": "paper's model "
             "(inertial drag + unbounded z^2 friction, Janssen-like exp(z/lambda) friction "
             "where d/D >= confined_above), no weight, no tip pressure", **TRUTH}
-    (out / "truth.json").write_text(json.dumps(meta, indent=2) + "\n")
+    write_json(out / "truth.json", meta)
     print(f"wrote {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths to {out}")
 
 

@@ -1,5 +1,7 @@
 """Inference: parameter recovery, log density and its gradient, ArviZ output, CLI."""
 
+from pathlib import Path
+
 import arviz as az
 import jax
 import jax.numpy as jnp
@@ -20,6 +22,9 @@ from granular_hammer.inference import (
     bound_model,
     infer,
     prepare,
+    run_mcmc,
+    summarize,
+    to_inference_data,
 )
 from granular_hammer.replica import replica_experiments
 from granular_hammer.simulate import simulate_dataset
@@ -72,6 +77,7 @@ def test_inference_data_groups_and_coordinates(pooled_fit, tmp_path):
     assert set(obs["experiment_id"].values) == {"fig1b", "fig2a_h200", "fig2b_d16",
                                                 "fig2c_steel", "fig4_dD40"}
     assert obs["impact"].values.min() == 1 and obs["impact"].values.max() == 30
+    assert idata.posterior.attrs["noise"] == "process"
     path = tmp_path / "posterior.nc"
     idata.to_netcdf(str(path))
     back = az.from_netcdf(str(path))
@@ -97,7 +103,14 @@ def test_process_noise_log_likelihood_matches_numpyro(pooled_fit):
 def test_measurement_noise_fit_and_log_likelihood(tiny):
     settings = InferenceSettings(chains=1, warmup=100, draws=100, hierarchical=False,
                                  progress_bar=False, noise="measurement")
-    idata, table, _, problem = infer(tiny, settings)
+    problem = prepare(tiny)
+    fit = run_mcmc(problem, settings)
+    idata = to_inference_data(fit, problem)
+    again = to_inference_data(fit, problem)  # the fit is not consumed by a conversion
+    assert idata.posterior.attrs["noise"] == again.posterior.attrs["noise"] == "measurement"
+    np.testing.assert_array_equal(idata.log_likelihood["depth"], again.log_likelihood["depth"])
+    assert "depth_model" in fit.samples and "depth_model" not in idata.posterior
+    table = summarize(idata)
     assert table.loc["K_v", "hdi_3%"] < TRUE_KV < table.loc["K_v", "hdi_97%"]
     model, args = _model_of(settings, Priors()), (problem,)
     params = {name: jnp.asarray(idata.posterior[name].values[0, 0]) for name in
@@ -201,16 +214,25 @@ PLANNED = ["--impactor-diameter-m", "0.033", "--impactor-mass-kg", "0.21", "--ha
            "0.209", "--bulk-density-kg-m3", "1550", "--target-depth-m", "0.09"]
 
 
-def test_plan_cli_answers_both_questions_and_moves_the_right_way(cli_run, capsys):
+def strict_json(path):
+    """Parse a JSON file as a strict parser does: Infinity and NaN are refused."""
     import json
 
+    def refuse(constant):
+        raise ValueError(f"{path}: {constant} is not JSON")
+
+    return json.loads(Path(path).read_text(), parse_constant=refuse)
+
+
+def test_plan_cli_answers_both_questions_and_moves_the_right_way(cli_run, capsys):
     _, out, _, root = cli_run
     medians = {}
     for h in ("0.1", "0.4"):
         plan = root / f"plan_h{h}"
         assert main(["plan", str(out), *PLANNED, "--drop-height-m", h, "--draws", "200",
                      "--out", str(plan)]) == 0
-        result = json.loads((plan / "plan.json").read_text())
+        result = strict_json(plan / "plan.json")
+        assert result["setup"]["container_diameter"] is None  # unbounded bed
         assert result["hdi_3%"] <= result["median"] <= result["hdi_97%"]
         assert (plan / "plan.png").is_file()
         medians[h] = result["median"]
@@ -219,10 +241,21 @@ def test_plan_cli_answers_both_questions_and_moves_the_right_way(cli_run, capsys
     plan = root / "plan_height"
     assert main(["plan", str(out), *PLANNED, "--impacts", str(n_blows), "--draws", "200",
                  "--out", str(plan)]) == 0
-    height = json.loads((plan / "plan.json").read_text())
+    height = strict_json(plan / "plan.json")
     # the drop height that reaches 90 mm in the blows a 10 cm drop needs is about 10 cm
     assert 0.08 < height["median"] < 0.125, height
     assert "94% interval" in capsys.readouterr().out
+
+
+def test_every_json_the_package_ships_or_writes_is_strict(tmp_path):
+    from granular_hammer.data import write_json
+    from granular_hammer.paths import shipped_data_dir
+
+    for path in Path(shipped_data_dir()).rglob("*.json"):
+        strict_json(path)
+    written = strict_json(write_json(tmp_path / "x.json", {
+        "inf": float("inf"), "nan": np.nan, "n": np.int64(3), "v": [np.float64(0.5)]}))
+    assert written == {"inf": None, "nan": None, "n": 3, "v": [0.5]}
 
 
 def test_plan_cli_refuses_bad_requests(cli_run, capsys):

@@ -12,7 +12,7 @@ import warnings
 from pathlib import Path
 
 from granular_hammer.compile_cache import enable_compilation_cache
-from granular_hammer.data import DataError, DataWarning
+from granular_hammer.data import DataError, DataWarning, write_json
 
 
 def _fail(message: str, code: int = 2) -> int:
@@ -71,14 +71,9 @@ def _cmd_infer(args) -> int:
         model=args.model, hierarchical=args.hierarchical, lambda_mode=args.lambda_mode,
         method=args.solver, target_accept=args.target_accept, chain_method=args.chain_method,
         noise=args.noise)
-    import jax
-
-    from granular_hammer.inference import effective_chain_method
-
-    chain_method = effective_chain_method(settings)
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
           f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws) "
-          f"{chain_method} on {jax.local_device_count()} {jax.default_backend()} device(s), "
+          f"{_chains_used(settings)}, "
           f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.noise} "
           f"noise, solver "
           f"{settings.method}, float64")
@@ -110,6 +105,16 @@ def _cmd_infer(args) -> int:
     print(f"wrote {out / 'posterior.nc'}, {out / 'summary.csv'}, posterior_predictive.png, "
           "pair.png, diagnostics.txt, data/")
     return 0
+
+
+def _chains_used(settings) -> str:
+    """E.g. "parallel on 4 cpu device(s)": the chain method a fit will really use."""
+    import jax
+
+    from granular_hammer.inference import effective_chain_method
+
+    return (f"{effective_chain_method(settings)} on {jax.local_device_count()} "
+            f"{jax.default_backend()} device(s)")
 
 
 def _cmd_report(args) -> int:
@@ -146,10 +151,11 @@ def _cmd_compare(args) -> int:
 
     settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
                                  seed=args.seed, hierarchical=args.hierarchical,
-                                 noise=args.noise)
+                                 noise=args.noise, chain_method=args.chain_method)
     fits = 2 * len(models) if args.lfo else len(models)
     print(f"comparing {' vs '.join(models)} on {len(dataset.experiments)} experiments: "
-          f"{fits} fits of {settings.chains} x ({settings.warmup} + {settings.draws})")
+          f"{fits} fits of {settings.chains} x ({settings.warmup} + {settings.draws}) "
+          f"{_chains_used(settings)}")
     per, totals, _ = compare_models(dataset, settings, tuple(models), args.fraction, args.lfo)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -165,7 +171,6 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_plan(args) -> int:
-    import json
     import math
 
     import numpy as np
@@ -234,7 +239,7 @@ def _cmd_plan(args) -> int:
     result = {"question": question, "quantity": quantity, "median": mid, "hdi_3%": lo,
               "hdi_97%": hi, "fraction_beyond_range": beyond, "draws": worlds.n,
               "confined_law": worlds.confined, "setup": setup.__dict__}
-    (out / "plan.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    write_json(out / "plan.json", result)  # strict JSON: an unbounded D is null
     np.savetxt(out / "plan_draws.csv", answer, header=quantity, comments="", fmt="%.8g")
 
     def show(x):
@@ -248,6 +253,31 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _cmd_dem(args) -> int:
+    from granular_hammer.dem.engine import DemUnavailable
+    from granular_hammer.dem.spec import SpecError
+
+    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    if args.max_blows is not None and args.max_blows < 1:
+        return _fail("--max-blows must be >= 1")
+    if args.threads < 1:
+        return _fail("--threads must be >= 1")
+    from granular_hammer.dem.campaign import run_campaign
+
+    def say(line):
+        print(line, flush=True)
+
+    try:
+        results = run_campaign(args.spec, args.out, only=only, threads=args.threads,
+                               max_blows=args.max_blows, hours=args.hours, say=say)
+    except (SpecError, DemUnavailable, ValueError) as err:
+        return _fail(str(err))
+    for sid, state in results.items():
+        print(f"{sid}: {state['blows_done']} blows, {state['status']}")
+    print(f"wrote {Path(args.out) / 'experiments.csv'}, impacts.csv, provenance.json")
+    return 0
+
+
 def _data_dir(given) -> Path:
     if given is not None:
         return Path(given)
@@ -256,6 +286,26 @@ def _data_dir(given) -> Path:
     path = shipped_data_dir()
     print(f"no DATA_DIR given: using the shipped synthetic replica data set {path}")
     return path
+
+
+def _set_up_devices(args) -> None:
+    """Every sampling command (it has ``--chains`` and ``--chain-method``): one host
+    CPU device per chain for parallel chains. Must run before JAX starts its CPU
+    backend, so before any command does any work."""
+    if getattr(args, "chain_method", None) == "parallel" and getattr(args, "chains", 1) > 1:
+        import numpyro
+
+        numpyro.set_host_device_count(args.chains)
+
+
+def _show_warnings(caught) -> None:
+    """Print each recorded warning once: a DataWarning as ``warning: ...``, any other
+    in its usual form (subject to the filters now in force)."""
+    for w in caught:
+        if issubclass(w.category, DataWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -343,6 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="PSIS-LOO only (half the fits)")
     cmp_.add_argument("--no-hierarchical", dest="hierarchical", action="store_false")
     cmp_.add_argument("--noise", choices=["process", "measurement"], default="process")
+    cmp_.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
+                      default="parallel", help="as for infer")
     cmp_.set_defaults(func=_cmd_compare)
 
     plan = sub.add_parser(
@@ -372,11 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "chain_method", None) == "parallel" and getattr(args, "chains", 1) > 1:
-        # One host device per chain; must come before JAX starts its CPU backend.
-        import numpyro
-
-        numpyro.set_host_device_count(args.chains)
+    _set_up_devices(args)
     enable_compilation_cache()  # before anything compiles; GRANULAR_HAMMER_JAX_CACHE=off
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DataWarning)
@@ -386,12 +434,9 @@ def main(argv=None) -> int:
             code = _fail(str(err))
         except FileNotFoundError as err:
             code = _fail(str(err))
-        finally:
-            for w in caught:
-                if issubclass(w.category, DataWarning):
-                    print(f"warning: {w.message}", file=sys.stderr)
-                else:
-                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    # Replayed only once the recorder is gone: inside the block every replayed warning
+    # would be recorded again, appended to the list being read (an endless loop).
+    _show_warnings(caught)
     return code
 
 

@@ -1,7 +1,7 @@
 """Data sets on disk: two tidy CSV files, strictly validated, and padded arrays.
 
 A data set is a folder with ``experiments.csv`` (one row per experiment) and
-``impacts.csv`` (one row per measured depth); see ``docs``/INTERFACE for the
+``impacts.csv`` (one row per measured depth); ``data/README.md`` describes the
 columns. Every check runs before any computation; a refusal is a
 :class:`DataError` whose message names the file, the row (the file's line
 number, the header being line 1) and the column.
@@ -41,6 +41,12 @@ _PHYSICAL = {
 }
 _SMALLEST_DENSITY = 100.0  # below this a bulk density in kg/m3 is most likely g/cm3
 _LARGEST_DEPTH = 10.0  # [m]; a larger depth_m is most likely in millimetres
+MAX_IMPACT = 100_000
+"""Largest impact number accepted: the model simulates every blow up to the last one
+measured, so a series is sized by its largest impact number, not by its rows."""
+MAX_SIMULATED_BLOWS = 20_000_000
+"""Largest experiments x blows rectangle a data set may ask the model to simulate
+(160 MB per float64 array); the padded arrays of a data set are this size."""
 MONOTONIC_TOLERANCE = 1.5e-3
 """A depth this much [m] shallower than an earlier one is flagged as non-monotonic."""
 
@@ -68,13 +74,27 @@ def _line(index: int) -> int:
 
 
 def _read_csv(path: Path, required: list[str]) -> pd.DataFrame:
+    if path.is_dir():
+        raise DataError(path, None, None, "is a folder, not a CSV file")
     if not path.is_file():
         raise DataError(path, None, None, "file not found")
+    if path.stat().st_size == 0:
+        raise DataError(path, None, None, "file is empty (0 bytes): expected a header line "
+                        f"with the columns {', '.join(required)}, then data rows")
     try:
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
-    except (pd.errors.ParserError, UnicodeDecodeError) as err:
-        raise DataError(path, None, None, f"not a readable CSV file ({err})") from None
-    frame.columns = [c.strip() for c in frame.columns]
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True,
+                            encoding="utf-8-sig")
+    except pd.errors.EmptyDataError:
+        raise DataError(path, None, None, "no header line and no data (only blank lines)") \
+            from None
+    except UnicodeDecodeError as err:
+        raise DataError(path, None, None, f"not UTF-8 text (byte {err.start} is "
+                        f"{err.object[err.start:err.start + 1]!r}): save the file as UTF-8 "
+                        "CSV") from None
+    except (pd.errors.ParserError, ValueError) as err:
+        reason = " ".join(str(err).split()).rstrip(". ")
+        raise DataError(path, None, None, f"not a readable CSV file: {reason}") from None
+    frame.columns = [str(c).strip() for c in frame.columns]
     for column in required:
         if column not in frame.columns:
             raise DataError(path, 1, column, "required column is missing from the header")
@@ -83,6 +103,8 @@ def _read_csv(path: Path, required: list[str]) -> pd.DataFrame:
         raise DataError(path, 1, dup, "column appears twice in the header")
     if len(frame) == 0:
         raise DataError(path, None, None, "no data rows")
+    # A row with fewer fields than the header leaves NaN in the missing cells: empty.
+    frame = frame.fillna("")
     return frame.map(lambda s: s.strip() if isinstance(s, str) else s)
 
 
@@ -164,6 +186,12 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
         if value != round(value) or value < 1:
             raise DataError(path, _line(i), "impact",
                             f"impact number must be an integer >= 1, got {frame['impact'].iloc[i]!r}")
+        if value > MAX_IMPACT:
+            raise DataError(path, _line(i), "impact",
+                            f"impact number {frame['impact'].iloc[i]} is beyond the largest "
+                            f"accepted, {MAX_IMPACT:,}: the model simulates every blow up to "
+                            "the last one, so a series this long is refused (split it, or "
+                            "check for a typo)")
     depth = _numeric(frame, path, "depth_m")
     for i, value in enumerate(depth):
         if value > _LARGEST_DEPTH:
@@ -194,6 +222,13 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
                 f"{path}, row {_line(j)}, column depth_m: experiment {exp_id!r} rises by "
                 f"{drop.max() * 1e3:.1f} mm, more than measurement noise "
                 f"({MONOTONIC_TOLERANCE * 1e3:.1f} mm)", DataWarning, stacklevel=3)
+    cells = len(known) * int(out["impact"].max())
+    if cells > MAX_SIMULATED_BLOWS:
+        i = int(np.argmax(out["impact"].to_numpy()))
+        raise DataError(path, _line(i), "impact",
+                        f"{len(known)} experiments x {int(out['impact'].max()):,} blows = "
+                        f"{cells:,} blows to simulate, more than the {MAX_SIMULATED_BLOWS:,} "
+                        "accepted in one data set: split the campaign")
     missing = known - set(out["experiment_id"])
     if missing:
         warnings.warn(f"{path}: experiments without measurements: {sorted(missing)}",
@@ -285,6 +320,32 @@ def load_experiments(path) -> pd.DataFrame:
     if path.is_dir():
         path = path / EXPERIMENTS_FILE
     return validate_experiments(_read_csv(path, EXPERIMENT_COLUMNS), path)
+
+
+def _json_ready(value):
+    """``value`` with every non-finite float (an unbounded bed's infinite container
+    diameter, a draw beyond range) as ``None``, and numpy scalars as Python ones."""
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def write_json(path, value) -> Path:
+    """Write strict JSON (no ``Infinity``/``NaN``, which strict parsers refuse): a
+    non-finite number is written as ``null``."""
+    import json
+
+    path = Path(path)
+    path.write_text(json.dumps(_json_ready(value), indent=2, allow_nan=False) + "\n")
+    return path
 
 
 def _format_float(x):

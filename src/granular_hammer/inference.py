@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -24,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 import numpyro
 import numpyro.distributions as dist
-from numpyro.infer import MCMC, NUTS, init_to_median
+from numpyro.infer import init_to_median
 
 from granular_hammer.data import Dataset
 from granular_hammer.likelihood import campaign_depths
@@ -58,9 +57,12 @@ class Priors:
 class Problem:
     """A data set prepared for the numpyro model (arrays padded with a mask).
 
-    A JAX pytree: the arrays are leaves and the rest (ids, number of blows, model
-    name, notes, whether any law is confined) is static, so compiled samplers and
-    likelihoods are reused for every data set of the same shape (SBC, refits).
+    A JAX pytree whose static part is only what the compiled programs read (the
+    number of blows and whether any law is confined): the arrays are leaves, and the
+    labels (experiment ids, model name, notes) are not part of the tree at all, so
+    compiled samplers and likelihoods are reused for every data set of the same
+    shape, whatever its ids (SBC, refits, a new campaign with the same set-ups).
+    Inside a compiled function the labels read ``None``/``()``.
     """
 
     experiments: object
@@ -71,17 +73,28 @@ class Problem:
     containers: np.ndarray  # distinct container diameters of confined experiments [m]
     confinement: np.ndarray
     n_impacts: int
-    experiment_ids: tuple[str, ...]
-    model: str
+    experiment_ids: tuple[str, ...] | None
+    model: str | None
     any_confined: bool
     notes: tuple[str, ...] = ()
 
 
-jax.tree_util.register_dataclass(
-    Problem,
-    data_fields=["experiments", "depth", "mask", "confined", "container_index", "containers",
-                 "confinement"],
-    meta_fields=["n_impacts", "experiment_ids", "model", "any_confined", "notes"])
+_PROBLEM_LEAVES = ("experiments", "depth", "mask", "confined", "container_index", "containers",
+                   "confinement")
+
+
+def _flatten_problem(problem: Problem):
+    children = tuple(getattr(problem, name) for name in _PROBLEM_LEAVES)
+    return children, (problem.n_impacts, problem.any_confined)
+
+
+def _unflatten_problem(static, children) -> Problem:
+    n_impacts, any_confined = static
+    return Problem(*children, n_impacts=n_impacts, experiment_ids=None, model=None,
+                   any_confined=any_confined)
+
+
+jax.tree_util.register_pytree_node(Problem, _flatten_problem, _unflatten_problem)
 
 
 def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
@@ -140,7 +153,13 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     numpyro.deterministic("B", 2.0 * jnp.sqrt(3.0) * jnp.sqrt(kv**3 / kz))
     sigma = numpyro.sample("sigma_m", dist.LogNormal(*priors.log_noise))
     if hierarchical:
-        tau_v = numpyro.sample("tau_K_v", dist.HalfNormal(priors.spread))
+        # The spread of K_v is sampled as a signed scale, tau_K_v = |t| with
+        # t ~ Normal(0, spread), the same prior as HalfNormal(spread) on tau_K_v: the
+        # density is smooth through t = 0, where a log-transformed tau has a long left
+        # tail that mixed slowly (replica: bulk ESS 773 of 4000 for tau_K_v in log
+        # space). kv_e uses t itself ((t, eps) and (-t, -eps) are the same model).
+        tau_v = numpyro.sample("tau_K_v_signed", dist.Normal(0.0, priors.spread))
+        numpyro.deterministic("tau_K_v", jnp.abs(tau_v))
         tau_z = numpyro.sample("tau_K_z", dist.HalfNormal(priors.spread))
         # K_z is pinned by each series (~80 precise depths): centred. K_v is weakly
         # identified per series, its spread can go to zero, and a centred K_v then
@@ -177,7 +196,11 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     if noise == "process":
         from granular_hammer.process_noise import campaign_log_likelihood
 
-        scatter = numpyro.sample("increment_scatter", dist.HalfNormal(priors.increment_scatter))
+        # Signed, like tau_K_v: the filter depends on scatter**2 only, so the density
+        # is smooth through 0, where clean data put it (a log transform is not).
+        signed = numpyro.sample("increment_scatter_signed",
+                                dist.Normal(0.0, priors.increment_scatter))
+        scatter = numpyro.deterministic("increment_scatter", jnp.abs(signed))
         theta = jnp.stack([kv_e, kz_e, lam_e, jnp.full(n_exp, sigma), jnp.full(n_exp, scatter)],
                           axis=1)
         log_lik = campaign_log_likelihood(theta, experiments, problem.depth, problem.mask,
@@ -213,7 +236,7 @@ class InferenceSettings:
     lambda_mode: Literal["janssen", "free"] = "janssen"
     method: str = "closed_form"
     dense_mass: bool = True
-    adapt_mass: bool = False
+    adapt_mass: bool = True  # in coordinates whitened by the Laplace covariance
     target_accept: float = 0.9
     progress_bar: bool = True
     chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
@@ -250,11 +273,26 @@ class _Potential(NamedTuple):
 
     start: jnp.ndarray  # flat unconstrained start (prior medians; data-independent)
     unravel: object
+    energy: object  # (problem, x) -> potential energy (traced by the sampler)
     value_and_grad: object  # (problem, x) -> (potential, gradient)
     constrain: object  # (problem, x) -> constrained sample-site values
+    constrain_all: object  # (problem, xs) -> sample sites and deterministics, per draw
 
 
 _POTENTIALS: dict = {}
+
+
+def init_to_prior_bulk(site=None):
+    """numpyro init strategy: prior medians, except that a signed scale starts at
+    half its prior sd instead of its median 0, where its gradient vanishes by
+    symmetry and the mode search would never leave it (a spread of exactly zero)."""
+    if site is None:
+        return functools.partial(init_to_prior_bulk)  # numpyro expects a partial
+    if (site["type"] == "sample" and not site["is_observed"]
+            and site["name"].endswith("_signed")):
+        fn = site["fn"]
+        return jnp.broadcast_to(0.5 * fn.scale, fn.shape())
+    return init_to_median(site)
 
 
 def _potential(model, problem: Problem, seed: int) -> _Potential:
@@ -265,33 +303,59 @@ def _potential(model, problem: Problem, seed: int) -> _Potential:
     if key in _POTENTIALS:
         return _POTENTIALS[key]
     info = initialize_model(jax.random.PRNGKey(seed), model, model_args=(problem,),
-                            init_strategy=init_to_median())
+                            init_strategy=init_to_prior_bulk())
     flat, unravel = ravel_pytree(info.param_info.z)
     names = tuple(info.param_info.z)
 
+    def energy(data, x):
+        return potential_energy(model, (data,), {}, unravel(x))
+
     @jax.jit
     def value_and_grad(data, x):
-        return jax.value_and_grad(lambda y: potential_energy(model, (data,), {}, unravel(y)))(x)
+        return jax.value_and_grad(lambda y: energy(data, y))(x)
 
     @jax.jit
     def constrain(data, x):
         values = constrain_fn(model, (data,), {}, unravel(x))
         return {k: v for k, v in values.items() if k in names}
 
+    @jax.jit
+    def constrain_all(data, xs):
+        return jax.lax.map(lambda x: constrain_fn(model, (data,), {}, unravel(x),
+                                                  return_deterministic=True),
+                           xs, batch_size=256)
+
     if len(_POTENTIALS) > 16:
         _POTENTIALS.clear()
-    _POTENTIALS[key] = _Potential(flat, unravel, value_and_grad, constrain)
+    _POTENTIALS[key] = _Potential(flat, unravel, energy, value_and_grad, constrain,
+                                  constrain_all)
     return _POTENTIALS[key]
 
 
-def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()):
-    """Posterior mode (BFGS from the prior median, unconstrained space) and the inverse
-    Hessian there, to start NUTS close to the typical set with a sensible mass matrix.
+def clear_caches() -> None:
+    """Forget every compiled potential and sampler (benchmarks time cold starts)."""
+    from granular_hammer import sampling
 
-    Returns ``(init_values, inverse_mass_matrix, converged)``. Directions of
-    non-positive or tiny curvature (a hierarchical funnel near tau -> 0) get unit
-    variance, the prior's scale, so the matrix is always positive definite.
-    Compiled once per model and data shape.
+    _POTENTIALS.clear()
+    sampling.clear_caches()
+
+
+class LaplaceStart(NamedTuple):
+    """Posterior mode in the unconstrained space and the inverse Hessian there."""
+
+    x: jnp.ndarray
+    covariance: jnp.ndarray
+    converged: bool
+
+
+def laplace_start(problem: Problem, settings: InferenceSettings,
+                  priors: Priors = Priors()) -> LaplaceStart:
+    """Posterior mode (L-BFGS from the prior median, unconstrained space) and the
+    inverse Hessian there: NUTS samples in coordinates whitened by it.
+
+    Directions of non-positive or tiny curvature (a hierarchical funnel near
+    tau -> 0) get unit variance, the prior's scale, so the matrix is always positive
+    definite. Compiled once per model and data shape.
     """
     from scipy.optimize import minimize
 
@@ -314,113 +378,100 @@ def laplace_start(problem: Problem, settings: InferenceSettings, priors: Priors 
     hessian = jnp.stack([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in eye])
     hessian = 0.5 * (hessian + hessian.T)
     eigenvalues, vectors = jnp.linalg.eigh(hessian)
-    inverse_mass = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
-    values = dict(pot.constrain(problem, x))
-    return values, inverse_mass, converged
-
-
-_SAMPLERS: dict = {}
-
-
-def _sampler(model, settings: InferenceSettings, chain_method: str, problem: Problem,
-             values, inverse_mass) -> MCMC:
-    """One numpyro MCMC per configuration and data shape, run again for new data
-    (``jit_model_args``: the data are arguments of the compiled sampler)."""
-    from numpyro.infer import init_to_value
-
-    progress = settings.progress_bar and not os.environ.get("CI")
-    key = (model, settings.chains, settings.warmup, settings.draws, settings.dense_mass,
-           settings.adapt_mass, settings.target_accept, chain_method, progress,
-           _shape_key(problem))
-    mcmc = _SAMPLERS.get(key)
-    if mcmc is None:
-        kernel = NUTS(model, dense_mass=settings.dense_mass,
-                      inverse_mass_matrix=inverse_mass if settings.dense_mass else None,
-                      target_accept_prob=settings.target_accept,
-                      init_strategy=init_to_value(values=values), max_tree_depth=8,
-                      # The Laplace inverse Hessian is kept as the mass matrix by default:
-                      # re-estimating it from warm-up windows on the hierarchical replica
-                      # gave a degenerate matrix (every draw divergent, chains frozen).
-                      adapt_mass_matrix=settings.adapt_mass,
-                      # numpyro by default shrinks the estimate towards 1e-3 I, far too
-                      # big for prefactors known to 0.1%: 5x more leapfrog steps.
-                      regularize_mass_matrix=False)
-        mcmc = MCMC(kernel, num_warmup=settings.warmup, num_samples=settings.draws,
-                    num_chains=settings.chains, chain_method=chain_method,
-                    progress_bar=progress, jit_model_args=True)
-        if len(_SAMPLERS) > 8:
-            _SAMPLERS.clear()
-        _SAMPLERS[key] = mcmc
-    elif settings.dense_mass:
-        # numpyro reads the kernel's starting mass matrix when a run initialises; the
-        # state it builds is an argument of the compiled sampler, so a new matrix
-        # costs no compilation.
-        mcmc.sampler._inverse_mass_matrix = inverse_mass
-    return mcmc
+    covariance = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
+    return LaplaceStart(x, covariance, converged)
 
 
 def effective_chain_method(settings: InferenceSettings) -> str:
     """``settings.chain_method``, except that "parallel" needs a device per chain and
     becomes "vectorized" without them (on CPU, ``numpyro.set_host_device_count(n)``
-    before JAX starts gives n; the command line does it)."""
+    before JAX starts gives n; :func:`granular_hammer.devices.use_host_devices` does
+    it for the command line)."""
     if settings.chain_method == "parallel" and jax.local_device_count() < settings.chains:
         return "vectorized"
     return settings.chain_method
 
 
-def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> MCMC:
-    """Run NUTS from the Laplace start and return the numpyro :class:`MCMC` object.
+class Fit(NamedTuple):
+    """A finished NUTS run: what :func:`to_inference_data` converts.
 
-    Repeated fits of data of the same shape with the same settings reuse the
-    compiled sampler (only the first pays for compilation)."""
-    from numpyro.infer.util import unconstrain_fn
+    ``samples``: every sample site and deterministic, leading axes ``(chain, draw)``;
+    ``stats``: ``diverging``, ``num_steps``, ``accept_prob``, ``potential_energy``.
+    """
 
-    values, inverse_mass, _ = laplace_start(problem, settings, priors)
-    chain_method = effective_chain_method(settings)
+    samples: dict
+    stats: dict
+    noise: str
+    chain_method: str
+    seconds: float
+    warmup_num_steps: np.ndarray
+
+
+def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> Fit:
+    """NUTS from the Laplace start, in coordinates whitened by the Laplace covariance
+    (:mod:`granular_hammer.sampling`), and the constrained draws.
+
+    Repeated fits of data of the same shape with the same settings reuse every
+    compiled program (only the first pays for compilation)."""
+    from granular_hammer.sampling import SamplerConfig, run_nuts
+
     model = _model_of(settings, priors)
-    mcmc = _sampler(model, settings, chain_method, problem, values, inverse_mass)
-    start = unconstrain_fn(model, (problem,), {}, values)
-    if settings.chains > 1:
-        start = jax.tree.map(lambda v: jnp.broadcast_to(v, (settings.chains,) + jnp.shape(v)),
-                             start)
-    mcmc.run(jax.random.PRNGKey(settings.seed), problem, init_params=start,
-             extra_fields=("diverging", "num_steps", "accept_prob", "potential_energy"))
-    return mcmc
+    pot = _potential(model, problem, settings.seed)
+    start = laplace_start(problem, settings, priors)
+    chain_method = effective_chain_method(settings)
+    config = SamplerConfig(settings.warmup, settings.draws, settings.target_accept,
+                           dense_mass=settings.dense_mass, adapt_mass=settings.adapt_mass)
+    chol = jnp.linalg.cholesky(start.covariance)
+    draws = run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
+                     settings.seed, chain_method, progress=settings.progress_bar)
+    flat = draws.x.reshape((-1, draws.x.shape[-1]))
+    values = pot.constrain_all(problem, jnp.asarray(flat))
+    samples = {k: np.asarray(v).reshape(draws.x.shape[:2] + np.shape(v)[1:])
+               for k, v in values.items()}
+    stats = {"diverging": draws.diverging, "num_steps": draws.num_steps,
+             "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
+    return Fit(samples, stats, settings.noise, chain_method, draws.seconds,
+               draws.warmup_num_steps)
 
 
-def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
+EXPERIMENT_SITES = frozenset({"K_v_experiment", "K_z_experiment", "eps_K_v",
+                              "log_K_z_experiment", "z_c_m", "N_c", "lambda_experiment_m"})
+
+
+def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
     """ArviZ InferenceData with posterior, sample_stats, posterior_predictive,
     log_likelihood and observed_data; observations along one ``observation``
-    dimension with ``experiment`` and ``impact`` coordinates."""
+    dimension with ``experiment`` and ``impact`` coordinates. ``fit`` is not
+    modified (a second conversion gives the same result)."""
     import arviz as az
 
-    samples = mcmc.get_samples(group_by_chain=True)
-    stats = mcmc.get_extra_fields(group_by_chain=True)
+    samples = dict(fit.samples)
+    stats = fit.stats
     mask = np.asarray(problem.mask)
     rows, cols = np.nonzero(mask)
     sigma = np.asarray(samples["sigma_m"])[..., None]
     observed = np.asarray(problem.depth)[rows, cols]
     rng = np.random.default_rng(seed)
-    if "depth_model" in samples:
+    if fit.noise == "measurement":
         mean = np.asarray(samples.pop("depth_model"))[..., rows, cols]
         predictive = mean + sigma * rng.standard_normal(mean.shape)
         log_lik = (-0.5 * ((observed - mean) / sigma) ** 2 - np.log(sigma)
                    - 0.5 * math.log(2 * math.pi))
-    else:
+    elif fit.noise == "process":
         predictive, log_lik = _process_noise_draws(samples, problem, rng)
         predictive, log_lik = predictive[..., rows, cols], log_lik[..., rows, cols]
-    exp_dims = {"K_v_experiment", "K_z_experiment", "eps_K_v",
-                "log_K_z_experiment", "z_c_m", "N_c", "lambda_experiment_m"}
+    else:
+        raise ValueError(f"unknown noise model {fit.noise!r}")
     posterior, dims = {}, {}
     for name, value in samples.items():
         value = np.asarray(value)
         posterior[name] = value
-        if name in exp_dims:
+        if name in EXPERIMENT_SITES:
             dims[name] = ["experiment"]
         elif value.ndim == 3:
             dims[name] = ["container"]
     obs_coords = {"observation": np.arange(len(rows))}
-    coords = {"experiment": problem.experiment_ids, **obs_coords}
+    coords = {"experiment": list(problem.experiment_ids), **obs_coords}
     if problem.any_confined:
         coords["container"] = [f"D={d * 1e3:.1f}mm" for d in problem.containers]
     idata = az.from_dict(
@@ -443,9 +494,8 @@ def to_inference_data(mcmc: MCMC, problem: Problem, seed: int = 0):
                                         impact=("observation", cols + 1))
         setattr(idata, group, ds)
     idata.posterior.attrs.update({
-        "model": problem.model, "noise": "measurement" if "depth_model" in mcmc.get_samples()
-        else "process", "confined_experiments": ",".join(
-            np.asarray(problem.experiment_ids)[problem.confined]),
+        "model": problem.model, "noise": fit.noise, "chain_method": fit.chain_method,
+        "confined_experiments": ",".join(np.asarray(problem.experiment_ids)[problem.confined]),
         "units": "K_v, K_z, A, B, N_c dimensionless; lambda_m, z_c_m, sigma_m in metres",
         "float64": 1,
     })
@@ -492,7 +542,7 @@ def _process_noise_draws(samples, problem: Problem, rng, chunk: int = 64):
     flat = {k: np.reshape(np.asarray(samples[k]), (-1,) + np.shape(samples[k])[2:])
             for k in ("K_v_experiment", "K_z_experiment", "lambda_experiment_m", "sigma_m",
                       "increment_scatter")}
-    n_draws, n_exp, n = flat["sigma_m"].shape[0], len(problem.experiment_ids), problem.n_impacts
+    n_draws, n_exp, n = flat["sigma_m"].shape[0], problem.depth.shape[0], problem.n_impacts
     predictive = np.empty((n_draws, n_exp, n))
     log_lik = np.empty((n_draws, n_exp, n))
     from jax.sharding import Mesh
@@ -584,11 +634,11 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
           priors: Priors = Priors()):
     """Fit a data set: returns ``(idata, summary_table, diagnostics, problem)``."""
     problem = prepare(dataset, settings.model)
-    mcmc = run_mcmc(problem, settings, priors)
-    idata = to_inference_data(mcmc, problem, settings.seed)
+    fit = run_mcmc(problem, settings, priors)
+    idata = to_inference_data(fit, problem, settings.seed)
     table = summarize(idata)
     return idata, table, diagnose(idata, table), problem
 
 
-__all__ = ["Diagnostics", "InferenceSettings", "Priors", "Problem", "campaign_model", "diagnose",
+__all__ = ["Diagnostics", "Fit", "InferenceSettings", "LaplaceStart", "clear_caches", "Priors", "Problem", "campaign_model", "diagnose",
            "infer", "prepare", "run_mcmc", "summarize", "to_inference_data"]

@@ -30,14 +30,24 @@ def _grid(n: int, width: float = 3.2, height: float = 2.6):
 
 
 def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
-    """z_N versus N per experiment: data, posterior-predictive median and 94% band."""
+    """Per experiment, two panels: z_N versus N (data, posterior-predictive median and
+    94% band) and, below it at a scale where a misfit shows, the residual: data minus
+    the predictive median, with the 94% predictive band of the residual."""
+    plt = _pyplot()
     pp = idata.posterior_predictive["depth"].stack(sample=("chain", "draw")).values
     obs = idata.observed_data["depth"].values
     experiment = idata.observed_data["experiment_id"].values
     impact = idata.observed_data["impact"].values
     ids = list(dict.fromkeys(experiment))
-    fig, axes = _grid(len(ids))
-    for ax, exp_id in zip(axes, ids, strict=False):
+    cols = min(len(ids), 4)
+    rows = math.ceil(len(ids) / cols)
+    fig = plt.figure(figsize=(3.3 * cols, 3.6 * rows))
+    outer = fig.add_gridspec(rows, cols)
+    first = None
+    for k, exp_id in enumerate(ids):
+        inner = outer[k // cols, k % cols].subgridspec(2, 1, height_ratios=(2, 1), hspace=0.05)
+        ax = fig.add_subplot(inner[0])
+        res_ax = fig.add_subplot(inner[1], sharex=ax)
         sel = experiment == exp_id
         n = impact[sel]
         lo, mid, hi = np.quantile(pp[sel], [hdi[0], 0.5, hdi[1]], axis=1)
@@ -46,13 +56,26 @@ def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
         ax.plot(n, to_mm(mid), color="C0", lw=1.2, label="posterior median")
         ax.plot(n, to_mm(obs[sel]), "k.", ms=2.5, label="data")
         ax.set_title(exp_id, fontsize=9)
-        ax.set_xlabel("impact number N")
-        ax.set_ylabel("depth $z_N$ [mm]")
-    axes[0].legend(fontsize=7, loc="lower right")
-    fig.suptitle("Posterior predictive check: depth after each blow")
+        ax.tick_params(labelbottom=False)
+        if k % cols == 0:
+            ax.set_ylabel("depth $z_N$ [mm]")
+            res_ax.set_ylabel("data - median [mm]", fontsize=8)
+        res_ax.fill_between(n, to_mm(lo - mid), to_mm(hi - mid), color="C0", alpha=0.3, lw=0)
+        res_ax.axhline(0.0, color="C0", lw=0.8)
+        outside = (obs[sel] < lo) | (obs[sel] > hi)
+        res_ax.plot(n[~outside], to_mm(obs[sel] - mid)[~outside], "k.", ms=2.5)
+        res_ax.plot(n[outside], to_mm(obs[sel] - mid)[outside], ".", color="C3", ms=3.5,
+                    label="outside the 94% band")
+        res_ax.set_xlabel("impact number N")
+        res_ax.tick_params(labelsize=7)
+        res_ax.text(0.02, 0.04, f"{outside.mean():.0%} outside", transform=res_ax.transAxes,
+                    fontsize=7, color="C3" if outside.mean() > 0.15 else "0.3")
+        first = first or ax
+    first.legend(fontsize=7, loc="lower right")
+    fig.suptitle("Posterior predictive check: depth after each blow, and residuals")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
+    plt.close(fig)
     return Path(path)
 
 

@@ -1,0 +1,268 @@
+"""Run a campaign of virtual experiments, resumably, and write it as a data set.
+
+Layout of an output folder ``OUT``::
+
+    OUT/experiments.csv, OUT/impacts.csv   the data set (the project's own format)
+    OUT/provenance.json                    engine, material, contacts, beds, costs
+    OUT/state/beds/<bed>.json              a prepared bed's measurements
+    OUT/state/beds/<bed>.restart.gz        the bed (reused by every series in it)
+    OUT/state/<series>/state.json          depths so far, costs, status
+    OUT/state/<series>/last.restart.gz     the series after its last blow
+
+Every blow rewrites the series' state, its restart file and the data set, each
+atomically (a temporary file, then a rename), so a run stopped at any moment
+resumes from its last completed blow; a finished series keeps its state and drops
+its restart. Bed restarts are kept until every series in the bed has finished.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from granular_hammer.dem import engine
+from granular_hammer.dem.spec import Campaign, Series, load_campaign
+
+STATE = "state"
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _write_json(path: Path, value) -> None:
+    from granular_hammer.data import _json_ready
+
+    _atomic_write(path, json.dumps(_json_ready(value), indent=2, allow_nan=False) + "\n")
+
+
+def _gzip(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(dst.name + ".tmp")
+    with open(src, "rb") as fin, gzip.open(tmp, "wb", compresslevel=6) as fout:
+        shutil.copyfileobj(fin, fout)
+    os.replace(tmp, dst)
+    src.unlink()
+
+
+def _gunzip(src: Path, folder: Path) -> Path:
+    out = folder / src.name.removesuffix(".gz")
+    with gzip.open(src, "rb") as fin, open(out, "wb") as fout:
+        shutil.copyfileobj(fin, fout)
+    return out
+
+
+def _write_restart(lmp, dst: Path, scratch: Path) -> None:
+    raw = scratch / "restart.bin"
+    lmp.command(f"write_restart {raw}")
+    _gzip(raw, dst)
+
+
+def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> dict:
+    """The bed's measurements, preparing (pouring, settling) it first if needed."""
+    info_path = out / STATE / "beds" / f"{name}.json"
+    restart = out / STATE / "beds" / f"{name}.restart.gz"
+    if info_path.exists() and restart.exists():
+        return json.loads(info_path.read_text())
+    bed = campaign.beds[name]
+    say(f"bed {name}: pouring and settling ({bed.shape}, {bed.width_m * 1e3:.0f} mm wide, "
+        f"{bed.height_m * 1e3:.0f} mm high, seed {bed.seed})")
+    with tempfile.TemporaryDirectory() as scratch:
+        raw = Path(scratch) / "bed.restart"
+        info = engine.prepare_bed(campaign.material, bed, raw, threads=threads)
+        restart.parent.mkdir(parents=True, exist_ok=True)
+        _gzip(raw, restart)
+    _write_json(info_path, info)
+    say(f"bed {name}: {info['grains']} grains, packing fraction {info['packing_fraction']:.3f}, "
+        f"surface at {info['surface_m'] * 1e3:.1f} mm, {info['wall_clock_s']:.0f} s")
+    return info
+
+
+def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
+               max_blows: int | None = None, deadline: float | None = None, say=print) -> dict:
+    """Run (or resume) one series up to its number of blows, ``max_blows`` more
+    blows, or the ``deadline`` (``time.time()``), whichever comes first."""
+    folder = out / STATE / series.id
+    state_path, restart = folder / "state.json", folder / "last.restart.gz"
+    state = engine.SeriesState(json.loads(state_path.read_text())) if state_path.exists() \
+        else None
+    if state is not None and state["status"] != "running":
+        return state
+    bed_info = bed_ready(campaign, series.bed, out, threads, say)
+    with tempfile.TemporaryDirectory() as scratch:
+        scratch = Path(scratch)
+        if state is None:
+            bed_restart = _gunzip(out / STATE / "beds" / f"{series.bed}.restart.gz", scratch)
+            lmp, state = engine.start_series(campaign, series, bed_restart, bed_info,
+                                             threads=threads)
+            state["bed_info"] = bed_info
+            _write_restart(lmp, restart, scratch)
+            _write_json(state_path, state)
+            say(f"{series.id}: impactor in at z0 = {series.initial_depth_m * 1e3:.1f} mm "
+                f"({state['impactor_spheres']} shell spheres, {state['grains_removed']} "
+                f"grains removed), v_i = {state['impact_velocity_m_s']:.3f} m/s")
+        else:
+            lmp = engine.resume_series(campaign, series, _gunzip(restart, scratch), state,
+                                       threads=threads)
+            say(f"{series.id}: resumed after blow {state['blows_done']}")
+        try:
+            done_here = 0
+            floor = campaign.floor_margin_grains * campaign.material.grain_diameter_m
+            while state["blows_done"] < series.blows:
+                if max_blows is not None and done_here >= max_blows:
+                    break
+                if deadline is not None and time.time() > deadline:
+                    break
+                try:
+                    depth = engine.blow(lmp, campaign, series, state)
+                except engine.BlowFailed as err:
+                    state["status"] = f"failed: {err}"
+                    break
+                done_here += 1
+                say(f"{series.id}: blow {state['blows_done']}/{series.blows}: z = "
+                    f"{depth * 1e3:.2f} mm ({state['wall_clock_s'][-1]:.0f} s)")
+                if engine.tip_height(state) < floor:
+                    state["status"] = (f"stopped: the tip came within "
+                                       f"{campaign.floor_margin_grains:g} grains of the floor")
+                    break
+                _write_restart(lmp, restart, scratch)
+                _write_json(state_path, state)
+                write_dataset_from_states(campaign, out)
+            if state["blows_done"] >= series.blows and state["status"] == "running":
+                state["status"] = "finished"
+        finally:
+            lmp.close()
+    _write_json(state_path, state)
+    if state["status"] != "running" and restart.exists():
+        restart.unlink()
+    write_dataset_from_states(campaign, out)
+    return state
+
+
+def _states(campaign: Campaign, out: Path) -> dict:
+    found = {}
+    for series in campaign.series:
+        path = out / STATE / series.id / "state.json"
+        if path.exists():
+            found[series.id] = json.loads(path.read_text())
+    return found
+
+
+def write_dataset_from_states(campaign: Campaign, out: Path) -> Path:
+    """``experiments.csv``, ``impacts.csv`` and ``provenance.json`` from every
+    series' state (series without a blow yet are left out)."""
+    from granular_hammer.data import Dataset, write_dataset
+
+    states = _states(campaign, out)
+    material = campaign.material
+    rows, impacts = [], []
+    for series in campaign.series:
+        state = states.get(series.id)
+        if not state or not state["depths_m"]:
+            continue
+        bed = campaign.beds[series.bed]
+        phi = state["bed_info"]["packing_fraction"]
+        rows.append({
+            "experiment_id": series.id,
+            "impactor_diameter_m": series.impactor_diameter_m,
+            "impactor_mass_kg": series.impactor_mass_kg,
+            "hammer_mass_kg": series.hammer_mass_kg,
+            "drop_height_m": series.drop_height_m,
+            "bulk_density_kg_m3": phi * material.grain_density_kg_m3,
+            "container_diameter_m": (bed.container_diameter_m
+                                     if math.isfinite(bed.container_diameter_m) else math.nan),
+            "initial_depth_m": state["surface_m"] - state["tip0_z_m"],
+            "grain_material": "DEM spheres (glass-like)",
+            "grain_diameter_m": material.grain_diameter_m,
+        })
+        impacts += [{"experiment_id": series.id, "impact": k + 1, "depth_m": z}
+                    for k, z in enumerate(state["depths_m"])]
+    out.mkdir(parents=True, exist_ok=True)
+    if rows:
+        write_dataset(Dataset(pd.DataFrame(rows), pd.DataFrame(impacts), str(out)), out)
+    _write_json(out / "provenance.json", provenance(campaign, states))
+    return out
+
+
+def provenance(campaign: Campaign, states: dict) -> dict:
+    from dataclasses import asdict
+
+    material = campaign.material
+    beds = {}
+    for name, bed in campaign.beds.items():
+        beds[name] = {**asdict(bed)}
+    for state in states.values():
+        beds[state["bed"]]["measured"] = state["bed_info"]
+    try:
+        version = engine.engine_version()
+    except engine.DemUnavailable:
+        version = "unavailable"
+    return {
+        "what": "virtual experiments: discrete-element simulations, not measurements",
+        "engine": version,
+        "spec": campaign.source,
+        "material": asdict(material),
+        "contact": material.contact(),
+        "contact_model": "linear spring-dashpot with history (LAMMPS gran/hooke/history), "
+                         "k_t = 2/7 k_n, gamma_t = gamma_n / 2, Coulomb friction; same law "
+                         "against the floor and the container wall; gravity on all bodies",
+        "impactor": "rigid shell of spheres: cylinder with a 60-degree conical tip, moves "
+                    "vertically only; mass m_0 + m_i during and between blows; each blow "
+                    "sets its velocity to v_i = sqrt(2 g h) m_i / (m_0 + m_i)",
+        "depth": "tip (lowest point of the body) below the bed's free surface measured "
+                 "before the impactor went in, once impactor and grains are at rest",
+        "rest": {"speed_m_s": campaign.rest_speed_m_s, "settle_s": campaign.settle_time_s,
+                 "max_blow_s": campaign.max_blow_time_s},
+        "beds": beds,
+        "series": {sid: {k: v for k, v in s.items() if k not in ("depths_m", "bed_info")}
+                   for sid, s in states.items()},
+        "cost": {"wall_clock_s": sum(sum(s["wall_clock_s"]) for s in states.values())
+                 + sum(b.get("measured", {}).get("wall_clock_s", 0.0) for b in beds.values()),
+                 "blows": sum(s["blows_done"] for s in states.values())},
+    }
+
+
+def run_campaign(spec_path, out, only=None, threads: int = 1, max_blows: int | None = None,
+                 hours: float | None = None, say=print) -> dict:
+    """Run every series of a spec (or those named in ``only``), resuming each."""
+    campaign = load_campaign(spec_path)
+    out = Path(out)
+    deadline = time.time() + 3600 * hours if hours else None
+    chosen = [s for s in campaign.series if only is None or s.id in only]
+    unknown = set(only or ()) - {s.id for s in campaign.series}
+    if unknown:
+        raise ValueError(f"--only: no series {sorted(unknown)} in {spec_path}")
+    results = {}
+    for series in chosen:
+        if deadline is not None and time.time() > deadline:
+            break
+        results[series.id] = run_series(campaign, series, out, threads, max_blows, deadline,
+                                        say)
+    _clean_finished_beds(campaign, out)
+    return results
+
+
+def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
+    states = _states(campaign, out)
+    for name in campaign.beds:
+        users = [s.id for s in campaign.series if s.bed == name]
+        if users and all(states.get(u, {}).get("status", "running") != "running"
+                         for u in users):
+            path = out / STATE / "beds" / f"{name}.restart.gz"
+            if path.exists():
+                path.unlink()
+
+
+__all__ = ["bed_ready", "provenance", "run_campaign", "run_series",
+           "write_dataset_from_states"]

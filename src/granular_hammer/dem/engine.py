@@ -1,0 +1,429 @@
+"""LAMMPS as the discrete-element engine: beds, the impactor, blows, restarts.
+
+Why LAMMPS: it is an established, maintained engine installable from the registry
+(``pip install "lammps[mpi]"``, the ``dem`` extra), with granular contact models and
+walls (GRANULAR), rigid bodies (RIGID) and restart files; Debian's LIGGGHTS lacks
+multisphere bodies and Yade is a far larger install. The engine is driven through
+its Python interface, one process, one core by default.
+
+Model: polydisperse spheres with linear spring-dashpot contacts and Coulomb friction
+(``gran/hooke/history``), the same law against the floor and the container wall;
+gravity on everything. The impactor is a hollow rigid shell of small spheres (a
+cylinder ending in a 60-degree cone, as in the paper), constrained to move
+vertically without rotating (the lab's guided impactor). A blow sets the velocity
+of impactor plus hammer to ``v_i = sqrt(2 g h) m_i / m`` (the paper's perfectly
+inelastic collision), with the total mass ``m = m_0 + m_i`` moving; the series
+then waits for rest, lets the grains settle, records the depth and writes a
+restart file.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from granular_hammer.dem.spec import Bed, Campaign, Material, Series
+
+GRAVITY = 9.81
+GRAIN, IMPACTOR = 1, 2
+SHELL_FRACTION = 0.7
+"""Shell spheres of the impactor, in mean grain diameters (closer than a grain fits)."""
+SHELL_SPACING = 0.8
+"""Distance between neighbouring shell spheres, in shell-sphere diameters."""
+CONE_HALF_ANGLE = math.radians(30.0)  # the paper's 60-degree conical head
+
+
+class DemUnavailable(RuntimeError):
+    """The DEM engine is not installed or cannot be loaded."""
+
+
+def load_lammps():
+    """Import LAMMPS's Python module, loading the MPI library that the wheel's extra
+    installs into the environment's ``lib/`` (not on the loader's path)."""
+    for folder in {Path(sys.prefix) / "lib", Path(sys.base_prefix) / "lib"}:
+        candidate = folder / "libmpi.so.12"
+        if candidate.exists():
+            ctypes.CDLL(str(candidate), mode=ctypes.RTLD_GLOBAL)
+            break
+    try:
+        from lammps import lammps
+    except ImportError as err:
+        raise DemUnavailable(
+            "the DEM engine is not installed: pip install 'granular-hammer[dem]' "
+            f"(LAMMPS with its MPI library) ({err})") from None
+    return lammps
+
+
+def engine_version() -> str:
+    lmp = _new(None)
+    try:
+        return f"LAMMPS {lmp.version()}"
+    finally:
+        lmp.close()
+
+
+def _new(log: Path | None, threads: int = 1):
+    lammps = load_lammps()
+    args = ["-screen", "none", "-log", str(log) if log else "none", "-nocite"]
+    if threads > 1:
+        args += ["-suffix", "omp", "-package", "omp", str(threads)]
+    try:
+        return lammps(cmdargs=args)
+    except OSError as err:
+        raise DemUnavailable(f"LAMMPS could not be started: {err}") from None
+
+
+def _contact_args(material: Material, friction: float) -> str:
+    c = material.contact()
+    return f"{c['k_n']:.8g} {c['k_t']:.8g} {c['gamma_n']:.8g} {c['gamma_t']:.8g} {friction:.6g} 1"
+
+
+def _box(bed: Bed, material: Material, top: float) -> tuple[str, str]:
+    """(boundary, region box) commands for the bed's shape."""
+    if bed.shape == "periodic":
+        return "boundary p p fm", f"region box block 0 {bed.width_m} 0 {bed.width_m} 0 {top}"
+    r = 0.5 * bed.width_m
+    pad = material.grain_diameter_max_m
+    return "boundary f f fm", f"region box block {-r - pad} {r + pad} {-r - pad} {r + pad} 0 {top}"
+
+
+def _walls(lmp, bed: Bed, material: Material, friction: float, top: float) -> None:
+    contact = _contact_args(material, friction)
+    lmp.command(f"fix floor all wall/gran hooke/history {contact} zplane 0.0 NULL")
+    if bed.shape == "cylinder":
+        lmp.command(f"region container cylinder z 0 0 {0.5 * bed.width_m} 0 {top} side in "
+                    "units box")
+        lmp.command(f"fix side all wall/gran/region hooke/history {contact} region container")
+
+
+def _common(lmp, bed: Bed, material: Material, friction: float, top: float) -> None:
+    c = material.contact()
+    lmp.command(f"neighbor {0.3 * material.grain_diameter_max_m} bin")
+    lmp.command("neigh_modify delay 0 every 1 check yes")
+    lmp.command(f"pair_style gran/hooke/history {_contact_args(material, friction)}")
+    lmp.command("pair_coeff * *")
+    lmp.command(f"timestep {c['time_step']:.8g}")
+    _walls(lmp, bed, material, friction, top)
+    lmp.command(f"fix grav all gravity {GRAVITY} vector 0 0 -1")
+
+
+def _grains(lmp):
+    x = np.array(lmp.numpy.extract_atom("x"), copy=True)
+    r = np.array(lmp.numpy.extract_atom("radius"), copy=True)
+    kind = np.array(lmp.numpy.extract_atom("type"), copy=True)
+    n = lmp.extract_setting("nlocal")
+    return x[:n], r[:n], kind[:n]
+
+
+def surface_height(lmp, bed: Bed, material: Material) -> float:
+    """The free surface: over lateral cells of two grain diameters, the top of the
+    highest grain, then the median over the cells (cells cut by the wall left out)."""
+    x, r, kind = _grains(lmp)
+    sel = kind == GRAIN
+    x, r = x[sel], r[sel]
+    cell = 2.0 * material.grain_diameter_m
+    if bed.shape == "periodic":
+        inside = np.ones(len(x), bool)
+    else:
+        inside = np.hypot(x[:, 0], x[:, 1]) < 0.5 * bed.width_m - cell
+    ij = np.floor(x[inside, :2] / cell).astype(int)
+    top = x[inside, 2] + r[inside]
+    keys = ij[:, 0] * 100003 + ij[:, 1]
+    order = np.argsort(keys)
+    keys, top = keys[order], top[order]
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    highest = np.maximum.reduceat(top, starts)
+    return float(np.median(highest))
+
+
+def packing_fraction(lmp, bed: Bed, surface: float) -> float:
+    """Solid fraction of the grains whose centres lie between 20 % and 80 % of the
+    bed's height (away from the floor's and the surface's layering)."""
+    x, r, kind = _grains(lmp)
+    lo, hi = 0.2 * surface, 0.8 * surface
+    sel = (kind == GRAIN) & (x[:, 2] > lo) & (x[:, 2] < hi)
+    area = bed.width_m**2 if bed.shape == "periodic" else math.pi / 4 * bed.width_m**2
+    return float(np.sum(4.0 / 3.0 * math.pi * r[sel] ** 3) / (area * (hi - lo)))
+
+
+def _kinetic_energy_per_grain(lmp) -> float:
+    return float(lmp.get_thermo("ke")) / max(1, lmp.get_natoms())
+
+
+def _settle(lmp, material: Material, chunk_s: float, max_s: float, threshold: float) -> float:
+    """Run until the mean kinetic energy per atom is below ``threshold`` [J]."""
+    dt = material.contact()["time_step"]
+    steps = max(1, int(chunk_s / dt))
+    elapsed = 0.0
+    while elapsed < max_s:
+        lmp.command(f"run {steps}")
+        elapsed += steps * dt
+        if _kinetic_energy_per_grain(lmp) < threshold:
+            break
+    return elapsed
+
+
+def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = None,
+                threads: int = 1) -> dict:
+    """Pour and settle a bed, switch to the working friction, measure it, and write
+    ``restart``. Returns its provenance (grains, surface, packing fraction, times)."""
+    started = time.perf_counter()
+    c = material.contact()
+    d_max = material.grain_diameter_max_m
+    spacing = 1.05 * d_max
+    if bed.shape == "periodic":
+        per_layer = int(bed.width_m / spacing) ** 2
+        lateral = f"0 {bed.width_m} 0 {bed.width_m}"
+    else:
+        usable = 0.5 * bed.width_m - d_max
+        per_layer = int(math.pi * (usable / spacing) ** 2)
+        lateral = None
+    area = bed.width_m**2 if bed.shape == "periodic" else math.pi / 4 * bed.width_m**2
+    mean_volume = math.pi / 6 * np.mean(np.linspace(material.grain_diameter_min_m, d_max,
+                                                    101) ** 3)
+    n_grains = int(0.61 * area * bed.height_m / mean_volume)
+    layers = math.ceil(n_grains / max(1, per_layer))
+    fill_top = d_max + layers * spacing
+    top = fill_top + 2 * d_max
+    lmp = _new(log, threads)
+    try:
+        lmp.command("units si")
+        lmp.command("atom_style sphere")
+        lmp.command("atom_modify map array")
+        lmp.command("newton off")
+        lmp.command("comm_modify vel yes")
+        boundary, box = _box(bed, material, top)
+        lmp.command(boundary)
+        lmp.command(box)
+        lmp.command("create_box 2 box")
+        lmp.command(f"lattice sc {spacing:.8g}")
+        if lateral is not None:
+            lmp.command(f"region fill block {lateral} {d_max} {fill_top} units box")
+        else:
+            lmp.command(f"region fill cylinder z 0 0 {0.5 * bed.width_m - d_max} {d_max} "
+                        f"{fill_top} units box")
+        lmp.command(f"create_atoms {GRAIN} region fill")
+        lmp.command(f"variable dia atom {material.grain_diameter_min_m:.8g}+random(0,1,"
+                    f"{bed.seed * 7919 + 1})*{d_max - material.grain_diameter_min_m:.8g}")
+        lmp.command(f"set type {GRAIN} diameter v_dia")
+        lmp.command(f"set type {GRAIN} density {material.grain_density_kg_m3}")
+        lmp.command(f"displace_atoms all random {0.05 * d_max} {0.05 * d_max} 0 "
+                    f"{bed.seed * 104729 + 3} units box")
+        _common(lmp, bed, material, material.preparation_friction, top)
+        lmp.command("fix integrate all nve/sphere")
+        lmp.command("compute_modify thermo_temp dynamic/dof yes")
+        lmp.command("thermo_style custom step atoms ke")
+        lmp.command("thermo 5000")
+        # Grain potential energy scale m g d: settled when KE is 1e-5 of it per grain.
+        mass = material.grain_density_kg_m3 * mean_volume
+        threshold = 1e-5 * mass * GRAVITY * material.grain_diameter_m
+        poured = _settle(lmp, material, 0.02, 1.5, threshold)
+        # The working friction, then settle again under it.
+        lmp.command(f"pair_style gran/hooke/history {_contact_args(material, material.friction)}")
+        lmp.command("pair_coeff * *")
+        lmp.command("unfix floor")
+        if bed.shape == "cylinder":
+            lmp.command("unfix side")
+            lmp.command("region container delete")
+        _walls(lmp, bed, material, material.friction, top)
+        settled = _settle(lmp, material, 0.01, 0.3, threshold)
+        surface = surface_height(lmp, bed, material)
+        phi = packing_fraction(lmp, bed, surface)
+        restart.parent.mkdir(parents=True, exist_ok=True)
+        lmp.command(f"write_restart {restart}")
+        return {"bed": bed.name, "grains": int(lmp.get_natoms()), "surface_m": surface,
+                "packing_fraction": phi, "simulated_s": poured + settled,
+                "wall_clock_s": time.perf_counter() - started, "box_top_m": top,
+                "time_step_s": c["time_step"], "seed": bed.seed}
+    finally:
+        lmp.close()
+
+
+def impactor_shell(series: Series, material: Material, tip_z: float, length: float):
+    """Centres and diameter of the spheres of the impactor's shell: a cylinder of
+    diameter d ending in a 60-degree cone whose lowest point is at ``tip_z``.
+
+    The shell spheres (``SHELL_FRACTION`` grain diameters) touch the outer surface
+    from inside; the lowest sphere is inscribed in the cone, so the body's lowest
+    point (the tip, whose depth is recorded) is that sphere's bottom."""
+    a = 0.5 * SHELL_FRACTION * material.grain_diameter_m  # shell sphere radius
+    step = SHELL_SPACING * 2 * a
+    radius = 0.5 * series.impactor_diameter_m
+    apex_to_centre = a / math.sin(CONE_HALF_ANGLE)  # inscribed sphere's centre
+    apex = tip_z + a - apex_to_centre  # where the sharp cone's apex would be
+    cone_height = radius / math.tan(CONE_HALF_ANGLE)
+    points = [(0.0, 0.0, apex + apex_to_centre)]
+    # Cone rings: centres at a distance a inside the cone surface.
+    s = apex_to_centre + step
+    k = 0
+    while True:
+        u = s  # height of the centre above the apex, along the axis
+        ring = u * math.tan(CONE_HALF_ANGLE) - a / math.cos(CONE_HALF_ANGLE)
+        if u >= cone_height or ring > radius - a:
+            break
+        if ring > 0.5 * a:
+            n = max(3, math.ceil(2 * math.pi * ring / step))
+            phase = 0.5 * (k % 2) * 2 * math.pi / n
+            for j in range(n):
+                t = phase + 2 * math.pi * j / n
+                points.append((ring * math.cos(t), ring * math.sin(t), apex + u))
+            k += 1
+        s += step * math.cos(CONE_HALF_ANGLE)
+    # Cylinder rings from the cone's top up to the body's top.
+    ring = radius - a
+    n = max(6, math.ceil(2 * math.pi * ring / step))
+    z = apex + cone_height
+    while z < tip_z + length:
+        phase = 0.5 * (k % 2) * 2 * math.pi / n
+        for j in range(n):
+            t = phase + 2 * math.pi * j / n
+            points.append((ring * math.cos(t), ring * math.sin(t), z))
+        k += 1
+        z += step
+    return np.asarray(points), 2 * a
+
+
+def _centre(bed: Bed) -> tuple[float, float]:
+    return (0.5 * bed.width_m, 0.5 * bed.width_m) if bed.shape == "periodic" else (0.0, 0.0)
+
+
+def _open_restart(restart: Path, bed: Bed, material: Material, top: float, log, threads):
+    lmp = _new(log, threads)
+    lmp.command("units si")  # read_restart sets the rest
+    lmp.command(f"read_restart {restart}")
+    lmp.command("newton off")
+    lmp.command("comm_modify vel yes")
+    _common(lmp, bed, material, material.friction, top)
+    lmp.command(f"group grains type {GRAIN}")
+    lmp.command(f"group imp type {IMPACTOR}")
+    lmp.command("fix integrate grains nve/sphere")
+    lmp.command("thermo_style custom step atoms ke")
+    lmp.command("thermo 100000")
+    lmp.command("variable vz equal vcm(imp,z)")
+    lmp.command("variable zc equal xcm(imp,z)")
+    return lmp
+
+
+class SeriesState(dict):
+    """What a series has done so far (a JSON object on disk, rewritten per blow)."""
+
+
+def start_series(campaign: Campaign, series: Series, bed_restart: Path, bed_info: dict,
+                 log: Path | None = None, threads: int = 1):
+    """Open the bed, put the impactor in with its tip ``initial_depth_m`` below the
+    measured free surface (grains in its way removed), let the grains settle around
+    the held impactor, and return ``(lmp, state)`` ready for the first blow."""
+    material, bed = campaign.material, campaign.beds[series.bed]
+    top = bed_info["box_top_m"]
+    lmp = _open_restart(bed_restart, bed, material, top, log, threads)
+    surface = bed_info["surface_m"]
+    tip = surface - series.initial_depth_m
+    length = surface - tip + 0.5 * (top - surface)
+    points, diameter = impactor_shell(series, material, tip, length)
+    cx, cy = _centre(bed)
+    points[:, 0] += cx
+    points[:, 1] += cy
+    before = lmp.get_natoms()
+    radius = 0.5 * series.impactor_diameter_m
+    cone = radius / math.tan(CONE_HALF_ANGLE)
+    apex = points[0, 2] - 0.5 * diameter / math.sin(CONE_HALF_ANGLE)
+    lmp.command(f"region inside_cyl cylinder z {cx} {cy} {radius} {apex + cone} {top} "
+                "units box")
+    lmp.command(f"region inside_cone cone z {cx} {cy} 0 {radius} {apex} {apex + cone} "
+                "units box")
+    lmp.command("region inside union 2 inside_cyl inside_cone")
+    lmp.command("delete_atoms region inside compress no")
+    n = len(points)
+    lmp.create_atoms(n, None, [IMPACTOR] * n, points.ravel().tolist())
+    lmp.command(f"group imp type {IMPACTOR}")
+    lmp.command(f"group grains type {GRAIN}")
+    lmp.command(f"set group imp diameter {diameter:.8g}")
+    lmp.command(f"set group imp mass {(series.impactor_mass_kg + series.hammer_mass_kg) / n:.8g}")
+    cutoff = 0.5 * material.grain_diameter_max_m + 0.5 * diameter
+    lmp.command(f"delete_atoms overlap {cutoff:.8g} grains imp compress no")
+    removed = before + n - lmp.get_natoms()
+    # The grains settle around the held impactor (not integrated: it does not move).
+    _settle(lmp, material, 0.005, 0.05, 1e-5 * material.grain_density_kg_m3 * math.pi / 6
+            * material.grain_diameter_m**3 * GRAVITY * material.grain_diameter_m)
+    xcm = float(lmp.extract_variable("zc"))
+    state = SeriesState(
+        series=series.id, bed=series.bed, blows_done=0, depths_m=[], blow_seconds=[],
+        wall_clock_s=[], steps=[], status="running", surface_m=surface, tip0_z_m=tip,
+        xcm0_z_m=xcm, grains_removed=int(removed), impactor_spheres=n,
+        impactor_sphere_diameter_m=diameter, impactor_length_m=length,
+        impact_velocity_m_s=impact_velocity(series), box_top_m=top)
+    return lmp, state
+
+
+def resume_series(campaign: Campaign, series: Series, restart: Path, state: SeriesState,
+                  log: Path | None = None, threads: int = 1):
+    """Open a series' restart file written after its last blow."""
+    bed = campaign.beds[series.bed]
+    return _open_restart(restart, bed, campaign.material, state["box_top_m"], log, threads)
+
+
+def impact_velocity(series: Series) -> float:
+    """``v_i = sqrt(2 g h) m_i / (m_0 + m_i)``: the hammer's momentum shared."""
+    m = series.impactor_mass_kg + series.hammer_mass_kg
+    return math.sqrt(2 * GRAVITY * series.drop_height_m) * series.hammer_mass_kg / m
+
+
+class BlowFailed(RuntimeError):
+    """The impactor did not come to rest within the allowed time."""
+
+
+def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
+    """One blow: the impactor (with the hammer's mass) leaves at ``v_i`` downwards,
+    comes to rest, the grains settle; returns the new tip depth below the initial
+    free surface and appends it (and the blow's cost) to ``state``."""
+    material = campaign.material
+    dt = material.contact()["time_step"]
+    chunk = max(1, int(1e-3 / dt))
+    started = time.perf_counter()
+    lmp.command(f"velocity imp set 0 0 {-impact_velocity(series):.10g} units box")
+    lmp.command("fix body imp rigid single force * off off on torque * off off off")
+    steps, calm = 0, 0
+    while True:
+        lmp.command(f"run {chunk} post no")
+        steps += chunk
+        elapsed = steps * dt
+        speed = abs(float(lmp.extract_variable("vz")))
+        calm = calm + 1 if (speed < campaign.rest_speed_m_s and elapsed > 3e-3) else 0
+        if calm >= 2:
+            break
+        if elapsed > campaign.max_blow_time_s:
+            lmp.command("unfix body")
+            raise BlowFailed(f"series {series.id!r}, blow {state['blows_done'] + 1}: the "
+                             f"impactor still moves at {speed:.3g} m/s after "
+                             f"{campaign.max_blow_time_s} s")
+    settle = max(1, int(campaign.settle_time_s / dt))
+    lmp.command(f"run {settle} post no")
+    steps += settle
+    lmp.command("unfix body")
+    xcm = float(lmp.extract_variable("zc"))
+    tip = state["tip0_z_m"] + (xcm - state["xcm0_z_m"])
+    depth = state["surface_m"] - tip
+    state["blows_done"] += 1
+    state["depths_m"].append(depth)
+    state["blow_seconds"].append(steps * dt)
+    state["steps"].append(steps)
+    state["wall_clock_s"].append(time.perf_counter() - started)
+    return depth
+
+
+def tip_height(state: SeriesState) -> float:
+    """Height of the tip above the floor after the last blow."""
+    depth = state["depths_m"][-1] if state["depths_m"] else state["surface_m"] - state[
+        "tip0_z_m"]
+    return state["surface_m"] - depth
+
+
+__all__ = ["BlowFailed", "DemUnavailable", "SeriesState", "blow", "impact_velocity",
+           "resume_series", "start_series", "tip_height", "engine_version", "impactor_shell", "load_lammps",
+           "packing_fraction", "prepare_bed", "surface_height"]

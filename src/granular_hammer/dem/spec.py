@@ -1,0 +1,185 @@
+"""The specification of a virtual-experiment campaign (a TOML file), validated.
+
+A spec names the grains and their contacts (``[material]``), the beds to prepare
+(``[[bed]]``: a laterally periodic box standing for an unbounded bed, or a cylinder
+container, each poured with its own seed) and the series of blows to run
+(``[[series]]``: an impactor, a hammer, a drop height, a starting depth, a number of
+blows, and the bed it goes into). ``data/dem/spec.toml`` is the committed campaign.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+
+class SpecError(ValueError):
+    """A campaign spec that cannot be run; the message names the file and the entry."""
+
+
+@dataclass(frozen=True)
+class Material:
+    """Grains and contacts (linear spring-dashpot with Coulomb friction)."""
+
+    grain_diameter_min_m: float = 1.8e-3
+    grain_diameter_max_m: float = 2.2e-3
+    grain_density_kg_m3: float = 2500.0
+    normal_stiffness_n_m: float = 4000.0
+    restitution: float = 0.5
+    friction: float = 0.5  # grain-grain, grain-impactor and grain-wall
+    preparation_friction: float = 0.1  # while pouring: a denser bed, as tapping gives
+    time_step_fraction: float = 1.0 / 15.0  # time step = this x the contact duration
+
+    @property
+    def grain_diameter_m(self) -> float:
+        return 0.5 * (self.grain_diameter_min_m + self.grain_diameter_max_m)
+
+    def contact(self) -> dict:
+        """Spring, damping and time step of the linear contact model (SI).
+
+        ``gamma_n`` is LAMMPS's damping per unit effective mass for a pair of mean
+        grains, chosen for the normal restitution; the time step resolves the contact
+        duration of the smallest pair with ``time_step_fraction``."""
+        d = self.grain_diameter_m
+        mass = self.grain_density_kg_m3 * math.pi / 6.0 * d**3
+        m_eff = 0.5 * mass
+        log_e = math.log(self.restitution)
+        zeta = -log_e / math.sqrt(math.pi**2 + log_e**2)
+        omega = math.sqrt(self.normal_stiffness_n_m / m_eff)
+        gamma_n = 2.0 * zeta * omega
+        small = self.grain_density_kg_m3 * math.pi / 6.0 * self.grain_diameter_min_m**3
+        omega_small = math.sqrt(self.normal_stiffness_n_m / (0.5 * small))
+        duration = math.pi / (omega_small * math.sqrt(1.0 - zeta**2))
+        return {"k_n": self.normal_stiffness_n_m, "k_t": 2.0 / 7.0 * self.normal_stiffness_n_m,
+                "gamma_n": gamma_n, "gamma_t": 0.5 * gamma_n,
+                "time_step": self.time_step_fraction * duration,
+                "contact_duration": duration}
+
+
+@dataclass(frozen=True)
+class Bed:
+    """A poured and settled bed, prepared once and reused by every series in it."""
+
+    name: str
+    shape: str  # "periodic" (unbounded stand-in) or "cylinder"
+    width_m: float  # periodic box side, or the container's inner diameter D
+    height_m: float  # fill height (grains poured for this height at phi ~ 0.6)
+    seed: int = 1
+
+    @property
+    def container_diameter_m(self) -> float:
+        """D for the data set: the cylinder's, or infinite for a periodic bed."""
+        return self.width_m if self.shape == "cylinder" else math.inf
+
+
+@dataclass(frozen=True)
+class Series:
+    """One virtual experiment: an impactor driven into a bed by repeated blows."""
+
+    id: str
+    bed: str
+    impactor_diameter_m: float
+    impactor_mass_kg: float
+    hammer_mass_kg: float
+    drop_height_m: float
+    initial_depth_m: float
+    blows: int = 30
+
+
+@dataclass(frozen=True)
+class Campaign:
+    material: Material
+    beds: dict[str, Bed]
+    series: tuple[Series, ...]
+    source: str = "<memory>"
+    floor_margin_grains: float = 5.0  # a series stops when its tip is this close to the floor
+    max_blow_time_s: float = 0.4  # a blow that has not come to rest by then is a failure
+    rest_speed_m_s: float = 2e-3
+    settle_time_s: float = 0.01  # after rest, before the next blow
+
+
+def _build(cls, table: dict, where: str):
+    known = {f.name for f in fields(cls)}
+    unknown = set(table) - known
+    if unknown:
+        raise SpecError(f"{where}: unknown key(s) {sorted(unknown)} (known: {sorted(known)})")
+    try:
+        return cls(**table)
+    except TypeError as err:
+        raise SpecError(f"{where}: {err}") from None
+
+
+def _positive(value, where: str, name: str):
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise SpecError(f"{where}: {name} must be a positive number, got {value!r}")
+
+
+def load_campaign(path) -> Campaign:
+    """Read and check a campaign spec; raise :class:`SpecError` naming the entry."""
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"{path}: spec file not found")
+    try:
+        raw = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise SpecError(f"{path}: not a readable TOML file ({err})") from None
+    unknown = set(raw) - {"material", "bed", "series", "run"}
+    if unknown:
+        raise SpecError(f"{path}: unknown table(s) {sorted(unknown)}")
+    material = _build(Material, raw.get("material", {}), f"{path} [material]")
+    for f in fields(Material):
+        _positive(getattr(material, f.name), f"{path} [material]", f.name)
+    if not material.grain_diameter_min_m <= material.grain_diameter_max_m:
+        raise SpecError(f"{path} [material]: grain_diameter_min_m > grain_diameter_max_m")
+    if not 0 < material.restitution < 1:
+        raise SpecError(f"{path} [material]: restitution must be in (0, 1)")
+    beds = {}
+    for k, table in enumerate(raw.get("bed", [])):
+        bed = _build(Bed, table, f"{path} [[bed]] #{k + 1}")
+        where = f"{path} bed {bed.name!r}"
+        if bed.shape not in ("periodic", "cylinder"):
+            raise SpecError(f"{where}: shape must be 'periodic' or 'cylinder'")
+        _positive(bed.width_m, where, "width_m")
+        _positive(bed.height_m, where, "height_m")
+        if bed.name in beds:
+            raise SpecError(f"{where}: duplicate bed name")
+        beds[bed.name] = bed
+    series, ids = [], set()
+    for k, table in enumerate(raw.get("series", [])):
+        s = _build(Series, table, f"{path} [[series]] #{k + 1}")
+        where = f"{path} series {s.id!r}"
+        if s.id in ids:
+            raise SpecError(f"{where}: duplicate series id")
+        ids.add(s.id)
+        if s.bed not in beds:
+            raise SpecError(f"{where}: unknown bed {s.bed!r} (beds: {sorted(beds)})")
+        for name in ("impactor_diameter_m", "impactor_mass_kg", "hammer_mass_kg",
+                     "drop_height_m", "initial_depth_m", "blows"):
+            _positive(getattr(s, name), where, name)
+        bed = beds[s.bed]
+        ratio = s.impactor_diameter_m / material.grain_diameter_m
+        if ratio < 6:
+            raise SpecError(f"{where}: d/d_g = {ratio:.1f} is too coarse (at least 6)")
+        if bed.shape == "cylinder" and s.impactor_diameter_m >= bed.width_m:
+            raise SpecError(f"{where}: impactor not narrower than the container")
+        if s.initial_depth_m >= bed.height_m:
+            raise SpecError(f"{where}: initial depth below the bed's floor")
+        series.append(s)
+    if not series:
+        raise SpecError(f"{path}: no [[series]] to run")
+    run = raw.get("run", {})
+    extra = _build(_RunOptions, run, f"{path} [run]")
+    return Campaign(material, beds, tuple(series), str(path), **extra.__dict__)
+
+
+@dataclass(frozen=True)
+class _RunOptions:
+    floor_margin_grains: float = 5.0
+    max_blow_time_s: float = 0.4
+    rest_speed_m_s: float = 2e-3
+    settle_time_s: float = 0.01
+
+
+__all__ = ["Bed", "Campaign", "Material", "Series", "SpecError", "load_campaign"]

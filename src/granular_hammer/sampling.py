@@ -1,0 +1,244 @@
+"""NUTS in whitened coordinates, one compiled loop per data shape.
+
+The sampler runs numpyro's functional NUTS kernels (:func:`numpyro.infer.hmc.hmc`)
+on ``x = x0 + L z``, where ``x`` is the flat vector of numpyro's unconstrained
+parameters. Warm-up starts from the Laplace approximation (``x0`` the posterior
+mode, ``L L^T`` the inverse Hessian there) and re-whitens twice from its own draws,
+pooled over the chains: the mean and covariance of the second half of a phase,
+shrunk towards the current whitening, give the next ``x0`` and ``L``. Each phase
+adapts the step size; the metric in ``z`` stays the identity.
+
+Why: the Laplace matrix, computed at the mode, is far too narrow for the spreads
+of a hierarchy (on the replica the posterior of ``log tau_K_v`` is about 9 times
+wider than the curvature at the mode says), so keeping it fixed made those
+parameters mix slowly (bulk ESS 579 in 4 x 1000 draws). numpyro's own windowed
+adaptation in the original coordinates either shrank directions known to 0.1 %
+towards ``1e-3`` (5x more leapfrog steps) or, unregularised, returned a singular
+matrix from its first 25-draw window (47 parameters); in the whitened coordinates
+its first windows were still rank-deficient and sent warm-up to the tree-depth
+limit. Pooling the chains and shrinking towards the Laplace whitening avoids both.
+
+The data, ``x0`` and ``L`` are arguments of the compiled programs, not closures,
+so one compilation serves every phase and every data set of the same shape. The
+loop is called about ten times per run with a traced iteration count, with a
+progress line in between: no host callback inside the loop (the persistent
+compilation cache refuses programs with one), and a log file gets ten readable
+lines per run instead of escape codes.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import sys
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from numpyro.infer.hmc import hmc
+
+SEGMENTS = 10
+"""Progress is reported about this many times per run (one compiled loop, called
+repeatedly with a dynamic number of iterations)."""
+PHASES = 3
+"""Warm-up phases: the Laplace whitening, then twice re-whitened from the draws."""
+
+
+class SamplerConfig(NamedTuple):
+    """What the compiled sampler depends on besides the data's shapes (hashable)."""
+
+    warmup: int
+    draws: int
+    target_accept: float = 0.9
+    max_tree_depth: int = 8
+    dense_mass: bool = True  # re-whiten with the full covariance (else its diagonal)
+    adapt_mass: bool = True  # re-whiten between warm-up phases (else keep the Laplace one)
+
+
+class Draws(NamedTuple):
+    """Post-warm-up draws of every chain, leading axes ``(chain, draw)``."""
+
+    x: np.ndarray  # unconstrained parameters, flat, (chain, draw, dim)
+    diverging: np.ndarray
+    num_steps: np.ndarray
+    accept_prob: np.ndarray
+    potential_energy: np.ndarray
+    warmup_num_steps: np.ndarray  # leapfrog steps of the warm-up iterations
+    step_size: np.ndarray  # adapted, per chain
+    seconds: float  # wall clock of the sampling loop, compilation included
+
+
+def _phase_lengths(warmup: int) -> tuple[int, ...]:
+    """Warm-up iterations per phase; the last one, the longest, ends with numpyro's
+    final step-size averaging. Short warm-ups get one phase."""
+    if warmup < 30 * PHASES:
+        return (warmup,)
+    first = warmup // PHASES
+    return (first,) * (PHASES - 1) + (warmup - (PHASES - 1) * first,)
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled(potential, config: SamplerConfig, buffer: int, chain_method: str):
+    """``(init, advance)`` compiled for a potential ``potential(data, x)`` and a
+    configuration, batched over chains with ``pmap`` (parallel) or ``vmap``.
+
+    ``advance(state, n, ...)`` runs ``n <= buffer`` iterations (``n`` is traced:
+    one compilation for every segment length) and returns the draws in buffers of
+    ``buffer`` rows. Every warm-up phase starts the kernel anew with the same
+    number of adaptation steps (numpyro's kernel keeps it in a closure)."""
+    adapt_steps = _phase_lengths(config.warmup)[-1]
+
+    def potential_fn_gen(data, x0, chol):
+        return lambda z: potential(data, x0 + chol @ z)
+
+    init_kernel, sample_kernel = hmc(potential_fn_gen=potential_fn_gen, algo="NUTS")
+
+    def init(key, z0, step_size, data, x0, chol):
+        return init_kernel(
+            z0, adapt_steps, step_size=step_size, adapt_step_size=True,
+            adapt_mass_matrix=False, dense_mass=False, target_accept_prob=config.target_accept,
+            max_tree_depth=config.max_tree_depth, find_heuristic_step_size=False,
+            model_args=(data, x0, chol), rng_key=key)
+
+    def advance(state, n, data, x0, chol):
+        def fields(state):
+            return (state.z, state.diverging, state.num_steps, state.accept_prob,
+                    state.potential_energy)
+
+        buffers = tuple(jnp.zeros((buffer,) + jnp.shape(f), jnp.result_type(f))
+                        for f in fields(state))
+
+        def body(i, carry):
+            state, buffers = carry
+            state = sample_kernel(state, model_args=(data, x0, chol))
+            return state, tuple(b.at[i].set(f) for b, f in zip(buffers, fields(state),
+                                                               strict=True))
+
+        return jax.lax.fori_loop(0, n, body, (state, buffers))
+
+    if chain_method == "parallel":
+        return (jax.pmap(init, in_axes=(0, 0, 0, None, None, None)),
+                jax.pmap(advance, in_axes=(0, None, None, None, None)))
+    return (jax.jit(jax.vmap(init, in_axes=(0, 0, 0, None, None, None))),
+            jax.jit(jax.vmap(advance, in_axes=(0, None, None, None, None))))
+
+
+def rewhiten(z, x0, chol, dense: bool = True):
+    """New ``(x0, L)`` from draws ``z`` (n x dim, pooled over chains) in the current
+    whitened coordinates: their mean and covariance, shrunk towards the current
+    whitening (the identity in ``z``) with weight ``dim / (n + dim)``."""
+    z = np.asarray(z)
+    n, dim = z.shape
+    mean = z.mean(axis=0)
+    cov = np.cov(z, rowvar=False).reshape(dim, dim) if n > 1 else np.eye(dim)
+    if not dense:
+        cov = np.diag(np.diag(cov))
+    cov = (n * cov + dim * np.eye(dim)) / (n + dim)
+    chol = np.asarray(chol)
+    return np.asarray(x0) + chol @ mean, chol @ np.linalg.cholesky(cov)
+
+
+class _Progress:
+    def __init__(self, total: int, warmup: int, chains: int, method: str, show: bool):
+        self.total, self.warmup, self.chains, self.method, self.show = (
+            total, warmup, chains, method, show)
+        self.done, self.shown = 0, 0
+        self.started = time.perf_counter()
+
+    def advance(self, n: int) -> None:
+        self.done += n
+        mark = self.done * SEGMENTS // self.total
+        if self.show and mark > self.shown:
+            self.shown = mark
+            phase = "warm-up" if self.done <= self.warmup else "sampling"
+            print(f"  NUTS {self.chains} chain(s) {self.method}: {self.done}/{self.total} "
+                  f"iterations ({phase}), {time.perf_counter() - self.started:.0f} s",
+                  file=sys.stderr, flush=True)
+
+
+def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed: int,
+             chain_method: str = "vectorized", progress: bool = True,
+             jitter: float = 0.5) -> Draws:
+    """Sample ``exp(-potential(data, x))`` with NUTS in ``z = L^-1 (x - x0)``.
+
+    Warm-up runs in phases (:func:`_phase_lengths`): the first in the given
+    whitening, each next one re-whitened from the second half of the previous
+    phase's draws, pooled over the chains run together (:func:`rewhiten`); each
+    adapts the step size, and the draws use the smallest of the chains' step sizes. ``potential`` must be a hashable function (the compiled
+    loop is cached on it). Chains start at ``z ~ N(0, jitter^2)`` around ``x0``, so
+    that R-hat compares chains that did not start at one point.
+    """
+    total = config.warmup + config.draws
+    buffer = math.ceil(total / SEGMENTS)
+    key = jax.random.PRNGKey(seed)
+    k_init, k_start = jax.random.split(key)
+    x0, chol = np.asarray(x0, dtype=float), np.asarray(chol, dtype=float)
+    dim = x0.size
+    z_start = jitter * np.asarray(jax.random.normal(k_start, (chains, dim)))
+    keys = jax.random.split(k_init, chains * PHASES).reshape(PHASES, chains, -1)
+    groups = ([slice(c, c + 1) for c in range(chains)] if chain_method == "sequential"
+              else [slice(0, chains)])
+    method = "vectorized" if chain_method == "sequential" else chain_method
+    init, advance = _compiled(potential, config, buffer, method)
+    phases = _phase_lengths(config.warmup)
+    bar = _Progress(total, config.warmup, chains, chain_method, progress)
+
+    def run(state, n, x0, chol):
+        pieces = []
+        while n > 0:
+            m = min(n, buffer)
+            state, out = jax.block_until_ready(advance(state, m, data, jnp.asarray(x0),
+                                                       jnp.asarray(chol)))
+            pieces.append([np.asarray(o)[:, :m] for o in out])
+            bar.advance(m)
+            n -= m
+        return state, [np.concatenate([p[i] for p in pieces], axis=1) for i in range(5)]
+
+    outputs = []
+    for group in groups:
+        g_x0, g_chol = x0, chol
+        z = z_start[group]
+        width = z.shape[0]
+        step = np.ones(width)
+        collected, warm_steps = [], []
+        for k, length in enumerate(phases):
+            state = init(keys[k][group], jnp.asarray(z), jnp.asarray(step), data,
+                         jnp.asarray(g_x0), jnp.asarray(g_chol))
+            state, out = run(state, length, g_x0, g_chol)
+            warm_steps.append(out[2])
+            step = np.asarray(state.adapt_state.step_size)
+            if k < len(phases) - 1:
+                x_now = g_x0 + np.asarray(state.z) @ g_chol.T
+                if config.adapt_mass:
+                    tail = out[0][:, length // 2:].reshape(-1, dim)
+                    g_x0, g_chol = rewhiten(tail, g_x0, g_chol, config.dense_mass)
+                z = np.linalg.solve(g_chol, (x_now - g_x0).T).T
+        # One step size for the chains run together, the smallest one adapted: a
+        # chain's dual averaging is noisy (on the replica the four chains' step sizes
+        # differed by 1.8x), and the chains with the larger ones diverged in the tail
+        # of tau_K_v, where a non-centred hierarchy is stiffest.
+        common = np.full(width, np.min(np.asarray(state.adapt_state.step_size)))
+        state = state._replace(adapt_state=state.adapt_state._replace(
+            step_size=jnp.asarray(common)))
+        state, out = run(state, config.draws, g_x0, g_chol)
+        x = g_x0 + out[0] @ g_chol.T
+        collected = [x, *out[1:]]
+        outputs.append((collected, np.concatenate(warm_steps, axis=1), np.asarray(
+            state.adapt_state.step_size)))
+    x, diverging, num_steps, accept, energy = (
+        np.concatenate([o[0][i] for o in outputs]) for i in range(5))
+    warm = np.concatenate([o[1] for o in outputs])
+    step_size = np.concatenate([np.atleast_1d(o[2]) for o in outputs])
+    return Draws(x, diverging, num_steps, accept, energy, warm, step_size,
+                 time.perf_counter() - bar.started)
+
+
+def clear_caches() -> None:
+    """Forget the compiled samplers."""
+    _compiled.cache_clear()
+
+
+__all__ = ["Draws", "PHASES", "SEGMENTS", "SamplerConfig", "clear_caches", "rewhiten",
+           "run_nuts"]

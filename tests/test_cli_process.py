@@ -1,0 +1,79 @@
+"""The command line as a separate process: it exits promptly after its work, shows
+each warning once, and sets up one CPU device per chain for every sampling command."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+from granular_hammer.paths import shipped_data_dir
+
+
+def _run(script: str, timeout: float = 120.0, **env):
+    environment = {**os.environ, "GRANULAR_HAMMER_JAX_CACHE": "off", **env}
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(script)], capture_output=True,
+                          text=True, timeout=timeout, env=environment)
+
+
+def test_a_warning_during_a_command_is_shown_once_and_the_process_exits():
+    """The recorded warnings used to be replayed inside the recorder: each replay was
+    recorded again, an endless loop after the command's last line."""
+    script = f"""
+        import sys, warnings
+        from granular_hammer import cli
+        from granular_hammer.data import DataWarning
+
+        original = cli._cmd_validate
+
+        def noisy(args):
+            warnings.warn("a library complains", UserWarning)
+            warnings.warn("a suspicious series", DataWarning)
+            return original(args)
+
+        parser = cli.build_parser
+        def patched():
+            p = parser()
+            p._subparsers._group_actions[0].choices["validate"].set_defaults(func=noisy)
+            return p
+        cli.build_parser = patched
+        sys.exit(cli.main(["validate", {str(shipped_data_dir())!r}]))
+    """
+    done = _run(script, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.count("a library complains") == 1, done.stderr
+    assert done.stderr.count("UserWarning") == 1, done.stderr
+    assert done.stderr.count("warning: a suspicious series") == 1, done.stderr
+    assert "experiments" in done.stdout
+
+
+def test_compare_runs_parallel_chains_on_one_device_per_chain():
+    """Every sampling command sets the host device count, compare included (it used
+    to fall back silently to vectorised chains)."""
+    script = f"""
+        import sys
+        import pandas as pd
+        from granular_hammer import cli, compare, inference
+
+        seen = {{}}
+
+        def stub(dataset, settings, models, fraction, lfo):
+            seen["method"] = inference.effective_chain_method(settings)
+            return pd.DataFrame({{"x": [0.0]}}), pd.DataFrame({{"model": list(models)}}), {{}}
+
+        compare.compare_models = stub
+        import granular_hammer.report as report
+        report.comparison_markdown = lambda per, totals, fraction: "stub"
+        code = cli.main(["compare", {str(shipped_data_dir())!r}, "--out", sys.argv[1],
+                         "--chains", "3"])
+        print("method used:", seen["method"])
+        sys.exit(code)
+    """
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as out:
+        done = subprocess.run([sys.executable, "-c", textwrap.dedent(script), out],
+                              capture_output=True, text=True, timeout=120,
+                              env={**os.environ, "GRANULAR_HAMMER_JAX_CACHE": "off"})
+    assert done.returncode == 0, done.stderr
+    assert "method used: parallel" in done.stdout, done.stdout
+    assert "parallel on 3 cpu device(s)" in done.stdout, done.stdout
