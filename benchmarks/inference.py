@@ -113,8 +113,7 @@ def _fresh_process_state() -> None:
     from granular_hammer import inference
 
     jax.clear_caches()
-    inference._POTENTIALS.clear()
-    inference._SAMPLERS.clear()
+    inference.clear_caches()
     inference.bound_model.cache_clear()
 
 

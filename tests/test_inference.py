@@ -13,7 +13,7 @@ from numpyro.infer import Predictive, init_to_median
 from numpyro.infer.util import initialize_model, log_density
 
 from granular_hammer.cli import main
-from granular_hammer.data import write_dataset
+from granular_hammer.data import Dataset, write_dataset
 from granular_hammer.inference import (
     Diagnostics,
     InferenceSettings,
@@ -92,7 +92,7 @@ def test_process_noise_log_likelihood_matches_numpyro(pooled_fit):
     model, args = _model_of(settings, Priors()), (problem,)
     post = idata.posterior
     params = {name: jnp.asarray(post[name].values[0, 3]) for name in
-              ("log_K_v", "log_K_z", "sigma_m", "lambda_over_D", "increment_scatter")}
+              ("log_K_v", "log_K_z", "sigma_m", "lambda_over_D", "increment_scatter_signed")}
     _, trace = log_density(model, args, {}, params)
     total = float(trace["depth"]["fn"].log_factor)
     ours = idata.log_likelihood["depth"].values[0, 3]
@@ -175,11 +175,11 @@ def cli_run(tiny, tmp_path_factory):
     root = tmp_path_factory.mktemp("cli")
     data = write_dataset(tiny, root / "data")
     out = root / "out"
-    stdout = io.StringIO()
-    with contextlib.redirect_stdout(stdout):
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
         code = main(["infer", str(data), "--out", str(out), "--chains", "2", "--warmup", "150",
                      "--draws", "150", "--no-hierarchical", "--model", "auto"])
-    return code, out, stdout.getvalue(), root
+    return code, out, stdout.getvalue() + stderr.getvalue(), root
 
 
 def test_infer_cli_end_to_end(cli_run):
@@ -198,6 +198,10 @@ def test_infer_cli_end_to_end(cli_run):
             "observed_data"} <= set(idata.groups())
     assert "model auto: confined law for 1 experiment(s)" in captured
     assert "diagnostics:" in captured and "verdict:" in captured
+    # off a terminal, progress is a few plain lines, not escape codes
+    progress = [line for line in captured.splitlines() if line.strip().startswith("NUTS")]
+    assert 5 <= len(progress) <= 12, progress
+    assert "\x1b[" not in captured and "\r" not in captured
 
 
 def test_report_from_infer_output_adds_the_posterior(cli_run, capsys):
@@ -293,3 +297,29 @@ def test_verdict_says_why_with_one_chain():
     disagree = Diagnostics(1.2, 500.0, 500.0, 0, 1000).verdict()
     assert "chains disagree" in disagree
     assert Diagnostics(1.001, 500.0, 500.0, 0, 1000).ok
+
+
+def test_same_shapes_with_other_ids_compile_nothing_new(tiny):
+    """The experiment ids, the model's name and the notes are labels, not part of the
+    compiled programs: a second campaign of the same shapes with other ids reuses
+    every compiled program (lowerings counted with jax.monitoring)."""
+    settings = InferenceSettings(chains=1, warmup=30, draws=30, hierarchical=True,
+                                 progress_bar=False)
+    infer(tiny, settings)
+    renamed = Dataset(tiny.experiments.assign(experiment_id=lambda t: "new_" + t.experiment_id),
+                      tiny.impacts.assign(experiment_id=lambda t: "new_" + t.experiment_id))
+    lowerings = []
+
+    def listen(event, duration, **_):
+        if event == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            lowerings.append(duration)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        idata, _, _, problem = infer(renamed, settings)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert problem.experiment_ids[0].startswith("new_")
+    assert list(idata.posterior["K_v_experiment"].coords["experiment"].values) == list(
+        problem.experiment_ids)
+    assert lowerings == [], f"{len(lowerings)} programs compiled again"

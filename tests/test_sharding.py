@@ -102,10 +102,14 @@ CHAINS = TINY_PROBLEM + textwrap.dedent("""
                                                hierarchical=False, progress_bar=False,
                                                chain_method=method)
         assert inference.effective_chain_method(settings) == method
-        mcmc = inference.run_mcmc(problem, settings)
-        draws[method] = np.asarray(mcmc.get_samples(group_by_chain=True)["K_v"])
+        fit = inference.run_mcmc(problem, settings)
+        assert fit.chain_method == method
+        draws[method] = np.asarray(fit.samples["K_v"])
     assert draws["parallel"].shape == (4, 40)
-    np.testing.assert_allclose(draws["parallel"], draws["vectorized"], rtol=1e-8)
+    # The same chains: batched (vmap) and per-device (pmap) programs sum the whitening's
+    # matrix-vector products in different orders; NUTS amplifies those last-bit
+    # differences to ~1e-5 over 80 iterations (independent chains differ by O(1)).
+    np.testing.assert_allclose(draws["parallel"], draws["vectorized"], rtol=1e-4)
     print("ok")
 """)
 

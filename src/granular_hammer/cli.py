@@ -253,6 +253,36 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _cmd_holdout(args) -> int:
+    from granular_hammer.data import load_dataset
+
+    dataset = load_dataset(_data_dir(args.data_dir))
+    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    unknown = set(only or ()) - set(dataset.experiment_ids)
+    if unknown:
+        return _fail(f"--only: no experiment {sorted(unknown)} in the data set")
+    if len(dataset.experiment_ids) < 2:
+        return _fail("leave-one-out needs at least two experiments")
+    from granular_hammer.holdout import hold_out, holdout_plot
+    from granular_hammer.inference import InferenceSettings
+
+    settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
+                                 seed=args.seed, model=args.model, noise=args.noise,
+                                 chain_method=args.chain_method)
+    print(f"leave one set-up out: {len(only or dataset.experiment_ids)} fits of "
+          f"{settings.chains} x ({settings.warmup} + {settings.draws}) "
+          f"{_chains_used(settings)}", flush=True)
+    per_blow, summary = hold_out(dataset, settings, only,
+                                 say=lambda line: print(line, flush=True))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    per_blow.to_csv(out / "holdout.csv", index=False, float_format="%.6g")
+    summary.to_csv(out / "holdout_summary.csv", index=False, float_format="%.6g")
+    holdout_plot(per_blow, out / "holdout.png")
+    print(f"wrote {out / 'holdout.csv'}, holdout_summary.csv, holdout.png")
+    return 0
+
+
 def _cmd_dem(args) -> int:
     from granular_hammer.dem.engine import DemUnavailable
     from granular_hammer.dem.spec import SpecError
@@ -262,12 +292,16 @@ def _cmd_dem(args) -> int:
         return _fail("--max-blows must be >= 1")
     if args.threads < 1:
         return _fail("--threads must be >= 1")
-    from granular_hammer.dem.campaign import run_campaign
+    from granular_hammer.dem.campaign import run_campaign, run_checks
 
     def say(line):
         print(line, flush=True)
 
     try:
+        if args.checks:
+            run_checks(args.spec, args.out, threads=args.threads, say=say)
+            print(f"wrote {Path(args.out) / 'checks.json'}")
+            return 0
         results = run_campaign(args.spec, args.out, only=only, threads=args.threads,
                                max_blows=args.max_blows, hours=args.hours, say=say)
     except (SpecError, DemUnavailable, ValueError) as err:
@@ -419,6 +453,39 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--seed", type=int, default=0)
     plan.add_argument("--out", required=True, help="output folder")
     plan.set_defaults(func=_cmd_plan)
+    hold = sub.add_parser(
+        "holdout", help="leave one set-up out: fit the others, predict its whole series "
+                        "(a new bed preparation from the hierarchy) and count the blows "
+                        "inside the 94%% predictive band")
+    hold.add_argument("data_dir", nargs="?", default=None)
+    hold.add_argument("--out", required=True)
+    hold.add_argument("--only", default=None, help="comma-separated experiment ids to hold out")
+    hold.add_argument("--model", choices=["unbounded", "confined", "auto"], default="auto")
+    hold.add_argument("--noise", choices=["process", "measurement"], default="process")
+    hold.add_argument("--chains", type=int, default=4)
+    hold.add_argument("--warmup", type=int, default=500)
+    hold.add_argument("--draws", type=int, default=500)
+    hold.add_argument("--seed", type=int, default=0)
+    hold.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
+                      default="parallel")
+    hold.set_defaults(func=_cmd_holdout)
+
+    dem = sub.add_parser(
+        "dem", help="virtual experiments: run a DEM campaign spec (LAMMPS, the dem extra) "
+                    "and write it as a data set; resumes where it stopped")
+    dem.add_argument("spec", help="campaign spec (TOML), e.g. data/dem/spec.toml")
+    dem.add_argument("--out", required=True, help="output folder (data set, state, restarts)")
+    dem.add_argument("--only", default=None, help="comma-separated series ids to run")
+    dem.add_argument("--max-blows", type=int, default=None,
+                     help="stop each series after this many more blows")
+    dem.add_argument("--hours", type=float, default=None,
+                     help="stop starting new blows after this many hours")
+    dem.add_argument("--threads", type=int, default=1, help="OpenMP threads for LAMMPS")
+    dem.add_argument("--checks", action="store_true",
+                     help="instead of the series: the grains' angle of repose and a steel "
+                          "ball dropped from three heights, against Uehara's law "
+                          "(checks.json)")
+    dem.set_defaults(func=_cmd_dem)
     return parser
 
 

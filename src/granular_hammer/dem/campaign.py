@@ -253,6 +253,60 @@ def run_campaign(spec_path, out, only=None, threads: int = 1, max_blows: int | N
     return results
 
 
+UEHARA_PREFACTOR = 0.14
+"""Uehara et al., PRL 90, 194301 (2003): d = (0.14/mu) (rho_b/rho_g)^(1/2) D_b^(2/3) H^(1/3)."""
+
+
+def uehara_depth(mu: float, ball_density: float, grain_density: float, ball_diameter: float,
+                 total_drop: float) -> float:
+    """Penetration depth of a ball by the published single-impact law [m]."""
+    return (UEHARA_PREFACTOR / mu * math.sqrt(ball_density / grain_density)
+            * ball_diameter ** (2.0 / 3.0) * total_drop ** (1.0 / 3.0))
+
+
+def run_checks(spec_path, out, threads: int = 1, heights=(0.05, 0.10, 0.20),
+               ball_diameter_m: float | None = None, ball_density_kg_m3: float = 7800.0,
+               say=print) -> dict:
+    """The bed against measured physics before it is trusted: the grains' angle of
+    repose, then a steel ball dropped from three heights into a fresh copy of the
+    first periodic bed, against Uehara's law with that mu. Writes ``checks.json``."""
+    campaign = load_campaign(spec_path)
+    out = Path(out)
+    path = out / "checks.json"
+    checks = json.loads(path.read_text()) if path.exists() else {}
+    material = campaign.material
+    if "repose" not in checks:
+        say("checks: angle of repose (column collapse)")
+        checks["repose"] = engine.repose_angle(material, threads=threads)
+        _write_json(path, checks)
+    mu = checks["repose"]["mu"]
+    say(f"checks: angle of repose {checks['repose']['angle_deg']:.1f} deg, mu = {mu:.3f}")
+    name = next(n for n, b in campaign.beds.items() if b.shape == "periodic")
+    bed = campaign.beds[name]
+    diameter = ball_diameter_m or 8 * material.grain_diameter_m
+    drops = checks.setdefault("ball_drops", {})
+    info = bed_ready(campaign, name, out, threads, say)
+    with tempfile.TemporaryDirectory() as scratch:
+        restart = _gunzip(out / STATE / "beds" / f"{name}.restart.gz", Path(scratch))
+        for h in heights:
+            key = f"{h:.3f}"
+            if key in drops:
+                continue
+            result = engine.drop_ball(material, bed, restart, info, diameter,
+                                      ball_density_kg_m3, h, threads=threads)
+            result["uehara_depth_m"] = uehara_depth(mu, ball_density_kg_m3,
+                                                    material.grain_density_kg_m3, diameter,
+                                                    result["total_drop_m"])
+            result["ratio_dem_to_uehara"] = result["depth_m"] / result["uehara_depth_m"]
+            result["bed"] = name
+            drops[key] = result
+            _write_json(path, checks)
+            say(f"checks: ball D = {diameter * 1e3:.0f} mm from h = {h * 100:.0f} cm: depth "
+                f"{result['depth_m'] * 1e3:.1f} mm, Uehara {result['uehara_depth_m'] * 1e3:.1f}"
+                f" mm, ratio {result['ratio_dem_to_uehara']:.2f}")
+    return checks
+
+
 def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
     states = _states(campaign, out)
     for name in campaign.beds:
@@ -264,5 +318,5 @@ def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
                 path.unlink()
 
 
-__all__ = ["bed_ready", "provenance", "run_campaign", "run_series",
+__all__ = ["bed_ready", "provenance", "run_campaign", "run_checks", "run_series", "uehara_depth",
            "write_dataset_from_states"]

@@ -1,0 +1,125 @@
+"""Leave one set-up out: fit the others, predict the held-out series blow by blow.
+
+The test that matters to a user who will run a new set-up: fit every experiment but
+one, then predict the held-out experiment's whole series from its set-up alone, as
+:mod:`granular_hammer.plan` would (each posterior draw a new bed preparation drawn
+from the hierarchy, the fitted impact-to-impact scatter, the photo error), and ask
+whether the measured series lies inside the 94 % predictive band, blow by blow
+(``granular-hammer holdout``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import jax
+import numpy as np
+import pandas as pd
+
+from granular_hammer.data import Dataset
+from granular_hammer.inference import InferenceSettings, infer
+from granular_hammer.plan import Setup, _depth_paths, posterior_worlds
+
+BAND = (0.03, 0.97)
+
+
+def setup_of(dataset: Dataset, experiment_id: str) -> Setup:
+    row = dataset.experiments.set_index("experiment_id").loc[experiment_id]
+    big_d = float(row["container_diameter_m"])
+    return Setup(float(row["impactor_diameter_m"]), float(row["impactor_mass_kg"]),
+                 float(row["hammer_mass_kg"]), float(row["drop_height_m"]),
+                 float(row["bulk_density_kg_m3"]), big_d if math.isfinite(big_d) else math.inf,
+                 float(row["initial_depth_m"]))
+
+
+def without(dataset: Dataset, experiment_id: str) -> Dataset:
+    keep = dataset.experiments["experiment_id"] != experiment_id
+    return Dataset(dataset.experiments[keep].reset_index(drop=True),
+                   dataset.impacts[dataset.impacts["experiment_id"] != experiment_id]
+                   .reset_index(drop=True), dataset.source + f" (without {experiment_id})")
+
+
+def predict_series(posterior, setup: Setup, n_impacts: int, draws: int = 1000,
+                   seed: int = 0) -> np.ndarray:
+    """``(draws, n_impacts)`` predicted measured depths for a new experiment."""
+    worlds = posterior_worlds(posterior, setup, draws, seed)
+    rng = np.random.default_rng(seed + 1)
+    noise = jax.random.normal(jax.random.PRNGKey(seed), (worlds.n, n_impacts))
+    depth = np.asarray(_depth_paths(setup, worlds, n_impacts, noise))
+    sigma = np.asarray(posterior["sigma_m"]).reshape(-1)
+    pick = rng.choice(sigma.size, size=worlds.n, replace=sigma.size < worlds.n)
+    return depth + sigma[pick][:, None] * rng.standard_normal(depth.shape)
+
+
+def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
+             draws: int = 1000, say=print):
+    """For each experiment (default: all), fit the others and predict it.
+
+    Returns ``(per_blow, per_experiment)``: per blow the measured depth, the
+    predictive median and 94 % band and whether the measurement lies inside; per
+    experiment the fraction inside, the first blow outside, the fit's verdict."""
+    ids = list(experiment_ids or dataset.experiment_ids)
+    rows, summary = [], []
+    for exp_id in ids:
+        train = without(dataset, exp_id)
+        confined = (settings.model != "unbounded") and np.isfinite(
+            setup_of(dataset, exp_id).container_diameter)
+        idata, _, diagnostics, _ = infer(train, replace(settings, progress_bar=False))
+        series = dataset.impacts[dataset.impacts["experiment_id"] == exp_id].sort_values(
+            "impact")
+        n = int(series["impact"].max())
+        try:
+            predicted = predict_series(idata.posterior, setup_of(dataset, exp_id), n, draws,
+                                       settings.seed)
+        except ValueError as err:  # e.g. confined set-up, no confined training data
+            say(f"{exp_id}: not predicted ({err})")
+            continue
+        lo, mid, hi = np.quantile(predicted, [BAND[0], 0.5, BAND[1]], axis=0)
+        k = series["impact"].to_numpy() - 1
+        z = series["depth_m"].to_numpy()
+        inside = (z >= lo[k]) & (z <= hi[k])
+        for j, zi, ins in zip(k, z, inside, strict=True):
+            rows.append({"experiment_id": exp_id, "impact": j + 1, "depth_m": zi,
+                         "median_m": mid[j], "lo_m": lo[j], "hi_m": hi[j], "inside": bool(ins)})
+        outside = np.flatnonzero(~inside)
+        summary.append({"experiment_id": exp_id, "blows": len(z),
+                        "inside_fraction": float(inside.mean()),
+                        "first_outside": int(k[outside[0]] + 1) if outside.size else None,
+                        "last_depth_m": float(z[-1]), "last_median_m": float(mid[k[-1]]),
+                        "last_lo_m": float(lo[k[-1]]), "last_hi_m": float(hi[k[-1]]),
+                        "confined_law": bool(confined), "fit_ok": diagnostics.ok,
+                        "fit_max_r_hat": diagnostics.max_r_hat,
+                        "fit_divergences": diagnostics.divergences})
+        say(f"{exp_id}: {inside.mean():.0%} of {len(z)} blows inside the 94% band "
+            f"(last blow: {1e3 * z[-1]:.1f} mm, predicted {1e3 * mid[k[-1]]:.1f} "
+            f"[{1e3 * lo[k[-1]]:.1f}, {1e3 * hi[k[-1]]:.1f}] mm)")
+    return pd.DataFrame(rows), pd.DataFrame(summary)
+
+
+def holdout_plot(per_blow: pd.DataFrame, path):
+    from granular_hammer.plots import _grid, _pyplot
+
+    ids = list(dict.fromkeys(per_blow["experiment_id"]))
+    fig, axes = _grid(len(ids))
+    for ax, exp_id in zip(axes, ids, strict=False):
+        t = per_blow[per_blow["experiment_id"] == exp_id]
+        ax.fill_between(t["impact"], 1e3 * t["lo_m"], 1e3 * t["hi_m"], color="C1", alpha=0.3,
+                        lw=0, label="94% predicted (held out)")
+        ax.plot(t["impact"], 1e3 * t["median_m"], color="C1", lw=1.2, label="median")
+        ok = t["inside"].to_numpy()
+        ax.plot(t["impact"][ok], 1e3 * t["depth_m"][ok], "k.", ms=3, label="data")
+        ax.plot(t["impact"][~ok], 1e3 * t["depth_m"][~ok], ".", color="C3", ms=4,
+                label="outside")
+        ax.set_title(f"{exp_id}: {ok.mean():.0%} inside", fontsize=9)
+        ax.set_xlabel("impact number N")
+        ax.set_ylabel("depth $z_N$ [mm]")
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle("Each set-up predicted from a fit of the others")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return path
+
+
+__all__ = ["hold_out", "holdout_plot", "predict_series", "setup_of", "without"]
