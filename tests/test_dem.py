@@ -55,7 +55,8 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     assert main(["dem", str(spec), "--out", str(out), "--max-blows", "1"]) == 0
     state = json.loads((out / "state" / "smoke" / "state.json").read_text())
     assert state["blows_done"] == 1 and state["status"] == "running"
-    assert (out / "state" / "smoke" / "last.restart.gz").is_file()
+    assert state["restart"] == "blow_001.restart.gz"
+    assert [p.name for p in (out / "state" / "smoke").glob("*.restart.gz")] == [state["restart"]]
     first = state["depths_m"][0]
     bed = json.loads((out / "state" / "beds" / "cup.json").read_text())
     assert 300 < bed["grains"] < 1000 and 0.5 < bed["packing_fraction"] < 0.66
@@ -68,7 +69,7 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     state = json.loads((out / "state" / "smoke" / "state.json").read_text())
     assert state["blows_done"] == 2 and state["depths_m"][0] == first
     assert state["depths_m"][1] > first  # the second blow drives it deeper
-    assert not (out / "state" / "smoke" / "last.restart.gz").exists()  # finished: dropped
+    assert not list((out / "state" / "smoke").glob("*.restart.gz"))  # finished: dropped
     dataset = load_dataset(out)
     assert list(dataset.impacts["impact"]) == [1, 2]
     row = dataset.experiments.iloc[0]

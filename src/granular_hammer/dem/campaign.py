@@ -7,7 +7,8 @@ Layout of an output folder ``OUT``::
     OUT/state/beds/<bed>.json              a prepared bed's measurements
     OUT/state/beds/<bed>.restart.gz        the bed (reused by every series in it)
     OUT/state/<series>/state.json          depths so far, costs, status
-    OUT/state/<series>/last.restart.gz     the series after its last blow
+    OUT/state/<series>/blow_NNN.restart.gz the series after its last blow (the one
+                                           that state.json names; older ones removed)
 
 Every blow rewrites the series' state, its restart file and the data set, each
 atomically (a temporary file, then a rename), so a run stopped at any moment
@@ -94,12 +95,24 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
     """Run (or resume) one series up to its number of blows, ``max_blows`` more
     blows, or the ``deadline`` (``time.time()``), whichever comes first."""
     folder = out / STATE / series.id
-    state_path, restart = folder / "state.json", folder / "last.restart.gz"
+    state_path = folder / "state.json"
     state = engine.SeriesState(json.loads(state_path.read_text())) if state_path.exists() \
         else None
     if state is not None and state["status"] != "running":
         return state
     bed_info = bed_ready(campaign, series.bed, out, threads, say)
+
+    def checkpoint(lmp, scratch):
+        # restart first, then the state that names it, then the older restarts: a
+        # stop at any point leaves a state whose restart file exists and matches it
+        name = f"blow_{state['blows_done']:03d}.restart.gz"
+        _write_restart(lmp, folder / name, scratch)
+        state["restart"] = name
+        _write_json(state_path, state)
+        for old in folder.glob("blow_*.restart.gz"):
+            if old.name != name:
+                old.unlink()
+
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         if state is None:
@@ -107,13 +120,13 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
             lmp, state = engine.start_series(campaign, series, bed_restart, bed_info,
                                              threads=threads)
             state["bed_info"] = bed_info
-            _write_restart(lmp, restart, scratch)
-            _write_json(state_path, state)
+            checkpoint(lmp, scratch)
             say(f"{series.id}: impactor in at z0 = {series.initial_depth_m * 1e3:.1f} mm "
                 f"({state['impactor_spheres']} shell spheres, {state['grains_removed']} "
                 f"grains removed), v_i = {state['impact_velocity_m_s']:.3f} m/s")
         else:
-            lmp = engine.resume_series(campaign, series, _gunzip(restart, scratch), state,
+            lmp = engine.resume_series(campaign, series,
+                                       _gunzip(folder / state["restart"], scratch), state,
                                        threads=threads)
             say(f"{series.id}: resumed after blow {state['blows_done']}")
         try:
@@ -136,16 +149,17 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
                     state["status"] = (f"stopped: the tip came within "
                                        f"{campaign.floor_margin_grains:g} grains of the floor")
                     break
-                _write_restart(lmp, restart, scratch)
-                _write_json(state_path, state)
+                checkpoint(lmp, scratch)
                 write_dataset_from_states(campaign, out)
             if state["blows_done"] >= series.blows and state["status"] == "running":
                 state["status"] = "finished"
         finally:
             lmp.close()
+    if state["status"] != "running":
+        state["restart"] = None
+        for old in folder.glob("blow_*.restart.gz"):
+            old.unlink()
     _write_json(state_path, state)
-    if state["status"] != "running" and restart.exists():
-        restart.unlink()
     write_dataset_from_states(campaign, out)
     return state
 
