@@ -74,8 +74,29 @@ def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> di
     """The bed's measurements, preparing (pouring, settling) it first if needed."""
     info_path = out / STATE / "beds" / f"{name}.json"
     restart = out / STATE / "beds" / f"{name}.restart.gz"
-    if info_path.exists() and restart.exists():
-        return json.loads(info_path.read_text())
+    lock = out / STATE / "beds" / f"{name}.lock"
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    while True:  # another process (say --checks beside the campaign) may be pouring it
+        if info_path.exists() and restart.exists():
+            return json.loads(info_path.read_text())
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            os.write(fd, str(os.getpid()).encode())
+            os.close(fd)
+            break
+        except FileExistsError:
+            owner = lock.read_text().strip()
+            if owner.isdigit() and not Path(f"/proc/{owner}").exists():
+                lock.unlink(missing_ok=True)  # left by a process that was stopped
+                continue
+            time.sleep(5)
+    try:
+        return _prepare(campaign, name, info_path, restart, threads, say)
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _prepare(campaign, name, info_path, restart, threads, say) -> dict:
     bed = campaign.beds[name]
     say(f"bed {name}: pouring and settling ({bed.shape}, {bed.width_m * 1e3:.0f} mm wide, "
         f"{bed.height_m * 1e3:.0f} mm high, seed {bed.seed})")

@@ -485,9 +485,11 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
                      "comm_modify vel yes", "boundary fm p fm",
                      f"region box block 0 {length} 0 {depth} 0 {top}", "create_box 2 box",
                      f"lattice sc {spacing:.8g}",
-                     f"region floor block 0 {length} 0 {depth} 0 {0.6 * spacing} units box",
+                     f"region floor block {0.5 * spacing} {length - 0.5 * spacing} 0 {depth} "
+                     f"{0.5 * spacing} {1.1 * spacing} units box",
                      f"create_atoms {IMPACTOR} region floor",
-                     f"region col block 0 0.03 0 {depth} {1.1 * spacing} {height} units box",
+                     f"region col block {0.5 * spacing} 0.03 0 {depth} {1.6 * spacing} {height} "
+                     "units box",
                      f"create_atoms {GRAIN} region col"):
             lmp.command(line)
         lmp.command(f"variable dia atom {material.grain_diameter_min_m:.8g}+random(0,1,"
