@@ -258,7 +258,11 @@ def provenance(campaign: Campaign, states: dict) -> dict:
         "depth": "tip (lowest point of the body) below the bed's free surface measured "
                  "before the impactor went in, once impactor and grains are at rest",
         "rest": {"speed_m_s": campaign.rest_speed_m_s, "settle_s": campaign.settle_time_s,
-                 "max_blow_s": campaign.max_blow_time_s},
+                 "max_blow_s": campaign.max_blow_time_s,
+                 "relaxation": "after the impactor first stops going down, a viscous drag "
+                               f"on every body (damping time {engine.RELAXATION_TIME} s) "
+                               "until its speed stays below speed_m_s for two checks 1 ms "
+                               "apart, then settle_s more"},
         "beds": beds,
         "series": {sid: {k: v for k, v in s.items() if k not in ("depths_m", "bed_info")}
                    for sid, s in states.items()},

@@ -377,33 +377,62 @@ class BlowFailed(RuntimeError):
     """The impactor did not come to rest within the allowed time."""
 
 
+RELAXATION_TIME = 1e-3
+"""Damping time [s] of the viscous relaxation that ends a blow (see :func:`blow`)."""
+
+
 def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
-    """One blow: the impactor (with the hammer's mass) leaves at ``v_i`` downwards,
-    comes to rest, the grains settle; returns the new tip depth below the initial
-    free surface and appends it (and the blow's cost) to ``state``."""
+    """One blow: the impactor (with the hammer's mass) leaves at ``v_i`` downwards
+    and penetrates, undamped, until it first stops going down; then the system
+    relaxes to rest under a viscous drag on every body (damping time
+    :data:`RELAXATION_TIME`), the grains settle, and the new tip depth below the
+    initial free surface is recorded in ``state`` with the blow's cost.
+
+    Why the relaxation: with soft contacts the impactor then rings on the bed (in a
+    periodic bed, a 25 ms oscillation of 0.1 mm and 3 cm/s that had not died out
+    after 0.4 s); the lab waits 10-100 s between blows, so the depth it measures is
+    the static one, which the damped relaxation reaches without moving the mean."""
     material = campaign.material
     dt = material.contact()["time_step"]
-    chunk = max(1, int(1e-3 / dt))
+    chunk = max(1, int(5e-4 / dt))
     started = time.perf_counter()
     lmp.command(f"velocity imp set 0 0 {-impact_velocity(series):.10g} units box")
     lmp.command("fix body imp rigid single force * off off on torque * off off off")
-    steps, calm = 0, 0
-    while True:
+    steps = 0
+
+    def fail(speed):
+        lmp.command("unfix body")
+        raise BlowFailed(f"series {series.id!r}, blow {state['blows_done'] + 1}: the impactor "
+                         f"still moves at {speed:.3g} m/s after {campaign.max_blow_time_s} s")
+
+    while True:  # penetration: until the impactor first stops going down
         lmp.command(f"run {chunk} post no")
         steps += chunk
-        elapsed = steps * dt
+        vz = float(lmp.extract_variable("vz"))
+        if vz >= 0.0 and steps * dt > 1e-3:
+            break
+        if steps * dt > campaign.max_blow_time_s:
+            fail(abs(vz))
+    penetration = steps * dt
+    grain_mass = material.grain_density_kg_m3 * math.pi / 6 * material.grain_diameter_m**3
+    gamma = grain_mass / RELAXATION_TIME
+    atom_mass = (series.impactor_mass_kg + series.hammer_mass_kg) / state["impactor_spheres"]
+    lmp.command(f"fix relax all viscous {gamma:.8g} scale {IMPACTOR} {atom_mass / grain_mass:.8g}")
+    calm = 0
+    while True:  # relaxation to rest
+        lmp.command(f"run {2 * chunk} post no")
+        steps += 2 * chunk
         speed = abs(float(lmp.extract_variable("vz")))
-        calm = calm + 1 if (speed < campaign.rest_speed_m_s and elapsed > 3e-3) else 0
+        calm = calm + 1 if speed < campaign.rest_speed_m_s else 0
         if calm >= 2:
             break
-        if elapsed > campaign.max_blow_time_s:
-            lmp.command("unfix body")
-            raise BlowFailed(f"series {series.id!r}, blow {state['blows_done'] + 1}: the "
-                             f"impactor still moves at {speed:.3g} m/s after "
-                             f"{campaign.max_blow_time_s} s")
+        if steps * dt > campaign.max_blow_time_s:
+            lmp.command("unfix relax")
+            fail(speed)
     settle = max(1, int(campaign.settle_time_s / dt))
     lmp.command(f"run {settle} post no")
     steps += settle
+    lmp.command("unfix relax")
     lmp.command("unfix body")
     xcm = float(lmp.extract_variable("zc"))
     tip = state["tip0_z_m"] + (xcm - state["xcm0_z_m"])
@@ -411,6 +440,7 @@ def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
     state["blows_done"] += 1
     state["depths_m"].append(depth)
     state["blow_seconds"].append(steps * dt)
+    state.setdefault("penetration_seconds", []).append(penetration)
     state["steps"].append(steps)
     state["wall_clock_s"].append(time.perf_counter() - started)
     return depth
