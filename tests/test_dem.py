@@ -99,3 +99,39 @@ def test_bad_specs_are_refused_naming_the_entry(tmp_path, capsys):
         load_campaign(bad)
     shutil.rmtree(tmp_path / "o", ignore_errors=True)
     assert not (tmp_path / "o").exists()
+
+
+def test_impactor_shell_is_a_cylinder_with_a_60_degree_cone():
+    import math
+
+    import numpy as np
+
+    from granular_hammer.dem.engine import impactor_shell
+    from granular_hammer.dem.spec import Material, Series
+
+    material = Material()
+    series = Series("s", "b", 0.016, 0.01, 0.02, 0.06, 0.024)
+    points, diameter = impactor_shell(series, material, tip_z=0.05, length=0.08)
+    a = 0.5 * diameter
+    r = np.hypot(points[:, 0], points[:, 1])
+    assert points[:, 2].min() - a == pytest.approx(0.05, abs=1e-12)  # the tip
+    assert r.max() + a == pytest.approx(0.008, rel=1e-9)  # touches d/2 from inside
+    cone = points[:, 2] < 0.05 + 0.8 * 0.016 * math.cos(math.radians(30)) * 0.9
+    apex = 0.05 + a - a / math.sin(math.radians(30))
+    # cone spheres lie inside the 30-degree half-angle cone from the apex
+    half_angle = np.degrees(np.arctan2(r[cone] + a / math.cos(math.radians(30)),
+                                       points[cone, 2] - apex))
+    assert np.all(half_angle <= 30.0 + 1e-6)
+    assert points[:, 2].max() < 0.05 + 0.08 + 1e-12
+    # neighbouring shell spheres are closer than a grain, so no grain gets inside
+    top = points[np.isclose(points[:, 2], points[-1, 2])]
+    gap = np.hypot(*(top[1, :2] - top[0, :2])) - diameter
+    assert gap < material.grain_diameter_min_m
+
+
+def test_uehara_depth_by_hand():
+    from granular_hammer.dem.campaign import uehara_depth
+
+    # d = (0.14/mu) (rho_b/rho_g)^(1/2) D^(2/3) H^(1/3)
+    by_hand = 0.14 / 0.4 * (7800 / 2500) ** 0.5 * 0.016 ** (2 / 3) * 0.12 ** (1 / 3)
+    assert uehara_depth(0.4, 7800, 2500, 0.016, 0.12) == pytest.approx(by_hand, rel=1e-12)
