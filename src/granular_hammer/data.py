@@ -343,8 +343,12 @@ def write_json(path, value) -> Path:
     non-finite number is written as ``null``."""
     import json
 
+    import os
+
     path = Path(path)
-    path.write_text(json.dumps(_json_ready(value), indent=2, allow_nan=False) + "\n")
+    tmp = path.with_name(path.name + ".tmp")  # atomic: a stop never leaves half a file
+    tmp.write_text(json.dumps(_json_ready(value), indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
     return path
 
 

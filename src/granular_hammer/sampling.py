@@ -202,7 +202,7 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
         z = z_start[group]
         width = z.shape[0]
         step = np.ones(width)
-        collected, warm_steps = [], []
+        warm_steps = []
         for k, length in enumerate(phases):
             state = init(keys[k][group], jnp.asarray(z), jnp.asarray(step), data,
                          jnp.asarray(g_x0), jnp.asarray(g_chol))

@@ -35,17 +35,11 @@ from granular_hammer.dem.spec import Campaign, Series, load_campaign
 STATE = "state"
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _write_json(path: Path, value) -> None:
-    from granular_hammer.data import _json_ready
+    from granular_hammer.data import write_json
 
-    _atomic_write(path, json.dumps(_json_ready(value), indent=2, allow_nan=False) + "\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json(path, value)
 
 
 def _gzip(src: Path, dst: Path) -> None:
