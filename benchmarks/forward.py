@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import granular_hammer as gh
-from granular_hammer.likelihood import campaign_depths
+from granular_hammer.inference.likelihood import campaign_depths
 
 
 def campaign(n_experiments: int, seed: int = 0):
@@ -78,13 +78,13 @@ SOLVERS = {"diffrax": ("diffrax", gh.SolverOptions()),
 
 def measure(n_experiments, n_impacts, with_scipy=False, solvers=SOLVERS, reverse_mode=True):
     experiments = campaign(n_experiments)
-    confined = jnp.zeros(n_experiments, bool)
+    law = jnp.zeros(n_experiments, int)  # the lateral law everywhere
     rows = {}
     for name, (method, options) in solvers.items():
         def forward(kv, kz, method=method, options=options):
-            local = jnp.stack([jnp.full(n_experiments, kv), jnp.full(n_experiments, kz),
-                               jnp.ones(n_experiments)], axis=1)
-            return jnp.sum(campaign_depths(local, experiments, n_impacts, confined, method,
+            local = gh.Prefactors(jnp.full(n_experiments, kv), jnp.full(n_experiments, kz),
+                                  jnp.ones(n_experiments))
+            return jnp.sum(campaign_depths(local, experiments, n_impacts, law, method,
                                            options))
 
         def reverse(kv, kz, method=method, options=options):
@@ -110,7 +110,7 @@ def accuracy_table(n_impacts: int = 125, steps=(4, 6, 8, 12, 16, 24), n_timed: i
     count: the data for choosing the fixed step count."""
     import itertools
 
-    from granular_hammer.closed_form import closed_form_campaign
+    from granular_hammer.physics.closed_form import closed_form_campaign
 
     corners = np.array(list(itertools.product([0.016, 0.05], [0.06, 0.46], [570.0, 4800.0],
                                               [0.05, 0.5])))

@@ -33,9 +33,9 @@ import numpy as np
 import pandas as pd
 
 import granular_hammer as gh  # noqa: F401  (float64)
-from granular_hammer.inference import InferenceSettings, infer
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference.fit import InferenceSettings, infer
 
 GRAVITY = 9.81
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
@@ -58,7 +58,7 @@ def campaign(n_experiments: int, n_impacts: int, seed: int = 0):
     table = table.iloc[np.arange(n_experiments) % len(table)].reset_index(drop=True)
     table["experiment_id"] = [f"e{k:02d}_{i}" for k, i in enumerate(table["experiment_id"])]
     return simulate_dataset(table, 6.0, 15.0, n_impacts=n_impacts, noise_m=3e-4,
-                            increment_scatter=0.1, seed=seed, method="closed_form")
+                            increment_scatter=0.1, seed=seed, solver="closed_form")
 
 
 def scipy_series(row, kv: float, kz: float, n_impacts: int) -> np.ndarray:
@@ -88,13 +88,13 @@ def scipy_series(row, kv: float, kz: float, n_impacts: int) -> np.ndarray:
 def scipy_point_fit(dataset) -> dict:
     from scipy.optimize import least_squares
 
-    arrays = dataset.to_arrays()
+    depth, mask = dataset.padded()
     rows = list(dataset.experiments.itertuples())
 
     def residuals(log_k):
         kv, kz = np.exp(log_k)
-        model = np.stack([scipy_series(r, kv, kz, arrays.n_impacts) for r in rows])
-        return (model - arrays.depth)[arrays.mask]
+        model = np.stack([scipy_series(r, kv, kz, depth.shape[1]) for r in rows])
+        return (model - depth)[mask]
 
     start = time.perf_counter()
     fit = least_squares(residuals, x0=np.log([4.0, 10.0]), x_scale=1.0, xtol=1e-8)

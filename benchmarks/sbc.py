@@ -31,11 +31,12 @@ import numpy as np
 import pandas as pd
 
 import granular_hammer as gh  # noqa: F401  (enables float64)
-from granular_hammer.data import DataError
-from granular_hammer.inference import InferenceSettings, Priors, infer
-from granular_hammer.params import ImpactorCannotStopError
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.schema import DataError
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.inference.model import Priors
+from granular_hammer.physics.parameters import ImpactorCannotStopError
 
 EXPERIMENTS = ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2c_steel"]
 PARAMETERS = ["K_v", "K_z", "K_v_over_K_z"]
@@ -72,7 +73,7 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
                                     noise_m=truth["sigma_m"],
                                     increment_scatter=truth["increment_scatter"],
                                     missing_fraction=0.03, seed=seed * 100_000 + r,
-                                    method="closed_form")
+                                    solver="closed_form")
         except (ImpactorCannotStopError, DataError) as err:
             # A prior draw whose photo error puts a depth above z0 is refused by the data
             # checks: skipped and counted (a small conditioning of the prior on the data).
@@ -129,7 +130,7 @@ def coverage_table(frame: pd.DataFrame, bins: int = 10) -> pd.DataFrame:
 
 
 def rank_plot(frame: pd.DataFrame, path: Path, bins: int = 10) -> None:
-    from granular_hammer.plots import _pyplot
+    from granular_hammer.viz.plots import _pyplot
 
     plt = _pyplot()
     models = sorted(frame.model.unique())

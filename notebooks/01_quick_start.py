@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 import granular_hammer as gh  # importing the package enables float64 in JAX
-from granular_hammer.inference import InferenceSettings, infer
-from granular_hammer.plots import pair_plot, posterior_predictive_plot
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.viz.plots import pair_plot, posterior_predictive_plot
 
 FAST = os.environ.get("NOTEBOOK_FAST", "0") == "1"
 OUT = Path(os.environ.get("NOTEBOOK_OUT", "notebook_output")) / "quick_start"
@@ -48,7 +48,7 @@ table = replica_experiments()
 table = table[table["experiment_id"].isin(
     ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2c_steel"])].reset_index(drop=True)
 data = simulate_dataset(table, 6.0, 15.0, n_impacts=25 if FAST else 40, noise_m=3e-4,
-                        increment_scatter=0.1, seed=3, method="closed_form")
+                        increment_scatter=0.1, seed=3, solver="closed_form")
 print(len(data.impacts), "depths")
 
 # %% [markdown]

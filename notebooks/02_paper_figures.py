@@ -15,10 +15,10 @@ import os
 from pathlib import Path
 
 import granular_hammer as gh
-from granular_hammer import paper_figures as figures
-from granular_hammer.data import load_dataset
-from granular_hammer.paths import shipped_data_dir
-from granular_hammer.phenomenology import fit_dataset, scaling_prefactors
+from granular_hammer.analysis.phenomenology import fit_dataset, scaling_prefactors
+from granular_hammer.data.schema import load_dataset
+from granular_hammer.data.shipped import shipped_data_dir
+from granular_hammer.viz import paper_figures as figures
 
 DATA_DIR = Path(os.environ.get("DATA_DIR", shipped_data_dir()))
 OUT = Path(os.environ.get("NOTEBOOK_OUT", "notebook_output")) / "paper_figures"

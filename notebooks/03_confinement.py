@@ -16,11 +16,11 @@ import numpy as np
 import pandas as pd
 
 import granular_hammer as gh
-from granular_hammer.closed_form import friction_only_depths
-from granular_hammer.inference import InferenceSettings, infer
-from granular_hammer.phenomenology import fit_dataset
-from granular_hammer.plots import _pyplot
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.analysis.phenomenology import fit_dataset
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.physics.closed_form import friction_only_depths
+from granular_hammer.viz.plots import _pyplot
 
 FAST = os.environ.get("NOTEBOOK_FAST", "0") == "1"
 OUT = Path(os.environ.get("NOTEBOOK_OUT", "notebook_output")) / "confinement"
@@ -41,7 +41,7 @@ for r in ratios:
                       initial_depth=0.002)
     p = gh.Prefactors(6.0, 15.0, janssen_length=JANSSEN_RATIO * d / r)
     confined = r >= 0.3
-    z = gh.impact_series(e, p, n, confined=confined).depth
+    z = gh.impact_series(e, p, n, law=confined).depth
     ax.semilogx(np.arange(1, n + 1), 1e3 * np.asarray(z), label=f"d/D = {r}"
                 + (" (confined law)" if confined else ""))
 ax.set_xlabel("impact number N")
@@ -58,8 +58,8 @@ plt.close(fig)
 # %%
 e = gh.Experiment(d, 0.21, 0.209, 0.255, 1550.0, container_diameter=d / 0.4)
 p = gh.Prefactors(1e-9, 15.0, janssen_length=JANSSEN_RATIO * d / 0.4)
-model = gh.impact_series(e, p, 100, confined=True).depth
-limit = friction_only_depths(e, p, 100, confined=True)
+model = gh.impact_series(e, p, 100, law=True).depth
+limit = friction_only_depths(e, p, 100, law=True)
 print(f"max |diffrax - closed form| = {float(np.max(np.abs(model - limit))):.2e} m")
 assert float(np.max(np.abs(model - limit))) < 1e-8
 
@@ -73,7 +73,7 @@ rows = [dict(experiment_id=f"dD{int(100 * r)}", impactor_diameter_m=d, impactor_
 experiments = pd.DataFrame(rows)
 lam = np.where(np.array(ratios) >= 0.3, JANSSEN_RATIO * d / np.array(ratios), np.nan)
 campaign = simulate_dataset(experiments, 6.0, 15.0, janssen_length=lam, n_impacts=200,
-                            method="closed_form")
+                            solver="closed_form")
 alphas = fit_dataset(campaign)[["experiment_id", "d_over_D", "alpha", "alpha_sd"]]
 print(alphas.to_string(float_format=lambda x: f"{x:.3f}"))
 
@@ -88,7 +88,7 @@ lam_small = np.where(small["impactor_diameter_m"] / small["container_diameter_m"
                      JANSSEN_RATIO * small["container_diameter_m"], np.nan)
 data = simulate_dataset(small.assign(initial_depth_m=0.05), 6.0, 15.0, janssen_length=lam_small,
                         n_impacts=25 if FAST else 60, noise_m=3e-4, increment_scatter=0.1,
-                        seed=5, method="closed_form")
+                        seed=5, solver="closed_form")
 settings = InferenceSettings(chains=2 if FAST else 4, warmup=60 if FAST else 500,
                              draws=60 if FAST else 500, hierarchical=False,
                              progress_bar=not FAST)

@@ -6,7 +6,7 @@ import subprocess
 import sys
 import textwrap
 
-from granular_hammer.paths import shipped_data_dir
+from granular_hammer.data.shipped import shipped_data_dir
 
 
 def _run(script: str, timeout: float = 120.0, **env):
@@ -21,7 +21,7 @@ def test_a_warning_during_a_command_is_shown_once_and_the_process_exits():
     script = f"""
         import sys, warnings
         from granular_hammer import cli
-        from granular_hammer.data import DataWarning
+        from granular_hammer.data.schema import DataWarning
 
         original = cli._cmd_validate
 
@@ -52,7 +52,8 @@ def test_compare_runs_parallel_chains_on_one_device_per_chain():
     script = f"""
         import sys
         import pandas as pd
-        from granular_hammer import cli, compare, inference
+        from granular_hammer import cli, inference
+        from granular_hammer.inference import compare
 
         seen = {{}}
 
@@ -61,7 +62,7 @@ def test_compare_runs_parallel_chains_on_one_device_per_chain():
             return pd.DataFrame({{"x": [0.0]}}), pd.DataFrame({{"model": list(models)}}), {{}}
 
         compare.compare_models = stub
-        import granular_hammer.report as report
+        import granular_hammer.viz.report as report
         report.comparison_markdown = lambda per, totals, fraction: "stub"
         code = cli.main(["compare", {str(shipped_data_dir())!r}, "--out", sys.argv[1],
                          "--chains", "3"])
@@ -77,3 +78,19 @@ def test_compare_runs_parallel_chains_on_one_device_per_chain():
     assert done.returncode == 0, done.stderr
     assert "method used: parallel" in done.stdout, done.stdout
     assert "parallel on 3 cpu device(s)" in done.stdout, done.stdout
+
+
+def test_validate_does_not_import_jax():
+    """Checking a data set only reads CSV files: no JAX, diffrax or numpyro."""
+    script = f"""
+        import sys
+        from granular_hammer import cli
+        code = cli.main(["validate", {str(shipped_data_dir())!r}])
+        heavy = sorted(m for m in ("jax", "diffrax", "numpyro", "equinox") if m in sys.modules)
+        print("heavy:", heavy)
+        sys.exit(code)
+    """
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "heavy: []" in done.stdout, done.stdout

@@ -6,10 +6,10 @@ import xarray as xr
 
 import granular_hammer as gh
 from granular_hammer.cli import main
-from granular_hammer.compare import future_log_density, truncate
-from granular_hammer.data import write_dataset
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.schema import write_dataset
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference.compare import future_log_density, truncate
 
 KV, KZ, RATIO = 6.0, 15.0, 0.25
 
@@ -22,7 +22,7 @@ def _data(n_impacts=20, seed=4):
                    np.nan)
     return simulate_dataset(exps, KV, KZ, janssen_length=lam, n_impacts=n_impacts,
                             noise_m=3e-4, increment_scatter=0.05, seed=seed,
-                            method="closed_form")
+                            solver="closed_form")
 
 
 def test_truncate_keeps_the_first_part_of_every_series():
@@ -53,7 +53,7 @@ def test_future_log_density_without_scatter_is_independent_gaussian_errors():
             "impactor_diameter", "impactor_mass", "hammer_mass", "drop_height", "bulk_density",
             "container_diameter", "initial_depth")))
         model = np.asarray(gh.closed_form_series(e, gh.Prefactors(kv[k], kz[k], lam), 20,
-                                                 confined=exp_id == "fig4_dD40").depth)
+                                                 law=exp_id == "fig4_dD40").depth)
         rows = data.impacts[(data.impacts.experiment_id == exp_id)
                             & (data.impacts.impact > cut[exp_id])]
         y, z = rows.depth_m.to_numpy(), model[rows.impact.to_numpy() - 1]

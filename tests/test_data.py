@@ -10,15 +10,15 @@ import pytest
 
 import granular_hammer as gh
 from granular_hammer.cli import main
-from granular_hammer.data import (
+from granular_hammer.data.replica import make_replica
+from granular_hammer.data.schema import (
     DataError,
     DataWarning,
     load_dataset,
     summarize_dataset,
     write_dataset,
 )
-from granular_hammer.paths import shipped_data_dir
-from granular_hammer.replica import make_replica
+from granular_hammer.data.shipped import shipped_data_dir
 
 EXPERIMENTS = """experiment_id,impactor_diameter_m,impactor_mass_kg,hammer_mass_kg,drop_height_m,bulk_density_kg_m3,container_diameter_m,initial_depth_m,grain_material,note
 a,0.05,0.46,0.209,0.255,1550,,0.05,glass,first
@@ -51,11 +51,11 @@ def _replace_line(text, line, old, new):
 
 def test_good_data_set_loads_with_gaps_and_extra_columns(tmp_path):
     dataset = load_dataset(_write(tmp_path / "ok"))
-    arrays = dataset.to_arrays()
-    assert arrays.n_impacts == 4 and arrays.experiment_ids == ["a", "b"]
-    np.testing.assert_array_equal(arrays.mask, [[1, 1, 0, 1], [1, 1, 0, 0]])
-    assert arrays.depth[0, 3] == 0.065
-    assert np.isinf(arrays.experiments.container_diameter[0])
+    depth, mask = dataset.padded()
+    assert depth.shape == (2, 4) and dataset.experiment_ids == ["a", "b"]
+    np.testing.assert_array_equal(mask, [[1, 1, 0, 1], [1, 1, 0, 0]])
+    assert depth[0, 3] == 0.065
+    assert np.isinf(dataset.experiment_fields()["container_diameter"][0])
     assert "note" in dataset.experiments and "photo" in dataset.impacts
 
 
@@ -206,17 +206,17 @@ def test_replica_generator_is_deterministic_and_matches_shipped_data():
 
 def test_noise_free_replica_equals_the_model():
     dataset, truth = make_replica(seed=0, noise=False)
-    exact = dataset.to_arrays()
-    for k, exp_id in enumerate(exact.experiment_ids):
+    depth, mask = dataset.padded()
+    for k, exp_id in enumerate(dataset.experiment_ids):
         row = dataset.experiments.iloc[k]
         lam = truth["lambda_m"].iloc[k]
         experiment = gh.Experiment(row["impactor_diameter_m"], row["impactor_mass_kg"],
                                    row["hammer_mass_kg"], row["drop_height_m"],
                                    row["bulk_density_kg_m3"], initial_depth=row["initial_depth_m"])
         prefactors = gh.Prefactors(6.0, 15.0, lam if np.isfinite(lam) else np.inf)
-        n = int(exact.mask[k].sum())
-        model = gh.closed_form_series(experiment, prefactors, n, confined=bool(np.isfinite(lam)))
-        np.testing.assert_allclose(exact.depth[k, :n], model.depth, atol=1e-9, err_msg=exp_id)
+        n = int(mask[k].sum())
+        model = gh.closed_form_series(experiment, prefactors, n, law=bool(np.isfinite(lam)))
+        np.testing.assert_allclose(depth[k, :n], model.depth, atol=1e-9, err_msg=exp_id)
 
 
 def test_simulate_cli_reproduces_closed_form(tmp_path, capsys):
@@ -225,12 +225,13 @@ def test_simulate_cli_reproduces_closed_form(tmp_path, capsys):
         out = tmp_path / ("out_c" if confined else "out_u")
         assert main(["simulate", str(src), "--kv", "6", "--kz", "15", "--impacts", "30",
                      "--noise-mm", "0", "--out", str(out), *extra]) == 0
-        arrays = load_dataset(out).to_arrays()
-        assert arrays.mask.all() and arrays.n_impacts == 30
+        data = load_dataset(out)
+        depth, mask = data.padded()
+        assert mask.all() and depth.shape[1] == 30
         lam = 0.03 if confined else np.inf
-        exact = gh.closed_form.closed_form_campaign(arrays.experiments,
-                                                    gh.Prefactors(6.0, 15.0, lam), 30, confined)
-        assert np.max(np.abs(arrays.depth - np.asarray(exact.depth))) < 1e-9
+        exact = gh.physics.closed_form_campaign(data.experiment_batch(),
+                                                gh.Prefactors(6.0, 15.0, lam), 30, confined)
+        assert np.max(np.abs(depth - np.asarray(exact.depth))) < 1e-9
     assert "simulated 20 experiments x 30 impacts" in capsys.readouterr().out
 
 

@@ -8,7 +8,7 @@ import shutil
 import pytest
 
 from granular_hammer.cli import main
-from granular_hammer.data import load_dataset
+from granular_hammer.data.schema import load_dataset
 from granular_hammer.dem.spec import SpecError, load_campaign
 
 pytest.importorskip("lammps", reason="the DEM extra (pip install 'granular-hammer[dem]')")
@@ -21,7 +21,6 @@ normal_stiffness_n_m = 3000.0
 time_step_fraction = 0.0833333333
 
 [run]
-settle_time_s = 0.005
 floor_margin_grains = 1.0
 
 [[bed]]

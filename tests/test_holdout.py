@@ -4,11 +4,11 @@ predictive band; one from a bed with twice the friction does not."""
 import numpy as np
 import pandas as pd
 
-from granular_hammer.data import Dataset
-from granular_hammer.holdout import hold_out
-from granular_hammer.inference import InferenceSettings
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.analysis.holdout import hold_out
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.schema import Dataset
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference.fit import InferenceSettings
 
 
 def test_held_out_series_inside_its_band_and_a_wrong_bed_outside():

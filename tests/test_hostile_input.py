@@ -12,7 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from granular_hammer.cli import main
-from granular_hammer.data import (
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.schema import (
     EXPERIMENTS_FILE,
     IMPACTS_FILE,
     MAX_IMPACT,
@@ -22,8 +23,7 @@ from granular_hammer.data import (
     load_dataset,
     write_dataset,
 )
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.data.synthetic import simulate_dataset
 
 CELLS = ["", "abc", "nan", "NaN", "inf", "-inf", "1e308", "1e400", "-5", "0", "-0", "1e9",
          "1000000000", "100001", "3.5", "0x10", " 7 ", "\x00", '"', "é", "１", "1,5", "--1",
@@ -122,8 +122,8 @@ def _check(folder):
             accepted = True
             n_exp, n = len(dataset.experiment_ids), int(dataset.impacts["impact"].max())
             assert n <= MAX_IMPACT and n_exp * n <= MAX_SIMULATED_BLOWS
-            arrays = dataset.to_arrays()
-            assert arrays.depth.shape == (n_exp, n)
+            depth, _ = dataset.padded()
+            assert depth.shape == (n_exp, n)
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         code = main(["validate", str(folder)])

@@ -13,21 +13,13 @@ from numpyro.infer import Predictive, init_to_median
 from numpyro.infer.util import initialize_model, log_density
 
 from granular_hammer.cli import main
-from granular_hammer.data import Dataset, write_dataset
-from granular_hammer.inference import (
-    Diagnostics,
-    InferenceSettings,
-    Priors,
-    _model_of,
-    bound_model,
-    infer,
-    prepare,
-    run_mcmc,
-    summarize,
-    to_inference_data,
-)
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.schema import Dataset, write_dataset
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference.fit import InferenceSettings, _model_of, infer, run_mcmc
+from granular_hammer.inference.model import Priors, bound_model
+from granular_hammer.inference.posterior import Diagnostics, summarize, to_inference_data
+from granular_hammer.inference.problem import prepare
 
 TRUE_KV, TRUE_KZ, TRUE_RATIO = 6.0, 15.0, 0.25  # lambda = 0.25 D where confined
 
@@ -152,7 +144,7 @@ def test_diffrax_and_closed_form_likelihoods_agree(tiny):
     problem = prepare(tiny)
     point, values = None, []
     for method in ("closed_form", "diffrax"):
-        model = _model_of(InferenceSettings(method=method, noise="process"), Priors())
+        model = _model_of(InferenceSettings(solver=method, noise="process"), Priors())
         info = initialize_model(jax.random.PRNGKey(0), model, model_args=(problem,),
                                 init_strategy=init_to_median())
         flat, unravel = ravel_pytree(info.param_info.z)
@@ -252,8 +244,8 @@ def test_plan_cli_answers_both_questions_and_moves_the_right_way(cli_run, capsys
 
 
 def test_every_json_the_package_ships_or_writes_is_strict(tmp_path):
-    from granular_hammer.data import write_json
-    from granular_hammer.paths import shipped_data_dir
+    from granular_hammer.data.schema import write_json
+    from granular_hammer.data.shipped import shipped_data_dir
 
     for path in Path(shipped_data_dir()).rglob("*.json"):
         strict_json(path)

@@ -9,8 +9,8 @@ import pytest
 
 import granular_hammer as gh
 from conftest import paper_corners
-from granular_hammer.closed_form import closed_form_campaign, friction_only_depths
-from granular_hammer.solvers import UnrolledERK
+from granular_hammer.physics.closed_form import closed_form_campaign, friction_only_depths
+from granular_hammer.physics.solvers import UnrolledERK
 
 TOLERANCE = 1e-9  # [m], the agreement the issue asks for over 125 blows
 
@@ -23,9 +23,9 @@ def test_diffrax_matches_closed_form_over_paper_ranges(confined, include_weight)
     # Near the weight limit the resistance at rest is a small difference and the
     # first blow goes deep: fixed steps need ~50 there, so the weight runs use the
     # adaptive controller (as SolverOptions recommends).
-    options = gh.SolverOptions(include_weight=include_weight, adaptive=include_weight,
-                               rtol=1e-12, atol=1e-14)
-    ode = gh.campaign_series(experiments, prefactors, 125, confined, options)
+    options = gh.SolverOptions(adaptive=include_weight, rtol=1e-12, atol=1e-14)
+    ode = gh.campaign_series(experiments, prefactors, 125, confined, options,
+                             include_weight=include_weight)
     exact = closed_form_campaign(experiments, prefactors, 125, confined, include_weight)
     np.testing.assert_array_equal(ode.came_to_rest, exact.came_to_rest)
     # Newton converged on every blow (rounding at the root once made it bisect away).
@@ -99,9 +99,9 @@ def test_unrolled_solver_refuses_implicit_tableaus():
 def test_energy_domain_matches_time_domain_event_solve(confined, include_weight):
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
     prefactors = gh.Prefactors(6.0, 15.0, janssen_length=0.06)
-    options = gh.SolverOptions(include_weight=include_weight)
     for start in (0.05, 0.09, 0.15):
-        depth, ok = gh.rest_depth(start, experiment, prefactors, confined, options)
+        depth, ok = gh.rest_depth(start, experiment, prefactors, confined,
+                                  include_weight=include_weight)
         reference, stop_time = gh.time_domain_rest_depth(start, experiment, prefactors, confined,
                                                          include_weight)
         assert bool(ok)
@@ -125,7 +125,7 @@ def test_unbounded_friction_only_cubic_identity(fig1b):
 def test_confined_friction_only_logarithmic_law():
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.1)
     kv, kz, lam = 1e-12, 15.0, 0.04
-    depth = gh.impact_series(experiment, gh.Prefactors(kv, kz, lam), 125, confined=True).depth
+    depth = gh.impact_series(experiment, gh.Prefactors(kv, kz, lam), 125, law=True).depth
     n = jnp.arange(1, 126)
     t0, l0, vi = (experiment.friction_time(kv, kz), experiment.inertial_length(kv),
                   experiment.impact_velocity)
@@ -147,7 +147,7 @@ def test_confined_depth_linear_in_log_n():
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
     lam = 0.03
     depth = np.asarray(gh.impact_series(experiment, gh.Prefactors(6.0, 15.0, lam), 4000,
-                                        confined=True).depth)
+                                        law=True).depth)
     # At large N, dz / d ln N -> lambda.
     local = (depth[3999] - depth[1999]) / np.log(2.0)
     assert abs(local / lam - 1.0) < 0.01
@@ -179,8 +179,7 @@ def test_non_stopping_impactor_is_reported(fig1b):
         gh.impact_series(fig1b, gh.Prefactors(6.0, 0.0), 10)
     heavy = gh.Experiment(0.016, 5.0, 0.209, 0.255, 570.0)  # weight 51 N > friction 3 N
     with pytest.raises(gh.ImpactorCannotStopError):
-        gh.impact_series(heavy, gh.Prefactors(6.0, 15.0), 10,
-                         options=gh.SolverOptions(include_weight=True))
+        gh.impact_series(heavy, gh.Prefactors(6.0, 15.0), 10, include_weight=True)
     with pytest.raises(gh.ImpactorCannotStopError):
         gh.closed_form_series(fig1b, gh.Prefactors(6.0, 0.0), 10)
 

@@ -7,17 +7,17 @@ import pandas as pd
 import pytest
 
 import granular_hammer as gh
-from granular_hammer.cli import main
-from granular_hammer.data import Dataset, write_dataset
-from granular_hammer.phenomenology import (
+from granular_hammer.analysis.phenomenology import (
     fit_dataset,
     fit_series,
     fit_through_origin,
     master_curve,
     scaling_prefactors,
 )
-from granular_hammer.replica import replica_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.cli import main
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.schema import Dataset, write_dataset
+from granular_hammer.data.synthetic import simulate_dataset
 
 KV, KZ = 6.0, 15.0
 
@@ -100,7 +100,7 @@ def test_ode_data_fix_K_z_through_the_late_regime_but_bias_the_early_one():
     experiments = experiments[experiments["container_diameter_m"].isna()].reset_index(drop=True)
     experiments["initial_depth_m"] = 0.002
     data = simulate_dataset(experiments, KV, KZ, n_impacts=300, noise_m=0.0,
-                            method="closed_form")
+                            solver="closed_form")
     fits = scaling_prefactors(fit_dataset(data))
     assert abs(fits.friction - KZ) < 2 * fits.friction_sd, (fits.friction, fits.friction_sd)
     assert fits.friction_sd < 0.15 * KZ
@@ -120,7 +120,7 @@ def test_alpha_one_third_unbounded_and_lower_when_confined():
     ])
     lam = np.array([np.nan, 0.25 * 0.033 / 0.35, 0.25 * 0.033 / 0.40])
     data = simulate_dataset(experiments, KV, KZ, janssen_length=lam, n_impacts=400,
-                            noise_m=0.0, method="closed_form")
+                            noise_m=0.0, solver="closed_form")
     table = fit_dataset(data).set_index("experiment_id")
     assert abs(table.loc["open", "alpha"] - 1 / 3) < 0.02
     for exp_id in ("walls35", "walls40"):
@@ -136,7 +136,7 @@ def _tiny(tmp_path):
     lam = np.where(exps["experiment_id"] == "fig4_dD40", 0.25 * exps["container_diameter_m"],
                    np.nan)
     data = simulate_dataset(exps, KV, KZ, janssen_length=lam, n_impacts=25, noise_m=3e-4,
-                            seed=2, method="closed_form")
+                            seed=2, solver="closed_form")
     return write_dataset(data, tmp_path / "data")
 
 

@@ -7,7 +7,11 @@ import pytest
 from scipy.special import logsumexp
 
 import granular_hammer as gh
-from granular_hammer.process_noise import innovation_log_densities, series_log_likelihood
+from granular_hammer.inference.kalman import (
+    SeriesParameters,
+    innovation_log_densities,
+    series_log_likelihood,
+)
 
 
 def _monte_carlo_log_likelihood(experiment, prefactors, depth, sigma, scatter, n_samples, seed,
@@ -36,7 +40,7 @@ def test_kalman_filter_matches_brute_force_marginalisation(scatter):
                                method="closed_form",
                                increment_factors=np.exp(scatter * rng.standard_normal((1, n))))
     depth = np.asarray(truth.depth[0]) + sigma * rng.standard_normal(n)
-    theta = jnp.array([6.0, 15.0, 1.0, sigma, scatter])
+    theta = SeriesParameters(*jnp.array([6.0, 15.0, 1.0, sigma, scatter]))
     ekf = float(series_log_likelihood(theta, experiment, jnp.asarray(depth), jnp.ones(n, bool),
                                       False))
     reference = _monte_carlo_log_likelihood(experiment, prefactors, depth, sigma, scatter,
@@ -51,7 +55,7 @@ def test_zero_scatter_recovers_measurement_only_likelihood():
     model = gh.closed_form_series(experiment, prefactors, 20).depth
     depth = model + 3e-4 * jnp.asarray(np.random.default_rng(0).standard_normal(20))
     mask = jnp.ones(20, bool).at[5].set(False)
-    per_impact = innovation_log_densities(jnp.array([6.0, 15.0, 1.0, 3e-4, 0.0]), experiment,
+    per_impact = innovation_log_densities(SeriesParameters(6.0, 15.0, 1.0, 3e-4, 0.0), experiment,
                                           depth, mask, False)
     expected = -0.5 * ((depth - model) / 3e-4) ** 2 - jnp.log(3e-4) - 0.5 * np.log(2 * np.pi)
     np.testing.assert_allclose(per_impact, jnp.where(mask, expected, 0.0), rtol=1e-9, atol=1e-9)
@@ -60,11 +64,12 @@ def test_zero_scatter_recovers_measurement_only_likelihood():
 def test_filter_gradient_matches_finite_differences():
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
     depth = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0, 0.025), 15,
-                                  confined=True).depth
+                                  law=True).depth
     mask = jnp.ones(15, bool)
 
     def f(log_theta):
-        return series_log_likelihood(jnp.exp(log_theta), experiment, depth + 2e-4, mask, True)
+        return series_log_likelihood(SeriesParameters(*jnp.exp(log_theta)), experiment,
+                                     depth + 2e-4, mask, True)
 
     x = jnp.log(jnp.array([5.0, 14.0, 0.03, 3e-4, 0.05]))
     grad = jax.grad(f)(x)
@@ -80,16 +85,15 @@ def test_closed_form_slope_matches_ode_filter(confined, include_weight):
     """The closed form's own dz_N/dz_{N-1} (implicit function theorem) and its
     derivatives against the ODE solver differentiated by jax.jvp, filter and all."""
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
-    options = gh.SolverOptions(include_weight=include_weight, adaptive=include_weight,
-                               rtol=1e-12, atol=1e-14)
+    options = gh.SolverOptions(adaptive=include_weight, rtol=1e-12, atol=1e-14)
     depth = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0, 0.025), 15,
-                                  confined=confined, include_weight=include_weight).depth
+                                  law=confined, include_weight=include_weight).depth
     mask = jnp.ones(15, bool).at[4].set(False)
     theta = jnp.array([5.0, 14.0, 0.03, 3e-4, 0.05])
 
     def f(t, method):
-        return series_log_likelihood(t, experiment, depth + 2e-4, mask, confined, method,
-                                     options)
+        return series_log_likelihood(SeriesParameters(*t), experiment, depth + 2e-4, mask,
+                                     confined, method, options, include_weight)
 
     # Forward mode, as the likelihood does it (the adaptive ODE loop is forward-only).
     exact = f(theta, "closed_form"), jax.jacfwd(f)(theta, "closed_form")
@@ -102,11 +106,11 @@ def test_closed_form_slope_matches_ode_filter(confined, include_weight):
 def test_a_failed_newton_solve_is_not_silent(monkeypatch):
     """One Newton iteration cannot converge: every blow's density must become NaN
     (NUTS then treats the point as divergent) instead of a wrong finite number."""
-    from granular_hammer import closed_form
+    from granular_hammer.physics import closed_form
 
     experiment = gh.Experiment(0.05, 0.46, 0.209, 0.255, 1550.0)
     depth = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0), 10).depth
-    theta = jnp.array([6.0, 15.0, 1.0, 3e-4, 0.05])
+    theta = SeriesParameters(6.0, 15.0, 1.0, 3e-4, 0.05)
     mask = jnp.ones(10, bool).at[3].set(False)
     good = innovation_log_densities(theta, experiment, depth, mask, False)
     assert np.all(np.isfinite(good))

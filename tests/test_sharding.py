@@ -8,7 +8,7 @@ import textwrap
 SCRIPT = textwrap.dedent("""
     import jax, numpy as np
     import granular_hammer as gh
-    from granular_hammer.sharding import sharded_campaign_series
+    from granular_hammer.physics.sharding import sharded_campaign_series
     assert len(jax.devices()) == 4, jax.devices()
     rng = np.random.default_rng(0)
     n = 10  # not a multiple of 4: exercises the padding
@@ -51,12 +51,12 @@ TINY_PROBLEM = textwrap.dedent("""
     import jax, numpy as np
     import granular_hammer as gh
     from granular_hammer import inference
-    from granular_hammer.replica import replica_experiments
-    from granular_hammer.simulate import simulate_dataset
+    from granular_hammer.data.replica import replica_experiments
+    from granular_hammer.data.synthetic import simulate_dataset
     assert len(jax.devices()) == 4, jax.devices()
     table = replica_experiments().iloc[:3]
     data = simulate_dataset(table, 6.0, 15.0, n_impacts=12, noise_m=3e-4, seed=0,
-                            method="closed_form")
+                            solver="closed_form")
     problem = inference.prepare(data)
 """)
 
@@ -70,10 +70,12 @@ PREDICTIVE = TINY_PROBLEM + textwrap.dedent("""
                "increment_scatter": rng.uniform(0.0, 0.1, (2, 7))}
     # 14 draws in chunks of 8 over 4 devices: padding and the split both exercised.
     # (Rounding differs in the last bits with the width of the vectorised batch.)
-    pred, ll = inference._process_noise_draws(samples, problem, np.random.default_rng(2), 6)
+    from granular_hammer.inference import posterior
+    pred, ll = posterior._process_noise_draws(samples, problem, np.random.default_rng(2),
+                                              chunk=6)
     rng = np.random.default_rng(2)
     flat = {k: v.reshape((14,) + v.shape[2:]) for k, v in samples.items()}
-    one = jax.jit(inference._vmapped_draws)
+    one = jax.jit(jax.vmap(posterior._one_predictive_draw, in_axes=(None,) + (0,) * 7))
     for start in range(0, 14, 8):
         index = np.minimum(np.arange(start, start + 8), 13)
         args = [flat[k][index] for k in ("K_v_experiment", "K_z_experiment",

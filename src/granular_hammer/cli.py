@@ -1,7 +1,10 @@
-"""Command line: ``granular-hammer simulate|validate|infer|report|compare|plan``.
+"""Command line: ``granular-hammer simulate|validate|infer|report|compare|plan|holdout|dem``.
 
-Every command uses JAX's persistent compilation cache
-(:mod:`granular_hammer.compile_cache`; ``GRANULAR_HAMMER_JAX_CACHE=off`` disables it).
+It parses, calls the package and prints; file layouts belong to
+:mod:`granular_hammer.data.results`. Every command that computes with JAX uses its
+persistent compilation cache (:mod:`granular_hammer.compile_cache`;
+``GRANULAR_HAMMER_JAX_CACHE=off`` disables it); ``validate`` and ``report`` on a
+data-set folder do not import JAX at all.
 """
 
 from __future__ import annotations
@@ -12,7 +15,9 @@ import warnings
 from pathlib import Path
 
 from granular_hammer.compile_cache import enable_compilation_cache
-from granular_hammer.data import DataError, DataWarning, write_json
+from granular_hammer.data.results import ResultsError
+from granular_hammer.data.schema import DataError, DataWarning, write_json
+from granular_hammer.units import from_mm, to_mm
 
 
 def _fail(message: str, code: int = 2) -> int:
@@ -21,10 +26,9 @@ def _fail(message: str, code: int = 2) -> int:
 
 
 def _cmd_simulate(args) -> int:
-    from granular_hammer.data import load_experiments, write_dataset
-    from granular_hammer.model import SolverOptions
-    from granular_hammer.params import ImpactorCannotStopError
-    from granular_hammer.simulate import simulate_dataset
+    from granular_hammer.data.schema import load_experiments, write_dataset
+    from granular_hammer.data.synthetic import simulate_dataset
+    from granular_hammer.physics.parameters import ImpactorCannotStopError
 
     if args.impacts < 1:
         return _fail("--impacts must be >= 1")
@@ -36,8 +40,8 @@ def _cmd_simulate(args) -> int:
     try:
         dataset = simulate_dataset(
             experiments, args.kv, args.kz, janssen_length=args.lambda_m,
-            n_impacts=args.impacts, noise_m=args.noise_mm * 1e-3, seed=args.seed,
-            method=args.method, options=SolverOptions(include_weight=args.weight))
+            n_impacts=args.impacts, noise_m=from_mm(args.noise_mm), seed=args.seed,
+            solver=args.solver, include_weight=args.weight)
     except ImpactorCannotStopError as err:
         return _fail(str(err))
     out = write_dataset(dataset, args.out)
@@ -48,7 +52,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_validate(args) -> int:
-    from granular_hammer.data import load_dataset, summarize_dataset
+    from granular_hammer.data.schema import load_dataset, summarize_dataset
 
     data_dir = _data_dir(args.data_dir)
     dataset = load_dataset(data_dir)
@@ -57,68 +61,69 @@ def _cmd_validate(args) -> int:
 
 
 def _cmd_infer(args) -> int:
-    from granular_hammer.data import load_dataset
+    from granular_hammer.data.schema import load_dataset
 
     if min(args.chains, args.warmup, args.draws) < 1:
         return _fail("--chains, --warmup and --draws must be >= 1")
     data_dir = _data_dir(args.data_dir)
     dataset = load_dataset(data_dir)  # all checks before any computation
-    from granular_hammer.inference import InferenceSettings, infer
-    from granular_hammer.plots import pair_plot, posterior_predictive_plot
+    from granular_hammer.inference.fit import infer
+    from granular_hammer.viz.plots import pair_plot, posterior_predictive_plot
 
-    settings = InferenceSettings(
-        chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
-        model=args.model, hierarchical=args.hierarchical, lambda_mode=args.lambda_mode,
-        method=args.solver, target_accept=args.target_accept, chain_method=args.chain_method,
-        noise=args.noise)
+    settings = _settings(args, lambda_mode=args.lambda_mode, solver=args.solver,
+                         target_accept=args.target_accept)
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
           f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws) "
           f"{_chains_used(settings)}, "
           f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.noise} "
-          f"noise, solver "
-          f"{settings.method}, float64")
+          f"noise, solver {settings.solver}"
+          f"{', weight included' if settings.include_weight else ''}, float64")
     try:
         idata, table, diagnostics, problem = infer(dataset, settings)
     except ValueError as err:
         return _fail(str(err))
     for note in problem.notes:
         print(note)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    from granular_hammer.data import write_dataset
+    from granular_hammer.data import results
 
-    write_dataset(dataset, out / "data")  # `report OUT_DIR` reads the data from here
-    if (data_dir / "truth.json").exists():  # simulated data keep their label and truths
-        import shutil
-
-        shutil.copy(data_dir / "truth.json", out / "data" / "truth.json")
-    idata.to_netcdf(str(out / "posterior.nc"))
-    table.to_csv(out / "summary.csv", index_label="parameter")
+    out = results.write_fit(args.out, dataset, idata, table, diagnostics.verdict(), data_dir)
     posterior_predictive_plot(idata, out / "posterior_predictive.png")
     pair_plot(idata, out / "pair.png")
-    (out / "diagnostics.txt").write_text(diagnostics.verdict() + "\n")
-    shown = [n for n in ("K_v", "K_z", "K_v/K_z", "A", "B", "lambda/D", "sigma_m")
-             if n in table.index]
+    from granular_hammer.inference import sites
+
+    shown = [n for n in sites.KEY_ROWS if n in table.index]
     print(table.loc[shown, ["mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk",
                             "ess_tail"]].to_string(float_format=lambda x: f"{x:.4g}"))
     print(diagnostics.verdict())
-    print(f"wrote {out / 'posterior.nc'}, {out / 'summary.csv'}, posterior_predictive.png, "
-          "pair.png, diagnostics.txt, data/")
+    print(f"wrote {out / results.POSTERIOR}, {out / results.SUMMARY}, posterior_predictive.png, "
+          f"pair.png, {results.DIAGNOSTICS}, {results.DATA}/")
     return 0
+
+
+def _settings(args, **more):
+    """The sampler settings of a sampling command (``--chains`` ... ``--weight``)."""
+    from granular_hammer.inference.fit import InferenceSettings
+
+    common = dict(chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
+                  hierarchical=getattr(args, "hierarchical", True), noise=args.noise,
+                  chain_method=args.chain_method, include_weight=args.weight)
+    if getattr(args, "model", None) is not None:
+        common["model"] = args.model
+    return InferenceSettings(**common, **more)
 
 
 def _chains_used(settings) -> str:
     """E.g. "parallel on 4 cpu device(s)": the chain method a fit will really use."""
     import jax
 
-    from granular_hammer.inference import effective_chain_method
+    from granular_hammer.inference.fit import effective_chain_method
 
     return (f"{effective_chain_method(settings)} on {jax.local_device_count()} "
             f"{jax.default_backend()} device(s)")
 
 
 def _cmd_report(args) -> int:
-    from granular_hammer.report import resolve_inputs, write_report
+    from granular_hammer.viz.report import resolve_inputs, write_report
 
     source = _data_dir(args.source)
     inputs = resolve_inputs(source)  # validates the data before anything is written
@@ -132,7 +137,7 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from granular_hammer.data import load_dataset
+    from granular_hammer.data.schema import load_dataset
 
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     for model in models:
@@ -146,27 +151,23 @@ def _cmd_compare(args) -> int:
     if "confined" in models and not (dataset.confinement() > 0).any():
         return _fail("no experiment has a container diameter: the confined law cannot be "
                      "compared on these data")
-    from granular_hammer.compare import compare_models
-    from granular_hammer.inference import InferenceSettings
+    from granular_hammer.inference.compare import compare_models
 
-    settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
-                                 seed=args.seed, hierarchical=args.hierarchical,
-                                 noise=args.noise, chain_method=args.chain_method)
+    settings = _settings(args)
     fits = 2 * len(models) if args.lfo else len(models)
     print(f"comparing {' vs '.join(models)} on {len(dataset.experiments)} experiments: "
           f"{fits} fits of {settings.chains} x ({settings.warmup} + {settings.draws}) "
           f"{_chains_used(settings)}")
     per, totals, _ = compare_models(dataset, settings, tuple(models), args.fraction, args.lfo)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    per.to_csv(out / "comparison.csv", float_format="%.6g")
-    totals.to_csv(out / "comparison_totals.csv", index=False, float_format="%.6g")
-    from granular_hammer.report import comparison_markdown
+    from granular_hammer.data import results
+    from granular_hammer.viz.report import comparison_markdown
 
-    (out / "comparison.md").write_text(comparison_markdown(per, totals, args.fraction))
+    out = results.write_comparison(args.out, per, totals,
+                                   comparison_markdown(per, totals, args.fraction))
     print(totals.to_string(index=False, float_format=lambda x: f"{x:.2f}"))
     print(per.to_string(float_format=lambda x: f"{x:.2f}"))
-    print(f"wrote {out / 'comparison.csv'}, comparison_totals.csv, comparison.md")
+    print(f"wrote {out / results.COMPARISON}, {results.COMPARISON_TOTALS}, "
+          f"{results.COMPARISON_MARKDOWN}")
     return 0
 
 
@@ -195,13 +196,10 @@ def _cmd_plan(args) -> int:
         return _fail("--container-diameter-m must be larger than --impactor-diameter-m")
     if args.impacts is not None and args.impacts < 1:
         return _fail("--impacts must be >= 1")
-    posterior_file = Path(args.posterior_dir) / "posterior.nc"
-    if not posterior_file.exists():
-        return _fail(f"{posterior_file}: not found (run `granular-hammer infer` first)")
+    from granular_hammer.data import results
 
-    import arviz as az
-
-    from granular_hammer.plan import (
+    results.posterior_file(args.posterior_dir)  # a clear error before any work
+    from granular_hammer.analysis.plan import (
         Setup,
         drop_height_for,
         impacts_to_reach,
@@ -213,18 +211,18 @@ def _cmd_plan(args) -> int:
     setup = Setup(args.impactor_diameter_m, args.impactor_mass_kg, args.hammer_mass_kg,
                   args.drop_height_m or 0.0, args.bulk_density_kg_m3,
                   args.container_diameter_m or math.inf, args.initial_depth_m)
-    posterior = az.from_netcdf(str(posterior_file)).posterior
+    posterior = results.read_posterior(args.posterior_dir).posterior
     try:
         worlds = posterior_worlds(posterior, setup, args.draws, args.seed)
     except ValueError as err:
         return _fail(str(err))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    target_mm = 1e3 * args.target_depth_m
+    target_mm = to_mm(args.target_depth_m)
     if args.impacts is None:
         answer = impacts_to_reach(setup, worlds, args.target_depth_m, args.max_impacts,
                                   args.seed)
-        question = (f"blows to reach {target_mm:.1f} mm from {1e3 * args.initial_depth_m:.1f} "
+        question = (f"blows to reach {target_mm:.1f} mm from {to_mm(args.initial_depth_m):.1f} "
                     f"mm with h = {100 * args.drop_height_m:.1f} cm")
         quantity, unit, scale = "impacts", "", 1.0
         figure = plan_plot(answer, out / "plan.png", "blows needed", question)
@@ -254,7 +252,7 @@ def _cmd_plan(args) -> int:
 
 
 def _cmd_holdout(args) -> int:
-    from granular_hammer.data import load_dataset
+    from granular_hammer.data.schema import load_dataset
 
     dataset = load_dataset(_data_dir(args.data_dir))
     only = [s.strip() for s in args.only.split(",")] if args.only else None
@@ -263,12 +261,9 @@ def _cmd_holdout(args) -> int:
         return _fail(f"--only: no experiment {sorted(unknown)} in the data set")
     if len(dataset.experiment_ids) < 2:
         return _fail("leave-one-out needs at least two experiments")
-    from granular_hammer.holdout import hold_out, holdout_plot
-    from granular_hammer.inference import InferenceSettings
+    from granular_hammer.analysis.holdout import hold_out, holdout_plot
 
-    settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=args.draws,
-                                 seed=args.seed, model=args.model, noise=args.noise,
-                                 chain_method=args.chain_method)
+    settings = _settings(args)
     print(f"leave one set-up out: {len(only or dataset.experiment_ids)} fits of "
           f"{settings.chains} x ({settings.warmup} + {settings.draws}) "
           f"{_chains_used(settings)}", flush=True)
@@ -315,7 +310,7 @@ def _cmd_dem(args) -> int:
 def _data_dir(given) -> Path:
     if given is not None:
         return Path(given)
-    from granular_hammer.paths import shipped_data_dir
+    from granular_hammer.data.shipped import shipped_data_dir
 
     path = shipped_data_dir()
     print(f"no DATA_DIR given: using the shipped synthetic replica data set {path}")
@@ -327,9 +322,9 @@ def _set_up_devices(args) -> None:
     CPU device per chain for parallel chains. Must run before JAX starts its CPU
     backend, so before any command does any work."""
     if getattr(args, "chain_method", None) == "parallel" and getattr(args, "chains", 1) > 1:
-        import numpyro
+        from granular_hammer.devices import use_host_devices
 
-        numpyro.set_host_device_count(args.chains)
+        use_host_devices(args.chains)
 
 
 def _show_warnings(caught) -> None:
@@ -363,7 +358,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--noise-mm", type=float, default=0.0,
                      help="sd of the depth measurement error [mm]; 0 = the model exactly")
     sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--method", choices=["diffrax", "closed_form"], default="diffrax")
+    sim.add_argument("--solver", choices=["diffrax", "closed_form"], default="diffrax",
+                     help="one-impact solver (same model)")
+    sim.add_argument("--method", dest="solver", choices=["diffrax", "closed_form"],
+                     help=argparse.SUPPRESS)  # the old name of --solver
     sim.add_argument("--weight", action="store_true",
                      help="include the weight m g (off in the paper's model)")
     sim.add_argument("--out", required=True, help="output data-set folder")
@@ -401,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="parallel (default): one CPU device per chain, run on threads "
                           "(2x faster than vectorized for 4 chains on 2 cores); vectorized: "
                           "all chains in one program, in lockstep")
+    inf.add_argument("--weight", action="store_true",
+                     help="include the weight m g of impactor and hammer (off in the paper's "
+                          "model); plan uses what the fit used")
     inf.set_defaults(func=_cmd_infer)
 
     rep = sub.add_parser("report", help="the paper's analysis: master curve, z_c and N_c "
@@ -429,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--noise", choices=["process", "measurement"], default="process")
     cmp_.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
                       default="parallel", help="as for infer")
+    cmp_.add_argument("--weight", action="store_true",
+                     help="include the weight m g of impactor and hammer (off in the paper's "
+                          "model); plan uses what the fit used")
     cmp_.set_defaults(func=_cmd_compare)
 
     plan = sub.add_parser(
@@ -468,6 +472,9 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("--seed", type=int, default=0)
     hold.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
                       default="parallel")
+    hold.add_argument("--weight", action="store_true",
+                     help="include the weight m g of impactor and hammer (off in the paper's "
+                          "model); plan uses what the fit used")
     hold.set_defaults(func=_cmd_holdout)
 
     dem = sub.add_parser(
@@ -492,14 +499,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _set_up_devices(args)
-    enable_compilation_cache()  # before anything compiles; GRANULAR_HAMMER_JAX_CACHE=off
+    if args.command not in ("validate", "report", "dem"):
+        enable_compilation_cache()  # before anything compiles; GRANULAR_HAMMER_JAX_CACHE=off
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DataWarning)
         try:
             code = args.func(args)
         except DataError as err:
             code = _fail(str(err))
-        except FileNotFoundError as err:
+        except (FileNotFoundError, ResultsError) as err:
             code = _fail(str(err))
     # Replayed only once the recorder is gone: inside the block every replayed warning
     # would be recorded again, appended to the list being read (an endless loop).

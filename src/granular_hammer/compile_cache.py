@@ -20,8 +20,6 @@ import os
 import warnings
 from pathlib import Path
 
-import jax
-
 ENV_VARIABLE = "GRANULAR_HAMMER_JAX_CACHE"
 _OFF = {"off", "0", "no", "false", "none"}
 
@@ -40,6 +38,8 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path | No
     cache folder, that one is kept and returned. A folder that cannot be created
     only costs a warning: the run goes on, compiling as usual.
     """
+    import jax
+
     configured = jax.config.jax_compilation_cache_dir
     if configured:
         return Path(configured)

@@ -36,7 +36,7 @@ STATE = "state"
 
 
 def _write_json(path: Path, value) -> None:
-    from granular_hammer.data import write_json
+    from granular_hammer.data.schema import write_json
 
     path.parent.mkdir(parents=True, exist_ok=True)
     write_json(path, value)
@@ -191,7 +191,7 @@ def _states(campaign: Campaign, out: Path) -> dict:
 def write_dataset_from_states(campaign: Campaign, out: Path) -> Path:
     """``experiments.csv``, ``impacts.csv`` and ``provenance.json`` from every
     series' state (series without a blow yet are left out)."""
-    from granular_hammer.data import Dataset, write_dataset
+    from granular_hammer.data.schema import Dataset, write_dataset
 
     states = _states(campaign, out)
     material = campaign.material
@@ -251,12 +251,13 @@ def provenance(campaign: Campaign, states: dict) -> dict:
                     "sets its velocity to v_i = sqrt(2 g h) m_i / (m_0 + m_i)",
         "depth": "tip (lowest point of the body) below the bed's free surface measured "
                  "before the impactor went in, once impactor and grains are at rest",
-        "rest": {"speed_m_s": campaign.rest_speed_m_s, "settle_s": campaign.settle_time_s,
-                 "max_blow_s": campaign.max_blow_time_s,
-                 "relaxation": "after the impactor first stops going down, a viscous drag "
-                               f"on every body (damping time {engine.RELAXATION_TIME} s) "
-                               "until its speed stays below speed_m_s for two checks 1 ms "
-                               "apart, then settle_s more"},
+        "rest": {"speed_m_s": campaign.rest_speed_m_s, "max_blow_s": campaign.max_blow_time_s,
+                 "relaxation": "after the impactor first stops going down, a weak viscous "
+                               f"drag on every body (damping time {engine.RELAXATION_TIME} s) "
+                               "until the impactor moved less than "
+                               f"{engine.STILL_DISPLACEMENT} m in each of two consecutive "
+                               f"{engine.STILL_WINDOW} s windows with its speed below "
+                               "speed_m_s"},
         "beds": beds,
         "series": {sid: {k: v for k, v in s.items() if k not in ("depths_m", "bed_info")}
                    for sid, s in states.items()},

@@ -377,21 +377,36 @@ class BlowFailed(RuntimeError):
     """The impactor did not come to rest within the allowed time."""
 
 
-RELAXATION_TIME = 1e-3
-"""Damping time [s] of the viscous relaxation that ends a blow (see :func:`blow`)."""
+RELAXATION_TIME = 0.03
+"""Damping time [s] of the weak viscous drag on every body while the system comes to
+rest after a blow (see :func:`blow`)."""
+STILL_WINDOW = 5e-3
+"""[s]: the impactor is at rest when its position changed by less than
+:data:`STILL_DISPLACEMENT` over each of two consecutive windows this long."""
+STILL_DISPLACEMENT = 1e-6
+"""[m] (a mean speed of 0.2 mm/s over the window)."""
 
 
 def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
     """One blow: the impactor (with the hammer's mass) leaves at ``v_i`` downwards
-    and penetrates, undamped, until it first stops going down; then the system
-    relaxes to rest under a viscous drag on every body (damping time
-    :data:`RELAXATION_TIME`), the grains settle, and the new tip depth below the
-    initial free surface is recorded in ``state`` with the blow's cost.
+    and penetrates, undamped, until it first stops going down; then the system comes
+    to rest under a weak viscous drag on every body (damping time
+    :data:`RELAXATION_TIME`), until the impactor's position is stable (less than
+    :data:`STILL_DISPLACEMENT` over each of two windows of :data:`STILL_WINDOW`) and
+    its speed below the spec's rest speed; the new tip depth below the initial free
+    surface is recorded in ``state`` with the blow's cost.
 
-    Why the relaxation: with soft contacts the impactor then rings on the bed (in a
-    periodic bed, a 25 ms oscillation of 0.1 mm and 3 cm/s that had not died out
-    after 0.4 s); the lab waits 10-100 s between blows, so the depth it measures is
-    the static one, which the damped relaxation reaches without moving the mean."""
+    Why this rule: with soft contacts the bed is springy. The impactor rebounds from
+    its deepest point (0.5-0.8 mm in the 40 mm tube), and in a periodic bed the
+    column rings (a 25 ms oscillation of 0.1 mm and 3 cm/s that had not died out
+    after 0.4 s undamped). The lab waits 10-100 s between blows, so the depth it
+    measures is the static one. A strong drag (1 ms) froze the impactor near its
+    deepest point instead, in a state still pushed up by the bed: in the tube, one
+    blow after blow 14 ended 0.90 mm deeper under it, 0.62 mm under a 10 ms drag
+    judged by speed alone, and -0.15 mm (the previous, frozen state relaxed) after
+    0.8 s undamped, where the impactor had been still to 4 nm for 0.7 s. A weak drag
+    leaves the static equilibrium where it is; judging rest by the position, not the
+    speed, keeps an overdamped creep from passing for rest."""
     material = campaign.material
     dt = material.contact()["time_step"]
     chunk = max(1, int(5e-4 / dt))
@@ -418,20 +433,22 @@ def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
     gamma = grain_mass / RELAXATION_TIME
     atom_mass = (series.impactor_mass_kg + series.hammer_mass_kg) / state["impactor_spheres"]
     lmp.command(f"fix relax all viscous {gamma:.8g} scale {IMPACTOR} {atom_mass / grain_mass:.8g}")
-    calm = 0
+    window = max(1, int(STILL_WINDOW / dt))
+    still = 0
+    last = float(lmp.extract_variable("zc"))
     while True:  # relaxation to rest
-        lmp.command(f"run {2 * chunk} post no")
-        steps += 2 * chunk
+        lmp.command(f"run {window} post no")
+        steps += window
+        z = float(lmp.extract_variable("zc"))
         speed = abs(float(lmp.extract_variable("vz")))
-        calm = calm + 1 if speed < campaign.rest_speed_m_s else 0
-        if calm >= 2:
+        still = still + 1 if (abs(z - last) < STILL_DISPLACEMENT
+                              and speed < campaign.rest_speed_m_s) else 0
+        last = z
+        if still >= 2:
             break
         if steps * dt > campaign.max_blow_time_s:
             lmp.command("unfix relax")
             fail(speed)
-    settle = max(1, int(campaign.settle_time_s / dt))
-    lmp.command(f"run {settle} post no")
-    steps += settle
     lmp.command("unfix relax")
     lmp.command("unfix body")
     xcm = float(lmp.extract_variable("zc"))

@@ -14,20 +14,12 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from granular_hammer.chain import ImpactSeries, as_arrays
-from granular_hammer.model import SolverOptions, campaign_series
-from granular_hammer.params import Experiment, Prefactors
-
-AXIS = "batch"
-
-
-def batch_mesh(devices=None) -> Mesh:
-    """A one-axis mesh (named ``"batch"``) over ``devices`` (default: all devices)."""
-    devices = jax.devices() if devices is None else devices
-    return Mesh(np.asarray(devices), (AXIS,))
+from granular_hammer.devices import AXIS, batch_mesh
+from granular_hammer.physics.impacts import ImpactSeries, as_arrays
+from granular_hammer.physics.ode import SolverOptions, campaign_series
+from granular_hammer.physics.parameters import Experiment, Prefactors
 
 
 def _pad(x, n: int):
@@ -39,10 +31,11 @@ def _pad(x, n: int):
 
 
 def sharded_campaign_series(experiments: Experiment, prefactors: Prefactors, n_impacts: int,
-                            confined=False, options: SolverOptions = SolverOptions(),
+                            law=0, options: SolverOptions = SolverOptions(),
                             method: str = "closed_form", increment_factors=None,
-                            mesh: Mesh | None = None) -> ImpactSeries:
-    """:func:`granular_hammer.model.campaign_series` with the batch axis sharded.
+                            mesh: Mesh | None = None,
+                            include_weight: bool = False) -> ImpactSeries:
+    """:func:`granular_hammer.physics.ode.campaign_series` with the batch axis sharded.
 
     Same arguments and result (``(n_experiments, n_impacts)``, gathered to the
     caller's shape); ``prefactors`` may be shared scalars or per experiment.
@@ -61,11 +54,11 @@ def sharded_campaign_series(experiments: Experiment, prefactors: Prefactors, n_i
 
     experiments = jax.tree.map(place, experiments)
     prefactors = jax.tree.map(place, prefactors)
-    confined = place(jnp.broadcast_to(jnp.asarray(confined, dtype=bool), (n,)))
+    law = place(jnp.broadcast_to(jnp.asarray(law, dtype=int), (n,)))
     if increment_factors is not None:
         increment_factors = place(increment_factors)
-    series = campaign_series(experiments, prefactors, n_impacts, confined, options, method,
-                             increment_factors)
+    series = campaign_series(experiments, prefactors, n_impacts, law, options, method,
+                             increment_factors, include_weight)
     return jax.tree.map(lambda x: x[:n], series)
 
 

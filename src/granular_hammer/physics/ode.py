@@ -28,18 +28,29 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from granular_hammer.chain import ImpactSeries, as_arrays, check_series, run_campaign, run_series
-from granular_hammer.closed_form import closed_form_rest_depth
-from granular_hammer.forces import inertial_drag, net_resistance, quasi_static_resistance, weight
-from granular_hammer.params import Experiment, Prefactors
-from granular_hammer.solvers import UnrolledERK
+from granular_hammer.physics.closed_form import closed_form_rest_depth
+from granular_hammer.physics.impacts import (
+    ImpactSeries,
+    as_arrays,
+    check_series,
+    run_campaign,
+    run_series,
+)
+from granular_hammer.physics.laws import (
+    inertial_drag,
+    net_resistance,
+    quasi_static_resistance,
+    weight,
+)
+from granular_hammer.physics.parameters import Experiment, Prefactors
+from granular_hammer.physics.solvers import UnrolledERK
 
 
 class SolverOptions(eqx.Module):
     """How each blow is integrated.
 
     Attributes:
-        solver: a diffrax solver (default :class:`~granular_hammer.solvers.UnrolledERK`
+        solver: a diffrax solver (default :class:`~granular_hammer.physics.solvers.UnrolledERK`
             with the Tsit5 tableau: 5th order explicit, stages written out; any diffrax
             solver such as ``diffrax.Tsit5()`` gives the same result, slower).
         steps: fixed steps per blow when ``adaptive`` is False; 16 reproduces the
@@ -56,10 +67,12 @@ class SolverOptions(eqx.Module):
             to compile, forward and reverse differentiable); ``"diffeqsolve"`` runs
             them through :func:`diffrax.diffeqsolve`. Same arithmetic, same result.
             Adaptive stepping always uses ``diffeqsolve``.
-        include_weight: add the weight ``m g`` of the impactor and hammer. Where the
-            weight nearly balances the resistance at rest, the first blows go deep
-            and fixed steps lose accuracy (1e-7 m with 12 steps in the paper's
-            lightest corner): use ``adaptive=True`` there.
+
+    The weight of impactor and hammer is physics, not a solver option: it is the
+    ``include_weight`` argument of :func:`impact_series` and :func:`campaign_series`.
+    Where the weight nearly balances the resistance at rest, the first blows go deep
+    and fixed steps lose accuracy (1e-7 m with 12 steps in the paper's lightest
+    corner): use ``adaptive=True`` there.
     """
 
     solver: diffrax.AbstractSolver = UnrolledERK()
@@ -69,7 +82,6 @@ class SolverOptions(eqx.Module):
     atol: float = eqx.field(static=True, default=1e-13)
     max_steps: int = eqx.field(static=True, default=4096)
     adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint()
-    include_weight: bool = eqx.field(static=True, default=False)
     loop: str = eqx.field(static=True, default="scan")
 
     def __check_init__(self):
@@ -79,17 +91,29 @@ class SolverOptions(eqx.Module):
             raise ValueError(f"loop must be 'scan' or 'diffeqsolve', got {self.loop!r}")
 
 
-def _log_energy_coordinate(start_depth, experiment, prefactors, confined, weight_factor):
+def forward_mode_options(options: SolverOptions) -> SolverOptions:
+    """The same solve, set up for forward-mode autodiff: diffrax's Runge-Kutta stage
+    loop as a plain ``lax`` loop (its default checkpointed loop is reverse-only) and
+    the ``ForwardMode`` adjoint for ``diffeqsolve``."""
+    solver = options.solver
+    if hasattr(solver, "scan_kind"):
+        solver = eqx.tree_at(lambda s: s.scan_kind, solver, "lax",
+                             is_leaf=lambda x: x is None)
+    return eqx.tree_at(lambda o: (o.solver, o.adjoint), options,
+                       (solver, diffrax.ForwardMode()))
+
+
+def _log_energy_coordinate(start_depth, experiment, prefactors, law, weight_factor):
     """Scales of the coordinate ``x``: drag at impact ``A`` [N], reference ``F`` [N], span ``r``."""
     drag = inertial_drag(experiment.impact_velocity**2, experiment.bulk_density,
                          experiment.impactor_diameter, prefactors.inertial)
     net_weight = weight_factor * weight(experiment.total_mass)
-    at_start = quasi_static_resistance(start_depth, experiment, prefactors, confined) - net_weight
+    at_start = quasi_static_resistance(start_depth, experiment, prefactors, law) - net_weight
     # At z0 = 0 the unbounded friction vanishes: take the reference a little deeper.
     offset = 0.1 * jnp.minimum(experiment.inertial_length(prefactors.inertial),
                                experiment.impactor_diameter)
     nearby = quasi_static_resistance(start_depth + offset, experiment, prefactors,
-                                     confined) - net_weight
+                                     law) - net_weight
     reference = jnp.where(at_start > 1e-3 * nearby, at_start, nearby)
     return drag, reference, jnp.log1p(drag / reference)
 
@@ -99,20 +123,20 @@ def _depth_rate(x, depth, args):
     # dz/dx = -(m v_i^2 / 2) (ds/dx) / R = -c e^{x r} / (F (e^{x r} - 1) + F_qs(z) - W)
     # with c = m v_i^2 F r / (2 A): one exponential per evaluation (e - 1 instead of
     # expm1 costs at most F * 1e-16 in a resistance of at least F).
-    experiment, prefactors, confined, net_weight, reference, span, scale = args
+    experiment, prefactors, law, net_weight, reference, span, scale = args
     growth = jnp.exp(x * span)
     resistance = (reference * (growth - 1.0)
-                  + quasi_static_resistance(depth, experiment, prefactors, confined) - net_weight)
+                  + quasi_static_resistance(depth, experiment, prefactors, law) - net_weight)
     return -scale * growth / resistance
 
 
-def _rate_args(start_depth, experiment, prefactors, confined, weight_factor):
+def _rate_args(start_depth, experiment, prefactors, law, weight_factor):
     """Everything the rate needs that is constant during one blow, computed once."""
     drag, reference, span = _log_energy_coordinate(start_depth, experiment, prefactors,
-                                                   confined, weight_factor)
+                                                   law, weight_factor)
     scale = 0.5 * experiment.total_mass * experiment.impact_velocity**2 * reference * span / drag
     net_weight = weight_factor * weight(experiment.total_mass)
-    return experiment, prefactors, confined, net_weight, reference, span, scale
+    return experiment, prefactors, law, net_weight, reference, span, scale
 
 
 _TERM = diffrax.ODETerm(_depth_rate)
@@ -130,8 +154,8 @@ def _stepped_rest_depth(options: SolverOptions):
         solver = eqx.tree_at(lambda s: s.scan_kind, solver, "bounded",
                              is_leaf=lambda x: x is None)
 
-    def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
-        args = _rate_args(start_depth, experiment, prefactors, confined, weight_factor)
+    def one_impact(start_depth, experiment, prefactors, law, weight_factor):
+        args = _rate_args(start_depth, experiment, prefactors, law, weight_factor)
         state = solver.init(_TERM, 1.0, 1.0 - 1.0 / steps, start_depth, args)
 
         def _step(carry, k):
@@ -160,10 +184,10 @@ def _diffrax_rest_depth(options: SolverOptions):
         controller = diffrax.ConstantStepSize()
         dt0, max_steps = -1.0 / options.steps, options.steps
 
-    def one_impact(start_depth, experiment, prefactors, confined, weight_factor):
+    def one_impact(start_depth, experiment, prefactors, law, weight_factor):
         solution = diffrax.diffeqsolve(
             _TERM, options.solver, t0=1.0, t1=0.0, dt0=dt0, y0=start_depth,
-            args=_rate_args(start_depth, experiment, prefactors, confined, weight_factor),
+            args=_rate_args(start_depth, experiment, prefactors, law, weight_factor),
             stepsize_controller=controller, adjoint=options.adjoint, max_steps=max_steps,
             saveat=diffrax.SaveAt(t1=True), throw=False)
         ok = solution.result == diffrax.RESULTS.successful
@@ -183,17 +207,17 @@ def _one_impact_solver(method: Method, options: SolverOptions):
     raise ValueError(f"unknown method {method!r}; use 'diffrax' or 'closed_form'")
 
 
-def rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors, confined=False,
-               options: SolverOptions = SolverOptions()):
+def rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors, law=0,
+               options: SolverOptions = SolverOptions(), include_weight: bool = False):
     """Rest depth z_N [m] after one blow that starts at ``start_depth`` [m] (diffrax).
 
     Returns ``(depth, solver_succeeded)``. Does not check that the impactor can stop;
     :func:`impact_series` does.
     """
-    weight_factor = 1.0 if options.include_weight else 0.0
+    weight_factor = 1.0 if include_weight else 0.0
     return _jit_call(_diffrax_rest_depth(options), jnp.asarray(start_depth, dtype=float),
                      as_arrays(experiment), as_arrays(prefactors),
-                     jnp.asarray(confined, dtype=bool), jnp.asarray(weight_factor))
+                     jnp.asarray(law, dtype=int), jnp.asarray(weight_factor))
 
 
 @eqx.filter_jit
@@ -202,31 +226,35 @@ def _jit_call(function, *args):
 
 
 def impact_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int,
-                  confined=False, options: SolverOptions = SolverOptions(),
-                  method: Method = "diffrax", check: bool = True) -> ImpactSeries:
+                  law=0, options: SolverOptions = SolverOptions(),
+                  method: Method = "diffrax", check: bool = True,
+                  include_weight: bool = False) -> ImpactSeries:
     """Rest depths z_1..z_n of one experiment, a ``lax.scan`` over blows.
 
     Args:
         experiment: the set-up (scalars).
         prefactors: K_v, K_z, lambda, K_p.
         n_impacts: number of blows (static).
-        confined: use the Janssen-like friction law.
+        law: index of the friction law (:data:`~granular_hammer.physics.laws.LAWS`;
+            ``True`` reads as the Janssen-like law).
         options: integration options (diffrax method).
         method: ``"diffrax"`` (integrator of record) or ``"closed_form"``.
         check: in eager use, raise :class:`ImpactorCannotStopError` (or RuntimeError
             for a solver failure) instead of returning flagged results.
+        include_weight: add the weight ``m g`` of impactor and hammer.
 
     Returns:
         :class:`ImpactSeries` with depths [m] and validity flags.
     """
     series = run_series(_one_impact_solver(method, options), experiment, prefactors, n_impacts,
-                        confined, options.include_weight)
+                        law, include_weight)
     return check_series(series) if check else series
 
 
 def campaign_series(experiments: Experiment, prefactors: Prefactors, n_impacts: int,
-                    confined=False, options: SolverOptions = SolverOptions(),
-                    method: Method = "diffrax", increment_factors=None) -> ImpactSeries:
+                    law=0, options: SolverOptions = SolverOptions(),
+                    method: Method = "diffrax", increment_factors=None,
+                    include_weight: bool = False) -> ImpactSeries:
     """Series for a batch of experiments (``vmap``; prefactors shared or per experiment).
 
     Depth has shape ``(n_experiments, n_impacts)``; shorter measured series are
@@ -235,11 +263,11 @@ def campaign_series(experiments: Experiment, prefactors: Prefactors, n_impacts: 
     inspect ``ImpactSeries.valid``.
     """
     return run_campaign(_one_impact_solver(method, options), experiments, prefactors,
-                        n_impacts, confined, options.include_weight, increment_factors)
+                        n_impacts, law, include_weight, increment_factors)
 
 
 def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,
-                           confined=False, include_weight: bool = False, rtol: float = 1e-12,
+                           law=0, include_weight: bool = False, rtol: float = 1e-12,
                            atol: float = 1e-14, max_steps: int = 100_000):
     """Rest depth [m] from ``m dv/dt = -R(z, v^2)`` in time, stopped by an event at v = 0.
 
@@ -247,19 +275,19 @@ def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     meant for speed. Returns ``(depth, stop_time)``.
     """
     return _time_domain(jnp.asarray(start_depth, dtype=float), as_arrays(experiment),
-                        as_arrays(prefactors), jnp.asarray(confined, dtype=bool),
+                        as_arrays(prefactors), jnp.asarray(law, dtype=int),
                         include_weight, rtol, atol, max_steps)
 
 
 @eqx.filter_jit
-def _time_domain(start_depth, experiment, prefactors, confined, include_weight, rtol, atol,
+def _time_domain(start_depth, experiment, prefactors, law, include_weight, rtol, atol,
                  max_steps):
     weight_factor = 1.0 if include_weight else 0.0
     m, v_i = experiment.total_mass, experiment.impact_velocity
 
     def vector_field(t, y, args):
         z, v = y
-        force = net_resistance(z, v**2, experiment, prefactors, confined) - (
+        force = net_resistance(z, v**2, experiment, prefactors, law) - (
             weight_factor * weight(m))
         return jnp.stack([v, -force / m])
 
@@ -277,5 +305,6 @@ def _time_domain(start_depth, experiment, prefactors, confined, include_weight, 
     return solution.ys[-1, 0], solution.ts[-1]
 
 
-__all__ = ["ImpactSeries", "SolverOptions", "campaign_series", "impact_series", "rest_depth",
+__all__ = ["ImpactSeries", "SolverOptions", "campaign_series", "forward_mode_options",
+           "impact_series", "rest_depth",
            "time_domain_rest_depth"]

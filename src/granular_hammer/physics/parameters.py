@@ -13,14 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from granular_hammer._types import Array, ScalarLike
-
-GRAVITY = 9.81
-"""Gravitational acceleration g [m s^-2]."""
-
-CONFINED_ABOVE = 0.3
-"""d/D from which the walls change the law (the paper's Fig. 4): the Janssen-like
-friction is used from here on by ``--model auto``, ``plan`` and the phenomenology."""
+from granular_hammer.paper import CONFINED_ABOVE, GRAVITY
+from granular_hammer.physics._types import Array, ScalarLike
 
 
 class ImpactorCannotStopError(RuntimeError):

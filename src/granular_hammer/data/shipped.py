@@ -9,10 +9,10 @@ REPLICA_NAME = "replica"
 
 def shipped_data_dir() -> Path:
     """Folder of the synthetic replica campaign shipped with the package."""
-    here = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parent.parent  # src/granular_hammer
     candidates = [
-        here / "data" / REPLICA_NAME,  # installed wheel (force-included)
-        here.parent.parent / "data" / REPLICA_NAME,  # source checkout / editable install
+        package / "data" / REPLICA_NAME,  # installed wheel (force-included)
+        package.parent.parent / "data" / REPLICA_NAME,  # source checkout / editable install
         Path.cwd() / "data" / REPLICA_NAME,
     ]
     for candidate in candidates:

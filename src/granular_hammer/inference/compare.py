@@ -19,6 +19,7 @@ in its column name.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -28,9 +29,11 @@ import numpy as np
 import pandas as pd
 from scipy.special import logsumexp
 
-from granular_hammer.data import Dataset
-from granular_hammer.inference import InferenceSettings, infer, prepare
-from granular_hammer.process_noise import innovation_log_densities
+from granular_hammer.data.schema import Dataset
+from granular_hammer.inference import sites
+from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
+from granular_hammer.inference.problem import prepare
 
 
 def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]]:
@@ -44,39 +47,41 @@ def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]
     return Dataset(dataset.experiments, impacts, dataset.source + f" (first {fraction:.0%})"), cut
 
 
-def _theta_draws(posterior, n_exp: int, thin: int) -> np.ndarray:
-    """``(draws, experiments, 5)``: K_v, K_z, lambda, sigma, scatter per draw."""
+def series_parameter_draws(posterior, n_exp: int, thin: int = 1) -> SeriesParameters:
+    """:class:`SeriesParameters` of every ``thin``-th draw, fields ``(draws, experiments)``
+    (a measurement-noise fit has no increment scatter: 0)."""
     def flat(name, per_experiment):
         value = np.asarray(posterior[name])
         value = value.reshape((-1,) + value.shape[2:])[::thin]
         return value if per_experiment else np.repeat(value[:, None], n_exp, axis=1)
 
-    scatter = (flat("increment_scatter", False) if "increment_scatter" in posterior
-               else np.zeros_like(flat("sigma_m", False)))
-    return np.stack([flat("K_v_experiment", True), flat("K_z_experiment", True),
-                     flat("lambda_experiment_m", True), flat("sigma_m", False), scatter],
-                    axis=-1)
+    noise = flat(sites.NOISE, False)
+    scatter = flat(sites.SCATTER, False) if sites.SCATTER in posterior else np.zeros_like(noise)
+    return SeriesParameters(flat(sites.K_V_EXPERIMENT, True), flat(sites.K_Z_EXPERIMENT, True),
+                            flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter)
 
 
-@jax.jit
-def _future_scores(problem, future, theta):
+@functools.partial(jax.jit, static_argnames="include_weight")
+def _future_scores(problem, future, params, include_weight=False):
     """Per experiment, the filter's log density of the blows marked ``future`` given
     the ones before them (one draw). The data are an argument: one compilation per
     data shape."""
-    per_impact = jax.vmap(innovation_log_densities)(theta, problem.experiments, problem.depth,
-                                                    problem.mask, jnp.asarray(problem.confined))
+    one = functools.partial(innovation_log_densities, include_weight=include_weight)
+    per_impact = jax.vmap(one)(params, problem.experiments, problem.depth, problem.mask,
+                               jnp.asarray(problem.law))
     return jnp.sum(jnp.where(future & problem.mask, per_impact, 0.0), axis=1)
 
 
 def future_log_density(posterior, dataset: Dataset, model: str, cut: dict[str, int],
-                       thin: int = 1) -> pd.Series:
+                       thin: int = 1, include_weight: bool = False) -> pd.Series:
     """Per experiment: ``log mean_s p(y_{k > cut} | y_{k <= cut}, theta_s)`` [nats]."""
     problem = prepare(dataset, model)
-    theta = _theta_draws(posterior, len(problem.experiment_ids), thin)
+    draws = series_parameter_draws(posterior, len(problem.experiment_ids), thin)
     impact = jnp.arange(1, problem.n_impacts + 1)
     future = jnp.asarray([impact > cut[i] for i in problem.experiment_ids])
-    scores = np.stack([np.asarray(_future_scores(problem, future, jnp.asarray(t)))
-                       for t in theta])  # (draws, exp)
+    scores = np.stack([np.asarray(_future_scores(
+        problem, future, SeriesParameters(*(jnp.asarray(f[s]) for f in draws)),
+        include_weight=include_weight)) for s in range(draws.noise.shape[0])])  # (draws, exp)
     values = logsumexp(scores, axis=0) - math.log(scores.shape[0])
     return pd.Series(values, index=problem.experiment_ids, name=model)
 
@@ -120,7 +125,8 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
                "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences}
         if leave_future_out:
             past_idata, _, past_diag, _ = infer(past, replace(settings, model=model))
-            lfo_e = future_log_density(past_idata.posterior, dataset, model, cut)
+            lfo_e = future_log_density(past_idata.posterior, dataset, model, cut,
+                                       include_weight=settings.include_weight)
             per[f"lfo_{model}"] = lfo_e
             row["elpd_lfo"] = float(lfo_e.sum())
             row["lfo_divergences"] = past_diag.divergences
@@ -144,4 +150,5 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
     return per, totals, fits
 
 
-__all__ = ["compare_models", "future_log_density", "pointwise_loo", "truncate"]
+__all__ = ["compare_models", "future_log_density", "pointwise_loo", "series_parameter_draws",
+           "truncate"]

@@ -1,9 +1,10 @@
 """Closed-form solution of one impact: the oracle of the ODE model, and a fast solver.
 
 In ``u = v^2`` the equation of motion is linear,
-``du/dz = -a u - Q(z) + g_w`` with ``Q(z) = b z^2 + q z`` (unbounded) or
-``Q(z) = c exp(z / lambda) + q z`` (confined), ``a = 1 / L0``,
-``b = 2 K_z rho g d / m``, ``c = b lambda^2``, ``q = 2 K_p rho g d^2 / m`` and
+``du/dz = -a u - Q(z) + g_w`` with ``Q(z) = b f(z) + q z``, ``f`` the shape of the
+experiment's friction law (``z^2`` lateral, ``lambda^2 exp(z / lambda)`` Janssen-like;
+:mod:`granular_hammer.physics.laws` holds each law's particular solution and bound),
+``a = 1 / L0``, ``b = 2 K_z rho g d / m``, ``q = 2 K_p rho g d^2 / m`` and
 ``g_w = 2 g`` when the weight is included (0 otherwise). Its solution from
 ``u(z_{N-1}) = v_i^2`` is ``u(z) = (v_i^2 - u_p(z_{N-1})) exp(-a (z - z_{N-1})) + u_p(z)``
 with the particular solution ``u_p``; the rest depth ``z_N`` is the first root of
@@ -25,10 +26,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from granular_hammer._types import Array
-from granular_hammer.chain import ImpactSeries, check_series, run_campaign, run_series
-from granular_hammer.forces import _safe_length
-from granular_hammer.params import GRAVITY, Experiment, Prefactors
+from granular_hammer.physics import laws
+from granular_hammer.physics._types import Array
+from granular_hammer.physics.impacts import ImpactSeries, check_series, run_campaign, run_series
+from granular_hammer.physics.parameters import GRAVITY, Experiment, Prefactors
 
 _NEWTON_ITERATIONS = 20
 _FLOOR_ULPS = 64.0
@@ -41,10 +42,10 @@ class ImpactCoefficients(NamedTuple):
         drag: ``a = 1 / L0 = 2 K_v rho d^2 / m`` [1/m].
         friction: ``b = 2 K_z rho g d / m`` [1/(m s^2)].
         tip: ``q = 2 K_p rho g d^2 / m`` [1/s^2].
-        janssen_length: ``lambda`` [m] (1 where not confined, never used there).
+        janssen_length: ``lambda`` [m] (1 where the law does not use it).
         speed_sq: impact speed squared ``v_i^2`` [m^2/s^2].
         weight: ``g_w`` = 2 g with the weight included, else 0 [m/s^2].
-        confined: 1.0 for the Janssen-like law, 0.0 for the unbounded one.
+        law: index of the friction law in :data:`~granular_hammer.physics.laws.LAWS`.
     """
 
     drag: Array
@@ -53,10 +54,10 @@ class ImpactCoefficients(NamedTuple):
     janssen_length: Array
     speed_sq: Array
     weight: Array
-    confined: Array
+    law: Array
 
 
-def impact_coefficients(experiment: Experiment, prefactors: Prefactors, confined=False,
+def impact_coefficients(experiment: Experiment, prefactors: Prefactors, law=0,
                         weight_factor=0.0) -> ImpactCoefficients:
     """:class:`ImpactCoefficients` of a set-up (differentiable in every input)."""
     m = experiment.total_mass
@@ -65,27 +66,23 @@ def impact_coefficients(experiment: Experiment, prefactors: Prefactors, confined
         drag=1.0 / experiment.inertial_length(prefactors.inertial),
         friction=2.0 * prefactors.friction * rho * GRAVITY * d / m,
         tip=2.0 * prefactors.tip * rho * GRAVITY * d**2 / m,
-        janssen_length=_safe_length(prefactors.janssen_length, confined),
+        janssen_length=laws.safe_length(prefactors.janssen_length, law),
         speed_sq=experiment.impact_velocity**2,
         weight=2.0 * GRAVITY * jnp.asarray(weight_factor, dtype=float),
-        confined=jnp.asarray(confined, dtype=float),
+        law=jnp.asarray(law, dtype=int),
     )
 
 
 def _resistance(z, c: ImpactCoefficients):
     """``Q(z)``: twice the quasi-static resistance per unit mass [m/s^2]."""
-    lam = c.janssen_length
-    friction = jnp.where(c.confined > 0.5, c.friction * lam**2 * jnp.exp(z / lam),
-                         c.friction * z**2)
-    return friction + c.tip * z
+    return c.friction * laws.by_law(c.law, "shape", z, c.janssen_length) + c.tip * z
 
 
 def _particular_solution(z, c: ImpactCoefficients):
-    ia, lam = 1.0 / c.drag, c.janssen_length
-    unbounded = -c.friction * ia * (z**2 - 2.0 * z * ia + 2.0 * ia**2)
-    walls = -c.friction * lam**2 / (c.drag + 1.0 / lam) * jnp.exp(z / lam)
+    ia = 1.0 / c.drag
+    friction = laws.by_law(c.law, "particular", z, c.friction, c.drag, c.janssen_length)
     tip = -c.tip * ia * (z - ia)
-    return jnp.where(c.confined > 0.5, walls, unbounded) + tip + c.weight * ia
+    return friction + tip + c.weight * ia
 
 
 def _speed_sq_terms(z, start_depth, start_speed_sq, c: ImpactCoefficients):
@@ -104,9 +101,9 @@ def _speed_sq(z, start_depth, start_speed_sq, c: ImpactCoefficients):
 
 
 def speed_sq_along_path(z, start_depth, start_speed_sq, experiment: Experiment,
-                        prefactors: Prefactors, confined=False, weight_factor=0.0):
+                        prefactors: Prefactors, law=0, weight_factor=0.0):
     """Exact ``v^2(z)`` [m^2 s^-2] during one advance that starts at ``start_depth`` [m]."""
-    c = impact_coefficients(experiment, prefactors, confined, weight_factor)
+    c = impact_coefficients(experiment, prefactors, law, weight_factor)
     return _speed_sq(z, start_depth, start_speed_sq, c)
 
 
@@ -116,17 +113,16 @@ def _residual(z, start_depth, c: ImpactCoefficients):
 
 def _upper_bound(start_depth, c: ImpactCoefficients):
     """A depth the impactor cannot pass [m], from energy with drag dropped."""
-    v2, lam = c.speed_sq, c.janssen_length
+    v2 = c.speed_sq
     # Work against (resistance at start - weight) over the whole advance.
     at_rest = _resistance(start_depth, c) - c.weight
     stopping = at_rest > 0
     at_rest = jnp.where(stopping, at_rest, 1.0)
     energy_bound = jnp.where(stopping, v2 / at_rest, jnp.inf)
     # Friction-only closed forms (valid bounds without the weight; the tip only helps).
-    cubic = jnp.cbrt(start_depth**3 + 3.0 * v2 / c.friction) - start_depth
-    log_law = lam * jnp.log1p(v2 / (c.friction * lam**3) * jnp.exp(-start_depth / lam))
-    friction_bound = jnp.where(c.weight > 0, jnp.inf,
-                               jnp.where(c.confined > 0.5, log_law, cubic))
+    friction_only = laws.by_law(c.law, "friction_only", start_depth, v2 / c.friction,
+                                c.janssen_length) - start_depth
+    friction_bound = jnp.where(c.weight > 0, jnp.inf, friction_only)
     # Resistance frozen at its start value (it only grows): exact L0 log1p(drag / R0),
     # the tight bound when inertia dominates (weak friction).
     frozen_bound = jnp.where(stopping, jnp.log1p(c.drag * v2 / at_rest) / c.drag, jnp.inf)
@@ -210,48 +206,46 @@ def _rest_depth_and_slope_jvp(primals, tangents):
 
 
 def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,
-                           confined=False, weight_factor=0.0):
+                           law=0, weight_factor=0.0):
     """Rest depth z_N [m] after one blow from ``start_depth`` [m], in closed form.
 
     Returns ``(rest_depth, converged)``: the signature of a one-impact solver (the
     second item is False if Newton's last step was not negligible). Call it with
-    prefactors that can stop the impactor (see :func:`granular_hammer.forces.can_stop`).
+    prefactors that can stop the impactor (see :func:`granular_hammer.physics.laws.can_stop`).
     """
-    c = impact_coefficients(experiment, prefactors, confined, weight_factor)
+    c = impact_coefficients(experiment, prefactors, law, weight_factor)
     depth, _, converged = rest_depth_and_slope(jnp.asarray(start_depth, dtype=float), c)
     return depth, jax.lax.stop_gradient(converged) > 0.5
 
 
 def closed_form_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int,
-                       confined=False, include_weight: bool = False,
+                       law=0, include_weight: bool = False,
                        check: bool = True) -> ImpactSeries:
     """Rest depths after ``n_impacts`` blows, in closed form; see :class:`ImpactSeries`."""
-    series = run_series(closed_form_rest_depth, experiment, prefactors, n_impacts, confined,
+    series = run_series(closed_form_rest_depth, experiment, prefactors, n_impacts, law,
                         include_weight)
     return check_series(series) if check else series
 
 
 def closed_form_campaign(experiments: Experiment, prefactors: Prefactors, n_impacts: int,
-                         confined=False, include_weight: bool = False) -> ImpactSeries:
+                         law=0, include_weight: bool = False) -> ImpactSeries:
     """Closed-form series for a batch of experiments (``vmap``); no eager check."""
-    return run_campaign(closed_form_rest_depth, experiments, prefactors, n_impacts, confined,
+    return run_campaign(closed_form_rest_depth, experiments, prefactors, n_impacts, law,
                         include_weight)
 
 
 def friction_only_depths(experiment: Experiment, prefactors: Prefactors, n_impacts: int,
-                         confined=False):
-    """Exact z_N [m] of the friction-only model (no drag, no weight, no tip).
-
-    Unbounded: ``z_N^3 = z_0^3 + 3 N m v_i^2 / (2 K_z rho g d)``; confined:
+                         law=0):
+    """Exact z_N [m] of the friction-only model (no drag, no weight, no tip): N blows
+    of energy ``m v_i^2 / 2`` each absorbed by friction alone. Lateral:
+    ``z_N^3 = z_0^3 + 3 N m v_i^2 / (2 K_z rho g d)``; Janssen-like:
     ``z_N = lambda ln[exp(z_0 / lambda) + N m v_i^2 / (2 K_z rho g d lambda^3)]``.
     """
     n = jnp.arange(1, n_impacts + 1)
     m, v2, z0 = experiment.total_mass, experiment.impact_velocity**2, experiment.initial_depth
     k = prefactors.friction * experiment.bulk_density * GRAVITY * experiment.impactor_diameter
-    lam = _safe_length(prefactors.janssen_length, confined)
-    cubic = jnp.cbrt(z0**3 + 1.5 * n * m * v2 / k)
-    log_law = lam * jnp.log(jnp.exp(z0 / lam) + 0.5 * n * m * v2 / (k * lam**3))
-    return jnp.where(confined, log_law, cubic)
+    lam = laws.safe_length(prefactors.janssen_length, law)
+    return laws.by_law(law, "friction_only", z0, 0.5 * n * m * v2 / k, lam)
 
 
 __all__ = [

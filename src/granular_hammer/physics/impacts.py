@@ -1,7 +1,7 @@
 """The impact chain shared by every one-impact solver: safeguard, scan, vmap.
 
 A one-impact solver is a pure function
-``(start_depth, experiment, prefactors, confined, weight_factor) -> (rest_depth, solver_ok)``;
+``(start_depth, experiment, prefactors, law, weight_factor) -> (rest_depth, solver_ok)``;
 this module turns it into a series (``lax.scan`` over blows) and a campaign
 (``vmap`` over experiments), and carries the flags that say whether the
 impactor came to rest at all.
@@ -16,9 +16,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from granular_hammer._types import Array
-from granular_hammer.forces import can_stop
-from granular_hammer.params import Experiment, ImpactorCannotStopError, Prefactors
+from granular_hammer.physics._types import Array
+from granular_hammer.physics.laws import can_stop
+from granular_hammer.physics.parameters import Experiment, ImpactorCannotStopError, Prefactors
 
 OneImpact = Callable[[Array, Experiment, Prefactors, Array, Array], tuple[Array, Array]]
 
@@ -43,14 +43,14 @@ class ImpactSeries(NamedTuple):
         return self.came_to_rest & jnp.all(self.solver_succeeded, axis=-1)
 
 
-def safeguard(experiment: Experiment, prefactors: Prefactors, confined, include_weight: bool):
+def safeguard(experiment: Experiment, prefactors: Prefactors, law, include_weight: bool):
     """Flag a non-stopping impactor and return parameters that are safe to solve with.
 
     When the impactor cannot stop, the solve still runs (inside ``jit`` it must)
     with a unit friction prefactor and no weight, so that nothing turns into NaN;
     the caller replaces the result by ``inf`` and the flag says why.
     """
-    stops = can_stop(experiment.initial_depth, experiment, prefactors, confined, include_weight)
+    stops = can_stop(experiment.initial_depth, experiment, prefactors, law, include_weight)
     safe = Prefactors(
         inertial=prefactors.inertial,
         friction=jnp.where(stops, prefactors.friction, 1.0),
@@ -71,7 +71,7 @@ def as_arrays(tree):
 
 
 def run_series(one_impact: OneImpact, experiment: Experiment, prefactors: Prefactors,
-               n_impacts: int, confined=False, include_weight: bool = False,
+               n_impacts: int, law=0, include_weight: bool = False,
                increment_factors=None) -> ImpactSeries:
     """Chain ``n_impacts`` blows of one experiment with ``lax.scan`` (jit-compiled).
 
@@ -81,18 +81,18 @@ def run_series(one_impact: OneImpact, experiment: Experiment, prefactors: Prefac
     part of the compilation key.
     """
     return _jit_series(one_impact, as_arrays(experiment), as_arrays(prefactors), n_impacts,
-                       confined, include_weight, increment_factors)
+                       law, include_weight, increment_factors)
 
 
-def _run_series(one_impact, experiment, prefactors, n_impacts, confined, include_weight,
+def _run_series(one_impact, experiment, prefactors, n_impacts, law, include_weight,
                 increment_factors) -> ImpactSeries:
-    confined = jnp.asarray(confined, dtype=bool)
-    stops, safe, weight_factor = safeguard(experiment, prefactors, confined, include_weight)
+    law = jnp.asarray(law, dtype=int)
+    stops, safe, weight_factor = safeguard(experiment, prefactors, law, include_weight)
     if increment_factors is None:
         increment_factors = jnp.ones(n_impacts)
 
     def _step(depth, factor):
-        next_depth, ok = one_impact(depth, experiment, safe, confined, weight_factor)
+        next_depth, ok = one_impact(depth, experiment, safe, law, weight_factor)
         next_depth = depth + factor * (next_depth - depth)
         return next_depth, (next_depth, ok)
 
@@ -107,38 +107,38 @@ def _broadcast_leading(tree, n: int):
 
 
 def run_campaign(one_impact: OneImpact, experiments: Experiment, prefactors: Prefactors,
-                 n_impacts: int, confined=False, include_weight: bool = False,
+                 n_impacts: int, law=0, include_weight: bool = False,
                  increment_factors=None) -> ImpactSeries:
     """``vmap`` of :func:`run_series` over a batch of experiments (leading axis).
 
     ``prefactors`` may be shared (scalars) or per experiment (arrays of length
-    n_experiments); ``confined`` likewise; ``increment_factors`` has shape
+    n_experiments); ``law`` likewise; ``increment_factors`` has shape
     ``(n_experiments, n_impacts)``. Series shorter than ``n_impacts`` are
     handled by the caller with a mask.
     """
     n = jnp.shape(experiments.impactor_diameter)[0]
     experiments = _broadcast_leading(experiments, n)
     prefactors = _broadcast_leading(prefactors, n)
-    confined = jnp.broadcast_to(jnp.asarray(confined, dtype=bool), (n,))
+    law = jnp.broadcast_to(jnp.asarray(law, dtype=int), (n,))
     if increment_factors is None:
         increment_factors = jnp.ones((n, n_impacts))
-    return _jit_campaign(one_impact, experiments, prefactors, n_impacts, confined,
+    return _jit_campaign(one_impact, experiments, prefactors, n_impacts, law,
                          include_weight, increment_factors)
 
 
 @eqx.filter_jit
-def _jit_series(one_impact, experiment, prefactors, n_impacts, confined, include_weight,
+def _jit_series(one_impact, experiment, prefactors, n_impacts, law, include_weight,
                 increment_factors):
-    return _run_series(one_impact, experiment, prefactors, n_impacts, confined,
+    return _run_series(one_impact, experiment, prefactors, n_impacts, law,
                        include_weight, increment_factors)
 
 
 @eqx.filter_jit
-def _jit_campaign(one_impact, experiments, prefactors, n_impacts, confined, include_weight,
+def _jit_campaign(one_impact, experiments, prefactors, n_impacts, law, include_weight,
                   increment_factors):
     return jax.vmap(
         lambda e, p, c, f: _run_series(one_impact, e, p, n_impacts, c, include_weight, f)
-    )(experiments, prefactors, confined, increment_factors)
+    )(experiments, prefactors, law, increment_factors)
 
 
 def check_series(series: ImpactSeries) -> ImpactSeries:

@@ -2,7 +2,7 @@
 
 The test that matters to a user who will run a new set-up: fit every experiment but
 one, then predict the held-out experiment's whole series from its set-up alone, as
-:mod:`granular_hammer.plan` would (each posterior draw a new bed preparation drawn
+:mod:`granular_hammer.analysis.plan` would (each posterior draw a new bed preparation drawn
 from the hierarchy, the fitted impact-to-impact scatter, the photo error), and ask
 whether the measured series lies inside the 94 % predictive band, blow by blow
 (``granular-hammer holdout``).
@@ -10,27 +10,23 @@ whether the measured series lies inside the 94 % predictive band, blow by blow
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import jax
 import numpy as np
 import pandas as pd
 
-from granular_hammer.data import Dataset
-from granular_hammer.inference import InferenceSettings, infer
-from granular_hammer.plan import Setup, _depth_paths, posterior_worlds
+from granular_hammer.analysis.plan import Setup, _depth_paths, posterior_worlds
+from granular_hammer.data.schema import Dataset
+from granular_hammer.inference import sites
+from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.units import to_mm
 
 BAND = (0.03, 0.97)
 
 
 def setup_of(dataset: Dataset, experiment_id: str) -> Setup:
-    row = dataset.experiments.set_index("experiment_id").loc[experiment_id]
-    big_d = float(row["container_diameter_m"])
-    return Setup(float(row["impactor_diameter_m"]), float(row["impactor_mass_kg"]),
-                 float(row["hammer_mass_kg"]), float(row["drop_height_m"]),
-                 float(row["bulk_density_kg_m3"]), big_d if math.isfinite(big_d) else math.inf,
-                 float(row["initial_depth_m"]))
+    return Setup.from_row(dataset.experiments.set_index("experiment_id").loc[experiment_id])
 
 
 def without(dataset: Dataset, experiment_id: str) -> Dataset:
@@ -47,7 +43,7 @@ def predict_series(posterior, setup: Setup, n_impacts: int, draws: int = 1000,
     rng = np.random.default_rng(seed + 1)
     noise = jax.random.normal(jax.random.PRNGKey(seed), (worlds.n, n_impacts))
     depth = np.asarray(_depth_paths(setup, worlds, n_impacts, noise))
-    sigma = np.asarray(posterior["sigma_m"]).reshape(-1)
+    sigma = np.asarray(posterior[sites.NOISE]).reshape(-1)
     pick = rng.choice(sigma.size, size=worlds.n, replace=sigma.size < worlds.n)
     return depth + sigma[pick][:, None] * rng.standard_normal(depth.shape)
 
@@ -92,24 +88,24 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
                         "fit_max_r_hat": diagnostics.max_r_hat,
                         "fit_divergences": diagnostics.divergences})
         say(f"{exp_id}: {inside.mean():.0%} of {len(z)} blows inside the 94% band "
-            f"(last blow: {1e3 * z[-1]:.1f} mm, predicted {1e3 * mid[k[-1]]:.1f} "
-            f"[{1e3 * lo[k[-1]]:.1f}, {1e3 * hi[k[-1]]:.1f}] mm)")
+            f"(last blow: {to_mm(z[-1]):.1f} mm, predicted {to_mm(mid[k[-1]]):.1f} "
+            f"[{to_mm(lo[k[-1]]):.1f}, {to_mm(hi[k[-1]]):.1f}] mm)")
     return pd.DataFrame(rows), pd.DataFrame(summary)
 
 
 def holdout_plot(per_blow: pd.DataFrame, path):
-    from granular_hammer.plots import _grid, _pyplot
+    from granular_hammer.viz.plots import _grid, _pyplot
 
     ids = list(dict.fromkeys(per_blow["experiment_id"]))
     fig, axes = _grid(len(ids))
     for ax, exp_id in zip(axes, ids, strict=False):
         t = per_blow[per_blow["experiment_id"] == exp_id]
-        ax.fill_between(t["impact"], 1e3 * t["lo_m"], 1e3 * t["hi_m"], color="C1", alpha=0.3,
+        ax.fill_between(t["impact"], to_mm(t["lo_m"]), to_mm(t["hi_m"]), color="C1", alpha=0.3,
                         lw=0, label="94% predicted (held out)")
-        ax.plot(t["impact"], 1e3 * t["median_m"], color="C1", lw=1.2, label="median")
+        ax.plot(t["impact"], to_mm(t["median_m"]), color="C1", lw=1.2, label="median")
         ok = t["inside"].to_numpy()
-        ax.plot(t["impact"][ok], 1e3 * t["depth_m"][ok], "k.", ms=3, label="data")
-        ax.plot(t["impact"][~ok], 1e3 * t["depth_m"][~ok], ".", color="C3", ms=4,
+        ax.plot(t["impact"][ok], to_mm(t["depth_m"][ok]), "k.", ms=3, label="data")
+        ax.plot(t["impact"][~ok], to_mm(t["depth_m"][~ok]), ".", color="C3", ms=4,
                 label="outside")
         ax.set_title(f"{exp_id}: {ok.mean():.0%} inside", fontsize=9)
         ax.set_xlabel("impact number N")

@@ -11,9 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from granular_hammer.data import Dataset, validate_impacts
-from granular_hammer.model import SolverOptions, campaign_series
-from granular_hammer.params import ImpactorCannotStopError, Prefactors
+from granular_hammer.data.schema import Dataset, experiment_fields, validate_impacts
 
 
 def _per_experiment(value, n, name):
@@ -25,23 +23,25 @@ def _per_experiment(value, n, name):
 
 def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_length=None,
                      n_impacts=125, noise_m: float = 0.0, increment_scatter: float = 0.0,
-                     missing_fraction: float = 0.0, seed: int = 0, method: str = "diffrax",
-                     options: SolverOptions = SolverOptions(), source: str = "<simulated>"
+                     missing_fraction: float = 0.0, seed: int = 0, solver: str = "diffrax",
+                     options=None, source: str = "<simulated>", include_weight: bool = False
                      ) -> Dataset:
     """Simulate measured series for a validated experiment table.
 
     Args:
-        experiments: validated table (see :mod:`granular_hammer.data`).
+        experiments: validated table (see :mod:`granular_hammer.data.schema`).
         inertial, friction: K_v, K_z, scalars or one per experiment.
-        janssen_length: lambda [m]: None for the unbounded law everywhere, a scalar
-            for the confined law everywhere, or one per experiment with NaN meaning
-            unbounded for that experiment.
+        janssen_length: lambda [m]: None for the lateral (unbounded) law everywhere, a
+            scalar for the Janssen-like law everywhere, or one per experiment with NaN
+            meaning the lateral law for that experiment.
         n_impacts: blows per experiment (scalar or one per experiment).
         noise_m: sd of the photo measurement error [m]; 0 gives the model exactly.
         increment_scatter: log-sd of the multiplicative scatter of each increment.
         missing_fraction: probability that a photo is missing (never the last one).
         seed: seed of numpy's random generator.
-        method, options: solver (``"diffrax"`` or ``"closed_form"``).
+        solver, options: one-blow solver (``"diffrax"`` or ``"closed_form"``) and its
+            :class:`~granular_hammer.physics.ode.SolverOptions`.
+        include_weight: add the weight ``m g`` of impactor and hammer.
 
     Returns:
         :class:`Dataset` with the experiment table and the simulated impacts.
@@ -49,6 +49,14 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     Raises:
         ImpactorCannotStopError: an experiment whose impactor would never stop.
     """
+    from granular_hammer.physics.laws import JANSSEN, LATERAL
+    from granular_hammer.physics.ode import SolverOptions, campaign_series
+    from granular_hammer.physics.parameters import (
+        Experiment,
+        ImpactorCannotStopError,
+        Prefactors,
+    )
+
     n_exp = len(experiments)
     rng = np.random.default_rng(seed)
     counts = _per_experiment(n_impacts, n_exp, "n_impacts").astype(int)
@@ -60,14 +68,17 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     else:
         lam = _per_experiment(janssen_length, n_exp, "janssen_length")
     confined = np.isfinite(lam)
+    law = np.where(confined, JANSSEN.index, LATERAL.index)
     prefactors = Prefactors(
         inertial=_per_experiment(inertial, n_exp, "inertial"),
         friction=_per_experiment(friction, n_exp, "friction"),
         janssen_length=np.where(confined, lam, np.inf),
     )
     factors = np.exp(increment_scatter * rng.standard_normal((n_exp, n_max)))
-    series = campaign_series(Dataset(experiments, pd.DataFrame()).experiment_batch(), prefactors,
-                             n_max, confined, options, method=method, increment_factors=factors)
+    series = campaign_series(Experiment(**experiment_fields(experiments)), prefactors, n_max,
+                             law, SolverOptions() if options is None else options,
+                             method=solver, increment_factors=factors,
+                             include_weight=include_weight)
     rest = np.asarray(series.came_to_rest)
     solved = np.asarray(series.solver_succeeded).all(axis=1)
     ids = list(experiments["experiment_id"])

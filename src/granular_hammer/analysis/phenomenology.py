@@ -12,7 +12,7 @@ Uncertainties are least-squares ones: the covariance of the fitted parameters
 scaled by the residual variance (``scipy.optimize.curve_fit`` with
 ``absolute_sigma=False``). They assume independent residuals; a series whose
 increments scatter accumulates correlated errors, so these sd are a lower bound
-on the real uncertainty. The Bayesian model (:mod:`granular_hammer.inference`)
+on the real uncertainty. The Bayesian model (:mod:`granular_hammer.inference.fit`)
 is the honest alternative; the report shows both.
 
 Numerics here are NumPy/SciPy (float64): nothing here is differentiated.
@@ -28,15 +28,11 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import OptimizeWarning, curve_fit
 
-from granular_hammer.data import Dataset
-from granular_hammer.params import CONFINED_ABOVE, GRAVITY
+from granular_hammer.data.schema import Dataset
+from granular_hammer.paper import CONFINED_ABOVE, GRAVITY, prefactors_from_amplitudes
 
 UNBOUNDED_EXPONENT = 1.0 / 3.0
 """alpha of the unbounded master curve (``z_N ~ N^(1/3)`` at large N)."""
-
-CONFINEMENT_THRESHOLD = CONFINED_ABOVE
-"""d/D from which the paper sees the walls change the law (also ``--model auto``)."""
-
 
 def master_curve(impact, crossover_depth, crossover_impacts, alpha=UNBOUNDED_EXPONENT):
     """``z_N - z_0`` [m] of the master curve (``alpha = 1/3``) or its confined form."""
@@ -108,7 +104,7 @@ def fit_series(impact, depth, initial_depth, free_alpha: bool = False) -> Series
 
 def scaling_variables(dataset: Dataset) -> pd.DataFrame:
     """Per experiment: d/D, v_i, ``v_i/sqrt(g d)`` (z_c/d axis) and
-    ``rho v_i d^(5/2)/(m sqrt g)`` (N_c axis), from :class:`~granular_hammer.params.Experiment`."""
+    ``rho v_i d^(5/2)/(m sqrt g)`` (N_c axis), from :class:`~granular_hammer.physics.parameters.Experiment`."""
     e = dataset.experiment_batch()
     d, v_i = np.asarray(e.impactor_diameter), np.asarray(e.impact_velocity)
     m, rho = np.asarray(e.total_mass), np.asarray(e.bulk_density)
@@ -221,7 +217,7 @@ class ScalingPrefactors(NamedTuple):
 
 
 def scaling_prefactors(table: pd.DataFrame,
-                       threshold: float = CONFINEMENT_THRESHOLD) -> ScalingPrefactors:
+                       threshold: float = CONFINED_ABOVE) -> ScalingPrefactors:
     """A from ``z_c/d`` vs ``v_i/sqrt(g d)`` and B from ``N_c`` vs ``rho v_i d^(5/2)/(m sqrt g)``.
 
     Uses the experiments with ``d/D < threshold`` (the unbounded law). The sd of
@@ -236,13 +232,12 @@ def scaling_prefactors(table: pd.DataFrame,
     a, sa, b, sb = a_fit.slope, a_fit.slope_sd, b_fit.slope, b_fit.slope_sd
     ratio, ratio_sd = a**2 / 3.0, 2.0 * a * sa / 3.0
     root, root_sd = b / (2.0 * math.sqrt(3.0)), sb / (2.0 * math.sqrt(3.0))
-    kv = b / (2.0 * a)
+    kv, kz = prefactors_from_amplitudes(a, b)
     kv_sd = kv * math.hypot(sb / b, sa / a)
-    kz = 3.0 * kv / a**2
     kz_sd = kz * math.hypot(sb / b, 3.0 * sa / a)
     return ScalingPrefactors(a_fit, b_fit, ratio, ratio_sd, root, root_sd, kv, kv_sd, kz, kz_sd)
 
 
-__all__ = ["CONFINEMENT_THRESHOLD", "ScalingPrefactors", "ScalingFit", "SeriesFit", "fit_dataset",
+__all__ = ["ScalingPrefactors", "ScalingFit", "SeriesFit", "fit_dataset",
            "fit_series", "fit_through_origin", "master_curve", "scaling_prefactors",
            "scaling_variables"]

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granular_hammer.inference import sites
+from granular_hammer.paper import RATIO
 from granular_hammer.units import to_mm
 
 
@@ -34,8 +36,8 @@ def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
     94% band) and, below it at a scale where a misfit shows, the residual: data minus
     the predictive median, with the 94% predictive band of the residual."""
     plt = _pyplot()
-    pp = idata.posterior_predictive["depth"].stack(sample=("chain", "draw")).values
-    obs = idata.observed_data["depth"].values
+    pp = idata.posterior_predictive[sites.DEPTH].stack(sample=("chain", "draw")).values
+    obs = idata.observed_data[sites.DEPTH].values
     experiment = idata.observed_data["experiment_id"].values
     impact = idata.observed_data["impact"].values
     ids = list(dict.fromkeys(experiment))
@@ -79,12 +81,12 @@ def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
     return Path(path)
 
 
-def pair_plot(idata, path, reference=(0.4, 0.2)):
+def pair_plot(idata, path, reference=RATIO):
     """Joint posterior of K_v and K_z, and the marginal of K_v/K_z against the paper."""
     plt = _pyplot()
-    kv = idata.posterior["K_v"].values.ravel()
-    kz = idata.posterior["K_z"].values.ravel()
-    ratio = idata.posterior["K_v_over_K_z"].values.ravel()
+    kv = idata.posterior[sites.K_V].values.ravel()
+    kz = idata.posterior[sites.K_Z].values.ravel()
+    ratio = idata.posterior[sites.RATIO].values.ravel()
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.4))
     axes[0].plot(kz, kv, ".", ms=1.5, alpha=0.4)
     axes[0].set_xlabel("$K_z$")

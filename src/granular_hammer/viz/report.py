@@ -1,7 +1,7 @@
 """``granular-hammer report``: the paper's analysis of a data set, as a short paper.
 
 Writes ``phenomenology.csv`` (one row per experiment), the figures of the paper
-regenerated from the data (:mod:`granular_hammer.paper_figures`) and
+regenerated from the data (:mod:`granular_hammer.viz.paper_figures`) and
 ``report.md``, a page that shows them with the key numbers. Given the output
 folder of ``infer`` (it holds ``posterior.nc`` and a copy of the data in
 ``data/``), the report adds the ODE posterior and compares it with the scaling
@@ -10,25 +10,25 @@ fits and with the paper's estimates.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from granular_hammer import paper_figures as figures
-from granular_hammer.data import Dataset, load_dataset
-from granular_hammer.phenomenology import (
-    CONFINEMENT_THRESHOLD,
+from granular_hammer.analysis.phenomenology import (
     ScalingPrefactors,
     fit_dataset,
     scaling_prefactors,
 )
+from granular_hammer.data import results
+from granular_hammer.data.schema import Dataset, load_dataset
+from granular_hammer.inference import sites
+from granular_hammer.paper import CONFINED_ABOVE, ESTIMATES, scaling_amplitudes
+from granular_hammer.units import to_mm
+from granular_hammer.viz import paper_figures as figures
 
-PAPER = {"A": 1.1, "B": 15.0, "K_v/K_z": (0.4, 0.2), "sqrt(K_v^3/K_z)": (4.0, 3.0),
-         "K_v": 6.0, "K_z": 15.0}
-"""The paper's estimates, for comparison (A, B from its Fig. 3 fits)."""
+PAPER = ESTIMATES
 
 
 @dataclass
@@ -43,13 +43,8 @@ class ReportInputs:
 def resolve_inputs(folder: Path) -> ReportInputs:
     """A data-set folder, or an ``infer`` output folder (``posterior.nc`` + ``data/``)."""
     folder = Path(folder)
-    if (folder / "posterior.nc").exists():
-        data_dir = folder / "data"
-        if not (data_dir / "experiments.csv").exists():
-            raise FileNotFoundError(
-                f"{folder} holds posterior.nc but no data/ copy of the data set; re-run "
-                "`granular-hammer infer` (it writes OUT_DIR/data) or pass the data-set folder")
-        return ReportInputs(load_dataset(data_dir), folder)
+    if results.is_fit_folder(folder):
+        return ReportInputs(load_dataset(results.data_dir(folder)), folder)
     return ReportInputs(load_dataset(folder))
 
 
@@ -62,21 +57,17 @@ def _fmt(value, sd=None, digits=3) -> str:
 
 
 def _posterior_rows(posterior_dir: Path) -> tuple[pd.DataFrame, np.ndarray, str]:
-    import arviz as az
-
-    summary = pd.read_csv(posterior_dir / "summary.csv", index_col=0)
-    idata = az.from_netcdf(str(posterior_dir / "posterior.nc"))
-    ratio = np.asarray(idata.posterior["K_v_over_K_z"]).ravel()
-    verdict_file = posterior_dir / "diagnostics.txt"
-    verdict = verdict_file.read_text().strip() if verdict_file.exists() else ""
-    return summary, ratio, verdict
+    summary = results.read_summary(posterior_dir)
+    idata = results.read_posterior(posterior_dir)
+    ratio = np.asarray(idata.posterior[sites.RATIO]).ravel()
+    return summary, ratio, results.read_verdict(posterior_dir) or ""
 
 
 def _truth(dataset: Dataset) -> dict | None:
     """The generator's truths when the data folder carries a ``truth.json`` (simulated)."""
     import json
 
-    path = Path(str(dataset.source)) / "truth.json"
+    path = Path(str(dataset.source)) / results.TRUTH
     if not path.exists():
         return None
     return json.loads(path.read_text())
@@ -84,8 +75,8 @@ def _truth(dataset: Dataset) -> dict | None:
 
 def _truth_value(truth: dict, name: str) -> float:
     kv, kz = truth.get("K_v", np.nan), truth.get("K_z", np.nan)
-    values = {"K_v": kv, "K_z": kz, "K_v/K_z": kv / kz, "A": math.sqrt(3 * kv / kz),
-              "B": 2 * math.sqrt(3) * math.sqrt(kv**3 / kz),
+    a, b = scaling_amplitudes(kv, kz)
+    values = {"K_v": kv, "K_z": kz, "K_v/K_z": kv / kz, "A": a, "B": b,
               "lambda/D": truth.get("janssen_ratio", np.nan),
               "increment_scatter": truth.get("increment_scatter", np.nan),
               "sigma_m": truth.get("measurement_noise_m", np.nan)}
@@ -137,11 +128,11 @@ def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
 def _page(dataset, table, scaling, posterior, written, inputs) -> str:
     n_exp, n_depths = len(dataset.experiments), len(dataset.impacts)
     ratio = dataset.confinement()
-    n_confined = int(np.sum(ratio >= CONFINEMENT_THRESHOLD))
+    n_confined = int(np.sum(ratio >= CONFINED_ABOVE))
     truth = _truth(dataset)
     lines = ["# Penetration by successive impacts: analysis of a campaign", ""]
     lines += [f"Data: `{dataset.source}`, {n_exp} experiments, {n_depths} measured depths "
-              f"({n_exp - n_confined} with d/D < {CONFINEMENT_THRESHOLD}, {n_confined} "
+              f"({n_exp - n_confined} with d/D < {CONFINED_ABOVE}, {n_confined} "
               "confined)."]
     if truth is not None:
         stated = ", ".join(f"{k} = {truth[k]}" for k in ("K_v", "K_z", "janssen_ratio")
@@ -162,7 +153,7 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
               f"![master curve]({written['fig3a'].name})", ""]
     shown = table[["experiment_id", "d_over_D", "z_c_m", "z_c_m_sd", "N_c", "N_c_sd", "alpha",
                    "alpha_sd"]].copy()
-    shown["z_c [mm]"] = [_fmt(1e3 * v, 1e3 * s) for v, s in zip(shown.z_c_m, shown.z_c_m_sd,
+    shown["z_c [mm]"] = [_fmt(to_mm(v), to_mm(s)) for v, s in zip(shown.z_c_m, shown.z_c_m_sd,
                                                               strict=True)]
     shown["N_c"] = [_fmt(v, s) for v, s in zip(table.N_c, table.N_c_sd, strict=True)]
     shown["alpha"] = [_fmt(v, s) for v, s in zip(table.alpha, table.alpha_sd, strict=True)]
@@ -188,12 +179,12 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
                f"B = {_truth_value(truth, 'B'):.3g}."), "",
             f"![scaling]({written['fig3bc'].name})", ""]
     lines += ["## 3. Confinement", "",
-              f"For d/D >= {CONFINEMENT_THRESHOLD} the walls change the law towards `ln N`: "
+              f"For d/D >= {CONFINED_ABOVE} the walls change the law towards `ln N`: "
               "the fitted exponent alpha drops below 1/3.", "",
               f"![confinement]({written['fig4'].name})", ""]
-    small = table[table.d_over_D < CONFINEMENT_THRESHOLD].alpha
-    big = table[table.d_over_D >= CONFINEMENT_THRESHOLD].alpha
-    lines += [f"Mean alpha: {_fmt(small.mean())} for d/D < {CONFINEMENT_THRESHOLD} "
+    small = table[table.d_over_D < CONFINED_ABOVE].alpha
+    big = table[table.d_over_D >= CONFINED_ABOVE].alpha
+    lines += [f"Mean alpha: {_fmt(small.mean())} for d/D < {CONFINED_ABOVE} "
               f"({small.size} series), {_fmt(big.mean()) if big.size else 'n/a'} above "
               f"({big.size} series).", ""]
 
@@ -204,8 +195,7 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
                   "the full impact-by-impact model with the scaling estimates above.", ""]
     else:
         summary, ratio_draws, verdict = posterior
-        rows = [n for n in ("K_v", "K_z", "K_v/K_z", "A", "B", "lambda/D", "increment_scatter",
-                            "sigma_m") if n in summary.index]
+        rows = [n for n in sites.KEY_ROWS if n in summary.index]
         post = summary.loc[rows, ["mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk"]]
         post = post.reset_index().rename(columns={post.index.name or "index": "parameter"})
         if truth is not None:
@@ -220,10 +210,10 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
             + (f" and {_fmt(scaling.ratio, scaling.ratio_sd)} from the scaling fit above."
                if scaling is not None else "."),
             "", f"![ratio]({written['ratio'].name})", "", "```", verdict, "```", ""]
-    comparison = (inputs.posterior_dir / "comparison.md") if inputs.posterior_dir else None
-    if comparison is not None and comparison.exists():
-        lines += [comparison.read_text().replace("## Model comparison", "## 5. Model comparison"),
-                  ""]
+    comparison = (results.read_comparison_markdown(inputs.posterior_dir)
+                  if inputs.posterior_dir else None)
+    if comparison is not None:
+        lines += [comparison.replace("## Model comparison", "## 5. Model comparison"), ""]
     lines += ["## Caveats", "",
               "- The master curve is an interpolation between the asymptotes `z_N - z_0 = N L0` "
               "and `z_N^3 - z_0^3 = 3 N (T0 v_i)^2 L0`; with `z_0` comparable to `z_N` (50 mm "

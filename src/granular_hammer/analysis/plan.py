@@ -25,8 +25,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from granular_hammer.model import campaign_series
-from granular_hammer.params import CONFINED_ABOVE, Experiment, Prefactors
+from granular_hammer.data.schema import EXPERIMENT_FIELDS
+from granular_hammer.inference import sites
+from granular_hammer.paper import CONFINED_ABOVE
+from granular_hammer.physics.laws import JANSSEN, LATERAL
+from granular_hammer.physics.ode import campaign_series
+from granular_hammer.physics.parameters import Experiment, Prefactors
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,19 @@ class Setup:
     bulk_density: float
     container_diameter: float = math.inf
     initial_depth: float = 0.05
+
+    @classmethod
+    def from_row(cls, row) -> Setup:
+        """The set-up of one row of a validated experiment table (a pandas Series)."""
+        values = {field: float(row[column]) for column, field in EXPERIMENT_FIELDS.items()}
+        if not math.isfinite(values["container_diameter"]):
+            values["container_diameter"] = math.inf
+        return cls(**values)
+
+    @property
+    def confinement(self) -> float:
+        """d / D (0 when unbounded)."""
+        return self.impactor_diameter / self.container_diameter
 
     def experiment(self, n: int, drop_height=None) -> Experiment:
         h = jnp.full(n, self.drop_height) if drop_height is None else jnp.asarray(drop_height)
@@ -57,6 +74,11 @@ class Worlds:
     janssen_length: np.ndarray
     scatter: np.ndarray
     confined: bool
+    include_weight: bool = False  # as in the fit the draws come from
+
+    @property
+    def law(self) -> int:
+        return JANSSEN.index if self.confined else LATERAL.index
 
     @property
     def n(self) -> int:
@@ -76,24 +98,24 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
     def flat(name):
         return np.asarray(posterior[name]).reshape(-1)
 
-    total = flat("K_v").size
+    total = flat(sites.K_V).size
     pick = rng.choice(total, size=min(n_draws, total), replace=False)
-    log_kv, log_kz = np.log(flat("K_v")[pick]), np.log(flat("K_z")[pick])
-    if "tau_K_v" in posterior:  # a new preparation scatters around the population
-        log_kv = log_kv + flat("tau_K_v")[pick] * rng.standard_normal(pick.size)
-        log_kz = log_kz + flat("tau_K_z")[pick] * rng.standard_normal(pick.size)
-    scatter = flat("increment_scatter")[pick] if "increment_scatter" in posterior else \
-        np.zeros(pick.size)
-    confined = setup.impactor_diameter / setup.container_diameter >= confinement_threshold
+    log_kv, log_kz = np.log(flat(sites.K_V)[pick]), np.log(flat(sites.K_Z)[pick])
+    if sites.TAU_K_V in posterior:  # a new preparation scatters around the population
+        log_kv = log_kv + flat(sites.TAU_K_V)[pick] * rng.standard_normal(pick.size)
+        log_kz = log_kz + flat(sites.TAU_K_Z)[pick] * rng.standard_normal(pick.size)
+    scatter = flat(sites.SCATTER)[pick] if sites.SCATTER in posterior else np.zeros(pick.size)
+    confined = setup.confinement >= confinement_threshold
     lam = np.ones(pick.size)
     if confined:
-        if "lambda_over_D" not in posterior:
+        if sites.LAMBDA_OVER_D not in posterior:
             raise ValueError(
-                f"d/D = {setup.impactor_diameter / setup.container_diameter:.2f} needs the "
-                "confined law, but the posterior has no lambda_over_D (fit a campaign with "
-                "confined experiments, --lambda janssen)")
-        lam = flat("lambda_over_D")[pick] * setup.container_diameter
-    return Worlds(np.exp(log_kv), np.exp(log_kz), lam, scatter, bool(confined))
+                f"d/D = {setup.confinement:.2f} needs the confined law, but the posterior has "
+                f"no {sites.LAMBDA_OVER_D} (fit a campaign with confined experiments, "
+                "--lambda janssen)")
+        lam = flat(sites.LAMBDA_OVER_D)[pick] * setup.container_diameter
+    include_weight = bool(posterior.attrs.get("include_weight", 0))
+    return Worlds(np.exp(log_kv), np.exp(log_kz), lam, scatter, bool(confined), include_weight)
 
 
 def _depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_height=None):
@@ -102,8 +124,9 @@ def _depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_heigh
                              Prefactors(jnp.asarray(worlds.inertial),
                                         jnp.asarray(worlds.friction),
                                         jnp.asarray(worlds.janssen_length)),
-                             n_impacts, jnp.full(worlds.n, worlds.confined),
-                             method="closed_form", increment_factors=factors)
+                             n_impacts, jnp.full(worlds.n, worlds.law),
+                             method="closed_form", increment_factors=factors,
+                             include_weight=worlds.include_weight)
     return jnp.where(series.valid[:, None], series.depth, jnp.inf)
 
 
@@ -146,7 +169,7 @@ def interval(values: np.ndarray, prob: float = 0.94) -> tuple[float, float, floa
 
 
 def plan_plot(values: np.ndarray, path, xlabel: str, title: str) -> Path:
-    from granular_hammer.plots import _pyplot
+    from granular_hammer.viz.plots import _pyplot
 
     plt = _pyplot()
     finite = values[np.isfinite(values)]

@@ -13,10 +13,11 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
+
+from granular_hammer.units import to_g, to_mm
 
 EXPERIMENTS_FILE = "experiments.csv"
 IMPACTS_FILE = "impacts.csv"
@@ -220,8 +221,8 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
             j = series.index[int(np.argmax(drop.to_numpy() > MONOTONIC_TOLERANCE))]
             warnings.warn(
                 f"{path}, row {_line(j)}, column depth_m: experiment {exp_id!r} rises by "
-                f"{drop.max() * 1e3:.1f} mm, more than measurement noise "
-                f"({MONOTONIC_TOLERANCE * 1e3:.1f} mm)", DataWarning, stacklevel=3)
+                f"{to_mm(drop.max()):.1f} mm, more than measurement noise "
+                f"({to_mm(MONOTONIC_TOLERANCE):.1f} mm)", DataWarning, stacklevel=3)
     cells = len(known) * int(out["impact"].max())
     if cells > MAX_SIMULATED_BLOWS:
         i = int(np.argmax(out["impact"].to_numpy()))
@@ -234,24 +235,6 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
         warnings.warn(f"{path}: experiments without measurements: {sorted(missing)}",
                       DataWarning, stacklevel=3)
     return out
-
-
-class CampaignArrays(NamedTuple):
-    """A data set as padded arrays (experiments x impacts).
-
-    Attributes:
-        experiments: batched :class:`~granular_hammer.params.Experiment`.
-        depth: measured z_N [m], 0 where missing.
-        mask: True where a depth was measured.
-        n_impacts: number of blows to simulate (largest impact number).
-        experiment_ids: ids in row order.
-    """
-
-    experiments: object
-    depth: np.ndarray
-    mask: np.ndarray
-    n_impacts: int
-    experiment_ids: list[str]
 
 
 @dataclass
@@ -268,28 +251,22 @@ class Dataset:
 
     def confinement(self) -> np.ndarray:
         """d / D per experiment (0 for an unbounded bed)."""
-        d = self.experiments["impactor_diameter_m"].to_numpy(float)
-        big_d = self.experiments["container_diameter_m"].to_numpy(float)
-        return np.where(np.isfinite(big_d), d / np.where(np.isfinite(big_d), big_d, 1.0), 0.0)
+        return confinement(self.experiments)
+
+    def experiment_fields(self) -> dict[str, np.ndarray]:
+        """The set-up columns as arrays named by the fields of
+        :class:`~granular_hammer.physics.parameters.Experiment` (D = inf when unbounded)."""
+        return experiment_fields(self.experiments)
 
     def experiment_batch(self):
-        """The experiment table as one batched :class:`Experiment`."""
-        from granular_hammer.params import Experiment
+        """The experiment table as one batched :class:`Experiment` (imports JAX)."""
+        from granular_hammer.physics.parameters import Experiment
 
-        e = self.experiments
-        big_d = e["container_diameter_m"].to_numpy(float)
-        return Experiment(
-            impactor_diameter=e["impactor_diameter_m"].to_numpy(float),
-            impactor_mass=e["impactor_mass_kg"].to_numpy(float),
-            hammer_mass=e["hammer_mass_kg"].to_numpy(float),
-            drop_height=e["drop_height_m"].to_numpy(float),
-            bulk_density=e["bulk_density_kg_m3"].to_numpy(float),
-            container_diameter=np.where(np.isnan(big_d), np.inf, big_d),
-            initial_depth=e["initial_depth_m"].to_numpy(float),
-        )
+        return Experiment(**self.experiment_fields())
 
-    def to_arrays(self) -> CampaignArrays:
-        """Pad the ragged series to a rectangle with a mask (gaps allowed)."""
+    def padded(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(depth, mask)``: the ragged series padded to experiments x impacts (the
+        largest impact number), depth 0 where ``mask`` is False (gaps allowed)."""
         ids = self.experiment_ids
         n_impacts = int(self.impacts["impact"].max())
         depth = np.zeros((len(ids), n_impacts))
@@ -299,7 +276,31 @@ class Dataset:
         cols = self.impacts["impact"].to_numpy(int) - 1
         depth[rows, cols] = self.impacts["depth_m"].to_numpy(float)
         mask[rows, cols] = True
-        return CampaignArrays(self.experiment_batch(), depth, mask, n_impacts, ids)
+        return depth, mask
+
+
+EXPERIMENT_FIELDS = {column: field for column, (field, _, _) in _PHYSICAL.items() if field}
+"""CSV column -> field of :class:`~granular_hammer.physics.parameters.Experiment`."""
+
+
+def experiment_fields(table) -> dict[str, np.ndarray]:
+    """Set-up columns of an experiment table (a DataFrame, or one row of it as a
+    Series) as float arrays named by the fields of ``Experiment``; an empty container
+    diameter (unbounded bed) becomes ``inf``."""
+    fields = {}
+    for column, field in EXPERIMENT_FIELDS.items():
+        value = np.asarray(table[column], dtype=float)
+        if column == "container_diameter_m":
+            value = np.where(np.isnan(value), np.inf, value)
+        fields[field] = value
+    return fields
+
+
+def confinement(table) -> np.ndarray:
+    """d / D of an experiment table (0 for an unbounded bed): the one place it is
+    computed from data (``Experiment.confinement`` is the same ratio in JAX)."""
+    fields = experiment_fields(table)
+    return fields["impactor_diameter"] / fields["container_diameter"]
 
 
 def load_dataset(folder) -> Dataset:
@@ -342,7 +343,6 @@ def write_json(path, value) -> Path:
     """Write strict JSON (no ``Infinity``/``NaN``, which strict parsers refuse): a
     non-finite number is written as ``null``."""
     import json
-
     import os
 
     path = Path(path)
@@ -375,7 +375,7 @@ def write_dataset(dataset: Dataset, folder) -> Path:
 
 def summarize_dataset(dataset: Dataset) -> str:
     """A one-screen text summary: experiments, series lengths, regimes covered."""
-    from granular_hammer.params import CONFINED_ABOVE as walls
+    from granular_hammer.paper import CONFINED_ABOVE as walls
 
     e = dataset.experiments
     counts = dataset.impacts.groupby("experiment_id").size().reindex(dataset.experiment_ids)
@@ -383,17 +383,19 @@ def summarize_dataset(dataset: Dataset) -> str:
     last = dataset.impacts.groupby("experiment_id")["impact"].max().reindex(dataset.experiment_ids)
     gaps = int((last.fillna(0) - counts).sum())
     confinement = dataset.confinement()
-    energy = e["hammer_mass_kg"] * 9.81 * e["drop_height_m"]
+    from granular_hammer.paper import GRAVITY
+
+    energy = e["hammer_mass_kg"] * GRAVITY * e["drop_height_m"]
     lines = [
         f"data set {dataset.source}: OK",
         f"  experiments: {len(e)}   measured depths: {len(dataset.impacts)}   "
         f"missing photos (gaps): {gaps}",
         f"  impacts per series: min {counts.min()}, median {int(counts.median())}, "
         f"max {counts.max()}",
-        f"  impactor diameter d: {e['impactor_diameter_m'].min() * 1e3:.0f}-"
-        f"{e['impactor_diameter_m'].max() * 1e3:.0f} mm   "
-        f"impactor mass m0: {e['impactor_mass_kg'].min() * 1e3:.0f}-"
-        f"{e['impactor_mass_kg'].max() * 1e3:.0f} g",
+        f"  impactor diameter d: {to_mm(e['impactor_diameter_m'].min()):.0f}-"
+        f"{to_mm(e['impactor_diameter_m'].max()):.0f} mm   "
+        f"impactor mass m0: {to_g(e['impactor_mass_kg'].min()):.0f}-"
+        f"{to_g(e['impactor_mass_kg'].max()):.0f} g",
         f"  bulk density rho: {', '.join(f'{r:g}' for r in sorted(e['bulk_density_kg_m3'].unique()))}"
         " kg/m3",
         f"  impact energy E = m_i g h: {energy.min():.3g}-{energy.max():.3g} J",
@@ -404,18 +406,18 @@ def summarize_dataset(dataset: Dataset) -> str:
     ]
     width = max(len(i) for i in dataset.experiment_ids)
     lines.append("  series:")
+    ratio = dict(zip(dataset.experiment_ids, confinement, strict=True))
     for exp_id, n in counts.items():
         row = e.set_index("experiment_id").loc[exp_id]
-        big_d = row["container_diameter_m"]
-        dd = "unbounded" if np.isnan(big_d) else f"d/D={row['impactor_diameter_m'] / big_d:.2f}"
-        lines.append(f"    {exp_id:<{width}}  {n:4d} depths  d={row['impactor_diameter_m'] * 1e3:.0f} mm"
-                     f"  rho={row['bulk_density_kg_m3']:g}  h={row['drop_height_m'] * 1e3:.0f} mm"
+        dd = "unbounded" if ratio[exp_id] == 0 else f"d/D={ratio[exp_id]:.2f}"
+        lines.append(f"    {exp_id:<{width}}  {n:4d} depths  d={to_mm(row['impactor_diameter_m']):.0f} mm"
+                     f"  rho={row['bulk_density_kg_m3']:g}  h={to_mm(row['drop_height_m']):.0f} mm"
                      f"  {dd}")
     return "\n".join(lines)
 
 
 __all__ = [
-    "summarize_dataset",
-    "CampaignArrays", "DataError", "DataWarning", "Dataset", "load_dataset",
-    "load_experiments", "validate_experiments", "validate_impacts", "write_dataset",
+    "EXPERIMENT_FIELDS", "DataError", "DataWarning", "Dataset", "confinement", "experiment_fields",
+    "load_dataset", "load_experiments", "summarize_dataset", "validate_experiments",
+    "validate_impacts", "write_dataset", "write_json",
 ]

@@ -1,7 +1,7 @@
 """The paper's figures, regenerated from any data set (matplotlib, lazily imported).
 
 Every function takes a :class:`~granular_hammer.data.Dataset` (and, where needed,
-the phenomenology table of :func:`granular_hammer.phenomenology.fit_dataset`),
+the phenomenology table of :func:`granular_hammer.analysis.phenomenology.fit_dataset`),
 writes one PNG and returns its path. Experiments are grouped by what varies
 between them, so the figures work on any campaign, not only the shipped replica:
 a figure whose comparison the data cannot make (one energy only, say) says so in
@@ -15,18 +15,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granular_hammer.data import Dataset
-from granular_hammer.params import GRAVITY
-from granular_hammer.phenomenology import (
-    CONFINEMENT_THRESHOLD,
+from granular_hammer.analysis.phenomenology import (
     ScalingPrefactors,
     master_curve,
 )
-from granular_hammer.plots import _pyplot
+from granular_hammer.data.schema import Dataset
+from granular_hammer.paper import CONFINED_ABOVE, GRAVITY, RATIO
 from granular_hammer.units import to_g, to_mm
-
-PAPER_RATIO = (0.4, 0.2)
-"""K_v/K_z and its error bar as the paper estimates them from Fig. 3b."""
+from granular_hammer.viz.plots import _pyplot
 
 
 def _series(dataset: Dataset, exp_id: str):
@@ -42,7 +38,7 @@ def _experiment(dataset: Dataset, exp_id: str) -> pd.Series:
 def _unbounded_ids(dataset: Dataset) -> list[str]:
     ratio = dataset.confinement()
     return [i for i, r in zip(dataset.experiment_ids, ratio, strict=True)
-            if r < CONFINEMENT_THRESHOLD]
+            if r < CONFINED_ABOVE]
 
 
 def _save(fig, path) -> Path:
@@ -209,7 +205,7 @@ def _scaling_axes(ax, x, y, y_err, fit, xlabel, ylabel, name):
 
 
 def figure_crossover_scaling(table: pd.DataFrame, fits: ScalingPrefactors, path,
-                             threshold: float = CONFINEMENT_THRESHOLD) -> Path:
+                             threshold: float = CONFINED_ABOVE) -> Path:
     """Fig. 3b and 3c: z_c/d versus v_i/sqrt(g d), and N_c versus rho v_i d^(5/2)/(m sqrt g)."""
     plt = _pyplot()
     t = table[table["d_over_D"] < threshold]
@@ -253,7 +249,7 @@ def figure_confinement(dataset: Dataset, table: pd.DataFrame, path) -> Path:
               if np.isfinite(fits.loc[i, "alpha"])]
     errs = [fits.loc[i, "alpha_sd"] for i in dataset.experiment_ids
             if np.isfinite(fits.loc[i, "alpha"])]
-    inset.axvspan(CONFINEMENT_THRESHOLD, max(max(ds) * 1.1, 0.45), color="0.85")
+    inset.axvspan(CONFINED_ABOVE, max(max(ds) * 1.1, 0.45), color="0.85")
     inset.errorbar(ds, alphas, yerr=errs, fmt="o", ms=2.5, capsize=1.5, lw=0.6)
     inset.axhline(1 / 3, color="k", lw=0.6, ls=":")
     inset.set_xlabel("d/D", fontsize=7)
@@ -263,7 +259,7 @@ def figure_confinement(dataset: Dataset, table: pd.DataFrame, path) -> Path:
 
 
 def figure_ratio(posterior_ratio, scaling: ScalingPrefactors | None, path,
-                 reference=PAPER_RATIO) -> Path:
+                 reference=RATIO) -> Path:
     """K_v/K_z: the ODE posterior against the paper's 0.4 ± 0.2 (and this scaling fit)."""
     plt = _pyplot()
     ratio = np.asarray(posterior_ratio, float).ravel()
@@ -283,6 +279,6 @@ def figure_ratio(posterior_ratio, scaling: ScalingPrefactors | None, path,
     return _save(fig, path)
 
 
-__all__ = ["PAPER_RATIO", "figure_confinement", "figure_crossover_scaling", "figure_density",
+__all__ = ["figure_confinement", "figure_crossover_scaling", "figure_density",
            "figure_diameter", "figure_energy", "figure_master_curve", "figure_ratio",
            "figure_single_series"]

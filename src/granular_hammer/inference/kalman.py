@@ -13,9 +13,8 @@ of the ODE solver otherwise):
 
 then conditions on the measured depth where there is one (mask), and sums the
 log densities of the innovations. ``s = 0`` recovers the measurement-only model.
-The gradient with respect to the per-experiment parameters is computed in forward
-mode (five tangents) and exposed through a ``custom_vjp``, as in
-:mod:`granular_hammer.likelihood`.
+:mod:`granular_hammer.inference.likelihood` batches it over a campaign with a
+forward-mode gradient.
 
 Why a filter rather than sampling the latent depths (non-centred ``eta``): the
 latent route adds one variable per blow (1200 for a 12 x 100 campaign, against 4
@@ -33,50 +32,69 @@ the linearisation is least safe) turn out to matter.
 from __future__ import annotations
 
 import math
-from functools import partial
+from typing import NamedTuple
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from granular_hammer.chain import safeguard
-from granular_hammer.closed_form import impact_coefficients, rest_depth_and_slope
-from granular_hammer.likelihood import forward_mode_options
-from granular_hammer.model import SolverOptions, _one_impact_solver
-from granular_hammer.params import Experiment, Prefactors
+from granular_hammer.physics.closed_form import impact_coefficients, rest_depth_and_slope
+from granular_hammer.physics.impacts import safeguard
+from granular_hammer.physics.ode import SolverOptions, _one_impact_solver, forward_mode_options
+from granular_hammer.physics.parameters import Experiment, Prefactors
 
 
-def series_log_likelihood(theta, experiment: Experiment, depth, mask, confined,
-                          method: str = "closed_form", options: SolverOptions = SolverOptions()):
+class SeriesParameters(NamedTuple):
+    """What the filter needs about one series (scalars; arrays when batched).
+
+    Attributes:
+        inertial: K_v [-].
+        friction: K_z [-].
+        janssen_length: lambda [m] (ignored by laws that do not use it).
+        noise: sd of the photo error sigma [m].
+        scatter: log-sd s of each blow's increment factor [-].
+    """
+
+    inertial: jnp.ndarray
+    friction: jnp.ndarray
+    janssen_length: jnp.ndarray
+    noise: jnp.ndarray
+    scatter: jnp.ndarray
+
+    @property
+    def prefactors(self) -> Prefactors:
+        return Prefactors(self.inertial, self.friction, self.janssen_length)
+
+
+def series_log_likelihood(params: SeriesParameters, experiment: Experiment, depth, mask, law,
+                          method: str = "closed_form", options: SolverOptions = SolverOptions(),
+                          include_weight: bool = False):
     """EKF log-likelihood of one measured series [nats]; see :func:`innovation_log_densities`."""
-    per_impact = innovation_log_densities(theta, experiment, depth, mask, confined, method,
-                                          options)
-    return jnp.sum(per_impact)
+    return jnp.sum(innovation_log_densities(params, experiment, depth, mask, law, method,
+                                            options, include_weight))
 
 
-def innovation_log_densities(theta, experiment: Experiment, depth, mask, confined,
-                             method: str = "closed_form",
-                             options: SolverOptions = SolverOptions()):
+def innovation_log_densities(params: SeriesParameters, experiment: Experiment, depth, mask,
+                             law, method: str = "closed_form",
+                             options: SolverOptions = SolverOptions(),
+                             include_weight: bool = False):
     """Log density of each measured depth given the earlier ones (0 where missing;
     ``-inf`` everywhere if the impactor cannot stop, NaN where a solve failed).
 
     Args:
-        theta: ``(5,)``: K_v, K_z, lambda [m], sigma [m] (photo error), s (log-sd of
-            the increment factor).
+        params: :class:`SeriesParameters` of the series.
         experiment: the set-up (scalars).
         depth, mask: ``(n_impacts,)`` measured depths [m] and where they exist.
-        confined: use the Janssen-like law.
+        law: index of the friction law (:data:`~granular_hammer.physics.laws.LAWS`).
+        method, options: one-blow solver; ``include_weight``: add ``m g``.
     """
-    kv, kz, lam, sigma, scatter = theta
-    prefactors = Prefactors(kv, kz, lam)
-    stops, safe, weight_factor = safeguard(experiment, prefactors, confined,
-                                           options.include_weight)
+    sigma, scatter = params.noise, params.scatter
+    stops, safe, weight_factor = safeguard(experiment, params.prefactors, law, include_weight)
     c1 = jnp.exp(0.5 * scatter**2)
     c2 = jnp.expm1(scatter**2) * jnp.exp(scatter**2)
     if method == "closed_form":
         # The root and its slope in one call, with the blow's coefficients computed
         # once per series: 3-4x faster than differentiating the generic solver twice.
-        coefficients = impact_coefficients(experiment, safe, confined, weight_factor)
+        coefficients = impact_coefficients(experiment, safe, law, weight_factor)
 
         def rest_and_slope(z):
             nxt, slope, converged = rest_depth_and_slope(z, coefficients)
@@ -87,7 +105,7 @@ def innovation_log_densities(theta, experiment: Experiment, depth, mask, confine
 
         def rest_and_slope(z):
             def rest(x):
-                return one_impact(x, experiment, safe, confined, weight_factor)
+                return one_impact(x, experiment, safe, law, weight_factor)
 
             nxt, slope, ok = jax.jvp(rest, (z,), (jnp.ones_like(z),), has_aux=True)
             return nxt, slope, ok
@@ -115,53 +133,4 @@ def innovation_log_densities(theta, experiment: Experiment, depth, mask, confine
     return jnp.where(stops, per_impact, -jnp.inf)
 
 
-def _value_and_grad(theta, experiment, depth, mask, confined, method, options):
-    options = forward_mode_options(options)
-
-    def f(t):
-        value = series_log_likelihood(t, experiment, depth, mask, confined, method, options)
-        return value, value
-
-    grad, value = jax.jacfwd(f, has_aux=True)(theta)
-    return value, jnp.where(jnp.isfinite(value), grad, 0.0)
-
-
-def campaign_log_likelihood(theta, experiments, depth, mask, confined,
-                            method: str = "closed_form",
-                            options: SolverOptions = SolverOptions()):
-    """Per-experiment EKF log-likelihoods ``(n_experiments,)``; ``theta`` is
-    ``(n_experiments, 5)`` (see :func:`series_log_likelihood`). Reverse-mode
-    differentiable with respect to ``theta``; compiled once per shape."""
-    return _jit_campaign_log_likelihood(theta, experiments, depth, mask, confined, method,
-                                        options)
-
-
-@eqx.filter_jit
-def _jit_campaign_log_likelihood(theta, experiments, depth, mask, confined, method, options):
-    return _campaign_log_likelihood(theta, experiments, depth, mask, confined, method, options)
-
-
-@partial(jax.custom_vjp, nondiff_argnums=(5, 6))
-def _campaign_log_likelihood(theta, experiments, depth, mask, confined, method, options):
-    return jax.vmap(lambda t, e, d, k, c: series_log_likelihood(t, e, d, k, c, method, options))(
-        theta, experiments, depth, mask, confined)
-
-
-def _fwd(theta, experiments, depth, mask, confined, method, options):
-    value, grad = jax.vmap(
-        lambda t, e, d, k, c: _value_and_grad(t, e, d, k, c, method, options))(
-        theta, experiments, depth, mask, confined)
-    return value, (grad, experiments, depth, mask, confined)
-
-
-def _bwd(method, options, residuals, value_bar):
-    grad, experiments, depth, mask, confined = residuals
-    zeros = jax.tree.map(jnp.zeros_like, (experiments, depth))
-    return (value_bar[:, None] * grad, zeros[0], zeros[1],
-            jnp.zeros(jnp.shape(mask), dtype=jax.dtypes.float0),
-            jnp.zeros(jnp.shape(confined), dtype=jax.dtypes.float0))
-
-
-_campaign_log_likelihood.defvjp(_fwd, _bwd)
-
-__all__ = ["campaign_log_likelihood", "innovation_log_densities", "series_log_likelihood"]
+__all__ = ["SeriesParameters", "innovation_log_densities", "series_log_likelihood"]

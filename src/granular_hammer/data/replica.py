@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from granular_hammer.data import Dataset, validate_experiments
-from granular_hammer.simulate import simulate_dataset
+from granular_hammer.data.schema import Dataset, confinement, validate_experiments
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.paper import CONFINED_ABOVE
 
 HAMMER_MASS = 0.209  # [kg]
 INITIAL_DEPTH = 0.05  # [m]
@@ -27,7 +28,7 @@ TRUTH = {
     "K_v": 6.0,  # population inertial prefactor (the paper's estimate)
     "K_z": 15.0,  # population friction prefactor (the paper's estimate)
     "janssen_ratio": 0.25,  # lambda = janssen_ratio * D, i.e. D / (4 mu K) with mu K = 1
-    "confined_above": 0.3,  # the confined law is used where d/D >= this
+    "confined_above": CONFINED_ABOVE,  # the confined law is used where d/D >= this
     "prefactor_scatter": 0.15,  # log-sd of K_v and K_z between preparations
     "increment_scatter": 0.10,  # log-sd of each blow's increment (grain-scale randomness)
     "measurement_noise_m": 0.3e-3,  # sd of the photo measurement error
@@ -74,9 +75,8 @@ def replica_truth_per_experiment(experiments: pd.DataFrame, seed: int = 0) -> pd
     rng = np.random.default_rng([seed, 1])
     n = len(experiments)
     scatter = TRUTH["prefactor_scatter"]
-    d = experiments["impactor_diameter_m"].to_numpy(float)
     big_d = experiments["container_diameter_m"].to_numpy(float)
-    ratio = np.where(np.isfinite(big_d), d / np.where(np.isfinite(big_d), big_d, 1.0), 0.0)
+    ratio = confinement(experiments)
     confined = ratio >= TRUTH["confined_above"]
     return pd.DataFrame({
         "experiment_id": experiments["experiment_id"].to_numpy(),

@@ -1,0 +1,237 @@
+"""Fitting a campaign: settings, the Laplace start, NUTS, and ``infer``.
+
+Float64 throughout (importing :mod:`granular_hammer.physics` enables ``jax_enable_x64``).
+The model is :mod:`granular_hammer.inference.model`; the sampler
+:mod:`granular_hammer.inference.sampling`; the conversion of its draws to ArviZ,
+the summary and the verdict :mod:`granular_hammer.inference.posterior`.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from numpyro.infer import init_to_median
+
+from granular_hammer.data.schema import Dataset
+from granular_hammer.inference import sampling
+from granular_hammer.inference.model import Priors, bound_model
+from granular_hammer.inference.problem import ModelName, Problem, prepare
+
+
+@dataclass
+class InferenceSettings:
+    """Sampler settings (see ``granular-hammer infer --help``)."""
+
+    chains: int = 4
+    warmup: int = 1000
+    draws: int = 1000
+    seed: int = 0
+    model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
+    hierarchical: bool = True
+    lambda_mode: Literal["janssen", "free"] = "janssen"
+    solver: str = "closed_form"  # one-blow solver: closed_form or diffrax
+    dense_mass: bool = True
+    adapt_mass: bool = True  # in coordinates whitened by the Laplace covariance
+    target_accept: float = 0.9
+    progress_bar: bool = True
+    chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
+    noise: Literal["measurement", "process"] = "process"
+    include_weight: bool = False  # add the weight m g of impactor and hammer (physics)
+
+
+def _model_of(settings: InferenceSettings, priors: Priors):
+    return bound_model(priors, settings.hierarchical, settings.lambda_mode, settings.solver,
+                       settings.noise, True, settings.include_weight)
+
+
+def _shape_key(problem: Problem):
+    """Tree structure (with the static fields) and leaf shapes: what a compilation sees."""
+    leaves, treedef = jax.tree.flatten(problem)
+    return treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+
+
+class _Potential(NamedTuple):
+    """Compiled pieces of one model on data of one shape (see :func:`_potential`)."""
+
+    start: jnp.ndarray  # flat unconstrained start (prior medians; data-independent)
+    unravel: object
+    energy: object  # (problem, x) -> potential energy (traced by the sampler)
+    value_and_grad: object  # (problem, x) -> (potential, gradient)
+    constrain: object  # (problem, x) -> constrained sample-site values
+    constrain_all: object  # (problem, xs) -> sample sites and deterministics, per draw
+
+
+_POTENTIALS: dict = {}
+
+
+def init_to_prior_bulk(site=None):
+    """numpyro init strategy: prior medians, except that a signed scale starts at
+    half its prior sd instead of its median 0, where its gradient vanishes by
+    symmetry and the mode search would never leave it (a spread of exactly zero)."""
+    if site is None:
+        return functools.partial(init_to_prior_bulk)  # numpyro expects a partial
+    if (site["type"] == "sample" and not site["is_observed"]
+            and site["name"].endswith("_signed")):
+        fn = site["fn"]
+        return jnp.broadcast_to(0.5 * fn.scale, fn.shape())
+    return init_to_median(site)
+
+
+def _potential(model, problem: Problem, seed: int) -> _Potential:
+    from jax.flatten_util import ravel_pytree
+    from numpyro.infer.util import constrain_fn, initialize_model, potential_energy
+
+    key = (model, seed, _shape_key(problem))
+    if key in _POTENTIALS:
+        return _POTENTIALS[key]
+    info = initialize_model(jax.random.PRNGKey(seed), model, model_args=(problem,),
+                            init_strategy=init_to_prior_bulk())
+    flat, unravel = ravel_pytree(info.param_info.z)
+    names = tuple(info.param_info.z)
+
+    def energy(data, x):
+        return potential_energy(model, (data,), {}, unravel(x))
+
+    @jax.jit
+    def value_and_grad(data, x):
+        return jax.value_and_grad(lambda y: energy(data, y))(x)
+
+    @jax.jit
+    def constrain(data, x):
+        values = constrain_fn(model, (data,), {}, unravel(x))
+        return {k: v for k, v in values.items() if k in names}
+
+    @jax.jit
+    def constrain_all(data, xs):
+        return jax.lax.map(lambda x: constrain_fn(model, (data,), {}, unravel(x),
+                                                  return_deterministic=True),
+                           xs, batch_size=256)
+
+    if len(_POTENTIALS) > 16:
+        _POTENTIALS.clear()
+    _POTENTIALS[key] = _Potential(flat, unravel, energy, value_and_grad, constrain,
+                                  constrain_all)
+    return _POTENTIALS[key]
+
+
+def clear_caches() -> None:
+    """Forget every compiled potential and sampler (benchmarks time cold starts)."""
+
+    _POTENTIALS.clear()
+    sampling.clear_caches()
+
+
+class LaplaceStart(NamedTuple):
+    """Posterior mode in the unconstrained space and the inverse Hessian there."""
+
+    x: jnp.ndarray
+    covariance: jnp.ndarray
+    converged: bool
+
+
+def laplace_start(problem: Problem, settings: InferenceSettings,
+                  priors: Priors = Priors()) -> LaplaceStart:
+    """Posterior mode (L-BFGS from the prior median, unconstrained space) and the
+    inverse Hessian there: NUTS samples in coordinates whitened by it.
+
+    Directions of non-positive or tiny curvature (a hierarchical funnel near
+    tau -> 0) get unit variance, the prior's scale, so the matrix is always positive
+    definite. Compiled once per model and data shape.
+    """
+    from scipy.optimize import minimize
+
+    pot = _potential(_model_of(settings, priors), problem, settings.seed)
+
+    def grad(x):
+        return pot.value_and_grad(problem, x)[1]
+
+    def objective(x):
+        value, gradient = pot.value_and_grad(problem, jnp.asarray(x))
+        return float(value), np.asarray(gradient, dtype=float)
+
+    result = minimize(objective, np.asarray(pot.start, dtype=float), jac=True,
+                      method="L-BFGS-B", options={"maxiter": 500})
+    converged = bool(result.success and np.isfinite(result.fun))
+    x = jnp.asarray(result.x) if np.isfinite(result.fun) else pot.start
+    # Hessian by central differences of the (exact) gradient.
+    step = 1e-5
+    eye = jnp.eye(x.size)
+    hessian = jnp.stack([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in eye])
+    hessian = 0.5 * (hessian + hessian.T)
+    eigenvalues, vectors = jnp.linalg.eigh(hessian)
+    covariance = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
+    return LaplaceStart(x, covariance, converged)
+
+
+def effective_chain_method(settings: InferenceSettings) -> str:
+    """``settings.chain_method``, except that "parallel" needs a device per chain and
+    becomes "vectorized" without them (on CPU, ``numpyro.set_host_device_count(n)``
+    before JAX starts gives n; :func:`granular_hammer.devices.use_host_devices` does
+    it for the command line)."""
+    if settings.chain_method == "parallel" and jax.local_device_count() < settings.chains:
+        return "vectorized"
+    return settings.chain_method
+
+
+class Fit(NamedTuple):
+    """A finished NUTS run: what :func:`to_inference_data` converts.
+
+    ``samples``: every sample site and deterministic, leading axes ``(chain, draw)``;
+    ``stats``: ``diverging``, ``num_steps``, ``accept_prob``, ``potential_energy``.
+    """
+
+    samples: dict
+    stats: dict
+    noise: str
+    chain_method: str
+    seconds: float
+    warmup_num_steps: np.ndarray
+    include_weight: bool = False
+
+
+def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> Fit:
+    """NUTS from the Laplace start, in coordinates whitened by the Laplace covariance
+    (:mod:`granular_hammer.inference.sampling`), and the constrained draws.
+
+    Repeated fits of data of the same shape with the same settings reuse every
+    compiled program (only the first pays for compilation)."""
+    from granular_hammer.inference.sampling import SamplerConfig, run_nuts
+
+    model = _model_of(settings, priors)
+    pot = _potential(model, problem, settings.seed)
+    start = laplace_start(problem, settings, priors)
+    chain_method = effective_chain_method(settings)
+    config = SamplerConfig(settings.warmup, settings.draws, settings.target_accept,
+                           dense_mass=settings.dense_mass, adapt_mass=settings.adapt_mass)
+    chol = jnp.linalg.cholesky(start.covariance)
+    draws = run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
+                     settings.seed, chain_method, progress=settings.progress_bar)
+    flat = draws.x.reshape((-1, draws.x.shape[-1]))
+    values = pot.constrain_all(problem, jnp.asarray(flat))
+    samples = {k: np.asarray(v).reshape(draws.x.shape[:2] + np.shape(v)[1:])
+               for k, v in values.items()}
+    stats = {"diverging": draws.diverging, "num_steps": draws.num_steps,
+             "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
+    return Fit(samples, stats, settings.noise, chain_method, draws.seconds,
+               draws.warmup_num_steps, settings.include_weight)
+
+
+def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
+          priors: Priors = Priors()):
+    """Fit a data set: returns ``(idata, summary_table, diagnostics, problem)``."""
+    from granular_hammer.inference.posterior import diagnose, summarize, to_inference_data
+
+    problem = prepare(dataset, settings.model)
+    fit = run_mcmc(problem, settings, priors)
+    idata = to_inference_data(fit, problem, settings.seed)
+    table = summarize(idata)
+    return idata, table, diagnose(idata, table), problem
+
+
+__all__ = ["Fit", "InferenceSettings", "LaplaceStart", "clear_caches", "effective_chain_method",
+           "infer", "init_to_prior_bulk", "laplace_start", "run_mcmc"]

@@ -1,0 +1,159 @@
+"""Priors and the numpyro model of a campaign.
+
+Hierarchical by default: population prefactors ``K_v``, ``K_z`` with log-normal
+priors; each experiment (a separate bed preparation) has its own
+``log K = log K_pop + tau eps`` with an inferred spread ``tau`` (K_z centred, K_v
+non-centred); where the Janssen-like law applies, ``lambda = (lambda/D) * D`` with one
+inferred ratio (a Janssen length proportional to the container diameter), or one
+free ``lambda`` per container. The depths are either the model's plus independent
+Gaussian photo error of inferred sd ``sigma`` (``noise="measurement"``), or a
+state-space model with impact-to-impact scatter marginalised by the Kalman filter
+(``noise="process"``, the default of ``infer``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpyro
+import numpyro.distributions as dist
+
+from granular_hammer.inference import sites
+from granular_hammer.inference.likelihood import (
+    SeriesParameters,
+    campaign_depths,
+    campaign_log_likelihood,
+)
+from granular_hammer.inference.problem import Problem
+from granular_hammer.paper import scaling_amplitudes
+from granular_hammer.physics.ode import SolverOptions
+from granular_hammer.physics.parameters import Prefactors
+
+NOISE_MODELS = ("measurement", "process")
+
+
+@dataclass(frozen=True)
+class Priors:
+    """Weakly informative priors, in log space, and why.
+
+    Granular drag prefactors are O(1-100) for slender bodies (the paper finds
+    K_v ~ 6, K_z ~ 15 by eye); the priors below are wide enough that the data,
+    not the prior, decide (a factor e = 2.7 per sd, centred away from the paper's
+    numbers on purpose).
+    """
+
+    log_inertial: tuple[float, float] = (math.log(4.0), 1.0)  # K_v: median 4, 95% in [0.6, 28]
+    log_friction: tuple[float, float] = (math.log(10.0), 1.0)  # K_z: median 10, 95% [1.4, 71]
+    spread: float = 0.3  # half-normal scale of the between-preparation log-sd
+    log_noise: tuple[float, float] = (math.log(0.5e-3), 1.0)  # sigma [m]: median 0.5 mm
+    log_janssen_ratio: tuple[float, float] = (math.log(0.4), 0.75)  # lambda/D: median 0.4
+    increment_scatter: float = 0.2  # half-normal scale of the log-sd of each blow's increment
+
+
+def _signed_scale(name: str, signed_name: str, scale: float):
+    """A half-normal scale sampled as ``|t|`` with ``t ~ Normal(0, scale)``: the same
+    prior, but a density smooth through 0, where a log-transformed scale has a long
+    left tail that mixes slowly (and where clean data put it). Returns ``t``."""
+    signed = numpyro.sample(signed_name, dist.Normal(0.0, scale))
+    numpyro.deterministic(name, jnp.abs(signed))
+    return signed
+
+
+def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bool = True,
+                   lambda_mode: Literal["janssen", "free"] = "janssen",
+                   method: str = "closed_form", options: SolverOptions = SolverOptions(),
+                   observed: bool = True, noise: Literal["measurement", "process"] = "measurement",
+                   include_weight: bool = False):
+    """numpyro model of a campaign; see the module docstring."""
+    n_exp = problem.depth.shape[0]
+    log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
+    log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
+    kv = numpyro.deterministic(sites.K_V, jnp.exp(log_kv))
+    kz = numpyro.deterministic(sites.K_Z, jnp.exp(log_kz))
+    numpyro.deterministic(sites.RATIO, kv / kz)
+    a, b = scaling_amplitudes(kv, kz)
+    numpyro.deterministic(sites.A, a)
+    numpyro.deterministic(sites.B, b)
+    sigma = numpyro.sample(sites.NOISE, dist.LogNormal(*priors.log_noise))
+    if hierarchical:
+        # kv_e uses the signed spread itself ((t, eps) and (-t, -eps) are the same model).
+        tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
+        tau_z = numpyro.sample(sites.TAU_K_Z, dist.HalfNormal(priors.spread))
+        # K_z is pinned by each series (~80 precise depths): centred. K_v is weakly
+        # identified per series, its spread can go to zero, and a centred K_v then
+        # becomes a funnel: on the replica (1 chain, 40 + 40) centred K_v took 114
+        # leapfrog steps per iteration with tau_K_v collapsing to 7e-5, non-centred 69
+        # with tau_K_v = 0.11 +- 0.08 (truth 0.15).
+        with numpyro.plate("experiment", n_exp):
+            eps_v = numpyro.sample(sites.EPS_K_V, dist.Normal(0.0, 1.0))
+            kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT, dist.Normal(log_kz, tau_z)))
+        kv_e = jnp.exp(log_kv + tau_v * eps_v)
+    else:
+        kv_e = jnp.full(n_exp, kv)
+        kz_e = jnp.full(n_exp, kz)
+    numpyro.deterministic(sites.K_V_EXPERIMENT, kv_e)
+    numpyro.deterministic(sites.K_Z_EXPERIMENT, kz_e)
+    lam_e = jnp.ones(n_exp)
+    if problem.any_confined:
+        big_d = jnp.asarray(problem.containers)
+        if lambda_mode == "janssen":
+            ratio = numpyro.sample(sites.LAMBDA_OVER_D, dist.LogNormal(*priors.log_janssen_ratio))
+            lam_c = numpyro.deterministic(sites.LAMBDA, ratio * big_d)
+        elif lambda_mode == "free":
+            with numpyro.plate("container", len(problem.containers)):
+                lam_c = numpyro.sample(sites.LAMBDA, dist.LogNormal(
+                    jnp.log(math.exp(priors.log_janssen_ratio[0]) * big_d),
+                    priors.log_janssen_ratio[1]))
+        else:
+            raise ValueError(f"unknown lambda_mode {lambda_mode!r}; use janssen or free")
+        lam_e = jnp.where(problem.confined, lam_c[jnp.maximum(problem.container_index, 0)], 1.0)
+    experiments = problem.experiments
+    numpyro.deterministic(sites.CROSSOVER_DEPTH, experiments.crossover_depth(kv_e, kz_e))
+    numpyro.deterministic(sites.CROSSOVER_IMPACTS, experiments.crossover_impacts(kv_e, kz_e))
+    numpyro.deterministic(sites.LAMBDA_EXPERIMENT, lam_e)
+    law = jnp.asarray(problem.law)
+    if noise == "process":
+        # Signed, like tau_K_v: the filter depends on scatter**2 only.
+        scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,
+                                        priors.increment_scatter))
+        params = SeriesParameters(kv_e, kz_e, lam_e, jnp.full(n_exp, sigma),
+                                  jnp.full(n_exp, scatter))
+        log_lik = campaign_log_likelihood(params, experiments, problem.depth, problem.mask, law,
+                                          method, options, include_weight)
+        numpyro.factor(sites.DEPTH, jnp.sum(log_lik))
+        return
+    if noise != "measurement":
+        raise ValueError(f"unknown noise model {noise!r}; use {' or '.join(NOISE_MODELS)}")
+    depth = campaign_depths(Prefactors(kv_e, kz_e, lam_e), experiments, problem.n_impacts, law,
+                            method, options, include_weight)
+    valid = jax.lax.stop_gradient(jnp.all(jnp.isfinite(depth), axis=1))
+    ok = jnp.all(valid)
+    # Double-where: never let a non-stopping impactor's inf depth reach the density.
+    mean = jnp.where(valid[:, None] & problem.mask, depth, problem.depth)
+    numpyro.deterministic(sites.DEPTH_MODEL, mean)
+    numpyro.factor("impactor_stops", jnp.where(ok, 0.0, -jnp.inf))
+    with numpyro.handlers.mask(mask=problem.mask):
+        numpyro.sample(sites.DEPTH, dist.Normal(mean, sigma),
+                       obs=problem.depth if observed else None)
+
+
+@functools.lru_cache(maxsize=32)
+def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
+                lambda_mode: str = "janssen", method: str = "closed_form",
+                noise: str = "process", observed: bool = True, include_weight: bool = False):
+    """:func:`campaign_model` with everything but the data bound: ``model(problem)``.
+
+    Cached, so that one configuration is one function object: compiled samplers
+    and potentials (keyed on the function and the data's shapes) are reused.
+    """
+    return functools.partial(campaign_model, priors=priors, hierarchical=hierarchical,
+                             lambda_mode=lambda_mode, method=method, options=SolverOptions(),
+                             observed=observed, noise=noise, include_weight=include_weight)
+
+
+__all__ = ["NOISE_MODELS", "Priors", "bound_model", "campaign_model"]

@@ -1,0 +1,216 @@
+"""A finished run as ArviZ data: conversion, posterior predictive, summary, verdict.
+
+Observations lie along one ``observation`` dimension with ``experiment_id`` and
+``impact`` coordinates; per-experiment variables have an ``experiment`` dimension.
+With process noise the pointwise log-likelihood is the Kalman filter's one-step-ahead
+density of each measured depth (their sum is the exact log-likelihood), and the
+posterior predictive series are simulated with increment scatter and photo error.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from granular_hammer.devices import AXIS, batch_mesh
+from granular_hammer.inference import sites
+from granular_hammer.inference.fit import Fit
+from granular_hammer.inference.problem import Problem
+from granular_hammer.units import to_mm
+
+
+def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
+    """ArviZ InferenceData with posterior, sample_stats, posterior_predictive,
+    log_likelihood and observed_data; observations along one ``observation``
+    dimension with ``experiment`` and ``impact`` coordinates. ``fit`` is not
+    modified (a second conversion gives the same result)."""
+    import arviz as az
+
+    samples = dict(fit.samples)
+    stats = fit.stats
+    mask = np.asarray(problem.mask)
+    rows, cols = np.nonzero(mask)
+    sigma = np.asarray(samples[sites.NOISE])[..., None]
+    observed = np.asarray(problem.depth)[rows, cols]
+    rng = np.random.default_rng(seed)
+    if fit.noise == "measurement":
+        mean = np.asarray(samples.pop(sites.DEPTH_MODEL))[..., rows, cols]
+        predictive = mean + sigma * rng.standard_normal(mean.shape)
+        log_lik = (-0.5 * ((observed - mean) / sigma) ** 2 - np.log(sigma)
+                   - 0.5 * math.log(2 * math.pi))
+    elif fit.noise == "process":
+        predictive, log_lik = _process_noise_draws(samples, problem, rng, fit.include_weight)
+        predictive, log_lik = predictive[..., rows, cols], log_lik[..., rows, cols]
+    else:
+        raise ValueError(f"unknown noise model {fit.noise!r}")
+    posterior, dims = {}, {}
+    for name, value in samples.items():
+        value = np.asarray(value)
+        posterior[name] = value
+        if name in sites.EXPERIMENT_SITES:
+            dims[name] = ["experiment"]
+        elif value.ndim == 3:
+            dims[name] = ["container"]
+    obs_coords = {"observation": np.arange(len(rows))}
+    coords = {"experiment": list(problem.experiment_ids), **obs_coords}
+    if problem.any_confined:
+        coords["container"] = [f"D={to_mm(d):.1f}mm" for d in problem.containers]
+    idata = az.from_dict(
+        posterior=posterior,
+        sample_stats={
+            "diverging": np.asarray(stats["diverging"]),
+            "n_steps": np.asarray(stats["num_steps"]),
+            "acceptance_rate": np.asarray(stats["accept_prob"]),
+            "lp": -np.asarray(stats["potential_energy"]),
+        },
+        posterior_predictive={"depth": predictive},
+        log_likelihood={"depth": log_lik},
+        observed_data={"depth": observed},
+        coords=coords,
+        dims={**dims, "depth": ["observation"]},
+    )
+    experiment_of_obs = np.asarray(problem.experiment_ids)[rows]
+    for group in ("posterior_predictive", "log_likelihood", "observed_data"):
+        ds = idata[group].assign_coords(experiment_id=("observation", experiment_of_obs),
+                                        impact=("observation", cols + 1))
+        setattr(idata, group, ds)
+    idata.posterior.attrs.update({
+        "model": problem.model, "noise": fit.noise, "chain_method": fit.chain_method,
+        "include_weight": int(fit.include_weight),
+        "confined_experiments": ",".join(np.asarray(problem.experiment_ids)[problem.confined]),
+        "units": "K_v, K_z, A, B, N_c dimensionless; lambda_m, z_c_m, sigma_m in metres",
+        "float64": 1,
+    })
+    return idata
+
+
+def _one_predictive_draw(problem: Problem, kv, kz, lam, sigma, scatter, factors, errors,
+                         include_weight: bool = False):
+    from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
+    from granular_hammer.physics.ode import campaign_series
+    from granular_hammer.physics.parameters import Prefactors
+
+    n_exp = problem.depth.shape[0]
+    law = jnp.asarray(problem.law)
+    series = campaign_series(problem.experiments, Prefactors(kv, kz, lam), problem.n_impacts,
+                             law, method="closed_form",
+                             increment_factors=jnp.exp(scatter * factors),
+                             include_weight=include_weight)
+    params = SeriesParameters(kv, kz, lam, jnp.full(n_exp, sigma), jnp.full(n_exp, scatter))
+    log_lik = jax.vmap(functools.partial(innovation_log_densities, include_weight=include_weight))(
+        params, problem.experiments, problem.depth, problem.mask, law)
+    return series.depth + sigma * errors, log_lik
+
+
+@functools.lru_cache(maxsize=8)
+def _predictive_chunk(mesh, include_weight: bool):
+    """Draws in chunks, the data an argument: compiled once per data shape. Each
+    chunk is split along the draws over ``mesh`` (the local devices: one per chain
+    with parallel chains on CPU) with ``shard_map``, so that every device runs its
+    part on its own, Newton loops included, without cross-device traffic."""
+    from jax.sharding import PartitionSpec
+
+    draws = PartitionSpec(AXIS)
+    one = functools.partial(_one_predictive_draw, include_weight=include_weight)
+    vmapped = jax.vmap(one, in_axes=(None,) + (0,) * 7)
+    return jax.jit(jax.shard_map(vmapped, mesh=mesh,
+                                 in_specs=(PartitionSpec(),) + (draws,) * 7,
+                                 out_specs=(draws, draws), check_vma=False))
+
+
+def _process_noise_draws(samples, problem: Problem, rng, include_weight: bool = False,
+                         chunk: int = 64):
+    """Posterior predictive series (simulated with increment scatter and photo error)
+    and per-observation one-step-ahead log densities, for every draw."""
+    names = (sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT, sites.LAMBDA_EXPERIMENT, sites.NOISE,
+             sites.SCATTER)
+    shape = np.shape(samples[sites.NOISE])
+    flat = {k: np.reshape(np.asarray(samples[k]), (-1,) + np.shape(samples[k])[2:])
+            for k in names}
+    n_draws, n_exp, n = flat[sites.NOISE].shape[0], problem.depth.shape[0], problem.n_impacts
+    predictive = np.empty((n_draws, n_exp, n))
+    log_lik = np.empty((n_draws, n_exp, n))
+    mesh = batch_mesh()
+    n_dev = mesh.devices.size
+    chunk = n_dev * -(-min(chunk, n_draws) // n_dev)
+    pending = []
+    for start in range(0, n_draws, chunk):
+        # Every call has the same shape (the last chunk is padded): one compilation.
+        index = np.minimum(np.arange(start, start + chunk), n_draws - 1)
+        args = [jnp.asarray(flat[name][index]) for name in names]
+        args += [jnp.asarray(rng.standard_normal((chunk, n_exp, n))) for _ in range(2)]
+        # Dispatch is asynchronous: results are read once everything is queued.
+        pending.append((start, _predictive_chunk(mesh, include_weight)(problem, *args)))
+    for start, (pred, ll) in pending:
+        m = min(start + chunk, n_draws) - start
+        predictive[start:start + m] = np.asarray(pred)[:m]
+        log_lik[start:start + m] = np.asarray(ll)[:m]
+    return (predictive.reshape(shape + (n_exp, n)), log_lik.reshape(shape + (n_exp, n)))
+
+
+
+
+def summarize(idata):
+    """``az.summary`` (mean, sd, hdi_3%, hdi_97%, r_hat, ess_bulk, ess_tail, ...) with
+    the key rows first, then per-experiment K_v, K_z, z_c and N_c."""
+    import arviz as az
+
+    names = [n for n in sites.SUMMARY_HEAD if n in idata.posterior]
+    names += [sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT, sites.CROSSOVER_DEPTH,
+              sites.CROSSOVER_IMPACTS]
+    names = [n for n in names if n in idata.posterior]
+    table = az.summary(idata, var_names=names, hdi_prob=0.94, round_to="none")
+    return table.rename(index=sites.DISPLAY_NAMES)
+
+
+@dataclass
+class Diagnostics:
+    max_r_hat: float
+    min_ess_bulk: float
+    min_ess_tail: float
+    divergences: int
+    n_samples: int
+
+    @property
+    def ok(self) -> bool:
+        return (self.max_r_hat <= 1.01 and self.min_ess_bulk >= 400 and self.min_ess_tail >= 400
+                and self.divergences == 0)
+
+    def verdict(self) -> str:
+        lines = [
+            f"diagnostics: max R-hat {self.max_r_hat:.3f} (want <= 1.01), min bulk ESS "
+            f"{self.min_ess_bulk:.0f}, min tail ESS {self.min_ess_tail:.0f} (want >= 400), "
+            f"divergences {self.divergences} of {self.n_samples}"]
+        if self.ok:
+            lines.append("verdict: OK - chains agree and the posterior is well explored")
+            return "\n".join(lines)
+        lines.append("verdict: CHECK -")
+        if math.isnan(self.max_r_hat):
+            lines.append("  R-hat undefined: it compares chains, and this run has one; run "
+                         "--chains 2 or more")
+        elif self.max_r_hat > 1.01:
+            lines.append("  R-hat > 1.01: chains disagree; run longer (--warmup, --draws) or "
+                         "check for multimodality in the pair plot")
+        if min(self.min_ess_bulk, self.min_ess_tail) < 400:
+            lines.append("  ESS < 400: too few effective draws for stable intervals; raise "
+                         "--draws or --chains")
+        if self.divergences:
+            lines.append("  divergences: the sampler met curvature it could not follow; raise "
+                         "--target-accept (e.g. 0.95) or try --no-hierarchical")
+        return "\n".join(lines)
+
+
+def diagnose(idata, table) -> Diagnostics:
+    key = table.loc[[n for n in table.index if not n.startswith(("z_c_m", "N_c"))]]
+    divergences = int(np.asarray(idata.sample_stats["diverging"]).sum())
+    n = int(np.prod(np.asarray(idata.sample_stats["diverging"]).shape))
+    return Diagnostics(float(key["r_hat"].max()), float(key["ess_bulk"].min()),
+                       float(key["ess_tail"].min()), divergences, n)
+
+
+__all__ = ["Diagnostics", "diagnose", "summarize", "to_inference_data"]
