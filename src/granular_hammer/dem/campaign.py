@@ -252,8 +252,8 @@ def provenance(campaign: Campaign, states: dict) -> dict:
         "depth": "tip (lowest point of the body) below the bed's free surface measured "
                  "before the impactor went in, once impactor and grains are at rest",
         "rest": {"speed_m_s": campaign.rest_speed_m_s, "max_blow_s": campaign.max_blow_time_s,
-                 "relaxation": "after the impactor first stops going down, a weak viscous "
-                               f"drag on every body (damping time {engine.RELAXATION_TIME} s) "
+                 "relaxation": "after the impactor first stops going down, a viscous drag "
+                               f"on every body (damping time {campaign.relaxation_time_s} s) "
                                "until the impactor moved less than "
                                f"{engine.STILL_DISPLACEMENT} m in each of two consecutive "
                                f"{engine.STILL_WINDOW} s windows with its speed below "

@@ -377,9 +377,9 @@ class BlowFailed(RuntimeError):
     """The impactor did not come to rest within the allowed time."""
 
 
-RELAXATION_TIME = 0.03
-"""Damping time [s] of the weak viscous drag on every body while the system comes to
-rest after a blow (see :func:`blow`)."""
+RELAXATION_TIME = 0.01
+"""Default damping time [s] of the viscous drag on every body while the system comes to
+rest after a blow (the spec's ``relaxation_time_s``; see :func:`blow`)."""
 STILL_WINDOW = 5e-3
 """[s]: the impactor is at rest when its position changed by less than
 :data:`STILL_DISPLACEMENT` over each of two consecutive windows this long."""
@@ -390,8 +390,8 @@ STILL_DISPLACEMENT = 1e-6
 def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
     """One blow: the impactor (with the hammer's mass) leaves at ``v_i`` downwards
     and penetrates, undamped, until it first stops going down; then the system comes
-    to rest under a weak viscous drag on every body (damping time
-    :data:`RELAXATION_TIME`), until the impactor's position is stable (less than
+    to rest under a viscous drag on every body (damping time ``relaxation_time_s`` of
+    the spec, :data:`RELAXATION_TIME` by default), until the impactor's position is stable (less than
     :data:`STILL_DISPLACEMENT` over each of two windows of :data:`STILL_WINDOW`) and
     its speed below the spec's rest speed; the new tip depth below the initial free
     surface is recorded in ``state`` with the blow's cost.
@@ -420,17 +420,19 @@ def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
         raise BlowFailed(f"series {series.id!r}, blow {state['blows_done'] + 1}: the impactor "
                          f"still moves at {speed:.3g} m/s after {campaign.max_blow_time_s} s")
 
+    deepest = float(lmp.extract_variable("zc"))
     while True:  # penetration: until the impactor first stops going down
         lmp.command(f"run {chunk} post no")
         steps += chunk
         vz = float(lmp.extract_variable("vz"))
+        deepest = min(deepest, float(lmp.extract_variable("zc")))
         if vz >= 0.0 and steps * dt > 1e-3:
             break
         if steps * dt > campaign.max_blow_time_s:
             fail(abs(vz))
     penetration = steps * dt
     grain_mass = material.grain_density_kg_m3 * math.pi / 6 * material.grain_diameter_m**3
-    gamma = grain_mass / RELAXATION_TIME
+    gamma = grain_mass / campaign.relaxation_time_s
     atom_mass = (series.impactor_mass_kg + series.hammer_mass_kg) / state["impactor_spheres"]
     lmp.command(f"fix relax all viscous {gamma:.8g} scale {IMPACTOR} {atom_mass / grain_mass:.8g}")
     window = max(1, int(STILL_WINDOW / dt))
@@ -458,6 +460,9 @@ def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
     state["depths_m"].append(depth)
     state["blow_seconds"].append(steps * dt)
     state.setdefault("penetration_seconds", []).append(penetration)
+    # the deepest tip depth of the blow (sampled every 0.5 ms), before any rebound
+    state.setdefault("deepest_m", []).append(
+        state["surface_m"] - (state["tip0_z_m"] + (deepest - state["xcm0_z_m"])))
     state["steps"].append(steps)
     state["wall_clock_s"].append(time.perf_counter() - started)
     return depth

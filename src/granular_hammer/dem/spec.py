@@ -97,6 +97,7 @@ class Campaign:
     floor_margin_grains: float = 5.0  # a series stops when its tip is this close to the floor
     max_blow_time_s: float = 0.4  # a blow that has not come to rest by then is a failure
     rest_speed_m_s: float = 2e-3  # with a stable position (engine.blow): at rest
+    relaxation_time_s: float = 0.01  # damping time of the drag while coming to rest
 
 
 def _build(cls, table: dict, where: str):
@@ -178,6 +179,7 @@ class _RunOptions:
     floor_margin_grains: float = 5.0
     max_blow_time_s: float = 0.4
     rest_speed_m_s: float = 2e-3
+    relaxation_time_s: float = 0.01
 
 
 __all__ = ["Bed", "Campaign", "Material", "Series", "SpecError", "load_campaign"]
