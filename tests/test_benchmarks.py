@@ -32,3 +32,15 @@ def test_inference_benchmark_small_run(tmp_path, monkeypatch):
     runpy.run_path(str(BENCHMARKS / "inference.py"), run_name="__main__")
     table = pd.read_csv(out)
     assert list(table["method"]) == ["numpyro NUTS posterior", "scipy least_squares"]
+
+
+@pytest.mark.slow
+def test_laws_benchmark_small_run(tmp_path, monkeypatch):
+    out = tmp_path / "laws.csv"
+    monkeypatch.setattr(sys, "argv", ["laws.py", "--experiments", "2", "--impacts", "12",
+                                      "--chains", "1", "--warmup", "30", "--draws", "30",
+                                      "--out", str(out)])
+    runpy.run_path(str(BENCHMARKS / "laws.py"), run_name="__main__")
+    table = pd.read_csv(out)
+    assert list(table["law"]) == ["lateral", "lateral", "lateral+tip", "power"]
+    assert (table["second_s"] > 0).all()

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pandas as pd
+import pytest
 import xarray as xr
 
 import granular_hammer as gh
@@ -80,3 +81,24 @@ def test_compare_cli_writes_loo_and_lfo_tables(tmp_path, capsys):
     assert per.loc["fig4_dD40", "lfo_diff_confined_minus_unbounded"] > 5.0
     assert "Model comparison" in (out / "comparison.md").read_text()
     assert "wrote" in capsys.readouterr().out
+
+
+def test_compare_refuses_unknown_or_repeated_laws(tmp_path, capsys):
+    for laws, message in (("lateral,cubic", "unknown model or law 'cubic'"),
+                          ("lateral,lateral", "two or more different candidates"),
+                          ("power", "two or more different candidates")):
+        assert main(["compare", "--laws", laws, "--out", str(tmp_path / "x")]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_candidates_are_models_or_laws():
+    from granular_hammer.inference.compare import candidate_settings
+    from granular_hammer.inference.fit import InferenceSettings
+
+    base = InferenceSettings()
+    assert candidate_settings("confined", base).model == "confined"
+    assert candidate_settings("power", base).law == "power"
+    assert candidate_settings("janssen", base).model == "confined"
+    with pytest.raises(ValueError, match="unknown model or law"):
+        candidate_settings("cubic", base)

@@ -11,27 +11,72 @@ import granular_hammer as gh
 from granular_hammer.physics import laws
 
 ENTRIES = [law for law in laws.LAWS]
+CLOSED = [law for law in ENTRIES if law.closed_form]
+LAM, N, D = 0.02, 1.6, 0.033
 
 
-@pytest.mark.parametrize("law", ENTRIES, ids=[law.name for law in ENTRIES])
+@pytest.mark.parametrize("law", CLOSED, ids=[law.name for law in CLOSED])
 def test_particular_solution_solves_the_law_s_equation(law):
     """u_p of the table satisfies du/dz = -a u - b f(z) (f the law's shape), to rounding."""
-    a, b, lam = 12.0, 3.0e3, 0.02
+    a, b = 12.0, 3.0e3
     for z in (0.03, 0.07, 0.12):
-        u, du = jax.jvp(lambda x: law.particular(x, b, a, lam), (z,), (1.0,))
-        residual = du + a * u + b * law.shape(z, lam)
-        assert abs(float(residual)) < 1e-9 * b * float(law.shape(z, lam)), law.name
+        u, du = jax.jvp(lambda x: law.particular(x, b, a, LAM), (z,), (1.0,))
+        residual = du + a * u + b * law.shape(z, LAM, N, D)
+        assert abs(float(residual)) < 1e-9 * b * float(law.shape(z, LAM, N, D)), law.name
 
 
 @pytest.mark.parametrize("law", ENTRIES, ids=[law.name for law in ENTRIES])
 def test_friction_only_depth_absorbs_the_work(law):
     """int_start^z f dz = work at z = friction_only(start, work) (adaptive quadrature)."""
-    lam = 0.02
-    for start, work in ((0.05, 1e-5), (0.1, 3e-4)):
-        end = float(law.friction_only(start, work, lam))
-        integral, _ = quad(lambda z: float(law.shape(z, lam)), start, end, epsabs=0,
+    for start, work in ((0.05, 1e-5), (0.1, 3e-4), (0.0, 2e-5)):
+        end = float(law.friction_only(start, work, LAM, N, D))
+        integral, _ = quad(lambda z: float(law.shape(z, LAM, N, D)), start, end, epsabs=0,
                            epsrel=1e-12)
         np.testing.assert_allclose(integral, work, rtol=1e-9, err_msg=law.name)
+
+
+def test_the_table_s_open_bed_laws_are_the_command_line_s():
+    from granular_hammer.cli import LAW_CHOICES
+
+    assert set(LAW_CHOICES) == {law.name for law in laws.LAWS if law is not laws.JANSSEN}
+
+
+def test_power_law_at_n_2_is_the_lateral_law():
+    """Integrated with diffrax, the power law at n = 2 gives the lateral closed form."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    power = gh.impact_series(experiment, gh.Prefactors(6.0, 15.0, exponent=2.0), 60,
+                             laws.POWER.index)
+    exact = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0), 60, laws.LATERAL.index)
+    assert float(jnp.max(jnp.abs(power.depth - exact.depth))) < 1e-9
+
+
+@pytest.mark.parametrize("n", [1.3, 2.6])
+def test_power_law_without_drag_is_its_friction_only_oracle(n):
+    """K_v -> 0: z_N^(n+1) = z_0^(n+1) + (n+1) N m v_i^2 d^(n-2) / (2 K_z rho g d)."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    prefactors = gh.Prefactors(1e-7, 15.0, exponent=n)
+    ode = gh.impact_series(experiment, prefactors, 40, laws.POWER.index,
+                           gh.SolverOptions(adaptive=True, rtol=1e-11, atol=1e-13))
+    oracle = gh.physics.closed_form.friction_only_depths(experiment, prefactors, 40,
+                                                         laws.POWER.index)
+    np.testing.assert_allclose(ode.depth, oracle, rtol=2e-6)
+
+
+def test_analytic_slope_matches_the_ode_differentiated():
+    """dz_N/dz_{N-1} from the equation (slope_at_rest) against jax.jvp of the diffrax
+    blow, for the power law (no closed form) and the weight included."""
+    from granular_hammer.physics.closed_form import slope_at_rest
+    from granular_hammer.physics.ode import _one_impact_solver, forward_mode_options
+
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    prefactors = gh.Prefactors(6.0, 15.0, tip=2.0, exponent=1.7)
+    options = forward_mode_options(gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
+    one = _one_impact_solver("diffrax", options)
+    for start, weight in ((0.05, 0.0), (0.09, 1.0)):
+        (rest, _), (slope, _) = jax.jvp(
+            lambda z: one(z, experiment, prefactors, laws.POWER.index, weight), (start,), (1.0,))
+        analytic = slope_at_rest(rest, start, experiment, prefactors, laws.POWER.index, weight)
+        np.testing.assert_allclose(float(analytic), float(slope), rtol=1e-7)
 
 
 def test_selection_by_index_under_vmap_matches_each_law():

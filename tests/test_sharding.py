@@ -75,14 +75,12 @@ PREDICTIVE = TINY_PROBLEM + textwrap.dedent("""
                                               chunk=6)
     rng = np.random.default_rng(2)
     flat = {k: v.reshape((14,) + v.shape[2:]) for k, v in samples.items()}
-    one = jax.jit(jax.vmap(posterior._one_predictive_draw, in_axes=(None,) + (0,) * 7))
+    one = jax.jit(jax.vmap(posterior._one_predictive_draw, in_axes=(None, 0, 0, 0)))
     for start in range(0, 14, 8):
         index = np.minimum(np.arange(start, start + 8), 13)
-        args = [flat[k][index] for k in ("K_v_experiment", "K_z_experiment",
-                                          "lambda_experiment_m", "sigma_m",
-                                          "increment_scatter")]
-        args += [rng.standard_normal((8, n_exp, 12)) for _ in range(2)]
-        p, l = one(problem, *args)
+        draw = {k: flat[k][index] for k in posterior._draw_names(problem)}
+        args = [rng.standard_normal((8, n_exp, 12)) for _ in range(2)]
+        p, l = one(problem, draw, *args)
         m = min(start + 8, 14) - start
         np.testing.assert_allclose(pred.reshape(14, n_exp, 12)[start:start + m],
                                    np.asarray(p)[:m], rtol=1e-11)

@@ -19,6 +19,12 @@ from granular_hammer.data.results import ResultsError
 from granular_hammer.data.schema import DataError, DataWarning, write_json
 from granular_hammer.units import from_mm, to_mm
 
+LAW_CHOICES = ("lateral", "lateral+tip", "power")
+"""Friction laws of open beds (``granular_hammer.physics.laws.LAWS`` less the Janssen-like
+law, which ``--model`` places; a test keeps the two lists equal without importing JAX
+here)."""
+MODEL_CHOICES = ("unbounded", "confined", "auto")
+
 
 def _fail(message: str, code: int = 2) -> int:
     print(f"error: {message}", file=sys.stderr)
@@ -36,16 +42,24 @@ def _cmd_simulate(args) -> int:
         return _fail("--noise-mm must be >= 0")
     if args.kv <= 0 or args.kz <= 0 or (args.lambda_m is not None and args.lambda_m <= 0):
         return _fail("--kv, --kz and --lambda-m must be > 0")
+    if args.kp < 0 or args.exponent <= 0:
+        return _fail("--kp must be >= 0 and --exponent > 0")
+    if args.law == "power" and args.solver == "closed_form":
+        return _fail("the power law has no closed form: use --solver diffrax")
     experiments = load_experiments(args.experiments_csv)
     try:
         dataset = simulate_dataset(
             experiments, args.kv, args.kz, janssen_length=args.lambda_m,
             n_impacts=args.impacts, noise_m=from_mm(args.noise_mm), seed=args.seed,
-            solver=args.solver, include_weight=args.weight)
+            solver=args.solver, include_weight=args.weight, law=args.law, tip=args.kp,
+            exponent=args.exponent)
     except ImpactorCannotStopError as err:
         return _fail(str(err))
     out = write_dataset(dataset, args.out)
-    law = "unbounded" if args.lambda_m is None else f"confined (lambda = {args.lambda_m} m)"
+    extra = {"lateral": "", "lateral+tip": f", K_p = {args.kp}",
+             "power": f", n = {args.exponent}"}[args.law]
+    law = (f"{args.law}{extra}" if args.lambda_m is None
+           else f"confined (lambda = {args.lambda_m} m)")
     print(f"simulated {len(experiments)} experiments x {args.impacts} impacts, {law} law, "
           f"K_v = {args.kv}, K_z = {args.kz}, noise {args.noise_mm} mm -> {out}")
     return 0
@@ -75,7 +89,8 @@ def _cmd_infer(args) -> int:
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
           f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws) "
           f"{_chains_used(settings)}, "
-          f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.noise} "
+          f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.law} law "
+          f"in open beds, {settings.noise} "
           f"noise, solver {settings.solver}"
           f"{', weight included' if settings.include_weight else ''}, float64")
     try:
@@ -107,8 +122,9 @@ def _settings(args, **more):
     common = dict(chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
                   hierarchical=getattr(args, "hierarchical", True), noise=args.noise,
                   chain_method=args.chain_method, include_weight=args.weight)
-    if getattr(args, "model", None) is not None:
-        common["model"] = args.model
+    for name in ("model", "law"):
+        if getattr(args, name, None) is not None and name not in more:
+            common[name] = getattr(args, name)
     return InferenceSettings(**common, **more)
 
 
@@ -139,16 +155,20 @@ def _cmd_report(args) -> int:
 def _cmd_compare(args) -> int:
     from granular_hammer.data.schema import load_dataset
 
-    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    given = args.laws if args.laws is not None else args.models
+    flag = "--laws" if args.laws is not None else "--models"
+    models = [m.strip() for m in given.split(",") if m.strip()]
+    known = MODEL_CHOICES + LAW_CHOICES + ("janssen",)
     for model in models:
-        if model not in ("unbounded", "confined", "auto"):
-            return _fail(f"--models: unknown model {model!r} (unbounded, confined, auto)")
-    if len(models) < 2:
-        return _fail("--models needs two models to compare, e.g. unbounded,confined")
+        if model not in known:
+            return _fail(f"{flag}: unknown model or law {model!r} ({', '.join(known)})")
+    if len(models) < 2 or len(set(models)) < len(models):
+        return _fail(f"{flag} needs two or more different candidates, e.g. unbounded,confined "
+                     "or lateral,power,lateral+tip")
     if not 0.1 <= args.fraction <= 0.9:
         return _fail("--fraction must be between 0.1 and 0.9")
     dataset = load_dataset(_data_dir(args.data_dir))
-    if "confined" in models and not (dataset.confinement() > 0).any():
+    if {"confined", "janssen"} & set(models) and not (dataset.confinement() > 0).any():
         return _fail("no experiment has a container diameter: the confined law cannot be "
                      "compared on these data")
     from granular_hammer.inference.compare import compare_models
@@ -213,7 +233,7 @@ def _cmd_plan(args) -> int:
                   args.container_diameter_m or math.inf, args.initial_depth_m)
     posterior = results.read_posterior(args.posterior_dir).posterior
     try:
-        worlds = posterior_worlds(posterior, setup, args.draws, args.seed)
+        worlds = posterior_worlds(posterior, setup, args.draws, args.seed, law=args.law)
     except ValueError as err:
         return _fail(str(err))
     out = Path(args.out)
@@ -236,14 +256,15 @@ def _cmd_plan(args) -> int:
     beyond = float(np.mean(~np.isfinite(answer)))
     result = {"question": question, "quantity": quantity, "median": mid, "hdi_3%": lo,
               "hdi_97%": hi, "fraction_beyond_range": beyond, "draws": worlds.n,
-              "confined_law": worlds.confined, "setup": setup.__dict__}
+              "confined_law": worlds.confined,
+              "law": "janssen" if worlds.confined else worlds.open_law, "setup": setup.__dict__}
     write_json(out / "plan.json", result)  # strict JSON: an unbounded D is null
     np.savetxt(out / "plan_draws.csv", answer, header=quantity, comments="", fmt="%.8g")
 
     def show(x):
         return "beyond range" if not np.isfinite(x) else f"{scale * x:.4g}{unit}"
 
-    law = "confined (Janssen-like)" if worlds.confined else "unbounded"
+    law = "confined (Janssen-like)" if worlds.confined else worlds.open_law
     print(f"{question} ({law} law, {worlds.n} posterior draws):")
     print(f"  median {show(mid)}, 94% interval [{show(lo)}, {show(hi)}]"
           + (f"; {100 * beyond:.0f}% of draws beyond the search range" if beyond else ""))
@@ -354,6 +375,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--kz", type=float, required=True, help="friction prefactor K_z")
     sim.add_argument("--lambda-m", type=float, default=None,
                      help="Janssen length lambda [m]: use the confined law everywhere")
+    sim.add_argument("--law", choices=LAW_CHOICES, default="lateral",
+                     help="friction law (without --lambda-m): lateral K_z rho g d z^2, "
+                          "lateral+tip adds K_p rho g d^2 z, power K_z rho g d^(3-n) z^n")
+    sim.add_argument("--kp", type=float, default=0.0, help="tip prefactor K_p (lateral+tip)")
+    sim.add_argument("--exponent", type=float, default=2.0, help="exponent n (power)")
     sim.add_argument("--impacts", type=int, default=125, help="blows per experiment")
     sim.add_argument("--noise-mm", type=float, default=0.0,
                      help="sd of the depth measurement error [mm]; 0 = the model exactly")
@@ -374,8 +400,11 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("data_dir", nargs="?", default=None,
                      help="data-set folder (default: the shipped synthetic replica)")
     inf.add_argument("--out", required=True, help="output folder")
-    inf.add_argument("--model", choices=["unbounded", "confined", "auto"], default="auto",
-                     help="friction law; auto: confined where d/D >= 0.3")
+    inf.add_argument("--model", choices=MODEL_CHOICES, default="auto",
+                     help="where the Janssen-like law applies; auto: where d/D >= 0.3")
+    inf.add_argument("--law", choices=LAW_CHOICES, default="lateral",
+                     help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
+                          "(infers K_p), power (infers n; integrated with diffrax)")
     inf.add_argument("--chains", type=int, default=4)
     inf.add_argument("--warmup", type=int, default=1000)
     inf.add_argument("--draws", type=int, default=1000)
@@ -386,8 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
                      default="janssen",
                      help="janssen: lambda = (lambda/D) D with one inferred ratio; free: one "
                           "lambda per container")
-    inf.add_argument("--solver", choices=["closed_form", "diffrax"], default="closed_form",
-                     help="one-impact solver inside the likelihood (same model)")
+    inf.add_argument("--solver", choices=["auto", "closed_form", "diffrax"], default="auto",
+                     help="one-impact solver inside the likelihood (same model); auto: the "
+                          "closed form where the law has one, diffrax otherwise")
     inf.add_argument("--noise", choices=["process", "measurement"], default="process",
                      help="process (default): impact-to-impact scatter plus photo error (Kalman "
                           "filter); it contains the measurement-only model at scatter 0, so "
@@ -417,7 +447,14 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("data_dir", nargs="?", default=None)
     cmp_.add_argument("--out", required=True)
     cmp_.add_argument("--models", default="unbounded,confined",
-                      help="two models, comma separated (unbounded, confined, auto)")
+                      help="candidates, comma separated: where the Janssen-like law applies "
+                           "(unbounded, confined, auto) or friction laws (lateral, "
+                           "lateral+tip, power, janssen)")
+    cmp_.add_argument("--laws", default=None,
+                      help="friction laws to rank, e.g. lateral,power,lateral+tip (with "
+                           "--model's placement of the Janssen-like law); replaces --models")
+    cmp_.add_argument("--model", choices=MODEL_CHOICES, default="auto",
+                      help="with --laws: where the Janssen-like law applies")
     cmp_.add_argument("--chains", type=int, default=2)
     cmp_.add_argument("--warmup", type=int, default=500)
     cmp_.add_argument("--draws", type=int, default=500)
@@ -455,6 +492,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="search range for the number of blows")
     plan.add_argument("--draws", type=int, default=1000, help="posterior draws to use")
     plan.add_argument("--seed", type=int, default=0)
+    plan.add_argument("--law", choices=LAW_CHOICES, default=None,
+                      help="friction law of an open bed (default: the one the fit used)")
     plan.add_argument("--out", required=True, help="output folder")
     plan.set_defaults(func=_cmd_plan)
     hold = sub.add_parser(
@@ -464,7 +503,8 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("data_dir", nargs="?", default=None)
     hold.add_argument("--out", required=True)
     hold.add_argument("--only", default=None, help="comma-separated experiment ids to hold out")
-    hold.add_argument("--model", choices=["unbounded", "confined", "auto"], default="auto")
+    hold.add_argument("--model", choices=MODEL_CHOICES, default="auto")
+    hold.add_argument("--law", choices=LAW_CHOICES, default="lateral")
     hold.add_argument("--noise", choices=["process", "measurement"], default="process")
     hold.add_argument("--chains", type=int, default=4)
     hold.add_argument("--warmup", type=int, default=500)

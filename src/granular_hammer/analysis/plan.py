@@ -28,7 +28,7 @@ import numpy as np
 from granular_hammer.data.schema import EXPERIMENT_FIELDS
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LATERAL
+from granular_hammer.physics.laws import JANSSEN, LAWS, law_index
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
@@ -75,10 +75,13 @@ class Worlds:
     scatter: np.ndarray
     confined: bool
     include_weight: bool = False  # as in the fit the draws come from
+    open_law: str = "lateral"  # the law where the bed is not confined
+    tip: np.ndarray | float = 0.0  # K_p per draw (lateral+tip)
+    exponent: np.ndarray | float = 2.0  # n per draw (power)
 
     @property
     def law(self) -> int:
-        return JANSSEN.index if self.confined else LATERAL.index
+        return JANSSEN.index if self.confined else law_index(self.open_law)
 
     @property
     def n(self) -> int:
@@ -86,13 +89,17 @@ class Worlds:
 
 
 def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0,
-                     confinement_threshold: float = CONFINED_ABOVE) -> Worlds:
+                     confinement_threshold: float = CONFINED_ABOVE,
+                     law: str | None = None) -> Worlds:
     """Draws for a new experiment from an ArviZ posterior group (``idata.posterior``).
 
     The confined law is used when ``d/D >= confinement_threshold`` (as ``--model
     auto``); it needs ``lambda_over_D`` in the posterior (a fit that had confined
-    experiments with ``--lambda janssen``).
+    experiments with ``--lambda janssen``). Elsewhere ``law`` (default: the law the
+    fit used in open beds), with its K_p or n from the posterior.
     """
+    law = law or posterior.attrs.get("open_law", "lateral")
+    entry = LAWS[law_index(law)]
     rng = np.random.default_rng(seed)
 
     def flat(name):
@@ -115,17 +122,31 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
                 "--lambda janssen)")
         lam = flat(sites.LAMBDA_OVER_D)[pick] * setup.container_diameter
     include_weight = bool(posterior.attrs.get("include_weight", 0))
-    return Worlds(np.exp(log_kv), np.exp(log_kz), lam, scatter, bool(confined), include_weight)
+    extra = {}
+    for needed, site, name in ((entry.infers_tip, sites.TIP, "tip"),
+                               (entry.uses_exponent, sites.EXPONENT, "exponent")):
+        if needed and not confined:
+            if site not in posterior:
+                raise ValueError(f"the {law} law needs {site}, which this posterior does not "
+                                 f"have (fit with --law {law})")
+            extra[name] = flat(site)[pick]
+    return Worlds(np.exp(log_kv), np.exp(log_kz), lam, scatter, bool(confined), include_weight,
+                  law, **extra)
 
 
 def _depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_height=None):
     factors = jnp.exp(jnp.asarray(worlds.scatter)[:, None] * noise)
+    closed = LAWS[worlds.law].closed_form
     series = campaign_series(setup.experiment(worlds.n, drop_height),
                              Prefactors(jnp.asarray(worlds.inertial),
                                         jnp.asarray(worlds.friction),
-                                        jnp.asarray(worlds.janssen_length)),
+                                        jnp.asarray(worlds.janssen_length),
+                                        jnp.broadcast_to(jnp.asarray(worlds.tip), (worlds.n,)),
+                                        jnp.broadcast_to(jnp.asarray(worlds.exponent),
+                                                         (worlds.n,))),
                              n_impacts, jnp.full(worlds.n, worlds.law),
-                             method="closed_form", increment_factors=factors,
+                             method="closed_form" if closed else "diffrax",
+                             increment_factors=factors,
                              include_weight=worlds.include_weight)
     return jnp.where(series.valid[:, None], series.depth, jnp.inf)
 

@@ -24,16 +24,16 @@ def _per_experiment(value, n, name):
 def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_length=None,
                      n_impacts=125, noise_m: float = 0.0, increment_scatter: float = 0.0,
                      missing_fraction: float = 0.0, seed: int = 0, solver: str = "diffrax",
-                     options=None, source: str = "<simulated>", include_weight: bool = False
-                     ) -> Dataset:
+                     options=None, source: str = "<simulated>", include_weight: bool = False,
+                     law: str = "lateral", tip=0.0, exponent=2.0) -> Dataset:
     """Simulate measured series for a validated experiment table.
 
     Args:
         experiments: validated table (see :mod:`granular_hammer.data.schema`).
         inertial, friction: K_v, K_z, scalars or one per experiment.
-        janssen_length: lambda [m]: None for the lateral (unbounded) law everywhere, a
+        janssen_length: lambda [m]: None for the open-bed law (``law``) everywhere, a
             scalar for the Janssen-like law everywhere, or one per experiment with NaN
-            meaning the lateral law for that experiment.
+            meaning the open-bed law for that experiment.
         n_impacts: blows per experiment (scalar or one per experiment).
         noise_m: sd of the photo measurement error [m]; 0 gives the model exactly.
         increment_scatter: log-sd of the multiplicative scatter of each increment.
@@ -42,6 +42,11 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
         solver, options: one-blow solver (``"diffrax"`` or ``"closed_form"``) and its
             :class:`~granular_hammer.physics.ode.SolverOptions`.
         include_weight: add the weight ``m g`` of impactor and hammer.
+        law: friction law of the experiments without a Janssen length (``lateral``,
+            ``lateral+tip``, ``power``; :data:`~granular_hammer.physics.laws.LAWS`).
+        tip: K_p of the tip pressure ``K_p rho g d^2 z`` (any law; ``lateral+tip``
+            is the lateral law with it).
+        exponent: n of the ``power`` law.
 
     Returns:
         :class:`Dataset` with the experiment table and the simulated impacts.
@@ -49,7 +54,7 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     Raises:
         ImpactorCannotStopError: an experiment whose impactor would never stop.
     """
-    from granular_hammer.physics.laws import JANSSEN, LATERAL
+    from granular_hammer.physics.laws import JANSSEN, has_closed_form, law_index
     from granular_hammer.physics.ode import SolverOptions, campaign_series
     from granular_hammer.physics.parameters import (
         Experiment,
@@ -68,12 +73,17 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     else:
         lam = _per_experiment(janssen_length, n_exp, "janssen_length")
     confined = np.isfinite(lam)
-    law = np.where(confined, JANSSEN.index, LATERAL.index)
+    law = np.where(confined, JANSSEN.index, law_index(law))
     prefactors = Prefactors(
         inertial=_per_experiment(inertial, n_exp, "inertial"),
         friction=_per_experiment(friction, n_exp, "friction"),
         janssen_length=np.where(confined, lam, np.inf),
+        tip=_per_experiment(tip, n_exp, "tip"),
+        exponent=_per_experiment(exponent, n_exp, "exponent"),
     )
+    if solver == "closed_form" and not bool(np.all(np.asarray(has_closed_form(law)))):
+        raise ValueError("the power law has no closed form: simulate it with the diffrax "
+                         "solver")
     factors = np.exp(increment_scatter * rng.standard_normal((n_exp, n_max)))
     series = campaign_series(Experiment(**experiment_fields(experiments)), prefactors, n_max,
                              law, SolverOptions() if options is None else options,

@@ -33,7 +33,8 @@ from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
-from granular_hammer.inference.problem import prepare
+from granular_hammer.inference.problem import MODELS, Problem, prepare
+from granular_hammer.physics.laws import JANSSEN, LATERAL_TIP, LAW_NAMES, POWER
 
 
 def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]]:
@@ -47,9 +48,12 @@ def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]
     return Dataset(dataset.experiments, impacts, dataset.source + f" (first {fraction:.0%})"), cut
 
 
-def series_parameter_draws(posterior, n_exp: int, thin: int = 1) -> SeriesParameters:
+def series_parameter_draws(posterior, problem: Problem, thin: int = 1) -> SeriesParameters:
     """:class:`SeriesParameters` of every ``thin``-th draw, fields ``(draws, experiments)``
-    (a measurement-noise fit has no increment scatter: 0)."""
+    (a measurement-noise fit has no increment scatter: 0; the tip pressure and the
+    exponent where the fit has them, on the experiments whose law uses them)."""
+    n_exp = len(problem.law)
+
     def flat(name, per_experiment):
         value = np.asarray(posterior[name])
         value = value.reshape((-1,) + value.shape[2:])[::thin]
@@ -57,8 +61,13 @@ def series_parameter_draws(posterior, n_exp: int, thin: int = 1) -> SeriesParame
 
     noise = flat(sites.NOISE, False)
     scatter = flat(sites.SCATTER, False) if sites.SCATTER in posterior else np.zeros_like(noise)
+    tip = exponent = None
+    if sites.TIP in posterior:
+        tip = np.where(problem.law == LATERAL_TIP.index, flat(sites.TIP, False), 0.0)
+    if sites.EXPONENT in posterior:
+        exponent = np.where(problem.law == POWER.index, flat(sites.EXPONENT, False), 2.0)
     return SeriesParameters(flat(sites.K_V_EXPERIMENT, True), flat(sites.K_Z_EXPERIMENT, True),
-                            flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter)
+                            flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter, tip, exponent)
 
 
 @functools.partial(jax.jit, static_argnames="include_weight")
@@ -66,21 +75,24 @@ def _future_scores(problem, future, params, include_weight=False):
     """Per experiment, the filter's log density of the blows marked ``future`` given
     the ones before them (one draw). The data are an argument: one compilation per
     data shape."""
-    one = functools.partial(innovation_log_densities, include_weight=include_weight)
+    method = "closed_form" if problem.closed_form else "diffrax"
+    one = functools.partial(innovation_log_densities, method=method,
+                            include_weight=include_weight)
     per_impact = jax.vmap(one)(params, problem.experiments, problem.depth, problem.mask,
                                jnp.asarray(problem.law))
     return jnp.sum(jnp.where(future & problem.mask, per_impact, 0.0), axis=1)
 
 
 def future_log_density(posterior, dataset: Dataset, model: str, cut: dict[str, int],
-                       thin: int = 1, include_weight: bool = False) -> pd.Series:
+                       thin: int = 1, include_weight: bool = False,
+                       law: str = "lateral") -> pd.Series:
     """Per experiment: ``log mean_s p(y_{k > cut} | y_{k <= cut}, theta_s)`` [nats]."""
-    problem = prepare(dataset, model)
-    draws = series_parameter_draws(posterior, len(problem.experiment_ids), thin)
+    problem = prepare(dataset, model, law)
+    draws = series_parameter_draws(posterior, problem, thin)
     impact = jnp.arange(1, problem.n_impacts + 1)
     future = jnp.asarray([impact > cut[i] for i in problem.experiment_ids])
     scores = np.stack([np.asarray(_future_scores(
-        problem, future, SeriesParameters(*(jnp.asarray(f[s]) for f in draws)),
+        problem, future, jax.tree.map(lambda f, s=s: jnp.asarray(f[s]), draws),
         include_weight=include_weight)) for s in range(draws.noise.shape[0])])  # (draws, exp)
     values = logsumexp(scores, axis=0) - math.log(scores.shape[0])
     return pd.Series(values, index=problem.experiment_ids, name=model)
@@ -96,14 +108,32 @@ def pointwise_loo(idata) -> tuple[pd.Series, object]:
     return per, loo
 
 
+def candidate_settings(name: str, settings: InferenceSettings) -> InferenceSettings:
+    """The settings of one candidate of a comparison: a way of placing the Janssen-like
+    law (``unbounded``, ``confined``, ``auto``: :data:`~granular_hammer.inference.problem.MODELS`)
+    with ``settings.law`` elsewhere, or a friction law (``lateral``, ``lateral+tip``,
+    ``power``: :data:`~granular_hammer.physics.laws.LAWS`) for the experiments that
+    ``settings.model`` leaves without walls (``janssen``: ``--model confined``)."""
+    if name in MODELS:
+        return replace(settings, model=name)
+    if name == JANSSEN.name:
+        return replace(settings, model="confined")
+    if name in LAW_NAMES:
+        return replace(settings, law=name)
+    raise ValueError(f"unknown model or law {name!r}; use one of "
+                     + ", ".join(MODELS + LAW_NAMES))
+
+
 def compare_models(dataset: Dataset, settings: InferenceSettings,
                    models=("unbounded", "confined"), fraction: float = 0.5,
                    leave_future_out: bool = True):
-    """Fit each model (and its truncated refit) and tabulate LOO and LFO.
+    """Fit each candidate (and its truncated refit) and tabulate LOO and LFO.
 
+    ``models``: names of candidates, models or laws (see :func:`candidate_settings`).
     Returns ``(per_experiment, totals, fits)``: per-experiment elpd columns
-    ``loo_<model>``, ``lfo_<model>`` and differences; totals per model (elpd, se,
-    p_loo, Pareto k > 0.7 count, LFO elpd); the fitted InferenceData per model.
+    ``loo_<name>``, ``lfo_<name>`` and, for two candidates, their differences; totals
+    per candidate (elpd, se, p_loo, Pareto k > 0.7 count, LFO elpd and rank); the
+    fitted InferenceData per candidate.
     """
     import warnings
 
@@ -113,7 +143,8 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
     if leave_future_out:
         past, cut = truncate(dataset, fraction)
     for model in models:
-        idata, _, diagnostics, _ = infer(dataset, replace(settings, model=model))
+        candidate = candidate_settings(model, settings)
+        idata, _, diagnostics, _ = infer(dataset, candidate)
         fits[model] = idata
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # ArviZ warns on high Pareto k: counted below
@@ -124,9 +155,10 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
                "pareto_k_over_0.7": int(np.sum(np.asarray(loo.pareto_k) > 0.7)),
                "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences}
         if leave_future_out:
-            past_idata, _, past_diag, _ = infer(past, replace(settings, model=model))
-            lfo_e = future_log_density(past_idata.posterior, dataset, model, cut,
-                                       include_weight=settings.include_weight)
+            past_idata, _, past_diag, _ = infer(past, candidate)
+            lfo_e = future_log_density(past_idata.posterior, dataset, candidate.model, cut,
+                                       include_weight=settings.include_weight,
+                                       law=candidate.law)
             per[f"lfo_{model}"] = lfo_e
             row["elpd_lfo"] = float(lfo_e.sum())
             row["lfo_divergences"] = past_diag.divergences
@@ -147,8 +179,11 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
         totals["loo_rank"] = [int(ranked.loc[m, "rank"]) for m in totals["model"]]
         totals["elpd_diff"] = [float(ranked.loc[m, "elpd_diff"]) for m in totals["model"]]
         totals["dse"] = [float(ranked.loc[m, "dse"]) for m in totals["model"]]
+        if leave_future_out:
+            totals["lfo_rank"] = totals["elpd_lfo"].rank(ascending=False).astype(int)
+            totals["lfo_diff"] = totals["elpd_lfo"].max() - totals["elpd_lfo"]
     return per, totals, fits
 
 
-__all__ = ["compare_models", "future_log_density", "pointwise_loo", "series_parameter_draws",
+__all__ = ["candidate_settings", "compare_models", "future_log_density", "pointwise_loo", "series_parameter_draws",
            "truncate"]

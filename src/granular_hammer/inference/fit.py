@@ -34,7 +34,8 @@ class InferenceSettings:
     model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
     hierarchical: bool = True
     lambda_mode: Literal["janssen", "free"] = "janssen"
-    solver: str = "closed_form"  # one-blow solver: closed_form or diffrax
+    solver: str = "auto"  # one-blow solver: auto (closed form where it exists), closed_form, diffrax
+    law: str = "lateral"  # friction law of the experiments without the Janssen-like law
     dense_mass: bool = True
     adapt_mass: bool = True  # in coordinates whitened by the Laplace covariance
     target_accept: float = 0.9
@@ -44,9 +45,21 @@ class InferenceSettings:
     include_weight: bool = False  # add the weight m g of impactor and hammer (physics)
 
 
-def _model_of(settings: InferenceSettings, priors: Priors):
-    return bound_model(priors, settings.hierarchical, settings.lambda_mode, settings.solver,
-                       settings.noise, True, settings.include_weight)
+def solver_for(settings: InferenceSettings, problem: Problem | None = None) -> str:
+    """The one-blow solver of a fit: ``settings.solver``, where ``auto`` is the closed
+    form unless some experiment's law has none (the power law: diffrax)."""
+    if settings.solver != "auto":
+        if settings.solver == "closed_form" and problem is not None and not problem.closed_form:
+            raise ValueError(f"the {problem.open_law} law has no closed form: use --solver "
+                             "diffrax (or auto)")
+        return settings.solver
+    return "closed_form" if problem is None or problem.closed_form else "diffrax"
+
+
+def _model_of(settings: InferenceSettings, priors: Priors, problem: Problem | None = None):
+    return bound_model(priors, settings.hierarchical, settings.lambda_mode,
+                       solver_for(settings, problem), settings.noise, True,
+                       settings.include_weight)
 
 
 def _shape_key(problem: Problem):
@@ -145,7 +158,7 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
     """
     from scipy.optimize import minimize
 
-    pot = _potential(_model_of(settings, priors), problem, settings.seed)
+    pot = _potential(_model_of(settings, priors, problem), problem, settings.seed)
 
     def grad(x):
         return pot.value_and_grad(problem, x)[1]
@@ -202,7 +215,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     compiled program (only the first pays for compilation)."""
     from granular_hammer.inference.sampling import SamplerConfig, run_nuts
 
-    model = _model_of(settings, priors)
+    model = _model_of(settings, priors, problem)
     pot = _potential(model, problem, settings.seed)
     start = laplace_start(problem, settings, priors)
     chain_method = effective_chain_method(settings)
@@ -226,7 +239,7 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
     """Fit a data set: returns ``(idata, summary_table, diagnostics, problem)``."""
     from granular_hammer.inference.posterior import diagnose, summarize, to_inference_data
 
-    problem = prepare(dataset, settings.model)
+    problem = prepare(dataset, settings.model, settings.law)
     fit = run_mcmc(problem, settings, priors)
     idata = to_inference_data(fit, problem, settings.seed)
     table = summarize(idata)

@@ -37,32 +37,47 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from granular_hammer.physics.closed_form import impact_coefficients, rest_depth_and_slope
+from granular_hammer.physics.closed_form import (
+    impact_coefficients,
+    rest_depth_and_slope,
+    slope_at_rest,
+)
 from granular_hammer.physics.impacts import safeguard
 from granular_hammer.physics.ode import SolverOptions, _one_impact_solver, forward_mode_options
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
 
 class SeriesParameters(NamedTuple):
-    """What the filter needs about one series (scalars; arrays when batched).
+    """The parameters of one series (scalars; one value per experiment when batched).
+
+    A pytree whose ``None`` fields are absent, not zero-filled: the likelihoods take
+    their forward-mode Jacobian with respect to every leaf, so a model without a tip
+    pressure or an exponent pays nothing for them.
 
     Attributes:
         inertial: K_v [-].
         friction: K_z [-].
         janssen_length: lambda [m] (ignored by laws that do not use it).
-        noise: sd of the photo error sigma [m].
-        scatter: log-sd s of each blow's increment factor [-].
+        noise: sd of the photo error sigma [m] (the filter's; unused by the
+            measurement-noise depths).
+        scatter: log-sd s of each blow's increment factor [-] (None: 0).
+        tip: K_p of the tip pressure [-] (None: 0, no tip).
+        exponent: n of the power law [-] (None: 2; read only by that law).
     """
 
     inertial: jnp.ndarray
     friction: jnp.ndarray
     janssen_length: jnp.ndarray
-    noise: jnp.ndarray
-    scatter: jnp.ndarray
+    noise: jnp.ndarray | None = None
+    scatter: jnp.ndarray | None = None
+    tip: jnp.ndarray | None = None
+    exponent: jnp.ndarray | None = None
 
     @property
     def prefactors(self) -> Prefactors:
-        return Prefactors(self.inertial, self.friction, self.janssen_length)
+        return Prefactors(self.inertial, self.friction, self.janssen_length,
+                          0.0 if self.tip is None else self.tip,
+                          2.0 if self.exponent is None else self.exponent)
 
 
 def series_log_likelihood(params: SeriesParameters, experiment: Experiment, depth, mask, law,
@@ -87,7 +102,8 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
         law: index of the friction law (:data:`~granular_hammer.physics.laws.LAWS`).
         method, options: one-blow solver; ``include_weight``: add ``m g``.
     """
-    sigma, scatter = params.noise, params.scatter
+    sigma = params.noise
+    scatter = 0.0 if params.scatter is None else params.scatter
     stops, safe, weight_factor = safeguard(experiment, params.prefactors, law, include_weight)
     c1 = jnp.exp(0.5 * scatter**2)
     c2 = jnp.expm1(scatter**2) * jnp.exp(scatter**2)
@@ -100,15 +116,14 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
             nxt, slope, converged = rest_depth_and_slope(z, coefficients)
             return nxt, slope, jax.lax.stop_gradient(converged) > 0.5
     else:
-        options = forward_mode_options(options)  # the filter takes f'(z) by forward mode
-        one_impact = _one_impact_solver(method, options)
+        # The rest depth from the ODE; its slope from the equation itself (linear in
+        # v^2 for every law, closed_form.slope_at_rest): the solver is differentiated
+        # once, by the likelihood's Jacobian, not a second time for f'(z).
+        one_impact = _one_impact_solver(method, forward_mode_options(options))
 
         def rest_and_slope(z):
-            def rest(x):
-                return one_impact(x, experiment, safe, law, weight_factor)
-
-            nxt, slope, ok = jax.jvp(rest, (z,), (jnp.ones_like(z),), has_aux=True)
-            return nxt, slope, ok
+            nxt, ok = one_impact(z, experiment, safe, law, weight_factor)
+            return nxt, slope_at_rest(nxt, z, experiment, safe, law, weight_factor), ok
 
     def step(carry, data):
         mean, var = carry

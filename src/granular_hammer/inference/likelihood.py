@@ -28,7 +28,7 @@ import numpy as np
 
 from granular_hammer.inference.kalman import SeriesParameters, series_log_likelihood
 from granular_hammer.physics.ode import SolverOptions, forward_mode_options, impact_series
-from granular_hammer.physics.parameters import Experiment, Prefactors
+from granular_hammer.physics.parameters import Experiment
 
 
 def _zero_cotangent(x):
@@ -90,9 +90,9 @@ def _per_experiment(params, n: int):
 def _depths(n_impacts: int, method: str, options: SolverOptions, include_weight: bool):
     forward = forward_mode_options(options)
 
-    def per_experiment(prefactors, data):
+    def per_experiment(params, data):
         experiment, law = data
-        series = impact_series(experiment, prefactors, n_impacts, law, forward, method,
+        series = impact_series(experiment, params.prefactors, n_impacts, law, forward, method,
                                check=False, include_weight=include_weight)
         # A failed series (never stops, or solver failure) is all inf: one flag to read.
         return jnp.where(series.valid, series.depth, jnp.inf)
@@ -100,33 +100,33 @@ def _depths(n_impacts: int, method: str, options: SolverOptions, include_weight:
     return forward_mode_vjp(per_experiment)
 
 
-def campaign_depths(prefactors: Prefactors, experiments: Experiment, n_impacts: int, law,
+def campaign_depths(params: SeriesParameters, experiments: Experiment, n_impacts: int, law,
                     method: str = "diffrax", options: SolverOptions = SolverOptions(),
                     include_weight: bool = False):
     """Depths ``(n_experiments, n_impacts)`` [m]; a whole row is ``inf`` where the
     impactor never stops or the solver failed.
 
     Args:
-        prefactors: per-experiment :class:`Prefactors` (arrays of length n_experiments;
-            lambda is ignored where the law does not use it).
+        params: per-experiment :class:`SeriesParameters` (arrays of length n_experiments;
+            lambda is ignored where the law does not use it; noise and scatter unused).
         experiments: batched set-ups.
         n_impacts: blows to simulate (static).
         law: ``(n_experiments,)`` friction-law indices.
         method, options: solver choice (static); ``include_weight``: add ``m g``.
 
-    Differentiable in reverse mode with respect to ``prefactors`` (and only those).
+    Differentiable in reverse mode with respect to ``params`` (and only those).
     Compiled once per shape (numpyro traces models eagerly: without ``jit`` each
     trace would compile the scan again).
     """
     n = jnp.shape(experiments.impactor_diameter)[0]
-    return _jit_depths(_per_experiment(prefactors, n), experiments,
+    return _jit_depths(_per_experiment(params, n), experiments,
                        jnp.broadcast_to(jnp.asarray(law, dtype=int), (n,)), n_impacts, method,
                        options, include_weight)
 
 
 @eqx.filter_jit
-def _jit_depths(prefactors, experiments, law, n_impacts, method, options, include_weight):
-    return _depths(n_impacts, method, options, include_weight)(prefactors, (experiments, law))
+def _jit_depths(params, experiments, law, n_impacts, method, options, include_weight):
+    return _depths(n_impacts, method, options, include_weight)(params, (experiments, law))
 
 
 # Process noise (Kalman filter) -----------------------------------------------------

@@ -31,8 +31,8 @@ from granular_hammer.inference.likelihood import (
 )
 from granular_hammer.inference.problem import Problem
 from granular_hammer.paper import scaling_amplitudes
+from granular_hammer.physics.laws import LATERAL_TIP, POWER
 from granular_hammer.physics.ode import SolverOptions
-from granular_hammer.physics.parameters import Prefactors
 
 NOISE_MODELS = ("measurement", "process")
 
@@ -53,6 +53,14 @@ class Priors:
     log_noise: tuple[float, float] = (math.log(0.5e-3), 1.0)  # sigma [m]: median 0.5 mm
     log_janssen_ratio: tuple[float, float] = (math.log(0.4), 0.75)  # lambda/D: median 0.4
     increment_scatter: float = 0.2  # half-normal scale of the log-sd of each blow's increment
+    # lateral+tip: K_p of the tip pressure K_p rho g d^2 z. Half-normal (0 allowed: the
+    # paper's law); scale 5 lets the tip carry the whole quasi-static resistance at the
+    # depths of a campaign (tip/lateral = K_p d / (K_z z), z ~ 2-5 d, K_z ~ 10).
+    tip: float = 5.0
+    # power: n of K_z rho g d^(3-n) z^n, normal around the paper's 2 (sd 0.5) on [1, 4]:
+    # 1 is a pressure-like linear law (Katsuragi & Durian's spheres), the slender-body
+    # literature finds 1-2.5 (Hill et al. 2005; Brzinski et al. 2013).
+    exponent: tuple[float, float, float, float] = (2.0, 0.5, 1.0, 4.0)
 
 
 def _signed_scale(name: str, signed_name: str, scale: float):
@@ -69,7 +77,9 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                    method: str = "closed_form", options: SolverOptions = SolverOptions(),
                    observed: bool = True, noise: Literal["measurement", "process"] = "measurement",
                    include_weight: bool = False):
-    """numpyro model of a campaign; see the module docstring."""
+    """numpyro model of a campaign; see the module docstring. Laws with an extra
+    parameter add one population-level site each: ``K_p`` (lateral+tip) and ``n``
+    (power), shared by the experiments that use the law."""
     n_exp = problem.depth.shape[0]
     log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
@@ -117,20 +127,30 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     numpyro.deterministic(sites.CROSSOVER_IMPACTS, experiments.crossover_impacts(kv_e, kz_e))
     numpyro.deterministic(sites.LAMBDA_EXPERIMENT, lam_e)
     law = jnp.asarray(problem.law)
+    tip_e = exponent_e = None
+    if problem.any_tip:
+        # signed, like the spreads: K_p = |t| is smooth through 0 (the paper's law)
+        kp = jnp.abs(_signed_scale(sites.TIP, sites.TIP_SIGNED, priors.tip))
+        tip_e = jnp.where(law == LATERAL_TIP.index, kp, 0.0)
+    if problem.any_exponent:
+        loc, scale, low, high = priors.exponent
+        n = numpyro.sample(sites.EXPONENT, dist.TruncatedNormal(loc, scale, low=low, high=high))
+        exponent_e = jnp.where(law == POWER.index, n, 2.0)
     if noise == "process":
         # Signed, like tau_K_v: the filter depends on scatter**2 only.
         scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,
                                         priors.increment_scatter))
         params = SeriesParameters(kv_e, kz_e, lam_e, jnp.full(n_exp, sigma),
-                                  jnp.full(n_exp, scatter))
+                                  jnp.full(n_exp, scatter), tip_e, exponent_e)
         log_lik = campaign_log_likelihood(params, experiments, problem.depth, problem.mask, law,
                                           method, options, include_weight)
         numpyro.factor(sites.DEPTH, jnp.sum(log_lik))
         return
     if noise != "measurement":
         raise ValueError(f"unknown noise model {noise!r}; use {' or '.join(NOISE_MODELS)}")
-    depth = campaign_depths(Prefactors(kv_e, kz_e, lam_e), experiments, problem.n_impacts, law,
-                            method, options, include_weight)
+    depth = campaign_depths(SeriesParameters(kv_e, kz_e, lam_e, tip=tip_e, exponent=exponent_e),
+                            experiments, problem.n_impacts, law, method, options,
+                            include_weight)
     valid = jax.lax.stop_gradient(jnp.all(jnp.isfinite(depth), axis=1))
     ok = jnp.all(valid)
     # Double-where: never let a non-stopping impactor's inf depth reach the density.

@@ -81,7 +81,7 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
         setattr(idata, group, ds)
     idata.posterior.attrs.update({
         "model": problem.model, "noise": fit.noise, "chain_method": fit.chain_method,
-        "include_weight": int(fit.include_weight),
+        "include_weight": int(fit.include_weight), "open_law": problem.open_law,
         "confined_experiments": ",".join(np.asarray(problem.experiment_ids)[problem.confined]),
         "units": "K_v, K_z, A, B, N_c dimensionless; lambda_m, z_c_m, sigma_m in metres",
         "float64": 1,
@@ -89,22 +89,41 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
     return idata
 
 
-def _one_predictive_draw(problem: Problem, kv, kz, lam, sigma, scatter, factors, errors,
+def _one_predictive_draw(problem: Problem, draw: dict, factors, errors,
                          include_weight: bool = False):
+    """One posterior draw (``draw``: the variables of :func:`_draw_names`): a simulated
+    series per experiment with increment scatter and photo error, and the filter's
+    one-step-ahead log density of each measured depth."""
     from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
+    from granular_hammer.physics.laws import LATERAL_TIP, POWER
     from granular_hammer.physics.ode import campaign_series
-    from granular_hammer.physics.parameters import Prefactors
 
     n_exp = problem.depth.shape[0]
     law = jnp.asarray(problem.law)
-    series = campaign_series(problem.experiments, Prefactors(kv, kz, lam), problem.n_impacts,
-                             law, method="closed_form",
-                             increment_factors=jnp.exp(scatter * factors),
+    sigma, scatter = draw[sites.NOISE], draw[sites.SCATTER]
+    tip = (jnp.where(law == LATERAL_TIP.index, draw[sites.TIP], 0.0) if sites.TIP in draw
+           else None)
+    exponent = (jnp.where(law == POWER.index, draw[sites.EXPONENT], 2.0)
+                if sites.EXPONENT in draw else None)
+    params = SeriesParameters(draw[sites.K_V_EXPERIMENT], draw[sites.K_Z_EXPERIMENT],
+                              draw[sites.LAMBDA_EXPERIMENT], jnp.full(n_exp, sigma),
+                              jnp.full(n_exp, scatter), tip, exponent)
+    method = "closed_form" if problem.closed_form else "diffrax"
+    series = campaign_series(problem.experiments, params.prefactors, problem.n_impacts,
+                             law, method=method, increment_factors=jnp.exp(scatter * factors),
                              include_weight=include_weight)
-    params = SeriesParameters(kv, kz, lam, jnp.full(n_exp, sigma), jnp.full(n_exp, scatter))
-    log_lik = jax.vmap(functools.partial(innovation_log_densities, include_weight=include_weight))(
+    log_lik = jax.vmap(functools.partial(innovation_log_densities, method=method,
+                                         include_weight=include_weight))(
         params, problem.experiments, problem.depth, problem.mask, law)
     return series.depth + sigma * errors, log_lik
+
+
+def _draw_names(problem: Problem) -> tuple[str, ...]:
+    """The posterior variables one predictive draw needs."""
+    names = (sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT, sites.LAMBDA_EXPERIMENT, sites.NOISE,
+             sites.SCATTER)
+    return names + ((sites.TIP,) if problem.any_tip else ()) + (
+        (sites.EXPONENT,) if problem.any_exponent else ())
 
 
 @functools.lru_cache(maxsize=8)
@@ -117,9 +136,9 @@ def _predictive_chunk(mesh, include_weight: bool):
 
     draws = PartitionSpec(AXIS)
     one = functools.partial(_one_predictive_draw, include_weight=include_weight)
-    vmapped = jax.vmap(one, in_axes=(None,) + (0,) * 7)
+    vmapped = jax.vmap(one, in_axes=(None, 0, 0, 0))
     return jax.jit(jax.shard_map(vmapped, mesh=mesh,
-                                 in_specs=(PartitionSpec(),) + (draws,) * 7,
+                                 in_specs=(PartitionSpec(), draws, draws, draws),
                                  out_specs=(draws, draws), check_vma=False))
 
 
@@ -127,8 +146,7 @@ def _process_noise_draws(samples, problem: Problem, rng, include_weight: bool = 
                          chunk: int = 64):
     """Posterior predictive series (simulated with increment scatter and photo error)
     and per-observation one-step-ahead log densities, for every draw."""
-    names = (sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT, sites.LAMBDA_EXPERIMENT, sites.NOISE,
-             sites.SCATTER)
+    names = _draw_names(problem)
     shape = np.shape(samples[sites.NOISE])
     flat = {k: np.reshape(np.asarray(samples[k]), (-1,) + np.shape(samples[k])[2:])
             for k in names}
@@ -142,10 +160,12 @@ def _process_noise_draws(samples, problem: Problem, rng, include_weight: bool = 
     for start in range(0, n_draws, chunk):
         # Every call has the same shape (the last chunk is padded): one compilation.
         index = np.minimum(np.arange(start, start + chunk), n_draws - 1)
-        args = [jnp.asarray(flat[name][index]) for name in names]
-        args += [jnp.asarray(rng.standard_normal((chunk, n_exp, n))) for _ in range(2)]
+        draw = {name: jnp.asarray(flat[name][index]) for name in names}
+        factors, errors = (jnp.asarray(rng.standard_normal((chunk, n_exp, n)))
+                           for _ in range(2))
         # Dispatch is asynchronous: results are read once everything is queued.
-        pending.append((start, _predictive_chunk(mesh, include_weight)(problem, *args)))
+        pending.append((start, _predictive_chunk(mesh, include_weight)(problem, draw, factors,
+                                                                       errors)))
     for start, (pred, ll) in pending:
         m = min(start + chunk, n_draws) - start
         predictive[start:start + m] = np.asarray(pred)[:m]

@@ -20,7 +20,7 @@ import numpy as np
 
 from granular_hammer.data.schema import Dataset
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LATERAL
+from granular_hammer.physics.laws import JANSSEN, LATERAL, LAWS, law_index
 
 ModelName = Literal["unbounded", "confined", "auto"]
 MODELS = ("unbounded", "confined", "auto")
@@ -45,6 +45,9 @@ class Problem:
         n_impacts: blows to simulate (the largest impact number).
         experiment_ids, model, notes: labels (not part of the pytree).
         any_confined: whether any experiment uses the Janssen length.
+        any_exponent: whether any experiment's law has an inferred exponent.
+        any_tip: whether any experiment's law has an inferred tip pressure.
+        open_law: name of the law of the experiments without the Janssen-like law.
     """
 
     experiments: object
@@ -59,11 +62,19 @@ class Problem:
     model: str | None
     any_confined: bool
     notes: tuple[str, ...] = ()
+    any_exponent: bool = False
+    any_tip: bool = False
+    open_law: str = LATERAL.name
 
     @property
     def confined(self):
         """Where the Janssen-like law is used [bool]."""
         return self.law == JANSSEN.index
+
+    @property
+    def closed_form(self) -> bool:
+        """Whether the closed form covers every experiment's law (else diffrax solves)."""
+        return not self.any_exponent
 
 
 _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers",
@@ -71,21 +82,29 @@ _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers
 
 
 def _flatten(problem: Problem):
-    return tuple(getattr(problem, name) for name in _LEAVES), (problem.n_impacts,
-                                                               problem.any_confined)
+    static = (problem.n_impacts, problem.any_confined, problem.any_exponent, problem.any_tip,
+              problem.open_law)
+    return tuple(getattr(problem, name) for name in _LEAVES), static
 
 
 def _unflatten(static, children) -> Problem:
-    n_impacts, any_confined = static
+    n_impacts, any_confined, any_exponent, any_tip, open_law = static
     return Problem(*children, n_impacts=n_impacts, experiment_ids=None, model=None,
-                   any_confined=any_confined)
+                   any_confined=any_confined, any_exponent=any_exponent, any_tip=any_tip,
+                   open_law=open_law)
 
 
 jax.tree_util.register_pytree_node(Problem, _flatten, _unflatten)
 
 
-def law_of(confinement: np.ndarray, model: ModelName) -> np.ndarray:
-    """The friction-law index per experiment for a ``model`` choice (see :data:`MODELS`)."""
+def law_of(confinement: np.ndarray, model: ModelName, open_law: str = LATERAL.name
+           ) -> np.ndarray:
+    """The friction-law index per experiment for a ``model`` choice (see :data:`MODELS`):
+    the Janssen-like law where ``model`` puts it, ``open_law`` elsewhere."""
+    if open_law == JANSSEN.name:
+        raise ValueError("the law of open beds cannot be the Janssen-like law (it needs a "
+                         "container): use --model confined for that")
+    open_index = law_index(open_law)
     confinement = np.asarray(confinement, dtype=float)
     if model == "unbounded":
         janssen = np.zeros(confinement.shape, bool)
@@ -95,13 +114,15 @@ def law_of(confinement: np.ndarray, model: ModelName) -> np.ndarray:
         janssen = confinement >= CONFINED_ABOVE
     else:
         raise ValueError(f"unknown model {model!r}; use {', '.join(MODELS)}")
-    return np.where(janssen, JANSSEN.index, LATERAL.index)
+    return np.where(janssen, JANSSEN.index, open_index)
 
 
-def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
-    """Choose the friction law per experiment (see :data:`MODELS`) and pad the data."""
+def prepare(dataset: Dataset, model: ModelName = "auto", law: str = LATERAL.name) -> Problem:
+    """Choose the friction law per experiment (see :data:`MODELS`; ``law`` for the
+    experiments that do not get the Janssen-like law) and pad the data."""
+    open_law = law
     ratio = dataset.confinement()
-    law = law_of(ratio, model)
+    law = law_of(ratio, model, open_law)
     confined = law == JANSSEN.index
     ids = dataset.experiment_ids
     notes = []
@@ -111,7 +132,7 @@ def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
         notes.append(
             f"model auto: confined law for {int(confined.sum())} experiment(s) with d/D >= "
             f"{CONFINED_ABOVE} ({', '.join(np.asarray(ids)[confined]) or 'none'}),"
-            f" unbounded law for {int((~confined).sum())}")
+            f" {open_law} law for {int((~confined).sum())}")
     experiments = dataset.experiment_batch()
     big_d = np.asarray(experiments.container_diameter, float)
     containers = np.unique(big_d[confined]) if confined.any() else np.zeros(0)
@@ -119,9 +140,12 @@ def prepare(dataset: Dataset, model: ModelName = "auto") -> Problem:
     for k, value in enumerate(containers):
         index[confined & (big_d == value)] = k
     depth, mask = dataset.padded()
+    used = [LAWS[k] for k in np.unique(law)]
     return Problem(experiments, jnp.asarray(depth), jnp.asarray(mask), law, index, containers,
                    np.asarray(ratio, dtype=float), depth.shape[1], tuple(ids), model,
-                   bool(confined.any()), tuple(notes))
+                   bool(confined.any()), tuple(notes),
+                   any_exponent=any(entry.uses_exponent for entry in used),
+                   any_tip=any(entry.infers_tip for entry in used), open_law=open_law)
 
 
 __all__ = ["MODELS", "ModelName", "Problem", "law_of", "prepare"]

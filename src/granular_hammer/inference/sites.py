@@ -22,6 +22,9 @@ SCATTER_SIGNED = "increment_scatter_signed"
 SCATTER = "increment_scatter"
 LAMBDA_OVER_D = "lambda_over_D"
 LAMBDA = "lambda_m"
+TIP_SIGNED = "K_p_signed"
+TIP = "K_p"
+EXPONENT = "n"
 
 # Per experiment
 EPS_K_V = "eps_K_v"
@@ -40,12 +43,13 @@ EXPERIMENT_SITES = frozenset({K_V_EXPERIMENT, K_Z_EXPERIMENT, EPS_K_V, LOG_K_Z_E
                               CROSSOVER_DEPTH, CROSSOVER_IMPACTS, LAMBDA_EXPERIMENT})
 """Variables with one value per experiment (dimension ``experiment``)."""
 
-SUMMARY_HEAD = [K_V, K_Z, RATIO, A, B, NOISE, SCATTER, TAU_K_V, TAU_K_Z, LAMBDA_OVER_D, LAMBDA]
+SUMMARY_HEAD = [K_V, K_Z, RATIO, A, B, NOISE, SCATTER, TAU_K_V, TAU_K_Z, LAMBDA_OVER_D, LAMBDA,
+                TIP, EXPONENT]
 """Summary rows, in order, before the per-experiment ones."""
 
 DISPLAY_NAMES = {RATIO: "K_v/K_z", LAMBDA_OVER_D: "lambda/D"}
 """Summary rows use the physicist's names."""
 
 KEY_ROWS = [DISPLAY_NAMES.get(name, name) for name in (K_V, K_Z, RATIO, A, B, LAMBDA_OVER_D,
-                                                        SCATTER, NOISE)]
+                                                        TIP, EXPONENT, SCATTER, NOISE)]
 """The summary rows that the command line and the report show first."""

@@ -46,6 +46,8 @@ class ImpactCoefficients(NamedTuple):
         speed_sq: impact speed squared ``v_i^2`` [m^2/s^2].
         weight: ``g_w`` = 2 g with the weight included, else 0 [m/s^2].
         law: index of the friction law in :data:`~granular_hammer.physics.laws.LAWS`.
+        exponent: ``n`` of the power law (2 where the law does not use it).
+        diameter: impactor diameter ``d`` [m] (the power law's scale).
     """
 
     drag: Array
@@ -55,6 +57,8 @@ class ImpactCoefficients(NamedTuple):
     speed_sq: Array
     weight: Array
     law: Array
+    exponent: Array
+    diameter: Array
 
 
 def impact_coefficients(experiment: Experiment, prefactors: Prefactors, law=0,
@@ -70,12 +74,15 @@ def impact_coefficients(experiment: Experiment, prefactors: Prefactors, law=0,
         speed_sq=experiment.impact_velocity**2,
         weight=2.0 * GRAVITY * jnp.asarray(weight_factor, dtype=float),
         law=jnp.asarray(law, dtype=int),
+        exponent=laws.safe_exponent(prefactors.exponent, law),
+        diameter=d,
     )
 
 
 def _resistance(z, c: ImpactCoefficients):
     """``Q(z)``: twice the quasi-static resistance per unit mass [m/s^2]."""
-    return c.friction * laws.by_law(c.law, "shape", z, c.janssen_length) + c.tip * z
+    return (c.friction * laws.by_law(c.law, "shape", z, c.janssen_length, c.exponent, c.diameter)
+            + c.tip * z)
 
 
 def _particular_solution(z, c: ImpactCoefficients):
@@ -121,7 +128,7 @@ def _upper_bound(start_depth, c: ImpactCoefficients):
     energy_bound = jnp.where(stopping, v2 / at_rest, jnp.inf)
     # Friction-only closed forms (valid bounds without the weight; the tip only helps).
     friction_only = laws.by_law(c.law, "friction_only", start_depth, v2 / c.friction,
-                                c.janssen_length) - start_depth
+                                c.janssen_length, c.exponent, c.diameter) - start_depth
     friction_bound = jnp.where(c.weight > 0, jnp.inf, friction_only)
     # Resistance frozen at its start value (it only grows): exact L0 log1p(drag / R0),
     # the tight bound when inertia dominates (weak friction).
@@ -175,7 +182,11 @@ def _newton(start_depth, c: ImpactCoefficients):
 
 
 def _slope_at_root(z, start_depth, c: ImpactCoefficients):
-    """``dz_N / dz_{N-1}`` at the root ``z`` (implicit function theorem)."""
+    """``dz_N / dz_{N-1}`` at the root ``z`` (implicit function theorem). The equation
+    is linear in ``u = v^2`` with a constant ``a`` for every law, so this holds for
+    any friction law, closed form or not: ``du/dz_{N-1}`` solves the homogeneous
+    equation from ``a v_i^2 + Q(z_{N-1}) - g_w``, and ``du/dz = g_w - Q(z_N)`` at the
+    root. It needs only ``Q`` at the two depths."""
     push = ((c.drag * c.speed_sq + _resistance(start_depth, c) - c.weight)
             * jnp.exp(-c.drag * (z - start_depth)))
     return push / (_resistance(z, c) - c.weight)
@@ -203,6 +214,15 @@ def _rest_depth_and_slope_jvp(primals, tangents):
     z_dot = residual_dot / (_resistance(z, c) - c.weight)  # -R_theta / R_z
     _, slope_dot = jax.jvp(_slope_at_root, (z, start_depth, c), (z_dot, start_dot, c_dot))
     return (z, slope, converged), (z_dot, slope_dot, jnp.zeros_like(converged))
+
+
+def slope_at_rest(rest, start_depth, experiment: Experiment, prefactors: Prefactors, law=0,
+                  weight_factor=0.0):
+    """``dz_N / dz_{N-1}`` [-] from the rest depth ``rest`` of a blow that started at
+    ``start_depth``, whichever solver found it (see :func:`_slope_at_root`): what the
+    Kalman filter needs from the diffrax path, without differentiating the solver."""
+    c = impact_coefficients(experiment, prefactors, law, weight_factor)
+    return _slope_at_root(rest, start_depth, c)
 
 
 def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,
@@ -245,7 +265,9 @@ def friction_only_depths(experiment: Experiment, prefactors: Prefactors, n_impac
     m, v2, z0 = experiment.total_mass, experiment.impact_velocity**2, experiment.initial_depth
     k = prefactors.friction * experiment.bulk_density * GRAVITY * experiment.impactor_diameter
     lam = laws.safe_length(prefactors.janssen_length, law)
-    return laws.by_law(law, "friction_only", z0, 0.5 * n * m * v2 / k, lam)
+    exponent = laws.safe_exponent(prefactors.exponent, law)
+    return laws.by_law(law, "friction_only", z0, 0.5 * n * m * v2 / k, lam, exponent,
+                       experiment.impactor_diameter)
 
 
 __all__ = [
@@ -256,5 +278,6 @@ __all__ = [
     "friction_only_depths",
     "impact_coefficients",
     "rest_depth_and_slope",
+    "slope_at_rest",
     "speed_sq_along_path",
 ]

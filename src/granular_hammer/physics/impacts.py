@@ -51,12 +51,8 @@ def safeguard(experiment: Experiment, prefactors: Prefactors, law, include_weigh
     the caller replaces the result by ``inf`` and the flag says why.
     """
     stops = can_stop(experiment.initial_depth, experiment, prefactors, law, include_weight)
-    safe = Prefactors(
-        inertial=prefactors.inertial,
-        friction=jnp.where(stops, prefactors.friction, 1.0),
-        janssen_length=prefactors.janssen_length,
-        tip=prefactors.tip,
-    )
+    safe = eqx.tree_at(lambda p: p.friction, prefactors,
+                       jnp.where(stops, prefactors.friction, 1.0))
     weight_factor = jnp.where(stops, 1.0 if include_weight else 0.0, 0.0)
     return stops, safe, weight_factor
 

@@ -26,24 +26,39 @@ class FrictionLaw(NamedTuple):
     Attributes:
         name: the name used on the command line and in data files.
         index: its position in :data:`LAWS` (what an experiment's ``law`` holds).
-        shape: ``f(z, lam)`` [m^2]: the force per ``K_z rho g d``.
+        shape: ``f(z, lam, n, d)`` [m^2]: the force per ``K_z rho g d`` (``lam`` the
+            Janssen length, ``n`` the exponent, ``d`` the impactor diameter; each law
+            reads what it needs).
         particular: the friction part of the particular solution of
-            ``du/dz = -a u - b f(z)``: ``(z, b, a, lam) -> u_p`` [m^2 s^-2].
+            ``du/dz = -a u - b f(z)``, ``(z, b, a, lam) -> u_p`` [m^2 s^-2], for the
+            closed form; ``None`` where the law has none (then the diffrax integrator
+            solves each blow).
         friction_only: depth reached from ``start`` when friction alone absorbs the
-            kinetic energy ``u / b`` (``u = v^2``), ``(start, work, lam) -> z`` with
-            ``work = u / b`` [m^3]; the closed form's bracket and the friction-only oracle.
+            kinetic energy ``u / b`` (``u = v^2``), ``(start, work, lam, n, d) -> z`` with
+            ``work = u / b`` [m^3]: the closed form's bracket and the friction-only oracle.
         uses_length: whether ``lam`` (the Janssen length) enters the law.
+        uses_exponent: whether ``n`` enters the law.
+        infers_tip: whether inference adds the tip pressure ``K_p rho g d^2 z``.
+        description: one line for help texts and reports.
     """
 
     name: str
     index: int
     shape: Callable
-    particular: Callable
+    particular: Callable | None
     friction_only: Callable
-    uses_length: bool
+    uses_length: bool = False
+    uses_exponent: bool = False
+    infers_tip: bool = False
+    description: str = ""
+
+    @property
+    def closed_form(self) -> bool:
+        """Whether the one-blow closed form covers this law."""
+        return self.particular is not None
 
 
-def _lateral_shape(z, lam):
+def _lateral_shape(z, lam, n, d):
     return z**2
 
 
@@ -52,12 +67,12 @@ def _lateral_particular(z, b, a, lam):
     return -b * ia * (z**2 - 2.0 * z * ia + 2.0 * ia**2)
 
 
-def _lateral_friction_only(start, work, lam):
+def _lateral_friction_only(start, work, lam, n, d):
     # z^3 = z0^3 + 3 work
     return jnp.cbrt(start**3 + 3.0 * work)
 
 
-def _janssen_shape(z, lam):
+def _janssen_shape(z, lam, n, d):
     return lam**2 * jnp.exp(z / lam)
 
 
@@ -65,21 +80,53 @@ def _janssen_particular(z, b, a, lam):
     return -b * lam**2 / (a + 1.0 / lam) * jnp.exp(z / lam)
 
 
-def _janssen_friction_only(start, work, lam):
+def _janssen_friction_only(start, work, lam, n, d):
     # lam^3 (e^{z/lam} - e^{z0/lam}) = work, written so that e^{z0/lam} never overflows
     return start + lam * jnp.log1p(work / lam**3 * jnp.exp(-start / lam))
 
 
+def _positive_power(z, n):
+    # z^n with a finite derivative in n at z = 0 (z log z there is 0, not NaN)
+    positive = z > 0
+    return jnp.where(positive, jnp.where(positive, z, 1.0) ** n, 0.0)
+
+
+def _power_shape(z, lam, n, d):
+    return d ** (2.0 - n) * _positive_power(z, n)
+
+
+def _power_friction_only(start, work, lam, n, d):
+    # d^(2-n) (z^(n+1) - z0^(n+1)) / (n+1) = work
+    return (_positive_power(start, n + 1.0) + (n + 1.0) * work * d ** (n - 2.0)) ** (
+        1.0 / (n + 1.0))
+
+
 LATERAL = FrictionLaw("lateral", 0, _lateral_shape, _lateral_particular,
-                      _lateral_friction_only, uses_length=False)
+                      _lateral_friction_only,
+                      description="the paper's unbounded law K_z rho g d z^2")
 """The paper's unbounded law ``K_z rho g d z^2``."""
 
 JANSSEN = FrictionLaw("janssen", 1, _janssen_shape, _janssen_particular,
-                      _janssen_friction_only, uses_length=True)
+                      _janssen_friction_only, uses_length=True,
+                      description="the paper's confined law K_z rho g d lambda^2 exp(z/lambda)")
 """The paper's confined law ``K_z rho g d lambda^2 exp(z / lambda)`` (walls: ``ln N``)."""
 
-LAWS: tuple[FrictionLaw, ...] = (LATERAL, JANSSEN)
+POWER = FrictionLaw("power", 2, _power_shape, None, _power_friction_only,
+                    uses_exponent=True,
+                    description="K_z rho g d^(3-n) z^n with n inferred (n = 2: lateral)")
+"""A generic power law ``K_z rho g d^(3-n) z^n`` (Hill et al. 2005, Brzinski et al.
+2013): scaled by ``d^(2-n)`` so that ``K_z`` keeps its meaning and ``n = 2`` is the
+paper's law. No closed form with drag: the diffrax integrator solves each blow."""
+
+LATERAL_TIP = FrictionLaw("lateral+tip", 3, _lateral_shape, _lateral_particular,
+                          _lateral_friction_only, infers_tip=True,
+                          description="lateral z^2 plus a tip pressure K_p rho g d^2 z")
+"""The paper's law plus a tip pressure ``K_p rho g d^2 z`` (Seguin et al. 2018)."""
+
+LAWS: tuple[FrictionLaw, ...] = (LATERAL, JANSSEN, POWER, LATERAL_TIP)
 """Every law, in index order."""
+
+LAW_NAMES = tuple(law.name for law in LAWS)
 
 
 def law_index(name: str) -> int:
@@ -87,8 +134,7 @@ def law_index(name: str) -> int:
     for law in LAWS:
         if law.name == name:
             return law.index
-    raise ValueError(f"unknown friction law {name!r}; known: "
-                     + ", ".join(law.name for law in LAWS))
+    raise ValueError(f"unknown friction law {name!r}; known: " + ", ".join(LAW_NAMES))
 
 
 def select(law, values):
@@ -103,13 +149,29 @@ def select(law, values):
 
 
 def by_law(law, field: str, *args):
-    """Evaluate the table's ``field`` for every law and pick the experiment's."""
-    return select(law, [getattr(entry, field)(*args) for entry in LAWS])
+    """Evaluate the table's ``field`` for every law and pick the experiment's; a law
+    without that function (no closed form) gives NaN."""
+    values = []
+    for entry in LAWS:
+        function = getattr(entry, field)
+        values.append(jnp.full(jnp.shape(args[0]), jnp.nan) if function is None
+                      else function(*args))
+    return select(law, values)
 
 
 def uses_length(law):
     """Whether the experiment's law uses the Janssen length."""
     return select(law, [jnp.asarray(entry.uses_length) for entry in LAWS])
+
+
+def uses_exponent(law):
+    """Whether the experiment's law uses the exponent n."""
+    return select(law, [jnp.asarray(entry.uses_exponent) for entry in LAWS])
+
+
+def has_closed_form(law):
+    """Whether the closed form covers the experiment's law."""
+    return select(law, [jnp.asarray(entry.closed_form) for entry in LAWS])
 
 
 def safe_length(janssen_length, law):
@@ -119,6 +181,17 @@ def safe_length(janssen_length, law):
     return jnp.where(uses_length(law), janssen_length, 1.0)
 
 
+def safe_exponent(exponent, law):
+    """The exponent where the law uses it, 2 elsewhere."""
+    return jnp.where(uses_exponent(law), exponent, 2.0)
+
+
+def shape(depth, janssen_length, exponent, impactor_diameter, law):
+    """``f(z)`` of the experiment's law [m^2] (the friction per ``K_z rho g d``)."""
+    return by_law(law, "shape", depth, safe_length(janssen_length, law),
+                  safe_exponent(exponent, law), impactor_diameter)
+
+
 # Force laws [N] ----------------------------------------------------------------
 
 def inertial_drag(speed_sq, bulk_density, impactor_diameter, inertial_prefactor):
@@ -126,11 +199,11 @@ def inertial_drag(speed_sq, bulk_density, impactor_diameter, inertial_prefactor)
     return inertial_prefactor * bulk_density * impactor_diameter**2 * speed_sq
 
 
-def friction(depth, bulk_density, impactor_diameter, friction_prefactor, janssen_length, law):
+def friction(depth, bulk_density, impactor_diameter, friction_prefactor, janssen_length, law,
+             exponent=2.0):
     """Lateral friction ``K_z rho g d f(z)`` of the experiment's law [N]."""
-    lam = safe_length(janssen_length, law)
     return (friction_prefactor * bulk_density * GRAVITY * impactor_diameter
-            * by_law(law, "shape", depth, lam))
+            * shape(depth, janssen_length, exponent, impactor_diameter, law))
 
 
 def friction_unbounded(depth, bulk_density, impactor_diameter, friction_prefactor):
@@ -159,7 +232,8 @@ def weight(total_mass):
 def quasi_static_resistance(depth, experiment: Experiment, prefactors: Prefactors, law):
     """Velocity-independent resistance: the law's friction plus the tip pressure [N]."""
     rho, d = experiment.bulk_density, experiment.impactor_diameter
-    return (friction(depth, rho, d, prefactors.friction, prefactors.janssen_length, law)
+    return (friction(depth, rho, d, prefactors.friction, prefactors.janssen_length, law,
+                     prefactors.exponent)
             + tip_pressure(depth, rho, d, prefactors.tip))
 
 
@@ -192,7 +266,8 @@ def can_stop(start_depth, experiment: Experiment, prefactors: Prefactors, law,
 
 
 __all__ = [
-    "JANSSEN", "LATERAL", "LAWS", "FrictionLaw", "by_law", "can_stop", "friction",
-    "friction_confined", "friction_unbounded", "inertial_drag", "law_index", "net_resistance",
-    "quasi_static_resistance", "safe_length", "select", "tip_pressure", "uses_length", "weight",
+    "JANSSEN", "LATERAL", "LATERAL_TIP", "LAWS", "LAW_NAMES", "POWER", "FrictionLaw", "by_law",
+    "can_stop", "friction", "friction_confined", "friction_unbounded", "has_closed_form",
+    "inertial_drag", "law_index", "net_resistance", "quasi_static_resistance", "safe_exponent",
+    "safe_length", "select", "shape", "tip_pressure", "uses_exponent", "uses_length", "weight",
 ]

@@ -122,12 +122,15 @@ class Prefactors(eqx.Module):
             used where the confined law is selected.
         tip: K_p, optional tip pressure ``K_p rho g d^2 z`` [-]; 0 (off) by default,
             as in the paper.
+        exponent: n of the power law ``K_z rho g d^(3-n) z^n`` [-]; only used where
+            that law is selected (n = 2 is the paper's lateral law).
     """
 
     inertial: Array
     friction: Array
     janssen_length: Array = eqx.field(default=math.inf)
     tip: Array = eqx.field(default=0.0)
+    exponent: Array = eqx.field(default=2.0)
 
     def __check_init__(self):
         _check_positive("inertial (K_v)", self.inertial)
@@ -136,6 +139,7 @@ class Prefactors(eqx.Module):
         _check_positive("janssen_length (lambda)", self.janssen_length, allow_inf=True)
         if _concrete(self.tip) and bool(np.any(~(np.asarray(self.tip) >= 0))):
             raise ValueError(f"tip (K_p) must be >= 0, got {self.tip}")
+        _check_positive("exponent (n)", self.exponent)
 
     @property
     def ratio(self) -> Array:

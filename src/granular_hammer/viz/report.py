@@ -235,11 +235,19 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
 
 def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float) -> str:
     """The model-comparison tables (``granular-hammer compare``) as Markdown."""
-    lines = ["## Model comparison: unbounded vs confined friction", "",
+    names = list(totals["model"])
+    lines = [f"## Model comparison: {' vs '.join(names)}", "",
              "PSIS-LOO (ArviZ) on the pointwise log-likelihood, and leave-future-out: each "
              f"model refitted on the first {fraction:.0%} of every series predicts the rest "
              "(joint predictive density of the future blows). Higher elpd is better; "
              "differences of a few nats are within noise (compare with `dse`).", ""]
+    if "elpd_lfo" in totals and len(totals) > 1:
+        best = totals.loc[totals["elpd_lfo"].idxmax()]
+        runner = totals.drop(index=best.name)["elpd_lfo"].max()
+        lines += [f"**Leave-future-out prefers `{best['model']}`** by "
+                  f"{best['elpd_lfo'] - runner:.1f} nats over the next candidate"
+                  + (f"; PSIS-LOO ranks `{totals.loc[totals['loo_rank'].idxmin(), 'model']}` "
+                     "first." if "loo_rank" in totals else "."), ""]
     shown = totals.copy()
     shown = shown.map(lambda v: f"{v:.2f}" if isinstance(v, float) else v)
     lines += [_markdown_table(shown), ""]
