@@ -74,7 +74,8 @@ def test_analytic_slope_matches_the_ode_differentiated():
     one = _one_impact_solver("diffrax", options)
     for start, weight in ((0.05, 0.0), (0.09, 1.0)):
         (rest, _), (slope, _) = jax.jvp(
-            lambda z: one(z, experiment, prefactors, laws.POWER.index, weight), (start,), (1.0,))
+            lambda z, w=weight: one(z, experiment, prefactors, laws.POWER.index, w), (start,),
+            (1.0,))
         analytic = slope_at_rest(rest, start, experiment, prefactors, laws.POWER.index, weight)
         np.testing.assert_allclose(float(analytic), float(slope), rtol=1e-7)
 

@@ -272,6 +272,57 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _cmd_design(args) -> int:
+    import time
+
+    from granular_hammer.data import results
+
+    results.posterior_file(args.posterior_dir)  # a clear error before any work
+    if args.draws < 2:
+        return _fail("--draws must be >= 2")
+    from granular_hammer.analysis import design
+    from granular_hammer.data.schema import load_dataset
+
+    if args.candidates is not None:
+        candidates = design.load_candidates(args.candidates)
+        source = args.candidates
+    else:
+        fitted = load_dataset(results.data_dir(args.posterior_dir))
+        posterior = results.read_posterior(args.posterior_dir).posterior
+        candidates = design.default_candidates(
+            fitted, args.impacts, confined=sites_lambda(posterior))
+        source = f"default grid around the fitted set-ups ({len(candidates)} candidates)"
+    posterior = results.read_posterior(args.posterior_dir).posterior
+    start = time.perf_counter()
+    try:
+        ranked = design.expected_information(posterior, candidates, args.target, args.draws,
+                                             args.seed)
+    except ValueError as err:
+        return _fail(str(err))
+    seconds = time.perf_counter() - start
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ranked.to_csv(out / "design.csv", index=False, float_format="%.6g")
+    figure = design.design_plot(ranked, out / "design.png")
+    line = design.recommendation(ranked, args.target)
+    (out / "design.txt").write_text(line + "\n")
+    print(f"{len(ranked)} candidates ({source}) ranked by the expected information about "
+          f"{args.target} of one more series, {ranked.attrs['draws']} posterior draws, "
+          f"{seconds:.1f} s")
+    print(ranked.head(5)[["experiment_id", "eig_nats", "sd_after_K_v_over_K_z"]].to_string(
+        index=False, float_format=lambda x: f"{x:.4g}"))
+    print(line)
+    print(f"wrote {out / 'design.csv'}, {figure.name}, design.txt")
+    return 0
+
+
+def sites_lambda(posterior) -> bool:
+    """Whether a posterior can plan confined candidates (it has lambda/D)."""
+    from granular_hammer.inference import sites
+
+    return sites.LAMBDA_OVER_D in posterior
+
+
 def _cmd_holdout(args) -> int:
     from granular_hammer.data.schema import load_dataset
 
@@ -496,6 +547,24 @@ def build_parser() -> argparse.ArgumentParser:
                       help="friction law of an open bed (default: the one the fit used)")
     plan.add_argument("--out", required=True, help="output folder")
     plan.set_defaults(func=_cmd_plan)
+    des = sub.add_parser(
+        "design", help="which experiment next: rank candidate set-ups by the expected "
+                       "information gain of one more series (Fisher information of the "
+                       "model from the posterior)")
+    des.add_argument("posterior_dir", help="an `infer` output folder (posterior.nc)")
+    des.add_argument("--out", required=True)
+    des.add_argument("--candidates", default=None,
+                     help="CSV of set-ups: the experiments.csv columns plus `impacts` "
+                          "(default: a grid of drop height x impactor diameter x container "
+                          "around the fitted set-ups)")
+    des.add_argument("--target", default="K_v,K_z",
+                     choices=["K_v,K_z", "K_v/K_z", "K_v", "K_z", "lambda/D"])
+    des.add_argument("--impacts", type=int, default=None,
+                     help="blows per candidate of the default grid (default: the campaign's "
+                          "median)")
+    des.add_argument("--draws", type=int, default=16, help="posterior draws to average over")
+    des.add_argument("--seed", type=int, default=0)
+    des.set_defaults(func=_cmd_design)
     hold = sub.add_parser(
         "holdout", help="leave one set-up out: fit the others, predict its whole series "
                         "(a new bed preparation from the hierarchy) and count the blows "
