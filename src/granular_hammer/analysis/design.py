@@ -354,6 +354,12 @@ def design_plot(table: pd.DataFrame, path) -> Path:
                              shading="nearest", cmap="viridis")
         fig.colorbar(mesh, ax=ax, label="expected information gain [nats]")
         ax.set_xscale("log")
+        from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        lo, hi = grid.columns.min() * 100, grid.columns.max() * 100
+        ax.set_xticks([x for x in (1, 2, 5, 10, 20, 50, 100, 200) if lo <= x <= hi])
         best = open_beds.iloc[0]
         ax.plot(best["drop_height_m"] * 100, best["impactor_diameter_m"] * 1e3, "r*", ms=12)
     ax.set_xlabel("drop height h [cm]")
