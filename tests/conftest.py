@@ -14,10 +14,13 @@ def pytest_configure(config):
     """A fresh persistent compilation cache per session: fits of the same shape
     (numpyro recompiles its sampling loop for every run) load what an earlier test
     compiled, as the command line does across runs."""
+    import os
     import tempfile
 
-    from granular_hammer.compile_cache import enable_compilation_cache
+    from granular_hammer.compile_cache import ENV_VARIABLE, enable_compilation_cache
 
+    if os.environ.get(ENV_VARIABLE, "").strip().lower() == "off":
+        return
     enable_compilation_cache(tempfile.mkdtemp(prefix="granular-hammer-jax-cache-"))
 
 
