@@ -54,7 +54,7 @@ from granular_hammer.data.schema import (
 )
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LAWS, POWER, LATERAL_TIP, law_index
+from granular_hammer.physics.laws import JANSSEN, LATERAL_TIP, LAWS, POWER, law_index
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
 

@@ -75,8 +75,7 @@ def _future_scores(problem, future, params, include_weight=False):
     """Per experiment, the filter's log density of the blows marked ``future`` given
     the ones before them (one draw). The data are an argument: one compilation per
     data shape."""
-    method = "closed_form" if problem.closed_form else "diffrax"
-    one = functools.partial(innovation_log_densities, method=method,
+    one = functools.partial(innovation_log_densities, method=problem.solver,
                             include_weight=include_weight)
     per_impact = jax.vmap(one)(params, problem.experiments, problem.depth, problem.mask,
                                jnp.asarray(problem.law))

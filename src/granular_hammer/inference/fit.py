@@ -53,7 +53,7 @@ def solver_for(settings: InferenceSettings, problem: Problem | None = None) -> s
             raise ValueError(f"the {problem.open_law} law has no closed form: use --solver "
                              "diffrax (or auto)")
         return settings.solver
-    return "closed_form" if problem is None or problem.closed_form else "diffrax"
+    return "closed_form" if problem is None else problem.solver
 
 
 def _model_of(settings: InferenceSettings, priors: Priors, problem: Problem | None = None):

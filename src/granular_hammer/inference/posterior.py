@@ -108,7 +108,7 @@ def _one_predictive_draw(problem: Problem, draw: dict, factors, errors,
     params = SeriesParameters(draw[sites.K_V_EXPERIMENT], draw[sites.K_Z_EXPERIMENT],
                               draw[sites.LAMBDA_EXPERIMENT], jnp.full(n_exp, sigma),
                               jnp.full(n_exp, scatter), tip, exponent)
-    method = "closed_form" if problem.closed_form else "diffrax"
+    method = problem.solver
     series = campaign_series(problem.experiments, params.prefactors, problem.n_impacts,
                              law, method=method, increment_factors=jnp.exp(scatter * factors),
                              include_weight=include_weight)

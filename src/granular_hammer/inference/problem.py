@@ -48,6 +48,7 @@ class Problem:
         any_exponent: whether any experiment's law has an inferred exponent.
         any_tip: whether any experiment's law has an inferred tip pressure.
         open_law: name of the law of the experiments without the Janssen-like law.
+        laws_used: names of the laws some experiment uses.
     """
 
     experiments: object
@@ -65,6 +66,7 @@ class Problem:
     any_exponent: bool = False
     any_tip: bool = False
     open_law: str = LATERAL.name
+    laws_used: tuple[str, ...] = (LATERAL.name,)
 
     @property
     def confined(self):
@@ -74,7 +76,12 @@ class Problem:
     @property
     def closed_form(self) -> bool:
         """Whether the closed form covers every experiment's law (else diffrax solves)."""
-        return not self.any_exponent
+        return all(entry.closed_form for entry in LAWS if entry.name in self.laws_used)
+
+    @property
+    def solver(self) -> str:
+        """The one-blow solver that covers every experiment's law."""
+        return "closed_form" if self.closed_form else "diffrax"
 
 
 _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers",
@@ -83,15 +90,15 @@ _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers
 
 def _flatten(problem: Problem):
     static = (problem.n_impacts, problem.any_confined, problem.any_exponent, problem.any_tip,
-              problem.open_law)
+              problem.open_law, problem.laws_used)
     return tuple(getattr(problem, name) for name in _LEAVES), static
 
 
 def _unflatten(static, children) -> Problem:
-    n_impacts, any_confined, any_exponent, any_tip, open_law = static
+    n_impacts, any_confined, any_exponent, any_tip, open_law, laws_used = static
     return Problem(*children, n_impacts=n_impacts, experiment_ids=None, model=None,
                    any_confined=any_confined, any_exponent=any_exponent, any_tip=any_tip,
-                   open_law=open_law)
+                   open_law=open_law, laws_used=laws_used)
 
 
 jax.tree_util.register_pytree_node(Problem, _flatten, _unflatten)
@@ -145,7 +152,8 @@ def prepare(dataset: Dataset, model: ModelName = "auto", law: str = LATERAL.name
                    np.asarray(ratio, dtype=float), depth.shape[1], tuple(ids), model,
                    bool(confined.any()), tuple(notes),
                    any_exponent=any(entry.uses_exponent for entry in used),
-                   any_tip=any(entry.infers_tip for entry in used), open_law=open_law)
+                   any_tip=any(entry.infers_tip for entry in used), open_law=open_law,
+                   laws_used=tuple(entry.name for entry in used))
 
 
 __all__ = ["MODELS", "ModelName", "Problem", "law_of", "prepare"]
