@@ -64,15 +64,60 @@ def _write_restart(lmp, dst: Path, scratch: Path) -> None:
     _gzip(raw, dst)
 
 
+class SpecChanged(ValueError):
+    """A bed or series on disk was computed with other settings than the spec's."""
+
+
+def material_settings(campaign: Campaign) -> dict:
+    """What a prepared bed depends on: grains and contacts."""
+    from dataclasses import asdict
+
+    return asdict(campaign.material)
+
+
+def run_settings(campaign: Campaign) -> dict:
+    """What a series' blows depend on: the bed's settings and the end-of-blow rule."""
+    return {"material": material_settings(campaign),
+            "max_blow_time_s": campaign.max_blow_time_s,
+            "rest_speed_m_s": campaign.rest_speed_m_s,
+            "relaxation_time_s": campaign.relaxation_time_s}
+
+
+def _check_settings(recorded: dict | None, wanted: dict, what: Path) -> None:
+    if recorded is None:  # written before settings were recorded: nothing to compare
+        return
+    changed = _differences(recorded, wanted)
+    if changed:
+        raise SpecChanged(
+            f"{what} was computed with other settings than the spec's ({'; '.join(changed)}): "
+            "resuming would mix two models in one series. Use another --out folder, or "
+            "delete that state to recompute it.")
+
+
+def _differences(recorded, wanted, prefix=""):
+    if isinstance(recorded, dict) and isinstance(wanted, dict):
+        out = []
+        for key in sorted(set(recorded) | set(wanted)):
+            out += _differences(recorded.get(key), wanted.get(key), f"{prefix}{key}.")
+        return out
+    if recorded != wanted:
+        return [f"{prefix.rstrip('.')} {recorded} -> {wanted}"]
+    return []
+
+
 def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> dict:
-    """The bed's measurements, preparing (pouring, settling) it first if needed."""
+    """The bed's measurements, preparing (pouring, settling) it first if needed.
+    A bed prepared with other grains or contacts than the spec's is refused."""
     info_path = out / STATE / "beds" / f"{name}.json"
     restart = out / STATE / "beds" / f"{name}.restart.gz"
     lock = out / STATE / "beds" / f"{name}.lock"
     lock.parent.mkdir(parents=True, exist_ok=True)
     while True:  # another process (say --checks beside the campaign) may be pouring it
-        if info_path.exists() and restart.exists():
-            return json.loads(info_path.read_text())
+        if info_path.exists():
+            info = json.loads(info_path.read_text())
+            _check_settings(info.get("settings"), material_settings(campaign), info_path)
+            if restart.exists():
+                return info
         try:
             fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
             os.write(fd, str(os.getpid()).encode())
@@ -99,6 +144,7 @@ def _prepare(campaign, name, info_path, restart, threads, say) -> dict:
         info = engine.prepare_bed(campaign.material, bed, raw, threads=threads)
         restart.parent.mkdir(parents=True, exist_ok=True)
         _gzip(raw, restart)
+    info["settings"] = material_settings(campaign)
     _write_json(info_path, info)
     say(f"bed {name}: {info['grains']} grains, packing fraction {info['packing_fraction']:.3f}, "
         f"surface at {info['surface_m'] * 1e3:.1f} mm, {info['wall_clock_s']:.0f} s")
@@ -113,8 +159,10 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
     state_path = folder / "state.json"
     state = engine.SeriesState(json.loads(state_path.read_text())) if state_path.exists() \
         else None
-    if state is not None and state["status"] != "running":
-        return state
+    if state is not None:
+        _check_settings(state.get("settings"), run_settings(campaign), state_path)
+        if state["status"] != "running":
+            return state
     bed_info = bed_ready(campaign, series.bed, out, threads, say)
 
     def checkpoint(lmp, scratch):
@@ -135,6 +183,7 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
             lmp, state = engine.start_series(campaign, series, bed_restart, bed_info,
                                              threads=threads)
             state["bed_info"] = bed_info
+            state["settings"] = run_settings(campaign)
             checkpoint(lmp, scratch)
             say(f"{series.id}: impactor in at z0 = {series.initial_depth_m * 1e3:.1f} mm "
                 f"({state['impactor_spheres']} shell spheres, {state['grains_removed']} "
@@ -352,5 +401,5 @@ def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
                 path.unlink()
 
 
-__all__ = ["bed_ready", "provenance", "run_campaign", "run_checks", "run_series", "uehara_depth",
+__all__ = ["SpecChanged", "bed_ready", "provenance", "run_campaign", "run_checks", "run_series", "uehara_depth",
            "write_dataset_from_states"]
