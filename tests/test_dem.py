@@ -83,6 +83,15 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     before = (out / "impacts.csv").read_text()
     assert main(["dem", str(spec), "--out", str(out)]) == 0
     assert (out / "impacts.csv").read_text() == before
+    # the same folder under a changed spec is refused, naming what changed
+    changed = tmp_path / "stiffer.toml"
+    changed.write_text(spec.read_text().replace("normal_stiffness_n_m = 3000.0",
+                                                "normal_stiffness_n_m = 12000.0"))
+    capsys.readouterr()
+    assert main(["dem", str(changed), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "state.json" in err and "normal_stiffness_n_m 3000.0 -> 12000.0" in err
+    assert (out / "impacts.csv").read_text() == before
 
 
 def test_bad_specs_are_refused_naming_the_entry(tmp_path, capsys):
