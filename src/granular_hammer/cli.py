@@ -45,7 +45,7 @@ def _cmd_simulate(args) -> int:
     if args.kp < 0 or args.exponent <= 0:
         return _fail("--kp must be >= 0 and --exponent > 0")
     if args.law == "power" and args.solver == "closed_form":
-        return _fail("the power law has no closed form: use --solver diffrax")
+        return _fail("the power law has no closed form: use --solver quadrature or diffrax")
     experiments = load_experiments(args.experiments_csv)
     try:
         dataset = simulate_dataset(
@@ -77,17 +77,19 @@ def _cmd_validate(args) -> int:
 def _cmd_infer(args) -> int:
     from granular_hammer.data.schema import load_dataset
 
-    if min(args.chains, args.warmup, args.draws) < 1:
-        return _fail("--chains, --warmup and --draws must be >= 1")
+    if min(args.chains, args.warmup, 1 if args.draws == "auto" else args.draws,
+           args.max_draws) < 1:
+        return _fail("--chains, --warmup, --draws and --max-draws must be >= 1")
     data_dir = _data_dir(args.data_dir)
     dataset = load_dataset(data_dir)  # all checks before any computation
     from granular_hammer.inference.fit import infer
     from granular_hammer.viz.plots import pair_plot, posterior_predictive_plot
 
     settings = _settings(args, lambda_mode=args.lambda_mode, solver=args.solver,
-                         target_accept=args.target_accept)
+                         target_accept=args.target_accept, max_draws=args.max_draws)
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
-          f"{settings.chains} chains x ({settings.warmup} warm-up + {settings.draws} draws) "
+          f"{settings.chains} chains x ({settings.warmup} warm-up + "
+          f"{_draws_text(settings)} draws) "
           f"{_chains_used(settings)}, "
           f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.law} law "
           f"in open beds, {settings.noise} "
@@ -113,6 +115,24 @@ def _cmd_infer(args) -> int:
     print(f"wrote {out / results.POSTERIOR}, {out / results.SUMMARY}, posterior_predictive.png, "
           f"pair.png, {results.DIAGNOSTICS}, {results.DATA}/")
     return 0
+
+
+def _draw_count(value: str):
+    """``--draws``: a positive number, or ``auto``."""
+    if value == "auto":
+        return value
+    try:
+        return int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of draws or auto, got {value!r}"
+                                         ) from None
+
+
+def _draws_text(settings) -> str:
+    if settings.draws == "auto":
+        return (f"auto (until R-hat <= 1.01 and ESS >= {settings.ess_target}, at most "
+                f"{settings.max_draws})")
+    return str(settings.draws)
 
 
 def _settings(args, **more):
@@ -435,9 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--noise-mm", type=float, default=0.0,
                      help="sd of the depth measurement error [mm]; 0 = the model exactly")
     sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--solver", choices=["diffrax", "closed_form"], default="diffrax",
-                     help="one-impact solver (same model)")
-    sim.add_argument("--method", dest="solver", choices=["diffrax", "closed_form"],
+    sim.add_argument("--solver", choices=["diffrax", "closed_form", "quadrature"],
+                     default="diffrax", help="one-impact solver (same model)")
+    sim.add_argument("--method", dest="solver", choices=["diffrax", "closed_form", "quadrature"],
                      help=argparse.SUPPRESS)  # the old name of --solver
     sim.add_argument("--weight", action="store_true",
                      help="include the weight m g (off in the paper's model)")
@@ -455,10 +475,15 @@ def build_parser() -> argparse.ArgumentParser:
                      help="where the Janssen-like law applies; auto: where d/D >= 0.3")
     inf.add_argument("--law", choices=LAW_CHOICES, default="lateral",
                      help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
-                          "(infers K_p), power (infers n; integrated with diffrax)")
+                          "(infers K_p), power (infers n; no closed form: solved by quadrature)")
     inf.add_argument("--chains", type=int, default=4)
     inf.add_argument("--warmup", type=int, default=1000)
-    inf.add_argument("--draws", type=int, default=1000)
+    inf.add_argument("--draws", type=_draw_count, default=1000,
+                     help="draws per chain, or auto: until every population-level parameter "
+                          "has R-hat <= 1.01 and bulk and tail ESS >= 400 (at most "
+                          "--max-draws per chain)")
+    inf.add_argument("--max-draws", type=int, default=5000,
+                     help="with --draws auto: the most draws per chain")
     inf.add_argument("--seed", type=int, default=0)
     inf.add_argument("--no-hierarchical", dest="hierarchical", action="store_false",
                      help="pool all experiments (one K_v, one K_z)")
@@ -466,9 +491,11 @@ def build_parser() -> argparse.ArgumentParser:
                      default="janssen",
                      help="janssen: lambda = (lambda/D) D with one inferred ratio; free: one "
                           "lambda per container")
-    inf.add_argument("--solver", choices=["auto", "closed_form", "diffrax"], default="auto",
+    inf.add_argument("--solver", choices=["auto", "closed_form", "quadrature", "diffrax"],
+                     default="auto",
                      help="one-impact solver inside the likelihood (same model); auto: the "
-                          "closed form where the law has one, diffrax otherwise")
+                          "closed form where the law has one, else the same solution in "
+                          "integral form by quadrature; diffrax: the ODE integrator")
     inf.add_argument("--noise", choices=["process", "measurement"], default="process",
                      help="process (default): impact-to-impact scatter plus photo error (Kalman "
                           "filter); it contains the measurement-only model at scatter 0, so "

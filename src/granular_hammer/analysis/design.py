@@ -217,7 +217,7 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     entry = LAWS[law_index(open_law)]
     tip_c = np.where(law == LATERAL_TIP.index, 1.0, 0.0) if entry.infers_tip else np.zeros(len(law))
     power_c = law == POWER.index
-    method = "closed_form" if all(LAWS[k].closed_form for k in np.unique(law)) else "diffrax"
+    method = "closed_form" if all(LAWS[k].closed_form for k in np.unique(law)) else "quadrature"
     n_valid = table[IMPACTS_COLUMN].to_numpy(int)
     n_impacts = int(n_valid.max())
 

@@ -145,7 +145,7 @@ def _depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_heigh
                                         jnp.broadcast_to(jnp.asarray(worlds.exponent),
                                                          (worlds.n,))),
                              n_impacts, jnp.full(worlds.n, worlds.law),
-                             method="closed_form" if closed else "diffrax",
+                             method="closed_form" if closed else "quadrature",
                              increment_factors=factors,
                              include_weight=worlds.include_weight)
     return jnp.where(series.valid[:, None], series.depth, jnp.inf)

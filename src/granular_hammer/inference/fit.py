@@ -9,6 +9,7 @@ the summary and the verdict :mod:`granular_hammer.inference.posterior`.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -18,7 +19,7 @@ import numpy as np
 from numpyro.infer import init_to_median
 
 from granular_hammer.data.schema import Dataset
-from granular_hammer.inference import sampling
+from granular_hammer.inference import sampling, sites
 from granular_hammer.inference.model import Priors, bound_model
 from granular_hammer.inference.problem import ModelName, Problem, prepare
 
@@ -29,12 +30,15 @@ class InferenceSettings:
 
     chains: int = 4
     warmup: int = 1000
-    draws: int = 1000
+    draws: int | Literal["auto"] = 1000  # per chain; "auto": until the targets below hold
+    max_draws: int = 5000  # per chain, the cap of draws="auto"
+    ess_target: int = 400  # draws="auto": bulk and tail ESS of every population parameter
     seed: int = 0
     model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
     hierarchical: bool = True
     lambda_mode: Literal["janssen", "free"] = "janssen"
-    solver: str = "auto"  # one-blow solver: auto (closed form where it exists), closed_form, diffrax
+    solver: str = "auto"  # auto (closed form where it exists, else quadrature), closed_form,
+    # quadrature (the closed form's solution in integral form, every law), diffrax
     law: str = "lateral"  # friction law of the experiments without the Janssen-like law
     dense_mass: bool = True
     adapt_mass: bool = True  # in coordinates whitened by the Laplace covariance
@@ -47,11 +51,12 @@ class InferenceSettings:
 
 def solver_for(settings: InferenceSettings, problem: Problem | None = None) -> str:
     """The one-blow solver of a fit: ``settings.solver``, where ``auto`` is the closed
-    form unless some experiment's law has none (the power law: diffrax)."""
+    form unless some experiment's law has none (the power law: its solution in
+    integral form, by quadrature)."""
     if settings.solver != "auto":
         if settings.solver == "closed_form" and problem is not None and not problem.closed_form:
             raise ValueError(f"the {problem.open_law} law has no closed form: use --solver "
-                             "diffrax (or auto)")
+                             "quadrature, diffrax or auto")
         return settings.solver
     return "closed_form" if problem is None else problem.solver
 
@@ -156,9 +161,17 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
     tau -> 0) get unit variance, the prior's scale, so the matrix is always positive
     definite. Compiled once per model and data shape.
     """
-    from scipy.optimize import minimize
-
     pot = _potential(_model_of(settings, priors, problem), problem, settings.seed)
+    x, hessian, converged = _mode_and_hessian(pot, problem)
+    eigenvalues, vectors = jnp.linalg.eigh(hessian)
+    covariance = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
+    return LaplaceStart(x, covariance, converged)
+
+
+def _mode_and_hessian(pot: _Potential, problem: Problem):
+    """L-BFGS from ``pot.start`` and the Hessian there (central differences of the
+    exact gradient): ``(x, hessian, converged)``."""
+    from scipy.optimize import minimize
 
     def grad(x):
         return pot.value_and_grad(problem, x)[1]
@@ -171,14 +184,46 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
                       method="L-BFGS-B", options={"maxiter": 500})
     converged = bool(result.success and np.isfinite(result.fun))
     x = jnp.asarray(result.x) if np.isfinite(result.fun) else pot.start
-    # Hessian by central differences of the (exact) gradient.
     step = 1e-5
     eye = jnp.eye(x.size)
     hessian = jnp.stack([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in eye])
-    hessian = 0.5 * (hessian + hessian.T)
-    eigenvalues, vectors = jnp.linalg.eigh(hessian)
-    covariance = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
-    return LaplaceStart(x, covariance, converged)
+    return x, 0.5 * (hessian + hessian.T), converged
+
+
+def series_centres(problem: Problem, settings: InferenceSettings,
+                   priors: Priors = Priors()) -> Problem:
+    """``problem`` with the centring constants of the hierarchy: where each series on
+    its own (no pooling, the population priors) puts log (K_v, K_z), and the
+    precision of its likelihood alone there (the 2 x 2 curvature block of that
+    experiment, less the prior's). They are constants of a change of variables
+    (:func:`~granular_hammer.inference.model._data_centred`): the posterior is the
+    same whatever they are, only the sampler's geometry depends on them. An
+    experiment whose block is not positive definite, or a no-pooling fit that fails,
+    gets zero precision (the plain non-centred form)."""
+    from dataclasses import replace as _replace
+
+    n_exp = problem.depth.shape[0]
+    plain = _replace(problem, centre=None, centre_precision=None)
+    model = bound_model(priors, "separate", settings.lambda_mode,
+                        solver_for(settings, plain), settings.noise, True,
+                        settings.include_weight)
+    pot = _potential(model, plain, settings.seed)
+    x, hessian, converged = _mode_and_hessian(pot, plain)
+    values = pot.unravel(x)
+    index = pot.unravel(jnp.arange(x.size, dtype=float))
+    rows = np.stack([np.asarray(index[sites.LOG_K_V_EXPERIMENT], dtype=int),
+                     np.asarray(index[sites.LOG_K_Z_EXPERIMENT], dtype=int)], axis=1)
+    hessian = np.asarray(hessian)
+    precision = hessian[rows[:, :, None], rows[:, None, :]]  # (n_exp, 2, 2)
+    precision = precision - np.diag([1.0 / priors.log_inertial[1] ** 2,
+                                     1.0 / priors.log_friction[1] ** 2])
+    centre = np.stack([np.asarray(values[sites.LOG_K_V_EXPERIMENT]),
+                       np.asarray(values[sites.LOG_K_Z_EXPERIMENT])], axis=1)
+    ok = np.full(n_exp, converged) & np.all(np.isfinite(precision), axis=(1, 2))
+    ok &= np.all(np.linalg.eigvalsh(np.where(ok[:, None, None], precision, 1.0)) > 0, axis=1)
+    precision = np.where(ok[:, None, None], precision, 0.0)
+    centre = np.where(ok[:, None], centre, 0.0)
+    return _replace(problem, centre=centre, centre_precision=precision)
 
 
 def effective_chain_method(settings: InferenceSettings) -> str:
@@ -215,15 +260,21 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     compiled program (only the first pays for compilation)."""
     from granular_hammer.inference.sampling import SamplerConfig, run_nuts
 
+    if settings.hierarchical and problem.centre is None:
+        problem = series_centres(problem, settings, priors)
     model = _model_of(settings, priors, problem)
     pot = _potential(model, problem, settings.seed)
     start = laplace_start(problem, settings, priors)
     chain_method = effective_chain_method(settings)
-    config = SamplerConfig(settings.warmup, settings.draws, settings.target_accept,
+    auto = settings.draws == "auto"
+    first = _first_auto_draws(settings) if auto else int(settings.draws)
+    config = SamplerConfig(settings.warmup, first, settings.target_accept,
                            dense_mass=settings.dense_mass, adapt_mass=settings.adapt_mass)
     chol = jnp.linalg.cholesky(start.covariance)
+    more = _until_converged(pot, problem, settings) if auto else None
     draws = run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
-                     settings.seed, chain_method, progress=settings.progress_bar)
+                     settings.seed, chain_method, progress=settings.progress_bar, more=more,
+                     max_draws=settings.max_draws)
     flat = draws.x.reshape((-1, draws.x.shape[-1]))
     values = pot.constrain_all(problem, jnp.asarray(flat))
     samples = {k: np.asarray(v).reshape(draws.x.shape[:2] + np.shape(v)[1:])
@@ -232,6 +283,68 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
              "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
     return Fit(samples, stats, settings.noise, chain_method, draws.seconds,
                draws.warmup_num_steps, settings.include_weight)
+
+
+R_HAT_TARGET = 1.01
+
+
+def _first_auto_draws(settings: InferenceSettings) -> int:
+    """Draws per chain before the first convergence check of ``draws="auto"``: the
+    ESS target over the chains at an efficiency of 2/3 (well-mixed NUTS draws of
+    these posteriors reach 0.3-1 effective draws per draw)."""
+    return max(50, math.ceil(1.5 * settings.ess_target / settings.chains))
+
+
+def population_draws(values: dict, chains: int) -> dict:
+    """The population-level parameters (:data:`~granular_hammer.inference.sites.SUMMARY_HEAD`)
+    of constrained draws ``(chain * draw, ...)``, as ``(chain, draw)`` arrays, one per
+    scalar (a vector parameter such as one lambda per container gives one per entry)."""
+    out = {}
+    for name in sites.SUMMARY_HEAD:
+        if name not in values:
+            continue
+        v = np.asarray(values[name])
+        v = v.reshape((chains, -1) + v.shape[1:])
+        if v.ndim == 2:
+            out[name] = v
+        else:
+            for k in np.ndindex(v.shape[2:]):
+                out[f"{name}{list(k)}"] = v[(slice(None), slice(None)) + k]
+    return out
+
+
+def convergence(population: dict) -> tuple[float, float, float]:
+    """``(max R-hat, min bulk ESS, min tail ESS)`` over the population draws."""
+    import arviz as az
+
+    r_hat, bulk, tail = [], [], []
+    for v in population.values():
+        if np.ptp(v) == 0:  # a constant (a parameter pinned by the model): no information
+            continue
+        r_hat.append(float(az.rhat(v)))
+        bulk.append(float(az.ess(v, method="bulk")))
+        tail.append(float(az.ess(v, method="tail")))
+    if not bulk:
+        return 1.0, math.inf, math.inf
+    return max(r_hat), min(bulk), min(tail)
+
+
+def _until_converged(pot: _Potential, problem: Problem, settings: InferenceSettings):
+    """The ``more`` rule of :func:`~granular_hammer.inference.sampling.run_nuts` for
+    ``draws="auto"``: done when every population-level parameter has R-hat <= 1.01
+    and bulk and tail ESS >= the target; otherwise as many more draws as the ESS
+    so far says are missing (+20 %), at least a quarter of those drawn."""
+
+    def more(draws) -> int:
+        n = draws.x.shape[1]
+        values = pot.constrain_all(problem, jnp.asarray(draws.x.reshape(-1, draws.x.shape[-1])))
+        r_hat, bulk, tail = convergence(population_draws(values, settings.chains))
+        if r_hat <= R_HAT_TARGET and min(bulk, tail) >= settings.ess_target:
+            return 0
+        ratio = settings.ess_target / max(min(bulk, tail), 1.0)
+        return max(math.ceil(n * (1.2 * ratio - 1.0)), math.ceil(n / 4))
+
+    return more
 
 
 def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
@@ -247,4 +360,4 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
 
 
 __all__ = ["Fit", "InferenceSettings", "LaplaceStart", "clear_caches", "effective_chain_method",
-           "infer", "init_to_prior_bulk", "laplace_start", "run_mcmc"]
+           "infer", "init_to_prior_bulk", "laplace_start", "run_mcmc", "series_centres"]

@@ -107,13 +107,14 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
     stops, safe, weight_factor = safeguard(experiment, params.prefactors, law, include_weight)
     c1 = jnp.exp(0.5 * scatter**2)
     c2 = jnp.expm1(scatter**2) * jnp.exp(scatter**2)
-    if method == "closed_form":
+    if method in ("closed_form", "quadrature"):
         # The root and its slope in one call, with the blow's coefficients computed
         # once per series: 3-4x faster than differentiating the generic solver twice.
         coefficients = impact_coefficients(experiment, safe, law, weight_factor)
+        quadrature = method == "quadrature"
 
         def rest_and_slope(z):
-            nxt, slope, converged = rest_depth_and_slope(z, coefficients)
+            nxt, slope, converged = rest_depth_and_slope(z, coefficients, quadrature)
             return nxt, slope, jax.lax.stop_gradient(converged) > 0.5
     else:
         # The rest depth from the ODE; its slope from the equation itself (linear in

@@ -2,8 +2,9 @@
 
 Hierarchical by default: population prefactors ``K_v``, ``K_z`` with log-normal
 priors; each experiment (a separate bed preparation) has its own
-``log K = log K_pop + tau eps`` with an inferred spread ``tau`` (K_z centred, K_v
-non-centred); where the Janssen-like law applies, ``lambda = (lambda/D) * D`` with one
+``log K ~ Normal(log K_pop, tau)`` with an inferred spread ``tau``, sampled in a
+parameterisation centred on what the series itself says (:func:`_data_centred`), so
+that neither a vanishing spread (clean data) nor a large one makes a funnel; where the Janssen-like law applies, ``lambda = (lambda/D) * D`` with one
 inferred ratio (a Janssen length proportional to the container diameter), or one
 free ``lambda`` per container. The depths are either the model's plus independent
 Gaussian photo error of inferred sd ``sigma`` (``noise="measurement"``), or a
@@ -72,6 +73,65 @@ def _signed_scale(name: str, signed_name: str, scale: float):
     return signed
 
 
+def _centring(problem: Problem, n_exp: int):
+    """Per-experiment centres ``(n_exp, 2)`` and precisions ``(n_exp, 2, 2)`` of log
+    (K_v, K_z): the problem's (estimated once per fit by
+    :func:`~granular_hammer.inference.fit.series_centres`) or, without them, zero
+    precision: the plain non-centred parameterisation."""
+    if problem.centre is None:
+        return jnp.zeros((n_exp, 2)), jnp.zeros((n_exp, 2, 2))
+    return jnp.asarray(problem.centre), jnp.asarray(problem.centre_precision)
+
+
+def _inverse_2x2(m):
+    det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
+    adj = jnp.stack([jnp.stack([m[..., 1, 1], -m[..., 0, 1]], -1),
+                     jnp.stack([-m[..., 1, 0], m[..., 0, 0]], -1)], -2)
+    return adj / det[..., None, None]
+
+
+def _cholesky_2x2(m):
+    a = jnp.sqrt(m[..., 0, 0])
+    b = m[..., 1, 0] / a
+    c = jnp.sqrt(m[..., 1, 1] - b**2)
+    zero = jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([a, zero], -1), jnp.stack([b, c], -1)], -2)
+
+
+def _inverse_lower_2x2(lower):
+    a, b, c = lower[..., 0, 0], lower[..., 1, 0], lower[..., 1, 1]
+    zero = jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([1.0 / a, zero], -1), jnp.stack([-b / (a * c), 1.0 / c], -1)],
+                     -2)
+
+
+def _data_centred(name: str, mu, tau, centre, precision):
+    """``x_e ~ Normal(mu, diag(tau)^2)`` (2-vectors: log K_v, log K_z of each
+    experiment) sampled through ``u_e`` with ``x = m_post + D L u``.
+
+    ``(m_post, D L L^T D)`` is the conditional posterior of ``x`` if one series'
+    likelihood were the normal ``(centre, precision^-1)``: with ``D = diag(tau)``
+    and ``M = I + D P D`` (``P`` the precision), ``m_post = mu + D M^-1 D P (centre -
+    mu)`` and ``L L^T = M^-1`` (Cholesky). ``u``'s prior is the exact image of
+    ``x``'s, ``Normal(-L^-1 M^-1 D P (centre - mu), L^-1 L^-T)``, so the model is the same for any
+    centre and precision; they only shape the geometry. Where a series' likelihood
+    is close to that normal, ``u``'s posterior is close to a standard normal for
+    every tau: no funnel as tau -> 0 (``M -> I``: the non-centred form) and no narrow
+    ridge when tau is large against what the series pins down (the centred form).
+    Nothing is singular at tau = 0, and with signed spreads the density is smooth
+    and symmetric under ``(tau, u) -> (-tau, -u)``. Returns ``x`` ``(n_exp, 2)``."""
+    d = jnp.stack(jnp.broadcast_arrays(*tau), axis=-1)  # (2,) signed spreads
+    m = jnp.eye(2) + d[:, None] * precision * d[None, :]  # I + D P D, (n_exp, 2, 2)
+    m_inv = _inverse_2x2(m)
+    lower = _cholesky_2x2(m_inv)
+    lower_inv = _inverse_lower_2x2(lower)
+    gain = jnp.einsum("eij,j,ejk->eik", m_inv, d, precision)  # M^-1 D P
+    offset = jnp.einsum("eij,ej->ei", gain, centre - mu)  # M^-1 D P (centre - mu)
+    loc = -jnp.einsum("eij,ej->ei", lower_inv, offset)
+    u = numpyro.sample(name, dist.MultivariateNormal(loc, scale_tril=lower_inv))
+    return mu + d * offset + d * jnp.einsum("eij,ej->ei", lower, u)
+
+
 def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bool = True,
                    lambda_mode: Literal["janssen", "free"] = "janssen",
                    method: str = "closed_form", options: SolverOptions = SolverOptions(),
@@ -90,19 +150,26 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     numpyro.deterministic(sites.A, a)
     numpyro.deterministic(sites.B, b)
     sigma = numpyro.sample(sites.NOISE, dist.LogNormal(*priors.log_noise))
-    if hierarchical:
-        # kv_e uses the signed spread itself ((t, eps) and (-t, -eps) are the same model).
-        tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
-        tau_z = numpyro.sample(sites.TAU_K_Z, dist.HalfNormal(priors.spread))
-        # K_z is pinned by each series (~80 precise depths): centred. K_v is weakly
-        # identified per series, its spread can go to zero, and a centred K_v then
-        # becomes a funnel: on the replica (1 chain, 40 + 40) centred K_v took 114
-        # leapfrog steps per iteration with tau_K_v collapsing to 7e-5, non-centred 69
-        # with tau_K_v = 0.11 +- 0.08 (truth 0.15).
+    if hierarchical == "separate":
+        # No pooling: each experiment's prefactors on their own, under the population
+        # priors (used once per fit, for the centring constants of the hierarchy).
         with numpyro.plate("experiment", n_exp):
-            eps_v = numpyro.sample(sites.EPS_K_V, dist.Normal(0.0, 1.0))
-            kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT, dist.Normal(log_kz, tau_z)))
-        kv_e = jnp.exp(log_kv + tau_v * eps_v)
+            kv_e = jnp.exp(numpyro.sample(sites.LOG_K_V_EXPERIMENT,
+                                          dist.Normal(*priors.log_inertial)))
+            kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT,
+                                          dist.Normal(*priors.log_friction)))
+    elif hierarchical:
+        # Both spreads are signed (smooth through 0, where clean data put them) and each
+        # experiment's log K is parameterised relative to its conditional posterior
+        # (see :func:`_data_centred`): non-centred where the spread is small against
+        # what one series pins down, centred where it is large, in between smoothly.
+        tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
+        tau_z = _signed_scale(sites.TAU_K_Z, sites.TAU_K_Z_SIGNED, priors.spread)
+        centre, precision = _centring(problem, n_exp)
+        with numpyro.plate("experiment", n_exp):
+            log_k_e = _data_centred(sites.EPS_K, jnp.stack([log_kv, log_kz]), (tau_v, tau_z),
+                                    centre, precision)
+        kv_e, kz_e = jnp.exp(log_k_e[:, 0]), jnp.exp(log_k_e[:, 1])
     else:
         kv_e = jnp.full(n_exp, kv)
         kz_e = jnp.full(n_exp, kz)

@@ -49,6 +49,11 @@ class Problem:
         any_tip: whether any experiment's law has an inferred tip pressure.
         open_law: name of the law of the experiments without the Janssen-like law.
         laws_used: names of the laws some experiment uses.
+        centre, centre_precision: per experiment, where one series on its own puts log
+            (K_v, K_z) ``(experiments, 2)`` and the precision of that ``(experiments, 2,
+            2)``; they shape the hierarchy's
+            parameterisation, not the model (``None``: non-centred). Set by
+            :func:`~granular_hammer.inference.fit.run_mcmc`.
     """
 
     experiments: object
@@ -67,6 +72,8 @@ class Problem:
     any_tip: bool = False
     open_law: str = LATERAL.name
     laws_used: tuple[str, ...] = (LATERAL.name,)
+    centre: np.ndarray | None = None
+    centre_precision: np.ndarray | None = None
 
     @property
     def confined(self):
@@ -80,12 +87,13 @@ class Problem:
 
     @property
     def solver(self) -> str:
-        """The one-blow solver that covers every experiment's law."""
-        return "closed_form" if self.closed_form else "diffrax"
+        """The one-blow solver that covers every experiment's law: the closed form,
+        else its integral form by quadrature (the power law)."""
+        return "closed_form" if self.closed_form else "quadrature"
 
 
 _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers",
-           "confinement")
+           "confinement", "centre", "centre_precision")
 
 
 def _flatten(problem: Problem):
@@ -96,9 +104,11 @@ def _flatten(problem: Problem):
 
 def _unflatten(static, children) -> Problem:
     n_impacts, any_confined, any_exponent, any_tip, open_law, laws_used = static
-    return Problem(*children, n_impacts=n_impacts, experiment_ids=None, model=None,
+    *arrays, centre, centre_precision = children
+    return Problem(*arrays, n_impacts=n_impacts, experiment_ids=None, model=None,
                    any_confined=any_confined, any_exponent=any_exponent, any_tip=any_tip,
-                   open_law=open_law, laws_used=laws_used)
+                   open_law=open_law, laws_used=laws_used, centre=centre,
+                   centre_precision=centre_precision)
 
 
 jax.tree_util.register_pytree_node(Problem, _flatten, _unflatten)

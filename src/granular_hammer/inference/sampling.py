@@ -160,15 +160,20 @@ class _Progress:
 
 def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed: int,
              chain_method: str = "vectorized", progress: bool = True,
-             jitter: float = 0.5) -> Draws:
+             jitter: float = 0.5, more=None, max_draws: int | None = None) -> Draws:
     """Sample ``exp(-potential(data, x))`` with NUTS in ``z = L^-1 (x - x0)``.
 
     Warm-up runs in phases (:func:`_phase_lengths`): the first in the given
     whitening, each next one re-whitened from the second half of the previous
     phase's draws, pooled over the chains run together (:func:`rewhiten`); each
-    adapts the step size, and the draws use the smallest of the chains' step sizes. ``potential`` must be a hashable function (the compiled
-    loop is cached on it). Chains start at ``z ~ N(0, jitter^2)`` around ``x0``, so
-    that R-hat compares chains that did not start at one point.
+    adapts the step size, and the draws use the smallest of the chains' step sizes.
+    ``potential`` must be a hashable function (the compiled loop is cached on it).
+    Chains start at ``z ~ N(0, jitter^2)`` around ``x0``, so that R-hat compares
+    chains that did not start at one point.
+
+    ``more``, if given, is called with the :class:`Draws` so far after the first
+    ``config.draws`` per chain and after every extension; it returns how many more
+    draws per chain to run (0: done). ``max_draws`` caps the draws per chain.
     """
     total = config.warmup + config.draws
     buffer = math.ceil(total / SEGMENTS)
@@ -196,7 +201,7 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
             n -= m
         return state, [np.concatenate([p[i] for p in pieces], axis=1) for i in range(5)]
 
-    outputs = []
+    runs = []  # per group: [state, x0, chol, collected draws, warm-up steps]
     for group in groups:
         g_x0, g_chol = x0, chol
         z = z_start[group]
@@ -223,16 +228,33 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
         state = state._replace(adapt_state=state.adapt_state._replace(
             step_size=jnp.asarray(common)))
         state, out = run(state, config.draws, g_x0, g_chol)
-        x = g_x0 + out[0] @ g_chol.T
-        collected = [x, *out[1:]]
-        outputs.append((collected, np.concatenate(warm_steps, axis=1), np.asarray(
-            state.adapt_state.step_size)))
-    x, diverging, num_steps, accept, energy = (
-        np.concatenate([o[0][i] for o in outputs]) for i in range(5))
-    warm = np.concatenate([o[1] for o in outputs])
-    step_size = np.concatenate([np.atleast_1d(o[2]) for o in outputs])
-    return Draws(x, diverging, num_steps, accept, energy, warm, step_size,
-                 time.perf_counter() - bar.started)
+        runs.append([state, g_x0, g_chol, [[g_x0 + out[0] @ g_chol.T, *out[1:]]],
+                     np.concatenate(warm_steps, axis=1)])
+
+    def draws_so_far() -> Draws:
+        merged = [[np.concatenate([piece[i] for piece in r[3]], axis=1) for i in range(5)]
+                  for r in runs]
+        x, diverging, num_steps, accept, energy = (
+            np.concatenate([m[i] for m in merged]) for i in range(5))
+        warm = np.concatenate([r[4] for r in runs])
+        step_size = np.concatenate([np.atleast_1d(np.asarray(r[0].adapt_state.step_size))
+                                    for r in runs])
+        return Draws(x, diverging, num_steps, accept, energy, warm, step_size,
+                     time.perf_counter() - bar.started)
+
+    done = config.draws
+    while more is not None:
+        extra = int(more(draws_so_far()))
+        if max_draws is not None:
+            extra = min(extra, max_draws - done)
+        if extra <= 0:
+            break
+        bar.total += extra
+        for r in runs:
+            r[0], out = run(r[0], extra, r[1], r[2])
+            r[3].append([r[1] + out[0] @ r[2].T, *out[1:]])
+        done += extra
+    return draws_so_far()
 
 
 def clear_caches() -> None:

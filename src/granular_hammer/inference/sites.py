@@ -17,6 +17,7 @@ B = "B"
 NOISE = "sigma_m"
 TAU_K_V_SIGNED = "tau_K_v_signed"
 TAU_K_V = "tau_K_v"
+TAU_K_Z_SIGNED = "tau_K_z_signed"
 TAU_K_Z = "tau_K_z"
 SCATTER_SIGNED = "increment_scatter_signed"
 SCATTER = "increment_scatter"
@@ -27,7 +28,8 @@ TIP = "K_p"
 EXPONENT = "n"
 
 # Per experiment
-EPS_K_V = "eps_K_v"
+EPS_K = "eps_K"  # (experiment, 2): log K_v, log K_z in the data-centred form
+LOG_K_V_EXPERIMENT = "log_K_v_experiment"
 LOG_K_Z_EXPERIMENT = "log_K_z_experiment"
 K_V_EXPERIMENT = "K_v_experiment"
 K_Z_EXPERIMENT = "K_z_experiment"
@@ -39,7 +41,8 @@ CROSSOVER_IMPACTS = "N_c"
 DEPTH = "depth"
 DEPTH_MODEL = "depth_model"
 
-EXPERIMENT_SITES = frozenset({K_V_EXPERIMENT, K_Z_EXPERIMENT, EPS_K_V, LOG_K_Z_EXPERIMENT,
+EXPERIMENT_SITES = frozenset({K_V_EXPERIMENT, K_Z_EXPERIMENT, EPS_K,
+                              LOG_K_V_EXPERIMENT, LOG_K_Z_EXPERIMENT,
                               CROSSOVER_DEPTH, CROSSOVER_IMPACTS, LAMBDA_EXPERIMENT})
 """Variables with one value per experiment (dimension ``experiment``)."""
 

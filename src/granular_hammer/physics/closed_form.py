@@ -8,7 +8,12 @@ experiment's friction law (``z^2`` lateral, ``lambda^2 exp(z / lambda)`` Janssen
 ``g_w = 2 g`` when the weight is included (0 otherwise). Its solution from
 ``u(z_{N-1}) = v_i^2`` is ``u(z) = (v_i^2 - u_p(z_{N-1})) exp(-a (z - z_{N-1})) + u_p(z)``
 with the particular solution ``u_p``; the rest depth ``z_N`` is the first root of
-``u``. The root is found by safeguarded Newton iterations and differentiated
+``u``. A law without a particular solution (the power law) uses the same solution
+in integral form, ``u(z) = e^{-a D} v_i^2 - D int_0^1 (Q(z_{N-1} + D t) - g_w)
+e^{-a D (1 - t)} dt`` with ``D = z - z_{N-1}``, the integral by 32-point
+Gauss-Legendre quadrature (error below 1e-13 relative for ``a D <= 15``, i.e. up to
+15 inertial lengths in one blow): ``method="quadrature"``, same Newton, bracket and
+implicit derivatives. The root is found by safeguarded Newton iterations and differentiated
 implicitly (custom JVP), so forward and reverse mode both work.
 
 Everything is written in the coefficients of that equation
@@ -21,6 +26,7 @@ solution ``du/dz = -a u - Q + g_w``, so at the root ``du/dz = g_w - Q(z_N)`` and
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -33,6 +39,17 @@ from granular_hammer.physics.parameters import GRAVITY, Experiment, Prefactors
 
 _NEWTON_ITERATIONS = 20
 _FLOOR_ULPS = 64.0
+_QUADRATURE_NODES = 32
+
+
+def _gauss_legendre(n: int):
+    import numpy as np
+
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (x + 1.0), 0.5 * w  # on [0, 1]
+
+
+_NODES, _WEIGHTS = _gauss_legendre(_QUADRATURE_NODES)
 
 
 class ImpactCoefficients(NamedTuple):
@@ -92,18 +109,33 @@ def _particular_solution(z, c: ImpactCoefficients):
     return friction + tip + c.weight * ia
 
 
-def _speed_sq_terms(z, start_depth, start_speed_sq, c: ImpactCoefficients):
+def _speed_sq_terms(z, start_depth, start_speed_sq, c: ImpactCoefficients,
+                    quadrature: bool = False):
     """The two terms whose sum is ``u(z)`` along the advance that starts at
     ``(start_depth, start_speed_sq)``: the decayed start and the particular
-    solution. Their size, not the sum's, sets the rounding error of ``u``."""
+    solution (or, with ``quadrature``, the integral of the resistance). Their
+    size, not the sum's, sets the rounding error of ``u``."""
+    if quadrature:
+        start_depth = jnp.asarray(start_depth)
+        span = z - start_depth
+        nodes = start_depth[..., None] + span[..., None] * _NODES
+        integrand = ((_resistance(nodes, _expand(c)) - c.weight[..., None])
+                     * jnp.exp(-(c.drag * span)[..., None] * (1.0 - _NODES)))
+        return (start_speed_sq * jnp.exp(-c.drag * span),
+                -span * jnp.sum(integrand * _WEIGHTS, axis=-1))
     decayed = ((start_speed_sq - _particular_solution(start_depth, c))
                * jnp.exp(-c.drag * (z - start_depth)))
     return decayed, _particular_solution(z, c)
 
 
-def _speed_sq(z, start_depth, start_speed_sq, c: ImpactCoefficients):
+def _expand(c: ImpactCoefficients) -> ImpactCoefficients:
+    """Coefficients broadcast against a trailing axis of quadrature nodes."""
+    return ImpactCoefficients(*(jnp.asarray(x)[..., None] for x in c))
+
+
+def _speed_sq(z, start_depth, start_speed_sq, c: ImpactCoefficients, quadrature: bool = False):
     """``u(z)`` along the advance that starts at ``(start_depth, start_speed_sq)``."""
-    decayed, particular = _speed_sq_terms(z, start_depth, start_speed_sq, c)
+    decayed, particular = _speed_sq_terms(z, start_depth, start_speed_sq, c, quadrature)
     return decayed + particular
 
 
@@ -114,8 +146,8 @@ def speed_sq_along_path(z, start_depth, start_speed_sq, experiment: Experiment,
     return _speed_sq(z, start_depth, start_speed_sq, c)
 
 
-def _residual(z, start_depth, c: ImpactCoefficients):
-    return _speed_sq(z, start_depth, c.speed_sq, c)
+def _residual(z, start_depth, c: ImpactCoefficients, quadrature: bool = False):
+    return _speed_sq(z, start_depth, c.speed_sq, c, quadrature)
 
 
 def _upper_bound(start_depth, c: ImpactCoefficients):
@@ -136,7 +168,7 @@ def _upper_bound(start_depth, c: ImpactCoefficients):
     return start_depth + jnp.minimum(jnp.minimum(energy_bound, friction_bound), frozen_bound)
 
 
-def _newton(start_depth, c: ImpactCoefficients):
+def _newton(start_depth, c: ImpactCoefficients, quadrature: bool = False):
     """Safeguarded Newton in a ``lax.while_loop``: stops when the step is negligible
     or the residual is down to the rounding error of its terms (quadratic
     convergence from the bracket midpoint reaches 1e-15 m in 4-5 iterations across
@@ -157,7 +189,7 @@ def _newton(start_depth, c: ImpactCoefficients):
 
     def body(carry):
         k, z, lo, hi, _, _ = carry
-        decayed, particular = _speed_sq_terms(z, start_depth, c.speed_sq, c)
+        decayed, particular = _speed_sq_terms(z, start_depth, c.speed_sq, c, quadrature)
         u = decayed + particular
         # Weak drag (K_v ~ 0.01) makes both terms ~1e8 times u's scale: the residual
         # then cannot get below its rounding error and Newton would never meet the
@@ -192,24 +224,25 @@ def _slope_at_root(z, start_depth, c: ImpactCoefficients):
     return push / (_resistance(z, c) - c.weight)
 
 
-@jax.custom_jvp
-def rest_depth_and_slope(start_depth, c: ImpactCoefficients):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def rest_depth_and_slope(start_depth, c: ImpactCoefficients, quadrature: bool = False):
     """Rest depth ``z_N`` [m] after one blow from ``start_depth``, ``dz_N / dz_{N-1}``,
     and a 0/1 convergence flag (a float, so it can ride the JVP).
 
     Differentiable to first order in ``start_depth`` and the coefficients, the
-    slope included, which is what a filter's gradient needs.
+    slope included, which is what a filter's gradient needs. ``quadrature``
+    (static): the solution in integral form, for laws without a particular solution.
     """
-    z, converged = _newton(start_depth, c)
+    z, converged = _newton(start_depth, c, quadrature)
     return z, _slope_at_root(z, start_depth, c), converged
 
 
 @rest_depth_and_slope.defjvp
-def _rest_depth_and_slope_jvp(primals, tangents):
+def _rest_depth_and_slope_jvp(quadrature, primals, tangents):
     start_depth, c = primals
     start_dot, c_dot = tangents
-    z, slope, converged = rest_depth_and_slope(start_depth, c)
-    _, residual_dot = jax.jvp(lambda s, k: _residual(z, s, k), (start_depth, c),
+    z, slope, converged = rest_depth_and_slope(start_depth, c, quadrature)
+    _, residual_dot = jax.jvp(lambda s, k: _residual(z, s, k, quadrature), (start_depth, c),
                               (start_dot, c_dot))
     z_dot = residual_dot / (_resistance(z, c) - c.weight)  # -R_theta / R_z
     _, slope_dot = jax.jvp(_slope_at_root, (z, start_depth, c), (z_dot, start_dot, c_dot))
@@ -235,6 +268,16 @@ def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     """
     c = impact_coefficients(experiment, prefactors, law, weight_factor)
     depth, _, converged = rest_depth_and_slope(jnp.asarray(start_depth, dtype=float), c)
+    return depth, jax.lax.stop_gradient(converged) > 0.5
+
+
+def quadrature_rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors,
+                          law=0, weight_factor=0.0):
+    """Rest depth z_N [m] after one blow, from the solution in integral form (any
+    law, the power law included; see the module docstring). The signature of a
+    one-impact solver, like :func:`closed_form_rest_depth`."""
+    c = impact_coefficients(experiment, prefactors, law, weight_factor)
+    depth, _, converged = rest_depth_and_slope(jnp.asarray(start_depth, dtype=float), c, True)
     return depth, jax.lax.stop_gradient(converged) > 0.5
 
 
@@ -277,6 +320,7 @@ __all__ = [
     "closed_form_series",
     "friction_only_depths",
     "impact_coefficients",
+    "quadrature_rest_depth",
     "rest_depth_and_slope",
     "slope_at_rest",
     "speed_sq_along_path",

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from granular_hammer.physics.closed_form import closed_form_rest_depth
+from granular_hammer.physics.closed_form import closed_form_rest_depth, quadrature_rest_depth
 from granular_hammer.physics.impacts import (
     ImpactSeries,
     as_arrays,
@@ -196,7 +196,11 @@ def _diffrax_rest_depth(options: SolverOptions):
     return one_impact
 
 
-Method = Literal["diffrax", "closed_form"]
+Method = Literal["diffrax", "closed_form", "quadrature"]
+METHODS = ("diffrax", "closed_form", "quadrature")
+"""One-blow solvers: the ODE integrated with diffrax (the integrator of record), the
+closed form (laws with a particular solution), the same solution in integral form
+with Gauss-Legendre quadrature (every law)."""
 
 
 def _one_impact_solver(method: Method, options: SolverOptions):
@@ -204,7 +208,9 @@ def _one_impact_solver(method: Method, options: SolverOptions):
         return _diffrax_rest_depth(options)
     if method == "closed_form":
         return closed_form_rest_depth
-    raise ValueError(f"unknown method {method!r}; use 'diffrax' or 'closed_form'")
+    if method == "quadrature":
+        return quadrature_rest_depth
+    raise ValueError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
 
 
 def rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors, law=0,

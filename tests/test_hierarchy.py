@@ -1,0 +1,116 @@
+"""The hierarchy's data-centred parameterisation: an exact change of variables (the
+model is the same whatever the centring constants), the centring constants from one
+series at a time, and the sampler's geometry on clean data (no preparation or
+impact-to-impact scatter), where the spreads go to zero."""
+
+import numpy as np
+import numpyro
+import pytest
+from numpyro import handlers
+from scipy.stats import multivariate_normal, norm
+
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference import sites
+from granular_hammer.inference.fit import InferenceSettings, infer, series_centres
+from granular_hammer.inference.model import _data_centred
+from granular_hammer.inference.problem import prepare
+
+
+def _forward(u, mu, tau, centre, precision):
+    """x(u) and log p(u) as the model computes them."""
+    with handlers.trace() as trace, handlers.substitute(data={"u": u}):
+        with numpyro.plate("experiment", u.shape[0]):
+            x = _data_centred("u", mu, tau, centre, precision)
+    return np.asarray(x), float(np.sum(trace["u"]["fn"].log_prob(u)))
+
+
+def _inverse(x, mu, tau, centre, precision):
+    """u(x) and log|det dx/du|, written independently with numpy (posterior of a
+    normal prior times a normal likelihood)."""
+    d = np.diag(tau)
+    us, log_det = [], 0.0
+    for xe, ce, pe in zip(x, centre, precision, strict=True):
+        m = np.eye(2) + d @ pe @ d
+        cov = d @ np.linalg.inv(m) @ d
+        mean = mu + cov @ pe @ (ce - mu)
+        factor = d @ np.linalg.cholesky(np.linalg.inv(m))
+        us.append(np.linalg.solve(factor, xe - mean))
+        log_det += np.log(abs(np.linalg.det(factor)))
+    return np.array(us), log_det
+
+
+@pytest.mark.parametrize("tau", [(0.3, 0.2), (-0.05, 1e-3), (1e-7, -2e-6), (2.0, 0.9)])
+@pytest.mark.parametrize("centred", [True, False])
+def test_change_of_variables_is_exact(tau, centred):
+    rng = np.random.default_rng(7)
+    n = 5
+    mu = np.array([1.5, 2.4])
+    tau = np.asarray(tau)
+    if centred:
+        centre = mu + rng.normal(0, 0.2, (n, 2))
+        a = rng.normal(size=(n, 2, 2))
+        precision = np.einsum("eij,ekj->eik", a, a) * 1e4 + 10 * np.eye(2)
+    else:
+        centre, precision = np.zeros((n, 2)), np.zeros((n, 2, 2))
+    x = mu + np.abs(tau) * rng.normal(size=(n, 2))
+    u, log_det = _inverse(x, mu, tau, centre, precision)
+    x_back, log_p_u = _forward(u, mu, tuple(tau), centre, precision)
+    np.testing.assert_allclose(x_back, x, rtol=0, atol=1e-9 * np.abs(tau).max())
+    log_p_x = np.sum(norm.logpdf(x, mu, np.abs(tau)))
+    # p(u) = p(x(u)) |det dx/du|: the same model whatever the centring
+    np.testing.assert_allclose(log_p_u, log_p_x + log_det, rtol=1e-10)
+    if not centred:  # zero precision is the plain non-centred form
+        np.testing.assert_allclose(u, (x - mu) / tau, rtol=1e-10)
+        np.testing.assert_allclose(log_p_u, multivariate_normal(np.zeros(2)).logpdf(u).sum())
+
+
+def _clean_campaign(n_experiments=6, n_impacts=40, seed=0):
+    table = replica_experiments()
+    table = table[table["container_diameter_m"].isna()].iloc[:n_experiments]
+    data = simulate_dataset(table.reset_index(drop=True), 4.5, 11.0, n_impacts=n_impacts,
+                            noise_m=3e-4, seed=seed, solver="closed_form")
+    return data
+
+
+def test_series_centres_come_from_each_series_alone():
+    data = _clean_campaign()
+    problem = series_centres(prepare(data), InferenceSettings())
+    centre, precision = problem.centre, problem.centre_precision
+    assert centre.shape == (6, 2) and precision.shape == (6, 2, 2)
+    assert np.all(np.linalg.eigvalsh(precision) > 0)
+    # each series alone pins log K_z to ~0.1 % and log K_v (marginally) to ~10 %
+    sd = np.sqrt(np.diagonal(np.linalg.inv(precision), axis1=1, axis2=2))
+    z = (centre - np.log([4.5, 11.0])) / sd
+    assert np.all(np.abs(z) < 4), z
+    assert np.all(sd[:, 1] < 0.01) and np.all(sd[:, 0] < 0.5)
+
+
+@pytest.mark.slow
+def test_clean_data_sample_without_a_funnel():
+    """Zero preparation and impact scatter (the regime where the spreads vanish):
+    no divergences, short trajectories and mixing spreads."""
+    data = _clean_campaign()
+    settings = InferenceSettings(chains=2, warmup=300, draws=300, chain_method="vectorized",
+                                 progress_bar=False)
+    idata, table, diagnostics, _ = infer(data, settings)
+    steps = float(idata.sample_stats["n_steps"].mean())
+    assert diagnostics.divergences == 0
+    assert steps < 63, steps  # the centred K_z and log-scale spreads took 142
+    for name in (sites.TAU_K_V, sites.TAU_K_Z, sites.K_V, sites.K_Z):
+        assert table.loc[name, "r_hat"] < 1.05 and table.loc[name, "ess_bulk"] > 80, table
+
+
+def test_draws_auto_runs_until_the_ess_target_holds():
+    data = _clean_campaign(n_experiments=3, n_impacts=25, seed=2)
+    settings = InferenceSettings(chains=2, warmup=150, draws="auto", ess_target=150,
+                                 max_draws=2000, hierarchical=False,
+                                 chain_method="vectorized", progress_bar=False)
+    idata, table, diagnostics, _ = infer(data, settings)
+    n = idata.posterior.sizes["draw"]
+    assert n >= 113  # the first check comes after 1.5 x 150 / 2 chains
+    if n < settings.max_draws:  # stopped by the rule, not the cap: the targets hold
+        population = [name for name in (sites.K_V, sites.K_Z, sites.NOISE, sites.SCATTER)]
+        assert (table.loc[population, "ess_bulk"] >= 150).all(), table
+        assert (table.loc[population, "ess_tail"] >= 150).all(), table
+        assert (table.loc[population, "r_hat"] <= 1.01).all(), table
