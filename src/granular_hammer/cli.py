@@ -141,6 +141,7 @@ def _settings(args, **more):
 
     common = dict(chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
                   hierarchical=getattr(args, "hierarchical", True), noise=args.noise,
+                  hierarchy=getattr(args, "hierarchy", "auto"),
                   chain_method=args.chain_method, include_weight=args.weight)
     for name in ("model", "law"):
         if getattr(args, name, None) is not None and name not in more:
@@ -487,6 +488,12 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--seed", type=int, default=0)
     inf.add_argument("--no-hierarchical", dest="hierarchical", action="store_false",
                      help="pool all experiments (one K_v, one K_z)")
+    inf.add_argument("--hierarchy", choices=["auto", "data-centred", "classic"],
+                     default="auto",
+                     help="parameterisation of the hierarchy (the same model): data-centred "
+                          "(no funnel when the preparations agree, as on clean data), classic "
+                          "(K_z centred; efficient when they differ); auto chooses from "
+                          "no-pooling fits of each series and says which")
     inf.add_argument("--lambda", dest="lambda_mode", choices=["janssen", "free"],
                      default="janssen",
                      help="janssen: lambda = (lambda/D) D with one inferred ratio; free: one "

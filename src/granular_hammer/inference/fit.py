@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal, NamedTuple
 
 import jax
@@ -36,6 +36,10 @@ class InferenceSettings:
     seed: int = 0
     model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
     hierarchical: bool = True
+    # parameterisation of the hierarchy (the same model): auto (data-centred where the
+    # series agree within their precision, see choose_parameterisation), data-centred,
+    # classic (K_z centred, K_v non-centred)
+    hierarchy: Literal["auto", "data-centred", "classic"] = "auto"
     lambda_mode: Literal["janssen", "free"] = "janssen"
     solver: str = "auto"  # auto (closed form where it exists, else quadrature), closed_form,
     # quadrature (the closed form's solution in integral form, every law), diffrax
@@ -226,6 +230,42 @@ def series_centres(problem: Problem, settings: InferenceSettings,
     return _replace(problem, centre=centre, centre_precision=precision)
 
 
+UNRESOLVED_SPREAD = 2.0
+"""``auto`` picks the data-centred parameterisation when the series' K_z spread less
+than this many per-series sds beyond what their own precision explains."""
+
+
+def choose_parameterisation(centred: Problem, hierarchy: str = "auto") -> tuple[str, str]:
+    """Which parameterisation of the hierarchy to sample, and why (one line).
+
+    ``auto``: the classic one (K_z centred) is efficient when the preparations differ
+    by more than one series pins K_z down, and a funnel when they do not (clean data:
+    the spread's posterior piles up at 0); the data-centred one removes that funnel
+    but, where the series' likelihoods are far from Gaussian in (log K_v, log K_z),
+    costs more (on the shipped replica, tau_K_z ~ 0.19, over 3x the classic one's
+    time). The method-of-moments spread of the no-pooling log K_z (their variance
+    less the mean of their own marginal variances) against the per-series sd decides.
+    """
+    if hierarchy == "data-centred":
+        return "data-centred", "requested"
+    if hierarchy == "classic":
+        return "classic", "requested"
+    covariance = np.linalg.inv(np.asarray(centred.centre_precision)
+                               + 1e-12 * np.eye(2)) if np.any(centred.centre_precision) \
+        else None
+    if covariance is None or centred.centre.shape[0] < 2:
+        return "classic", "no per-series estimates"
+    own = float(np.mean(covariance[:, 1, 1]))
+    between = float(np.var(centred.centre[:, 1], ddof=1))
+    spread = math.sqrt(max(between - own, 0.0))
+    per_series = math.sqrt(own)
+    why = (f"no-pooling log K_z spread beyond their own error {spread:.3g} against a "
+           f"per-series sd of {per_series:.3g}")
+    if spread < UNRESOLVED_SPREAD * per_series:
+        return "data-centred", why + ": the preparations agree within what a series resolves"
+    return "classic", why + ": the preparations differ"
+
+
 def effective_chain_method(settings: InferenceSettings) -> str:
     """``settings.chain_method``, except that "parallel" needs a device per chain and
     becomes "vectorized" without them (on CPU, ``numpyro.set_host_device_count(n)``
@@ -250,6 +290,7 @@ class Fit(NamedTuple):
     seconds: float
     warmup_num_steps: np.ndarray
     include_weight: bool = False
+    notes: tuple = ()  # what the run chose on the data's behalf (printed by infer)
 
 
 def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> Fit:
@@ -260,8 +301,15 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     compiled program (only the first pays for compilation)."""
     from granular_hammer.inference.sampling import SamplerConfig, run_nuts
 
-    if settings.hierarchical and problem.centre is None:
-        problem = series_centres(problem, settings, priors)
+    notes = ()
+    if settings.hierarchical and problem.centre is None and settings.hierarchy != "classic":
+        centred = series_centres(problem, settings, priors)
+        use, why = choose_parameterisation(centred, settings.hierarchy)
+        notes = (f"hierarchy: {use} parameterisation ({why})",)
+        if use == "data-centred":
+            problem = centred
+    elif settings.hierarchical:
+        notes = ("hierarchy: classic parameterisation (K_z centred, K_v non-centred)",)
     model = _model_of(settings, priors, problem)
     pot = _potential(model, problem, settings.seed)
     start = laplace_start(problem, settings, priors)
@@ -282,7 +330,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     stats = {"diverging": draws.diverging, "num_steps": draws.num_steps,
              "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
     return Fit(samples, stats, settings.noise, chain_method, draws.seconds,
-               draws.warmup_num_steps, settings.include_weight)
+               draws.warmup_num_steps, settings.include_weight, notes)
 
 
 R_HAT_TARGET = 1.01
@@ -354,6 +402,7 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
 
     problem = prepare(dataset, settings.model, settings.law)
     fit = run_mcmc(problem, settings, priors)
+    problem = replace(problem, notes=tuple(problem.notes) + tuple(fit.notes))
     idata = to_inference_data(fit, problem, settings.seed)
     table = summarize(idata)
     return idata, table, diagnose(idata, table), problem

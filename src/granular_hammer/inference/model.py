@@ -2,9 +2,11 @@
 
 Hierarchical by default: population prefactors ``K_v``, ``K_z`` with log-normal
 priors; each experiment (a separate bed preparation) has its own
-``log K ~ Normal(log K_pop, tau)`` with an inferred spread ``tau``, sampled in a
-parameterisation centred on what the series itself says (:func:`_data_centred`), so
-that neither a vanishing spread (clean data) nor a large one makes a funnel; where the Janssen-like law applies, ``lambda = (lambda/D) * D`` with one
+``log K ~ Normal(log K_pop, tau)`` with an inferred spread ``tau``, in one of two
+parameterisations of the same model: classic (K_z centred, K_v non-centred), or,
+where the problem carries centring constants, centred on what each series itself
+says (:func:`_data_centred`: no funnel when the spreads vanish, as on clean data);
+where the Janssen-like law applies, ``lambda = (lambda/D) * D`` with one
 inferred ratio (a Janssen length proportional to the container diameter), or one
 free ``lambda`` per container. The depths are either the model's plus independent
 Gaussian photo error of inferred sd ``sigma`` (``noise="measurement"``), or a
@@ -75,11 +77,9 @@ def _signed_scale(name: str, signed_name: str, scale: float):
 
 def _centring(problem: Problem, n_exp: int):
     """Per-experiment centres ``(n_exp, 2)`` and precisions ``(n_exp, 2, 2)`` of log
-    (K_v, K_z): the problem's (estimated once per fit by
-    :func:`~granular_hammer.inference.fit.series_centres`) or, without them, zero
-    precision: the plain non-centred parameterisation."""
-    if problem.centre is None:
-        return jnp.zeros((n_exp, 2)), jnp.zeros((n_exp, 2, 2))
+    (K_v, K_z), estimated once per fit by
+    :func:`~granular_hammer.inference.fit.series_centres` (zero precision: the
+    plain non-centred form)."""
     return jnp.asarray(problem.centre), jnp.asarray(problem.centre_precision)
 
 
@@ -158,11 +158,11 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                                           dist.Normal(*priors.log_inertial)))
             kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT,
                                           dist.Normal(*priors.log_friction)))
-    elif hierarchical:
-        # Both spreads are signed (smooth through 0, where clean data put them) and each
-        # experiment's log K is parameterised relative to its conditional posterior
-        # (see :func:`_data_centred`): non-centred where the spread is small against
-        # what one series pins down, centred where it is large, in between smoothly.
+    elif hierarchical and problem.centre is not None:
+        # Data-centred: both spreads signed (smooth through 0, where clean data put
+        # them) and each experiment's log K parameterised relative to its conditional
+        # posterior (see :func:`_data_centred`): non-centred where the spread is small
+        # against what one series pins down, centred where it is large.
         tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
         tau_z = _signed_scale(sites.TAU_K_Z, sites.TAU_K_Z_SIGNED, priors.spread)
         centre, precision = _centring(problem, n_exp)
@@ -170,6 +170,17 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
             log_k_e = _data_centred(sites.EPS_K, jnp.stack([log_kv, log_kz]), (tau_v, tau_z),
                                     centre, precision)
         kv_e, kz_e = jnp.exp(log_k_e[:, 0]), jnp.exp(log_k_e[:, 1])
+    elif hierarchical:
+        # Classic: K_z centred (pinned by each series when the preparations differ),
+        # K_v non-centred with a signed spread (weakly identified per series: a
+        # centred K_v with a vanishing spread is a funnel; on the replica (1 chain,
+        # 40 + 40) centred K_v took 114 leapfrog steps per iteration, non-centred 69).
+        tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
+        tau_z = numpyro.sample(sites.TAU_K_Z, dist.HalfNormal(priors.spread))
+        with numpyro.plate("experiment", n_exp):
+            eps_v = numpyro.sample(sites.EPS_K_V, dist.Normal(0.0, 1.0))
+            kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT, dist.Normal(log_kz, tau_z)))
+        kv_e = jnp.exp(log_kv + tau_v * eps_v)
     else:
         kv_e = jnp.full(n_exp, kv)
         kz_e = jnp.full(n_exp, kz)

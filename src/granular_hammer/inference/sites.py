@@ -28,6 +28,7 @@ TIP = "K_p"
 EXPONENT = "n"
 
 # Per experiment
+EPS_K_V = "eps_K_v"
 EPS_K = "eps_K"  # (experiment, 2): log K_v, log K_z in the data-centred form
 LOG_K_V_EXPERIMENT = "log_K_v_experiment"
 LOG_K_Z_EXPERIMENT = "log_K_z_experiment"
@@ -41,7 +42,7 @@ CROSSOVER_IMPACTS = "N_c"
 DEPTH = "depth"
 DEPTH_MODEL = "depth_model"
 
-EXPERIMENT_SITES = frozenset({K_V_EXPERIMENT, K_Z_EXPERIMENT, EPS_K,
+EXPERIMENT_SITES = frozenset({K_V_EXPERIMENT, K_Z_EXPERIMENT, EPS_K_V, EPS_K,
                               LOG_K_V_EXPERIMENT, LOG_K_Z_EXPERIMENT,
                               CROSSOVER_DEPTH, CROSSOVER_IMPACTS, LAMBDA_EXPERIMENT})
 """Variables with one value per experiment (dimension ``experiment``)."""

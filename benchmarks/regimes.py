@@ -1,0 +1,119 @@
+"""Time to a converged posterior against a SciPy point fit, in three data regimes.
+
+    python benchmarks/regimes.py --out benchmarks/results/regimes.csv
+
+Each regime is 12 unbounded replica set-ups x 100 blows of the paper's model (K_v
+4.5, K_z 11, 0.3 mm photo error rounded to 0.1 mm) with a preparation-to-preparation
+scatter of K_v and K_z and an impact-to-impact scatter of each increment of: zero
+(clean data: the spreads' boundary), small (3 % each) and large (15 % each). Per
+regime, in one process: the SciPy peer of ``benchmarks/inference.py`` (solve_ivp
+with an event per blow, least_squares over log K_v, log K_z), then
+``granular_hammer.inference.infer`` with the command line's model (hierarchical,
+process noise) and the sampler settings given here (default: 4 chains, 500
+warm-up, ``draws="auto"``: until every population-level parameter has R-hat <=
+1.01 and bulk and tail ESS >= 400), timed from the call to the summary. Printed:
+seconds, leapfrog steps per iteration, divergences, max R-hat, min bulk and tail
+ESS over the population-level parameters, ESS per second, and the ratio to the
+point fit; converged says whether the targets hold.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+
+import granular_hammer as gh  # noqa: F401  (float64)
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.schema import Dataset
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference import sites
+from granular_hammer.inference.fit import InferenceSettings, infer
+
+REGIMES = {"zero": (0.0, 0.0), "small": (0.03, 0.03), "large": (0.15, 0.15)}
+
+
+def campaign(preparation: float, scatter: float, n_experiments: int = 12,
+             n_impacts: int = 100, seed: int = 0, kv: float = 4.5, kz: float = 11.0):
+    table = replica_experiments()
+    table = table[table["container_diameter_m"].isna()].reset_index(drop=True)
+    table = table.iloc[np.arange(n_experiments) % len(table)].reset_index(drop=True)
+    table["experiment_id"] = [f"e{k:02d}_{i}" for k, i in enumerate(table["experiment_id"])]
+    rng = np.random.default_rng(seed + 100)
+    kv_e = kv * np.exp(preparation * rng.standard_normal(n_experiments))
+    kz_e = kz * np.exp(preparation * rng.standard_normal(n_experiments))
+    data = simulate_dataset(table, kv_e, kz_e, n_impacts=n_impacts, noise_m=3e-4,
+                            increment_scatter=scatter, seed=seed, solver="closed_form")
+    impacts = data.impacts.copy()
+    impacts["depth_m"] = np.round(impacts["depth_m"] * 1e4) / 1e4  # photos to 0.1 mm
+    return Dataset(data.experiments, impacts, f"regime p{preparation} s{scatter}")
+
+
+def main() -> None:
+    from inference import scipy_point_fit  # the peer of benchmarks/inference.py (same folder)
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--regimes", default="zero,small,large")
+    parser.add_argument("--chains", type=int, default=4)
+    parser.add_argument("--warmup", type=int, default=500)
+    parser.add_argument("--draws", default="auto")
+    parser.add_argument("--chain-method", default="parallel",
+                        choices=["parallel", "vectorized", "sequential"])
+    parser.add_argument("--skip-scipy", action="store_true")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    if args.chain_method == "parallel":
+        import numpyro
+
+        numpyro.set_host_device_count(args.chains)
+    draws = args.draws if args.draws == "auto" else int(args.draws)
+    print(f"device: {jax.devices()[0].device_kind} x {jax.local_device_count()}, "
+          f"{platform.machine()}, jax {jax.__version__}; {args.chains} chains "
+          f"{args.chain_method}, warm-up {args.warmup}, draws {draws}", flush=True)
+    settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=draws,
+                                 chain_method=args.chain_method, progress_bar=False)
+    rows = []
+    for name in args.regimes.split(","):
+        data = campaign(*REGIMES[name])
+        point = {"seconds": float("nan")} if args.skip_scipy else scipy_point_fit(data)
+        start = time.perf_counter()
+        idata, table, diagnostics, _ = infer(data, settings)
+        seconds = time.perf_counter() - start
+        population = [n for n in (sites.K_V, sites.K_Z, sites.RATIO, sites.A, sites.B,
+                                  sites.NOISE, sites.SCATTER, sites.TAU_K_V, sites.TAU_K_Z)
+                      if n in table.index or sites.DISPLAY_NAMES.get(n, n) in table.index]
+        rows_ = table.loc[[sites.DISPLAY_NAMES.get(n, n) for n in population]]
+        bulk, tail = float(rows_["ess_bulk"].min()), float(rows_["ess_tail"].min())
+        r_hat = float(rows_["r_hat"].max())
+        divergences = int(np.asarray(idata.sample_stats["diverging"]).sum())
+        steps = float(np.asarray(idata.sample_stats["n_steps"]).mean())
+        converged = r_hat <= 1.01 and min(bulk, tail) >= 400 and divergences == 0
+        row = {"regime": name, "posterior_s": seconds, "scipy_s": point["seconds"],
+               "ratio_to_scipy": seconds / point["seconds"],
+               "draws_per_chain": int(idata.posterior.sizes["draw"]),
+               "leapfrog_per_iteration": steps, "divergences": divergences,
+               "max_r_hat": r_hat, "min_ess_bulk": bulk, "min_ess_tail": tail,
+               "ess_per_s": min(bulk, tail) / seconds, "converged": converged,
+               "K_v": table.loc["K_v", "mean"], "K_v_sd": table.loc["K_v", "sd"],
+               "K_z": table.loc["K_z", "mean"], "K_z_sd": table.loc["K_z", "sd"],
+               "scipy_K_v": point.get("K_v"), "scipy_K_z": point.get("K_z")}
+        rows.append(row)
+        print(f"{name:6s} posterior {seconds:6.1f} s ({row['draws_per_chain']} draws/chain, "
+              f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "
+              f"ESS bulk {bulk:.0f} tail {tail:.0f}, {row['ess_per_s']:.1f} ESS/s, "
+              f"{'converged' if converged else 'NOT converged'}); scipy {point['seconds']:.1f} s;"
+              f" ratio {row['ratio_to_scipy']:.2f}", flush=True)
+    frame = pd.DataFrame(rows)
+    print(frame.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        frame.to_csv(args.out, index=False)
+
+
+if __name__ == "__main__":
+    main()
