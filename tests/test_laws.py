@@ -92,3 +92,36 @@ def test_selection_by_index_under_vmap_matches_each_law():
         assert laws.law_index(law.name) == law.index
     with pytest.raises(ValueError, match="unknown friction law"):
         laws.law_index("cubic")
+
+
+@pytest.mark.parametrize("law, exponent, tip", [(laws.POWER, 1.5, 0.0), (laws.POWER, 2.7, 3.0),
+                                               (laws.JANSSEN, 2.0, 0.0),
+                                               (laws.LATERAL_TIP, 2.0, 4.0)],
+                         ids=["power1.5", "power2.7+tip", "janssen", "lateral+tip"])
+@pytest.mark.parametrize("weight", [False, True])
+def test_quadrature_solver_matches_the_adaptive_ode(law, exponent, tip, weight):
+    """The integral-form solution (32-point Gauss-Legendre, method="quadrature")
+    against diffrax at rtol 1e-12, over 60 blows, weight on and off, and its
+    derivatives (implicit JVP) against the ODE differentiated in forward mode."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
+    prefactors = gh.Prefactors(6.0, 15.0, 0.03, tip=tip, exponent=exponent)
+    adaptive = gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14)
+    quad_series = gh.impact_series(experiment, prefactors, 60, law.index, method="quadrature",
+                                   include_weight=weight)
+    ode_series = gh.impact_series(experiment, prefactors, 60, law.index, adaptive,
+                                  include_weight=weight)
+    np.testing.assert_allclose(quad_series.depth, ode_series.depth, rtol=0, atol=1e-10)
+
+    from granular_hammer.physics.ode import _one_impact_solver, forward_mode_options
+
+    def depth(kv, kz, method, options=gh.SolverOptions()):
+        one = _one_impact_solver(method, options)
+        p = gh.Prefactors(kv, kz, 0.03, tip=tip, exponent=exponent)
+        return one(0.06, experiment, p, law.index, 1.0 if weight else 0.0)[0]
+
+    for argnum in (0, 1):
+        tangent = (1.0, 0.0) if argnum == 0 else (0.0, 1.0)
+        _, by_quad = jax.jvp(lambda a, b: depth(a, b, "quadrature"), (6.0, 15.0), tangent)
+        _, by_ode = jax.jvp(lambda a, b: depth(a, b, "diffrax", forward_mode_options(adaptive)),
+                            (6.0, 15.0), tangent)
+        np.testing.assert_allclose(float(by_quad), float(by_ode), rtol=1e-7)
