@@ -9,8 +9,9 @@ error, 3 % increment scatter) on unbounded replica set-ups. Each row is one
 chains, warm-up and draws), timed from the call to the summary: ``lateral`` with the
 closed form (the reference), ``lateral`` with diffrax (the same law through the
 integrator: what the integrator itself costs), ``lateral+tip`` (closed form, one
-more parameter) and ``power`` (diffrax: no closed form; the Kalman filter's slope
-comes from the equation, so the solver is differentiated once, by the Jacobian).
+more parameter) and ``power`` (no closed form: by quadrature of the solution's
+integral form, the default, and with diffrax; the Kalman filter's slope comes from
+the equation, so the solver is differentiated once, by the Jacobian).
 Every fit is run twice and the second (compiled) time is reported with the first;
 the ratio column is the second time over lateral/closed form's.
 """
@@ -31,7 +32,7 @@ from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
 
 CANDIDATES = [("lateral", "closed_form"), ("lateral", "diffrax"),
-              ("lateral+tip", "closed_form"), ("power", "diffrax")]
+              ("lateral+tip", "closed_form"), ("power", "quadrature"), ("power", "diffrax")]
 
 
 def campaign(n_experiments: int, n_impacts: int, seed: int = 0):

@@ -42,5 +42,7 @@ def test_laws_benchmark_small_run(tmp_path, monkeypatch):
                                       "--out", str(out)])
     runpy.run_path(str(BENCHMARKS / "laws.py"), run_name="__main__")
     table = pd.read_csv(out)
-    assert list(table["law"]) == ["lateral", "lateral", "lateral+tip", "power"]
+    assert list(table["law"]) == ["lateral", "lateral", "lateral+tip", "power", "power"]
+    assert list(table["solver"]) == ["closed_form", "diffrax", "closed_form", "quadrature",
+                                     "diffrax"]
     assert (table["second_s"] > 0).all()

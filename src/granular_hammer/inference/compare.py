@@ -143,7 +143,7 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
         past, cut = truncate(dataset, fraction)
     for model in models:
         candidate = candidate_settings(model, settings)
-        idata, _, diagnostics, _ = infer(dataset, candidate)
+        idata, table, diagnostics, _ = infer(dataset, candidate)
         fits[model] = idata
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # ArviZ warns on high Pareto k: counted below
@@ -153,6 +153,14 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
                "p_loo": float(loo.p_loo),
                "pareto_k_over_0.7": int(np.sum(np.asarray(loo.pareto_k) > 0.7)),
                "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences}
+        # the law's own parameter (n of the power law, K_p of the tip pressure)
+        extra = next((name for name in (sites.EXPONENT, sites.TIP) if name in table.index),
+                     None)
+        row["law_parameter"] = extra or ""
+        for column, key in (("mean", "law_parameter_mean"), ("sd", "law_parameter_sd"),
+                            ("hdi_3%", "law_parameter_hdi_3%"),
+                            ("hdi_97%", "law_parameter_hdi_97%")):
+            row[key] = float(table.loc[extra, column]) if extra else float("nan")
         if leave_future_out:
             past_idata, _, past_diag, _ = infer(past, candidate)
             lfo_e = future_log_density(past_idata.posterior, dataset, candidate.model, cut,

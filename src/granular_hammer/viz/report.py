@@ -233,6 +233,11 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
     return "\n".join(lines)
 
 
+def _second_gap(totals: pd.DataFrame) -> float:
+    ordered = totals.sort_values("loo_rank")["elpd_loo"].to_numpy()
+    return float(ordered[0] - ordered[1])
+
+
 def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float) -> str:
     """The model-comparison tables (``granular-hammer compare``) as Markdown."""
     names = list(totals["model"])
@@ -248,6 +253,18 @@ def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float
                   f"{best['elpd_lfo'] - runner:.1f} nats over the next candidate"
                   + (f"; PSIS-LOO ranks `{totals.loc[totals['loo_rank'].idxmin(), 'model']}` "
                      "first." if "loo_rank" in totals else "."), ""]
+    elif "loo_rank" in totals and len(totals) > 1:
+        best = totals.loc[totals["loo_rank"].idxmin()]
+        lines += [f"**PSIS-LOO prefers `{best['model']}`** by {_second_gap(totals):.1f} nats "
+                  "over the next candidate (leave-future-out not run).", ""]
+    for _, row in totals.iterrows():
+        if isinstance(row.get("law_parameter"), str) and row["law_parameter"]:
+            lines.append(f"- `{row['model']}`: {row['law_parameter']} = "
+                         f"{row['law_parameter_mean']:.3g} +- {row['law_parameter_sd']:.2g} "
+                         f"(94 % HDI {row['law_parameter_hdi_3%']:.3g} to "
+                         f"{row['law_parameter_hdi_97%']:.3g})")
+    if lines[-1].startswith("- `"):
+        lines.append("")
     shown = totals.copy()
     shown = shown.map(lambda v: f"{v:.2f}" if isinstance(v, float) else v)
     lines += [_markdown_table(shown), ""]
