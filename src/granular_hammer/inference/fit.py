@@ -204,10 +204,8 @@ def series_centres(problem: Problem, settings: InferenceSettings,
     same whatever they are, only the sampler's geometry depends on them. An
     experiment whose block is not positive definite, or a no-pooling fit that fails,
     gets zero precision (the plain non-centred form)."""
-    from dataclasses import replace as _replace
-
     n_exp = problem.depth.shape[0]
-    plain = _replace(problem, centre=None, centre_precision=None)
+    plain = replace(problem, centre=None, centre_precision=None)
     model = bound_model(priors, "separate", settings.lambda_mode,
                         solver_for(settings, plain), settings.noise, True,
                         settings.include_weight)
@@ -227,7 +225,7 @@ def series_centres(problem: Problem, settings: InferenceSettings,
     ok &= np.all(np.linalg.eigvalsh(np.where(ok[:, None, None], precision, 1.0)) > 0, axis=1)
     precision = np.where(ok[:, None, None], precision, 0.0)
     centre = np.where(ok[:, None], centre, 0.0)
-    return _replace(problem, centre=centre, centre_precision=precision)
+    return replace(problem, centre=centre, centre_precision=precision)
 
 
 UNRESOLVED_SPREAD = 2.0
@@ -302,14 +300,20 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     from granular_hammer.inference.sampling import SamplerConfig, run_nuts
 
     notes = ()
-    if settings.hierarchical and problem.centre is None and settings.hierarchy != "classic":
-        centred = series_centres(problem, settings, priors)
-        use, why = choose_parameterisation(centred, settings.hierarchy)
+    if settings.hierarchical:
+        # the model samples the data-centred form exactly when the problem carries
+        # centring constants: set them (or drop them) here, and say which
+        if settings.hierarchy == "classic":
+            problem = replace(problem, centre=None, centre_precision=None)
+            use, why = "classic", "requested"
+        elif problem.centre is not None:
+            use, why = "data-centred", "centring constants given"
+        else:
+            centred = series_centres(problem, settings, priors)
+            use, why = choose_parameterisation(centred, settings.hierarchy)
+            if use == "data-centred":
+                problem = centred
         notes = (f"hierarchy: {use} parameterisation ({why})",)
-        if use == "data-centred":
-            problem = centred
-    elif settings.hierarchical:
-        notes = ("hierarchy: classic parameterisation (K_z centred, K_v non-centred)",)
     model = _model_of(settings, priors, problem)
     pot = _potential(model, problem, settings.seed)
     start = laplace_start(problem, settings, priors)
