@@ -151,6 +151,34 @@ def _prepare(campaign, name, info_path, restart, threads, say) -> dict:
     return info
 
 
+def _rewind_to_restart(state: dict, folder: Path, say) -> None:
+    """Make a running series' state match a restart file that exists.
+
+    The campaign script commits the large restart files less often than the small
+    state and data (a restart per blow in git would make the repository grow by
+    its size at every commit), so a checkout can hold a ``state.json`` that is some
+    blows ahead of the newest restart beside it. The state is then cut back to
+    the blow of that restart (every per-blow list truncated): the later blows are
+    recomputed from it, and nothing is resumed from a state it does not match."""
+    if state.get("restart") and (folder / state["restart"]).exists():
+        return
+    found = sorted(int(p.name[5:8]) for p in folder.glob("blow_[0-9][0-9][0-9].restart.gz"))
+    found = [k for k in found if k <= state["blows_done"]]
+    if not found:
+        raise FileNotFoundError(
+            f"{folder}: state.json names {state.get('restart')!r} after blow "
+            f"{state['blows_done']}, and no restart file of an earlier blow is there: "
+            "the series cannot be resumed (delete its folder to start it again)")
+    keep, done = found[-1], state["blows_done"]
+    for key, value in list(state.items()):
+        if isinstance(value, list) and len(value) == done:
+            state[key] = value[:keep]
+    state["blows_done"] = keep
+    state["restart"] = f"blow_{keep:03d}.restart.gz"
+    say(f"{folder.name}: state after blow {done} but the newest restart is after blow "
+        f"{keep}: resuming from blow {keep} (blows {keep + 1}-{done} are recomputed)")
+
+
 def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
                max_blows: int | None = None, deadline: float | None = None, say=print) -> dict:
     """Run (or resume) one series up to its number of blows, ``max_blows`` more
@@ -163,6 +191,7 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
         _check_settings(state.get("settings"), run_settings(campaign), state_path)
         if state["status"] != "running":
             return state
+        _rewind_to_restart(state, folder, say)
     bed_info = bed_ready(campaign, series.bed, out, threads, say)
 
     def checkpoint(lmp, scratch):
