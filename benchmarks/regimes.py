@@ -9,9 +9,9 @@ scatter of K_v and K_z and an impact-to-impact scatter of each increment of: zer
 regime, in one process: the SciPy peer of ``benchmarks/inference.py`` (solve_ivp
 with an event per blow, least_squares over log K_v, log K_z), then
 ``granular_hammer.inference.infer`` with the command line's model (hierarchical,
-process noise) and the sampler settings given here (default: 4 chains, 500
-warm-up, ``draws="auto"``: until every population-level parameter has R-hat <=
-1.01 and bulk and tail ESS >= 400), timed from the call to the summary. Printed:
+process noise) and the sampler settings given here (default: those of ``infer``,
+4 chains, 300 warm-up, ``draws="auto"``: until every variable the verdict judges
+has R-hat <= 1.01 and bulk and tail ESS >= 400), timed from the call to the summary. Printed:
 seconds, leapfrog steps per iteration, divergences, max R-hat, min bulk and tail
 ESS over the population-level parameters, ESS per second, and the ratio to the
 point fit; converged says whether the targets hold.
@@ -60,7 +60,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--regimes", default="zero,small,large")
     parser.add_argument("--chains", type=int, default=4)
-    parser.add_argument("--warmup", type=int, default=500)
+    parser.add_argument("--warmup", type=int, default=InferenceSettings.warmup)
     parser.add_argument("--draws", default="auto")
     parser.add_argument("--chain-method", default="parallel",
                         choices=["parallel", "vectorized", "sequential"])

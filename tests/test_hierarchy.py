@@ -114,3 +114,108 @@ def test_draws_auto_runs_until_the_ess_target_holds():
         assert (table.loc[population, "ess_bulk"] >= 150).all(), table
         assert (table.loc[population, "ess_tail"] >= 150).all(), table
         assert (table.loc[population, "r_hat"] <= 1.01).all(), table
+
+
+def _regime_campaign(n_experiments=12, n_impacts=100, seed=0):
+    """The clean regime of issue 15: 12 unbounded set-ups x 100 blows of the paper's
+    model, no scatter, 0.3 mm photo error rounded to 0.1 mm (benchmarks/regimes.py)."""
+    from granular_hammer.data.schema import Dataset
+
+    table = replica_experiments()
+    table = table[table["container_diameter_m"].isna()].reset_index(drop=True)
+    table = table.iloc[np.arange(n_experiments) % len(table)].reset_index(drop=True)
+    table["experiment_id"] = [f"e{k:02d}" for k in range(n_experiments)]
+    data = simulate_dataset(table, 4.5, 11.0, n_impacts=n_impacts, noise_m=3e-4, seed=seed,
+                            solver="closed_form")
+    impacts = data.impacts.copy()
+    impacts["depth_m"] = np.round(impacts["depth_m"] * 1e4) / 1e4
+    return Dataset(data.experiments, impacts, "clean regime")
+
+
+def test_mode_search_converges_on_many_clean_series():
+    """The no-pooling mode of 12 clean series x 100 blows: converged (L-BFGS-B stopped
+    at a gradient of 1e3 here, and 7 of 12 series got no usable block), every
+    series' centre within 4 of its own sds of the truth."""
+    from granular_hammer.inference.fit import _mode_and_hessian, _potential, solver_for
+    from granular_hammer.inference.model import Priors, bound_model
+
+    settings = InferenceSettings()
+    problem = prepare(_regime_campaign())
+    model = bound_model(Priors(), "separate", settings.lambda_mode,
+                        solver_for(settings, problem), settings.noise, True, False)
+    pot = _potential(model, problem, 0)
+    x, hessian, converged = _mode_and_hessian(pot, problem)
+    assert converged
+    gradient = np.asarray(pot.value_and_grad(problem, x)[1])
+    assert 0.5 * gradient @ np.linalg.solve(np.asarray(hessian), gradient) < 1e-6
+    centred = series_centres(problem, settings)
+    sd = np.sqrt(np.diagonal(np.linalg.inv(centred.centre_precision), axis1=1, axis2=2))
+    z = (centred.centre - np.log([4.5, 11.0])) / sd
+    assert np.all(np.abs(z) < 4), z
+
+
+def test_laplace_start_of_the_hierarchy_converges_on_clean_data():
+    from granular_hammer.inference.fit import choose_parameterisation, laplace_start
+
+    settings = InferenceSettings()
+    centred = series_centres(prepare(_clean_campaign()), settings)
+    assert choose_parameterisation(centred)[0] == "data-centred"
+    start = laplace_start(centred, settings)
+    assert start.converged
+    assert np.all(np.linalg.eigvalsh(np.asarray(start.covariance)) > 0)
+
+
+def test_unconstrained_start_is_initialize_models():
+    """The compiled start equals numpyro's eager ``initialize_model`` (pooled, both
+    hierarchies, no pooling)."""
+    import jax
+    from numpyro.infer.util import initialize_model
+
+    from granular_hammer.inference.fit import init_to_prior_bulk, unconstrained_start
+    from granular_hammer.inference.model import Priors, bound_model
+
+    problem = prepare(_clean_campaign(n_experiments=3, n_impacts=15))
+    centred = series_centres(problem, InferenceSettings())
+    for hierarchical, data in ((True, problem), (True, centred), (False, problem),
+                               ("separate", problem)):
+        model = bound_model(Priors(), hierarchical, "janssen", "closed_form", "process")
+        ref = initialize_model(jax.random.PRNGKey(0), model, model_args=(data,),
+                               init_strategy=init_to_prior_bulk()).param_info.z
+        new = unconstrained_start(model, data, 0)
+        assert set(ref) == set(new)
+        for name in ref:
+            np.testing.assert_allclose(np.asarray(new[name]), np.asarray(ref[name]),
+                                       rtol=0, atol=1e-12)
+
+
+def test_rewhiten_ignores_noise_and_corrects_a_wrong_direction():
+    from granular_hammer.inference.sampling import REWHITEN_FACTOR, rewhiten
+
+    rng = np.random.default_rng(3)
+    dim, n = 30, 100  # 4 chains x 25 draws: the sample covariance's eigenvalues scatter
+    x0, chol = rng.normal(size=dim), np.diag(rng.uniform(0.5, 2.0, dim))
+    z = rng.normal(size=(n, dim))
+    eigenvalues = np.linalg.eigvalsh(np.cov(z, rowvar=False))
+    assert eigenvalues.min() < 0.4 and eigenvalues.max() > 1.8  # far from 1, yet right
+    new_x0, new_chol = rewhiten(z, x0, chol)
+    np.testing.assert_array_equal(new_x0, x0)
+    np.testing.assert_array_equal(new_chol, chol)
+    z[:, 4] *= 9.0  # one direction 9x too narrow in sd (81x in variance)
+    assert 81 > REWHITEN_FACTOR
+    new_x0, new_chol = rewhiten(z, x0, chol)
+    variance = (new_chol @ new_chol.T)[4, 4] / chol[4, 4] ** 2
+    assert 40 < variance < 100, variance  # shrunk towards 1 by dim / (n + dim)
+
+
+def test_constrained_draws_in_blocks_equal_one_call():
+    from granular_hammer.inference import fit
+
+    problem = prepare(_clean_campaign(n_experiments=2, n_impacts=10))
+    model = fit._model_of(InferenceSettings(hierarchical=False), fit.Priors(), problem)
+    pot = fit._potential(model, problem, 0)
+    xs = np.asarray(pot.start) + 0.1 * np.random.default_rng(0).normal(
+        size=(fit.CONSTRAIN_BLOCK + 5, pot.start.size))
+    blocks = fit.constrained(pot, problem, xs)
+    one = pot.constrain_all(problem, xs)
+    for name, value in one.items():
+        np.testing.assert_allclose(blocks[name], np.asarray(value), rtol=1e-12, atol=0)

@@ -129,8 +129,10 @@ def _draw_count(value: str):
 
 
 def _draws_text(settings) -> str:
+    from granular_hammer.inference.fit import R_HAT_TARGET
+
     if settings.draws == "auto":
-        return (f"auto (until R-hat <= 1.01 and ESS >= {settings.ess_target}, at most "
+        return (f"auto (until R-hat <= {R_HAT_TARGET} and ESS >= {settings.ess_target}, at most "
                 f"{settings.max_draws})")
     return str(settings.draws)
 
@@ -478,11 +480,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
                           "(infers K_p), power (infers n; no closed form: solved by quadrature)")
     inf.add_argument("--chains", type=int, default=4)
-    inf.add_argument("--warmup", type=int, default=1000)
-    inf.add_argument("--draws", type=_draw_count, default=1000,
-                     help="draws per chain, or auto: until every population-level parameter "
+    inf.add_argument("--warmup", type=int, default=300,
+                     help="warm-up iterations per chain (from the Laplace start)")
+    inf.add_argument("--draws", type=_draw_count, default="auto",
+                     help="draws per chain, or auto (the default): until every variable the "
+                          "verdict judges (population level, each experiment's K_v and K_z) "
                           "has R-hat <= 1.01 and bulk and tail ESS >= 400 (at most "
-                          "--max-draws per chain)")
+                          "--max-draws per chain); --warmup 1000 --draws 1000 is the old "
+                          "fixed length")
     inf.add_argument("--max-draws", type=int, default=5000,
                      help="with --draws auto: the most draws per chain")
     inf.add_argument("--seed", type=int, default=0)

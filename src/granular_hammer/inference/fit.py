@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from dataclasses import dataclass, replace
 from typing import Literal, NamedTuple
 
@@ -23,16 +24,23 @@ from granular_hammer.inference import sampling, sites
 from granular_hammer.inference.model import Priors, bound_model
 from granular_hammer.inference.problem import ModelName, Problem, prepare
 
+R_HAT_TARGET = 1.01
+"""A converged run has R-hat at most this for every judged variable ..."""
+ESS_TARGET = 400
+"""... and bulk and tail ESS at least this: the verdict's rule
+(:meth:`~granular_hammer.inference.posterior.Diagnostics.ok`), and the rule that
+``draws="auto"`` draws until."""
+
 
 @dataclass
 class InferenceSettings:
     """Sampler settings (see ``granular-hammer infer --help``)."""
 
     chains: int = 4
-    warmup: int = 1000
-    draws: int | Literal["auto"] = 1000  # per chain; "auto": until the targets below hold
+    warmup: int = 300
+    draws: int | Literal["auto"] = "auto"  # per chain; "auto": until the targets below hold
     max_draws: int = 5000  # per chain, the cap of draws="auto"
-    ess_target: int = 400  # draws="auto": bulk and tail ESS of every population parameter
+    ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every population parameter
     seed: int = 0
     model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
     hierarchical: bool = True
@@ -104,17 +112,37 @@ def init_to_prior_bulk(site=None):
     return init_to_median(site)
 
 
+def unconstrained_start(model, problem: Problem, seed: int) -> dict:
+    """The unconstrained start of every latent sample site (:func:`init_to_prior_bulk`),
+    as numpyro's ``initialize_model`` finds it on its first try, but from one compiled
+    trace of the model: eagerly, ``initialize_model`` ran the model op by op (about 170
+    small compilations, 5-16 s per fit); compiled, the likelihood is dead code."""
+    from numpyro.distributions import biject_to
+    from numpyro.handlers import seed as seeded
+    from numpyro.handlers import substitute, trace
+
+    def start(data):
+        key = jax.random.split(jax.random.PRNGKey(seed))[1]  # initialize_model's first key
+        model_trace = trace(substitute(seeded(model, key), substitute_fn=init_to_prior_bulk())
+                            ).get_trace(data)
+        return {name: biject_to(site["fn"].support).inv(site["value"])
+                for name, site in model_trace.items()
+                if site["type"] == "sample" and not site["is_observed"]
+                and not site["fn"].support.is_discrete}
+
+    return jax.jit(start)(problem)
+
+
 def _potential(model, problem: Problem, seed: int) -> _Potential:
     from jax.flatten_util import ravel_pytree
-    from numpyro.infer.util import constrain_fn, initialize_model, potential_energy
+    from numpyro.infer.util import constrain_fn, potential_energy
 
     key = (model, seed, _shape_key(problem))
     if key in _POTENTIALS:
         return _POTENTIALS[key]
-    info = initialize_model(jax.random.PRNGKey(seed), model, model_args=(problem,),
-                            init_strategy=init_to_prior_bulk())
-    flat, unravel = ravel_pytree(info.param_info.z)
-    names = tuple(info.param_info.z)
+    values = unconstrained_start(model, problem, seed)
+    flat, unravel = ravel_pytree(values)
+    names = tuple(values)
 
     def energy(data, x):
         return potential_energy(model, (data,), {}, unravel(x))
@@ -172,9 +200,39 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
     return LaplaceStart(x, covariance, converged)
 
 
-def _mode_and_hessian(pot: _Potential, problem: Problem):
-    """L-BFGS from ``pot.start`` and the Hessian there (central differences of the
-    exact gradient): ``(x, hessian, converged)``."""
+NEWTON_DECREMENT = 1e-6
+"""The mode search has converged when half the Newton decrement ``g^T H^-1 g / 2`` (the
+potential's predicted drop to the mode, in nats) is below this, at a positive-definite
+Hessian: a statement about the point, not an optimiser's stopping flag."""
+
+
+def _hessian(grad, x, step: float = 1e-5):
+    """Central differences of the exact gradient, symmetrised."""
+    eye = jnp.eye(x.size)
+    hessian = jnp.stack([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in eye])
+    return np.asarray(0.5 * (hessian + hessian.T), dtype=float)
+
+
+def _saddle_free(hessian, floor: float = 1.0, power: float = 1.0):
+    """``|H|^power`` (eigenvalues by absolute value, at least ``floor``): positive
+    definite, the curvature's scale in every direction, and the right sign where H
+    has none; ``power=-1`` gives its inverse (exactly symmetric)."""
+    eigenvalues, vectors = np.linalg.eigh(hessian)
+    scaled = vectors * np.maximum(np.abs(eigenvalues), floor) ** power
+    return 0.5 * (scaled @ vectors.T + vectors @ scaled.T)
+
+
+def _mode_and_hessian(pot: _Potential, problem: Problem, newton_steps: int = 30):
+    """The posterior mode from ``pot.start`` and the Hessian there (central
+    differences of the exact gradient): ``(x, hessian, converged)``.
+
+    BFGS, its inverse Hessian started from the saddle-free curvature at the start
+    (from the identity it left for a far basin on clean data), then Newton steps with
+    the finite-difference Hessian and a backtracking line search until the Newton
+    decrement says the mode is reached (:data:`NEWTON_DECREMENT`). L-BFGS-B, used
+    before, reported success after 4 iterations at a gradient of 1e3 on 12 clean
+    series x 100 blows, and the centres and precisions built on that point were
+    wrong (7 of 12 series without a positive-definite block)."""
     from scipy.optimize import minimize
 
     def grad(x):
@@ -184,14 +242,39 @@ def _mode_and_hessian(pot: _Potential, problem: Problem):
         value, gradient = pot.value_and_grad(problem, jnp.asarray(x))
         return float(value), np.asarray(gradient, dtype=float)
 
-    result = minimize(objective, np.asarray(pot.start, dtype=float), jac=True,
-                      method="L-BFGS-B", options={"maxiter": 500})
-    converged = bool(result.success and np.isfinite(result.fun))
-    x = jnp.asarray(result.x) if np.isfinite(result.fun) else pot.start
-    step = 1e-5
-    eye = jnp.eye(x.size)
-    hessian = jnp.stack([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in eye])
-    return x, 0.5 * (hessian + hessian.T), converged
+    x = np.asarray(pot.start, dtype=float)
+    value, gradient = objective(x)
+    if not np.isfinite(value):
+        return pot.start, _hessian(grad, pot.start), False
+    inverse = _saddle_free(_hessian(grad, jnp.asarray(x)), power=-1.0)
+    result = minimize(objective, x, jac=True, method="BFGS",
+                      options={"maxiter": 1000, "gtol": 1e-8,
+                               "hess_inv0": inverse})
+    if np.isfinite(result.fun) and result.fun <= value:
+        x, (value, gradient) = result.x, objective(result.x)
+    converged = False
+    for _ in range(newton_steps):
+        hessian = _hessian(grad, jnp.asarray(x))
+        eigenvalues = np.linalg.eigvalsh(hessian)
+        definite = bool(np.all(eigenvalues > 0))
+        direction = np.linalg.solve(hessian if definite else _saddle_free(hessian), gradient)
+        decrement = float(gradient @ direction)
+        if definite and 0.5 * decrement < NEWTON_DECREMENT:
+            converged = True
+            break
+        step = 1.0
+        while step > 1e-10:  # backtracking (Armijo) along the Newton direction
+            trial = x - step * direction
+            trial_value, trial_gradient = objective(trial)
+            if np.isfinite(trial_value) and trial_value <= value - 1e-4 * step * decrement:
+                break
+            step *= 0.5
+        else:
+            break  # no descent along the direction: not converged
+        x, value, gradient = trial, trial_value, trial_gradient
+    else:
+        hessian = _hessian(grad, jnp.asarray(x))
+    return jnp.asarray(x), jnp.asarray(hessian), converged
 
 
 def series_centres(problem: Problem, settings: InferenceSettings,
@@ -228,40 +311,34 @@ def series_centres(problem: Problem, settings: InferenceSettings,
     return replace(problem, centre=centre, centre_precision=precision)
 
 
-UNRESOLVED_SPREAD = 2.0
-"""``auto`` picks the data-centred parameterisation when the series' K_z spread less
-than this many per-series sds beyond what their own precision explains."""
-
-
 def choose_parameterisation(centred: Problem, hierarchy: str = "auto") -> tuple[str, str]:
     """Which parameterisation of the hierarchy to sample, and why (one line).
 
-    ``auto``: the classic one (K_z centred) is efficient when the preparations differ
-    by more than one series pins K_z down, and a funnel when they do not (clean data:
-    the spread's posterior piles up at 0); the data-centred one removes that funnel
-    but, where the series' likelihoods are far from Gaussian in (log K_v, log K_z),
-    costs more (on the shipped replica, tau_K_z ~ 0.19, over 3x the classic one's
-    time). The method-of-moments spread of the no-pooling log K_z (their variance
-    less the mean of their own marginal variances) against the per-series sd decides.
+    ``auto``: the data-centred one wherever every series' no-pooling fit converged to
+    a positive-definite block (its centring constants are then meaningful), the
+    classic one (K_z centred, K_v non-centred) otherwise. Measured with converged
+    centres (2026-12-16 and the session before, 12 x 100 blows and the shipped
+    replica): data-centred 8-15 leapfrog steps per iteration against 29-64 for the
+    classic form, whose funnel at tau -> 0 is where clean data put the spreads. The
+    line gives the no-pooling spread of log K_z beyond the series' own errors (the
+    method of moments) against a series' own sd: how much the preparations differ.
     """
     if hierarchy == "data-centred":
         return "data-centred", "requested"
     if hierarchy == "classic":
         return "classic", "requested"
-    covariance = np.linalg.inv(np.asarray(centred.centre_precision)
-                               + 1e-12 * np.eye(2)) if np.any(centred.centre_precision) \
-        else None
-    if covariance is None or centred.centre.shape[0] < 2:
-        return "classic", "no per-series estimates"
+    precision = np.asarray(centred.centre_precision)
+    usable = np.any(precision != 0, axis=(1, 2))
+    if not np.all(usable):
+        return "classic", (f"the no-pooling fit gave no usable estimate for {int(np.sum(~usable))}"
+                           f" of {usable.size} series")
+    covariance = np.linalg.inv(precision)
     own = float(np.mean(covariance[:, 1, 1]))
-    between = float(np.var(centred.centre[:, 1], ddof=1))
+    between = float(np.var(centred.centre[:, 1], ddof=1)) if usable.size > 1 else 0.0
     spread = math.sqrt(max(between - own, 0.0))
-    per_series = math.sqrt(own)
-    why = (f"no-pooling log K_z spread beyond their own error {spread:.3g} against a "
-           f"per-series sd of {per_series:.3g}")
-    if spread < UNRESOLVED_SPREAD * per_series:
-        return "data-centred", why + ": the preparations agree within what a series resolves"
-    return "classic", why + ": the preparations differ"
+    return "data-centred", (f"every series' no-pooling fit converged; log K_z spread beyond "
+                            f"their own error {spread:.3g} against a per-series sd of "
+                            f"{math.sqrt(own):.3g}")
 
 
 def effective_chain_method(settings: InferenceSettings) -> str:
@@ -327,17 +404,13 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     draws = run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
                      settings.seed, chain_method, progress=settings.progress_bar, more=more,
                      max_draws=settings.max_draws)
-    flat = draws.x.reshape((-1, draws.x.shape[-1]))
-    values = pot.constrain_all(problem, jnp.asarray(flat))
+    values = constrained(pot, problem, draws.x.reshape((-1, draws.x.shape[-1])))
     samples = {k: np.asarray(v).reshape(draws.x.shape[:2] + np.shape(v)[1:])
                for k, v in values.items()}
     stats = {"diverging": draws.diverging, "num_steps": draws.num_steps,
              "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
     return Fit(samples, stats, settings.noise, chain_method, draws.seconds,
                draws.warmup_num_steps, settings.include_weight, notes)
-
-
-R_HAT_TARGET = 1.01
 
 
 def _first_auto_draws(settings: InferenceSettings) -> int:
@@ -347,12 +420,18 @@ def _first_auto_draws(settings: InferenceSettings) -> int:
     return max(50, math.ceil(1.5 * settings.ess_target / settings.chains))
 
 
-def population_draws(values: dict, chains: int) -> dict:
-    """The population-level parameters (:data:`~granular_hammer.inference.sites.SUMMARY_HEAD`)
-    of constrained draws ``(chain * draw, ...)``, as ``(chain, draw)`` arrays, one per
-    scalar (a vector parameter such as one lambda per container gives one per entry)."""
+JUDGED_PER_EXPERIMENT = (sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT)
+"""Per-experiment variables that the verdict judges besides the population ones
+(:func:`~granular_hammer.inference.posterior.diagnose`); ``draws="auto"`` judges the same."""
+
+
+def judged_draws(values: dict, chains: int) -> dict:
+    """The variables that the verdict judges, from constrained draws ``(chain *
+    draw, ...)``: the population-level ones
+    (:data:`~granular_hammer.inference.sites.SUMMARY_HEAD`) and each experiment's K_v
+    and K_z, as ``(chain, draw)`` arrays, one per scalar."""
     out = {}
-    for name in sites.SUMMARY_HEAD:
+    for name in [*sites.SUMMARY_HEAD, *JUDGED_PER_EXPERIMENT]:
         if name not in values:
             continue
         v = np.asarray(values[name])
@@ -365,12 +444,12 @@ def population_draws(values: dict, chains: int) -> dict:
     return out
 
 
-def convergence(population: dict) -> tuple[float, float, float]:
-    """``(max R-hat, min bulk ESS, min tail ESS)`` over the population draws."""
+def convergence(judged: dict) -> tuple[float, float, float]:
+    """``(max R-hat, min bulk ESS, min tail ESS)`` over the judged draws."""
     import arviz as az
 
     r_hat, bulk, tail = [], [], []
-    for v in population.values():
+    for v in judged.values():
         if np.ptp(v) == 0:  # a constant (a parameter pinned by the model): no information
             continue
         r_hat.append(float(az.rhat(v)))
@@ -383,20 +462,42 @@ def convergence(population: dict) -> tuple[float, float, float]:
 
 def _until_converged(pot: _Potential, problem: Problem, settings: InferenceSettings):
     """The ``more`` rule of :func:`~granular_hammer.inference.sampling.run_nuts` for
-    ``draws="auto"``: done when every population-level parameter has R-hat <= 1.01
-    and bulk and tail ESS >= the target; otherwise as many more draws as the ESS
-    so far says are missing (+20 %), at least a quarter of those drawn."""
-
+    ``draws="auto"``: done when every variable that the verdict judges has R-hat <=
+    :data:`~granular_hammer.inference.posterior.R_HAT_TARGET` and bulk and tail ESS >=
+    the target; otherwise as many more draws as the ESS so far says are missing
+    (+20 %), at least a quarter of those drawn. Prints each round's numbers."""
     def more(draws) -> int:
         n = draws.x.shape[1]
-        values = pot.constrain_all(problem, jnp.asarray(draws.x.reshape(-1, draws.x.shape[-1])))
-        r_hat, bulk, tail = convergence(population_draws(values, settings.chains))
-        if r_hat <= R_HAT_TARGET and min(bulk, tail) >= settings.ess_target:
-            return 0
+        values = constrained(pot, problem, draws.x.reshape(-1, draws.x.shape[-1]))
+        r_hat, bulk, tail = convergence(judged_draws(values, settings.chains))
+        done = r_hat <= R_HAT_TARGET and min(bulk, tail) >= settings.ess_target
         ratio = settings.ess_target / max(min(bulk, tail), 1.0)
-        return max(math.ceil(n * (1.2 * ratio - 1.0)), math.ceil(n / 4))
+        extra = 0 if done else max(math.ceil(n * (1.2 * ratio - 1.0)), math.ceil(n / 4))
+        if settings.progress_bar:
+            print(f"  draws auto: {n}/chain, max R-hat {r_hat:.3f}, min ESS bulk {bulk:.0f} "
+                  f"tail {tail:.0f}" + ("" if done else f": {extra} more per chain"),
+                  file=sys.stderr, flush=True)
+        return extra
 
     return more
+
+
+CONSTRAIN_BLOCK = 2048
+"""Rows per call of the compiled constraining map (padded): one compilation for every
+number of draws (``draws="auto"`` otherwise recompiled it at every round)."""
+
+
+def constrained(pot: _Potential, problem: Problem, xs) -> dict:
+    """Sample sites and deterministics of unconstrained draws ``xs`` (rows)."""
+    xs = np.asarray(xs, dtype=float)
+    pieces = []
+    for begin in range(0, xs.shape[0], CONSTRAIN_BLOCK):
+        block = xs[begin:begin + CONSTRAIN_BLOCK]
+        rows = block.shape[0]
+        padded = np.concatenate([block, np.repeat(block[-1:], CONSTRAIN_BLOCK - rows, axis=0)])
+        out = pot.constrain_all(problem, jnp.asarray(padded))
+        pieces.append({k: np.asarray(v)[:rows] for k, v in out.items()})
+    return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
 
 def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
@@ -412,5 +513,6 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
     return idata, table, diagnose(idata, table), problem
 
 
-__all__ = ["Fit", "InferenceSettings", "LaplaceStart", "clear_caches", "effective_chain_method",
-           "infer", "init_to_prior_bulk", "laplace_start", "run_mcmc", "series_centres"]
+__all__ = ["ESS_TARGET", "R_HAT_TARGET", "Fit", "InferenceSettings", "LaplaceStart",
+           "clear_caches", "constrained", "effective_chain_method", "infer", "init_to_prior_bulk",
+           "laplace_start", "run_mcmc", "series_centres", "unconstrained_start"]

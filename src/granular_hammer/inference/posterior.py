@@ -19,7 +19,7 @@ import numpy as np
 
 from granular_hammer.devices import AXIS, batch_mesh
 from granular_hammer.inference import sites
-from granular_hammer.inference.fit import Fit
+from granular_hammer.inference.fit import ESS_TARGET, R_HAT_TARGET, Fit
 from granular_hammer.inference.problem import Problem
 from granular_hammer.units import to_mm
 
@@ -198,13 +198,14 @@ class Diagnostics:
 
     @property
     def ok(self) -> bool:
-        return (self.max_r_hat <= 1.01 and self.min_ess_bulk >= 400 and self.min_ess_tail >= 400
-                and self.divergences == 0)
+        return (self.max_r_hat <= R_HAT_TARGET and self.min_ess_bulk >= ESS_TARGET
+                and self.min_ess_tail >= ESS_TARGET and self.divergences == 0)
 
     def verdict(self) -> str:
         lines = [
-            f"diagnostics: max R-hat {self.max_r_hat:.3f} (want <= 1.01), min bulk ESS "
-            f"{self.min_ess_bulk:.0f}, min tail ESS {self.min_ess_tail:.0f} (want >= 400), "
+            f"diagnostics: max R-hat {self.max_r_hat:.3f} (want <= {R_HAT_TARGET}), min bulk ESS "
+            f"{self.min_ess_bulk:.0f}, min tail ESS {self.min_ess_tail:.0f} (want >= "
+            f"{ESS_TARGET}), "
             f"divergences {self.divergences} of {self.n_samples}"]
         if self.ok:
             lines.append("verdict: OK - chains agree and the posterior is well explored")
@@ -213,12 +214,12 @@ class Diagnostics:
         if math.isnan(self.max_r_hat):
             lines.append("  R-hat undefined: it compares chains, and this run has one; run "
                          "--chains 2 or more")
-        elif self.max_r_hat > 1.01:
-            lines.append("  R-hat > 1.01: chains disagree; run longer (--warmup, --draws) or "
-                         "check for multimodality in the pair plot")
-        if min(self.min_ess_bulk, self.min_ess_tail) < 400:
-            lines.append("  ESS < 400: too few effective draws for stable intervals; raise "
-                         "--draws or --chains")
+        elif self.max_r_hat > R_HAT_TARGET:
+            lines.append(f"  R-hat > {R_HAT_TARGET}: chains disagree; run longer (--warmup, "
+                         "--draws) or check for multimodality in the pair plot")
+        if min(self.min_ess_bulk, self.min_ess_tail) < ESS_TARGET:
+            lines.append(f"  ESS < {ESS_TARGET}: too few effective draws for stable intervals; "
+                         "raise --draws or --chains")
         if self.divergences:
             lines.append("  divergences: the sampler met curvature it could not follow; raise "
                          "--target-accept (e.g. 0.95) or try --no-hierarchical")

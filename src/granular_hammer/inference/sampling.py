@@ -125,16 +125,30 @@ def _compiled(potential, config: SamplerConfig, buffer: int, chain_method: str):
             jax.jit(jax.vmap(advance, in_axes=(0, None, None, None, None))))
 
 
-def rewhiten(z, x0, chol, dense: bool = True):
+REWHITEN_FACTOR = 20.0
+"""A warm-up phase re-whitens only if the draws' covariance in the current whitened
+coordinates has an eigenvalue beyond this factor from 1 (either way). 4 chains x 25
+draws in 30 dimensions put the eigenvalues of an already right whitening at
+0.09-4.1 (12 clean series x 100 blows): re-whitening from that noise doubled the
+leapfrog steps (15 vs 8 per iteration); the Laplace whitening of the replica's
+hierarchy is off by factors 25-65 in its spreads, which re-whitening corrects."""
+
+
+def rewhiten(z, x0, chol, dense: bool = True, factor: float = REWHITEN_FACTOR):
     """New ``(x0, L)`` from draws ``z`` (n x dim, pooled over chains) in the current
     whitened coordinates: their mean and covariance, shrunk towards the current
-    whitening (the identity in ``z``) with weight ``dim / (n + dim)``."""
+    whitening (the identity in ``z``) with weight ``dim / (n + dim)``; or ``(x0, L)``
+    unchanged where no direction's variance is off by more than ``factor``
+    (:data:`REWHITEN_FACTOR`)."""
     z = np.asarray(z)
     n, dim = z.shape
     mean = z.mean(axis=0)
     cov = np.cov(z, rowvar=False).reshape(dim, dim) if n > 1 else np.eye(dim)
     if not dense:
         cov = np.diag(np.diag(cov))
+    eigenvalues = np.linalg.eigvalsh(cov)
+    if n < 2 or (eigenvalues.max() <= factor and eigenvalues.min() >= 1.0 / factor):
+        return np.asarray(x0), np.asarray(chol)
     cov = (n * cov + dim * np.eye(dim)) / (n + dim)
     chol = np.asarray(chol)
     return np.asarray(x0) + chol @ mean, chol @ np.linalg.cholesky(cov)
@@ -166,7 +180,7 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
     Warm-up runs in phases (:func:`_phase_lengths`): the first in the given
     whitening, each next one re-whitened from the second half of the previous
     phase's draws, pooled over the chains run together (:func:`rewhiten`); each
-    adapts the step size, and the draws use the smallest of the chains' step sizes.
+    adapts the step size, and the draws use the median of the chains' step sizes.
     ``potential`` must be a hashable function (the compiled loop is cached on it).
     Chains start at ``z ~ N(0, jitter^2)`` around ``x0``, so that R-hat compares
     chains that did not start at one point.
@@ -220,11 +234,13 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
                     tail = out[0][:, length // 2:].reshape(-1, dim)
                     g_x0, g_chol = rewhiten(tail, g_x0, g_chol, config.dense_mass)
                 z = np.linalg.solve(g_chol, (x_now - g_x0).T).T
-        # One step size for the chains run together, the smallest one adapted: a
+        # One step size for the chains run together, the median of those adapted: a
         # chain's dual averaging is noisy (on the replica the four chains' step sizes
-        # differed by 1.8x), and the chains with the larger ones diverged in the tail
-        # of tau_K_v, where a non-centred hierarchy is stiffest.
-        common = np.full(width, np.min(np.asarray(state.adapt_state.step_size)))
+        # differed by 1.8x). The smallest one, used before, was chosen against
+        # divergences in the tail of tau_K_v under the classic parameterisation; with
+        # the data-centred one the replica had 0 divergences either way and took 15
+        # leapfrog steps per iteration with the median against 44.5 with the smallest.
+        common = np.full(width, np.median(np.asarray(state.adapt_state.step_size)))
         state = state._replace(adapt_state=state.adapt_state._replace(
             step_size=jnp.asarray(common)))
         state, out = run(state, config.draws, g_x0, g_chol)
@@ -262,5 +278,5 @@ def clear_caches() -> None:
     _compiled.cache_clear()
 
 
-__all__ = ["Draws", "PHASES", "SEGMENTS", "SamplerConfig", "clear_caches", "rewhiten",
-           "run_nuts"]
+__all__ = ["Draws", "PHASES", "REWHITEN_FACTOR", "SEGMENTS", "SamplerConfig", "clear_caches",
+           "rewhiten", "run_nuts"]
