@@ -94,6 +94,36 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     assert (out / "impacts.csv").read_text() == before
 
 
+def test_a_state_ahead_of_its_restart_resumes_from_the_restart(spec, tmp_path, capsys):
+    """The campaign script commits restarts less often than states: a checkout with a
+    state after blow 2 and only the restart after blow 1 recomputes blow 2 from that
+    restart, and gets the same depth (the engine is deterministic on one thread)."""
+    longer = tmp_path / "three.toml"
+    longer.write_text(spec.read_text().replace("blows = 2", "blows = 3"))
+    out = tmp_path / "out"
+    folder = out / "state" / "smoke"
+    assert main(["dem", str(longer), "--out", str(out), "--max-blows", "1"]) == 0
+    kept = tmp_path / "blow_001.restart.gz"
+    shutil.copy(folder / "blow_001.restart.gz", kept)
+    assert main(["dem", str(longer), "--out", str(out), "--max-blows", "1"]) == 0
+    ahead = json.loads((folder / "state.json").read_text())
+    assert ahead["blows_done"] == 2 and ahead["restart"] == "blow_002.restart.gz"
+    (folder / "blow_002.restart.gz").unlink()  # what a checkout of a progress commit holds
+    shutil.copy(kept, folder / "blow_001.restart.gz")
+    capsys.readouterr()
+    assert main(["dem", str(longer), "--out", str(out), "--max-blows", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "state after blow 2 but the newest restart is after blow 1" in text
+    state = json.loads((folder / "state.json").read_text())
+    assert state["blows_done"] == 2 and len(state["wall_clock_s"]) == 2
+    assert state["depths_m"] == pytest.approx(ahead["depths_m"], rel=0, abs=1e-9)
+    # no restart at all: refused with the reason, nothing changed
+    (folder / "blow_002.restart.gz").unlink()
+    assert main(["dem", str(longer), "--out", str(out)]) == 2
+    assert "cannot be resumed" in capsys.readouterr().err
+    assert json.loads((folder / "state.json").read_text()) == state
+
+
 def test_bad_specs_are_refused_naming_the_entry(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text(SPEC.replace('bed = "cup"', 'bed = "mug"'))

@@ -68,6 +68,10 @@ class SpecChanged(ValueError):
     """A bed or series on disk was computed with other settings than the spec's."""
 
 
+class CannotResume(ValueError):
+    """A running series' folder holds no restart file to resume it from."""
+
+
 def material_settings(campaign: Campaign) -> dict:
     """What a prepared bed depends on: grains and contacts."""
     from dataclasses import asdict
@@ -165,7 +169,7 @@ def _rewind_to_restart(state: dict, folder: Path, say) -> None:
     found = sorted(int(p.name[5:8]) for p in folder.glob("blow_[0-9][0-9][0-9].restart.gz"))
     found = [k for k in found if k <= state["blows_done"]]
     if not found:
-        raise FileNotFoundError(
+        raise CannotResume(
             f"{folder}: state.json names {state.get('restart')!r} after blow "
             f"{state['blows_done']}, and no restart file of an earlier blow is there: "
             "the series cannot be resumed (delete its folder to start it again)")
@@ -430,5 +434,5 @@ def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
                 path.unlink()
 
 
-__all__ = ["SpecChanged", "bed_ready", "provenance", "run_campaign", "run_checks", "run_series",
+__all__ = ["CannotResume", "SpecChanged", "bed_ready", "provenance", "run_campaign", "run_checks", "run_series",
            "uehara_depth", "write_dataset_from_states"]
