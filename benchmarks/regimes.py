@@ -65,6 +65,7 @@ def main() -> None:
     parser.add_argument("--chain-method", default="parallel",
                         choices=["parallel", "vectorized", "sequential"])
     parser.add_argument("--skip-scipy", action="store_true")
+    parser.add_argument("--progress", action="store_true", help="the sampler's progress lines")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     if args.chain_method == "parallel":
@@ -76,7 +77,7 @@ def main() -> None:
           f"{platform.machine()}, jax {jax.__version__}; {args.chains} chains "
           f"{args.chain_method}, warm-up {args.warmup}, draws {draws}", flush=True)
     settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=draws,
-                                 chain_method=args.chain_method, progress_bar=False)
+                                 chain_method=args.chain_method, progress_bar=args.progress)
     rows = []
     for name in args.regimes.split(","):
         data = campaign(*REGIMES[name])

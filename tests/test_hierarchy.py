@@ -3,6 +3,8 @@ model is the same whatever the centring constants), the centring constants from 
 series at a time, and the sampler's geometry on clean data (no preparation or
 impact-to-impact scatter), where the spreads go to zero."""
 
+from dataclasses import replace
+
 import numpy as np
 import numpyro
 import pytest
@@ -188,6 +190,33 @@ def test_unconstrained_start_is_initialize_models():
                                        rtol=0, atol=1e-12)
 
 
+def test_a_cached_potential_starts_each_data_set_from_its_own_start():
+    """The data-centred prior depends on each data set's centres: a potential
+    compiled for one data set must start another of the same shape from that one's
+    own start (a start cached with the potential sent the third of three regime fits
+    to the tree-depth limit)."""
+    import jax
+    from jax.flatten_util import ravel_pytree
+    from numpyro.infer.util import initialize_model
+
+    from granular_hammer.inference import fit
+
+    settings = InferenceSettings()
+    first = series_centres(prepare(_clean_campaign(n_experiments=3, n_impacts=15)), settings)
+    second = series_centres(prepare(_clean_campaign(n_experiments=3, n_impacts=15, seed=5)),
+                            settings)
+    second = replace(second, centre=second.centre + 0.3)
+    model = fit._model_of(settings, fit.Priors(), first)
+    pot = fit._potential(model, first, 0)
+    assert fit._potential(model, second, 0) is pot  # one compilation for both
+    for data in (first, second):
+        ref = initialize_model(jax.random.PRNGKey(0), model, model_args=(data,),
+                               init_strategy=fit.init_to_prior_bulk()).param_info.z
+        np.testing.assert_allclose(np.asarray(pot.start(data)), ravel_pytree(ref)[0],
+                                   rtol=0, atol=1e-12)
+    assert not np.allclose(pot.start(first), pot.start(second))
+
+
 def test_rewhiten_ignores_noise_and_corrects_a_wrong_direction():
     from granular_hammer.inference.sampling import REWHITEN_FACTOR, rewhiten
 
@@ -213,8 +242,8 @@ def test_constrained_draws_in_blocks_equal_one_call():
     problem = prepare(_clean_campaign(n_experiments=2, n_impacts=10))
     model = fit._model_of(InferenceSettings(hierarchical=False), fit.Priors(), problem)
     pot = fit._potential(model, problem, 0)
-    xs = np.asarray(pot.start) + 0.1 * np.random.default_rng(0).normal(
-        size=(fit.CONSTRAIN_BLOCK + 5, pot.start.size))
+    start = np.asarray(pot.start(problem))
+    xs = start + 0.1 * np.random.default_rng(0).normal(size=(fit.CONSTRAIN_BLOCK + 5, start.size))
     blocks = fit.constrained(pot, problem, xs)
     one = pot.constrain_all(problem, xs)
     for name, value in one.items():

@@ -88,7 +88,7 @@ def _shape_key(problem: Problem):
 class _Potential(NamedTuple):
     """Compiled pieces of one model on data of one shape (see :func:`_potential`)."""
 
-    start: jnp.ndarray  # flat unconstrained start (prior medians; data-independent)
+    start: object  # problem -> flat unconstrained start (init_to_prior_bulk)
     unravel: object
     energy: object  # (problem, x) -> potential energy (traced by the sampler)
     value_and_grad: object  # (problem, x) -> (potential, gradient)
@@ -112,15 +112,20 @@ def init_to_prior_bulk(site=None):
     return init_to_median(site)
 
 
-def unconstrained_start(model, problem: Problem, seed: int) -> dict:
-    """The unconstrained start of every latent sample site (:func:`init_to_prior_bulk`),
-    as numpyro's ``initialize_model`` finds it on its first try, but from one compiled
-    trace of the model: eagerly, ``initialize_model`` ran the model op by op (about 170
-    small compilations, 5-16 s per fit); compiled, the likelihood is dead code."""
+def _start_function(model, seed: int):
+    """``start(data)``: the unconstrained start of every latent sample site
+    (:func:`init_to_prior_bulk`), as numpyro's ``initialize_model`` finds it on its
+    first try, but compiled: eagerly, ``initialize_model`` ran the model op by op
+    (about 170 small compilations, 5-16 s per fit); compiled, the likelihood is dead
+    code. A function of the data, not a constant of the cached potential: the
+    data-centred prior of ``eps_K`` depends on each data set's centres (a start
+    cached from the first data set of a shape sent a later fit's mode search to a
+    bad point, and its warm-up to the tree-depth limit)."""
     from numpyro.distributions import biject_to
     from numpyro.handlers import seed as seeded
     from numpyro.handlers import substitute, trace
 
+    @jax.jit
     def start(data):
         key = jax.random.split(jax.random.PRNGKey(seed))[1]  # initialize_model's first key
         model_trace = trace(substitute(seeded(model, key), substitute_fn=init_to_prior_bulk())
@@ -130,7 +135,12 @@ def unconstrained_start(model, problem: Problem, seed: int) -> dict:
                 if site["type"] == "sample" and not site["is_observed"]
                 and not site["fn"].support.is_discrete}
 
-    return jax.jit(start)(problem)
+    return start
+
+
+def unconstrained_start(model, problem: Problem, seed: int) -> dict:
+    """The start of every latent site on ``problem`` (see :func:`_start_function`)."""
+    return _start_function(model, seed)(problem)
 
 
 def _potential(model, problem: Problem, seed: int) -> _Potential:
@@ -140,9 +150,13 @@ def _potential(model, problem: Problem, seed: int) -> _Potential:
     key = (model, seed, _shape_key(problem))
     if key in _POTENTIALS:
         return _POTENTIALS[key]
-    values = unconstrained_start(model, problem, seed)
-    flat, unravel = ravel_pytree(values)
+    start_values = _start_function(model, seed)
+    values = start_values(problem)
+    _, unravel = ravel_pytree(values)
     names = tuple(values)
+
+    def start(data):
+        return ravel_pytree(start_values(data))[0]
 
     def energy(data, x):
         return potential_energy(model, (data,), {}, unravel(x))
@@ -164,7 +178,7 @@ def _potential(model, problem: Problem, seed: int) -> _Potential:
 
     if len(_POTENTIALS) > 16:
         _POTENTIALS.clear()
-    _POTENTIALS[key] = _Potential(flat, unravel, energy, value_and_grad, constrain,
+    _POTENTIALS[key] = _Potential(start, unravel, energy, value_and_grad, constrain,
                                   constrain_all)
     return _POTENTIALS[key]
 
@@ -223,7 +237,7 @@ def _saddle_free(hessian, floor: float = 1.0, power: float = 1.0):
 
 
 def _mode_and_hessian(pot: _Potential, problem: Problem, newton_steps: int = 30):
-    """The posterior mode from ``pot.start`` and the Hessian there (central
+    """The posterior mode from ``pot.start(problem)`` and the Hessian there (central
     differences of the exact gradient): ``(x, hessian, converged)``.
 
     BFGS, its inverse Hessian started from the saddle-free curvature at the start
@@ -242,10 +256,10 @@ def _mode_and_hessian(pot: _Potential, problem: Problem, newton_steps: int = 30)
         value, gradient = pot.value_and_grad(problem, jnp.asarray(x))
         return float(value), np.asarray(gradient, dtype=float)
 
-    x = np.asarray(pot.start, dtype=float)
+    x = np.asarray(pot.start(problem), dtype=float)
     value, gradient = objective(x)
     if not np.isfinite(value):
-        return pot.start, _hessian(grad, pot.start), False
+        return jnp.asarray(x), _hessian(grad, jnp.asarray(x)), False
     inverse = _saddle_free(_hessian(grad, jnp.asarray(x)), power=-1.0)
     result = minimize(objective, x, jac=True, method="BFGS",
                       options={"maxiter": 1000, "gtol": 1e-8,
@@ -465,14 +479,19 @@ def _until_converged(pot: _Potential, problem: Problem, settings: InferenceSetti
     ``draws="auto"``: done when every variable that the verdict judges has R-hat <=
     :data:`~granular_hammer.inference.posterior.R_HAT_TARGET` and bulk and tail ESS >=
     the target; otherwise as many more draws as the ESS so far says are missing
-    (+20 %), at least a quarter of those drawn. Prints each round's numbers."""
+    (+20 %), at least a quarter of those drawn and at most as many again. Prints each
+    round's numbers."""
     def more(draws) -> int:
         n = draws.x.shape[1]
         values = constrained(pot, problem, draws.x.reshape(-1, draws.x.shape[-1]))
         r_hat, bulk, tail = convergence(judged_draws(values, settings.chains))
         done = r_hat <= R_HAT_TARGET and min(bulk, tail) >= settings.ess_target
         ratio = settings.ess_target / max(min(bulk, tail), 1.0)
-        extra = 0 if done else max(math.ceil(n * (1.2 * ratio - 1.0)), math.ceil(n / 4))
+        # at least a quarter of the draws so far, at most as many again: a round whose
+        # ESS is still poor (an early check, a chain that has not mixed yet) does not
+        # commit the run to the cap at once
+        extra = 0 if done else min(max(math.ceil(n * (1.2 * ratio - 1.0)), math.ceil(n / 4)),
+                                   n)
         if settings.progress_bar:
             print(f"  draws auto: {n}/chain, max R-hat {r_hat:.3f}, min ESS bulk {bulk:.0f} "
                   f"tail {tail:.0f}" + ("" if done else f": {extra} more per chain"),
