@@ -54,6 +54,30 @@ def campaign(preparation: float, scatter: float, n_experiments: int = 12,
     return Dataset(data.experiments, impacts, f"regime p{preparation} s{scatter}")
 
 
+def command_seconds(data) -> tuple[float, float]:
+    """Wall clock of ``granular-hammer infer`` on ``data`` in a new process: with an
+    empty compilation cache, then with the cache the first run left."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    from granular_hammer.data.schema import write_dataset
+
+    exe = Path(sys.executable).with_name("granular-hammer")
+    seconds = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = write_dataset(data, Path(tmp) / "data")
+        env = {**os.environ, "XDG_CACHE_HOME": str(Path(tmp) / "cache")}
+        for k in range(2):
+            start = time.perf_counter()
+            subprocess.run([str(exe), "infer", str(folder), "--out", str(Path(tmp) / f"out{k}")],
+                           env=env, check=True, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+            seconds.append(time.perf_counter() - start)
+    return seconds[0], seconds[1]
+
+
 def main() -> None:
     from inference import scipy_point_fit  # the peer of benchmarks/inference.py (same folder)
 
@@ -66,6 +90,11 @@ def main() -> None:
                         choices=["parallel", "vectorized", "sequential"])
     parser.add_argument("--skip-scipy", action="store_true")
     parser.add_argument("--progress", action="store_true", help="the sampler's progress lines")
+    parser.add_argument("--command", action="store_true",
+                        help="also time the command line (`granular-hammer infer DIR --out "
+                             "OUT` in a new process, from its start to its exit, outputs "
+                             "and plots included): once with an empty compilation cache, "
+                             "once with the cache that run left")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     if args.chain_method == "parallel":
@@ -103,6 +132,12 @@ def main() -> None:
                "K_v": table.loc["K_v", "mean"], "K_v_sd": table.loc["K_v", "sd"],
                "K_z": table.loc["K_z", "mean"], "K_z_sd": table.loc["K_z", "sd"],
                "scipy_K_v": point.get("K_v"), "scipy_K_z": point.get("K_z")}
+        if args.command:
+            row["command_cold_s"], row["command_warm_s"] = command_seconds(data)
+            row["command_cold_ratio"] = row["command_cold_s"] / point["seconds"]
+            row["command_warm_ratio"] = row["command_warm_s"] / point["seconds"]
+            print(f"{name:6s} command {row['command_cold_s']:.1f} s (empty cache), "
+                  f"{row['command_warm_s']:.1f} s (warm cache)", flush=True)
         rows.append(row)
         print(f"{name:6s} posterior {seconds:6.1f} s ({row['draws_per_chain']} draws/chain, "
               f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "
