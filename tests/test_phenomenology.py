@@ -167,3 +167,54 @@ def test_report_refuses_bad_data_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "impacts.csv" in err and "row 4" in err and "depth_m" in err
     assert not out.exists()
+
+
+def test_report_on_virtual_experiments_states_what_they_are_and_the_first_blow(tmp_path):
+    """A data folder with a DEM provenance gets a section saying what the data are,
+    the bed's checks, and each first blow measured and from the model with the
+    paper's K (checked against the diffrax solver, an independent integration)."""
+    import json
+
+    exps = replica_experiments()
+    exps = exps[exps["experiment_id"].isin(["fig2a_h100", "fig4_dD40"])].reset_index(drop=True)
+    data = simulate_dataset(exps, 3.0, 5.0, janssen_length=np.where(
+        exps["container_diameter_m"].notna(), 0.25 * exps["container_diameter_m"], np.nan),
+        n_impacts=6, seed=1, solver="closed_form")
+    folder = write_dataset(data, tmp_path / "dem")
+    (folder / "provenance.json").write_text(json.dumps({
+        "what": "virtual experiments: discrete-element simulations, not measurements",
+        "engine": "LAMMPS 20250722", "material": {"grain_diameter_min_m": 1.8e-3,
+                                                  "grain_diameter_max_m": 2.2e-3,
+                                                  "normal_stiffness_n_m": 12000.0,
+                                                  "restitution": 0.5, "friction": 0.5},
+        "series": {"fig2a_h100": {"bed": "wide", "blows_done": 6, "status": "running",
+                                  "wall_clock_s": [3600.0]}}}))
+    (folder / "checks.json").write_text(json.dumps({
+        "repose": {"angle_deg": 15.5, "mu": 0.277},
+        "ball_drops": {"0.050": {"drop_height_m": 0.05, "ball_diameter_m": 0.016,
+                                 "depth_m": 0.02, "uehara_depth_m": 0.025,
+                                 "ratio_dem_to_uehara": 0.8}}}))
+    out = tmp_path / "report"
+    assert main(["report", str(folder), "--out", str(out)]) == 0
+    page = (out / "report.md").read_text()
+    section = page[page.index("## Virtual experiments"):page.index("## Caveats")]
+    assert "discrete-element simulations** (LAMMPS 20250722)" in section
+    assert "| fig2a_h100 | wide | 6 | running | 1.00 |" in section
+    assert "15.5 degrees (mu = 0.277)" in section and "| 5 | 16 | 20.0 | 25.0 | 0.80 |" in section
+    reference = simulate_dataset(exps, gh.paper.ESTIMATES["K_v"], gh.paper.ESTIMATES["K_z"],
+                                 janssen_length=np.where(exps["container_diameter_m"].notna(),
+                                                         0.25 * exps["container_diameter_m"],
+                                                         np.nan),
+                                 n_impacts=1, solver="diffrax")
+    for row, measured, z1 in zip(exps.itertuples(), data.impacts.query("impact == 1").depth_m,
+                                 reference.impacts.depth_m, strict=True):
+        first_blows = section[section.index("The first blow"):]
+        line = next(x for x in first_blows.splitlines()
+                    if x.startswith(f"| {row.experiment_id} |"))
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert float(cells[2]) == pytest.approx(1e3 * (measured - row.initial_depth_m), rel=2e-3)
+        assert float(cells[3]) == pytest.approx(1e3 * (z1 - row.initial_depth_m), rel=2e-3)
+    # a data set without a DEM provenance has no such section
+    plain = write_dataset(data, tmp_path / "plain")
+    assert main(["report", str(plain), "--out", str(tmp_path / "r2")]) == 0
+    assert "## Virtual experiments" not in (tmp_path / "r2" / "report.md").read_text()

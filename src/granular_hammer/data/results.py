@@ -24,6 +24,10 @@ SUMMARY = "summary.csv"
 DIAGNOSTICS = "diagnostics.txt"
 DATA = "data"
 TRUTH = "truth.json"
+PROVENANCE = "provenance.json"  # a DEM campaign's description (granular_hammer.dem)
+CHECKS = "checks.json"  # its bed's checks against measured physics
+SIDE_FILES = (TRUTH, PROVENANCE, CHECKS)
+"""Files that describe a data set and travel with its copy in an ``infer`` folder."""
 COMPARISON = "comparison.csv"
 COMPARISON_TOTALS = "comparison_totals.csv"
 COMPARISON_MARKDOWN = "comparison.md"
@@ -38,15 +42,17 @@ def is_fit_folder(folder) -> bool:
 
 
 def write_fit(out, dataset, idata, summary, verdict: str, data_source=None) -> Path:
-    """Write a fit: the data (and the truth file of a simulated data set found in
-    ``data_source``), ``posterior.nc``, ``summary.csv`` and ``diagnostics.txt``."""
+    """Write a fit: the data (and the :data:`SIDE_FILES` found in ``data_source``: the
+    truth of a simulated data set, the provenance and checks of a DEM campaign),
+    ``posterior.nc``, ``summary.csv`` and ``diagnostics.txt``."""
     from granular_hammer.data.schema import write_dataset
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_dataset(dataset, out / DATA)
-    if data_source is not None and (Path(data_source) / TRUTH).exists():
-        shutil.copy(Path(data_source) / TRUTH, out / DATA / TRUTH)
+    for name in SIDE_FILES if data_source is not None else ():
+        if (Path(data_source) / name).exists():
+            shutil.copy(Path(data_source) / name, out / DATA / name)
     idata.to_netcdf(str(out / POSTERIOR))
     summary.to_csv(out / SUMMARY, index_label="parameter")
     (out / DIAGNOSTICS).write_text(verdict + "\n")

@@ -73,6 +73,93 @@ def _truth(dataset: Dataset) -> dict | None:
     return json.loads(path.read_text())
 
 
+def _side_file(dataset: Dataset, name: str) -> dict | None:
+    import json
+
+    path = Path(str(dataset.source)) / name
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _first_blows(dataset: Dataset, summary: pd.DataFrame | None) -> pd.DataFrame:
+    """Each series' first increment z_1 - z_0: measured, the model's with the paper's
+    estimates (K_v 6, K_z 15, lambda = D/4 where confined) and, given a posterior,
+    with each experiment's posterior-mean K_v, K_z and the mean lambda/D."""
+    from granular_hammer.data.synthetic import simulate_dataset
+
+    table = dataset.experiments.reset_index(drop=True)
+    confined = dataset.confinement() >= CONFINED_ABOVE
+    quarter = np.where(confined, table["container_diameter_m"] / 4.0, np.nan)
+    first = dataset.impacts[dataset.impacts["impact"] == 1].set_index("experiment_id")
+    rows = pd.DataFrame({"experiment_id": table["experiment_id"],
+                         "d/D": np.round(dataset.confinement(), 3)})
+    rows["measured z_1 - z_0 [mm]"] = [
+        to_mm(first.loc[e, "depth_m"] - z0) if e in first.index else np.nan
+        for e, z0 in zip(table["experiment_id"], table["initial_depth_m"], strict=True)]
+
+    def increments(kv, kz, lam):
+        sim = simulate_dataset(table, kv, kz, janssen_length=lam, n_impacts=1,
+                               solver="closed_form")
+        z1 = sim.impacts.set_index("experiment_id")["depth_m"]
+        return [to_mm(z1[e] - z0) for e, z0 in zip(table["experiment_id"],
+                                                   table["initial_depth_m"], strict=True)]
+
+    rows["paper's K [mm]"] = increments(PAPER["K_v"], PAPER["K_z"], quarter)
+    if summary is not None:
+        def per(name):
+            return np.array([summary.loc[f"{name}[{e}]", "mean"] for e in table["experiment_id"]])
+
+        ratio = summary.loc["lambda/D", "mean"] if "lambda/D" in summary.index else 0.25
+        lam = np.where(confined, table["container_diameter_m"] * ratio, np.nan)
+        rows["posterior K [mm]"] = increments(per(sites.K_V_EXPERIMENT),
+                                              per(sites.K_Z_EXPERIMENT), lam)
+    return rows.map(lambda v: f"{v:.3g}" if isinstance(v, float) else v)
+
+
+def _virtual_experiments(dataset: Dataset, posterior) -> list[str]:
+    """A section on DEM data (a ``provenance.json`` from :mod:`granular_hammer.dem`
+    beside the data): what they are, the bed's checks, the first blow."""
+    provenance = _side_file(dataset, results.PROVENANCE)
+    if provenance is None or not str(provenance.get("what", "")).startswith("virtual"):
+        return []
+    material = provenance.get("material", {})
+    lines = ["## Virtual experiments", "",
+             f"**These data are discrete-element simulations** ({provenance.get('engine')}), "
+             "not measurements and not the model's own data: what the model gets wrong on "
+             "them is a finding about the model or about DEM grains. Grains "
+             f"{material.get('grain_diameter_min_m', np.nan) * 1e3:.2g}-"
+             f"{material.get('grain_diameter_max_m', np.nan) * 1e3:.2g} mm, contacts k_n "
+             f"{material.get('normal_stiffness_n_m')} N/m, restitution "
+             f"{material.get('restitution')}, friction {material.get('friction')} "
+             "(`provenance.json` has the rest).", ""]
+    series = provenance.get("series", {})
+    if series:
+        status = pd.DataFrame([{"series": k, "bed": v.get("bed"), "blows": v.get("blows_done"),
+                                "status": v.get("status"),
+                                "core-hours": f"{sum(v.get('wall_clock_s', [])) / 3600:.2f}"}
+                               for k, v in series.items()])
+        lines += ["Campaign status (series not `finished` are still being computed; their "
+                  "depths so far are fitted):", "", _markdown_table(status), ""]
+    checks = _side_file(dataset, results.CHECKS)
+    if checks and "repose" in checks:
+        mu = checks["repose"]["mu"]
+        lines += [f"The bed against measured physics: angle of repose "
+                  f"{checks['repose']['angle_deg']:.1f} degrees (mu = {mu:.3f}); a ball "
+                  "dropped from three heights against Uehara et al.'s law "
+                  "`(0.14/mu) (rho_b/rho_g)^(1/2) D_b^(2/3) H^(1/3)` with that mu:", ""]
+        drops = pd.DataFrame([{"h [cm]": f"{100 * d['drop_height_m']:.0f}",
+                               "D_b [mm]": f"{1e3 * d['ball_diameter_m']:.0f}",
+                               "DEM depth [mm]": f"{1e3 * d['depth_m']:.1f}",
+                               "Uehara [mm]": f"{1e3 * d['uehara_depth_m']:.1f}",
+                               "ratio": f"{d['ratio_dem_to_uehara']:.2f}"}
+                              for d in checks.get("ball_drops", {}).values()])
+        if len(drops):
+            lines += [_markdown_table(drops), ""]
+    lines += ["The first blow, measured and from the model (closed form, no weight):", "",
+              _markdown_table(_first_blows(dataset, None if posterior is None
+                                           else posterior[0])), ""]
+    return lines
+
+
 def _truth_value(truth: dict, name: str) -> float:
     kv, kz = truth.get("K_v", np.nan), truth.get("K_z", np.nan)
     a, b = scaling_amplitudes(kv, kz)
@@ -214,6 +301,7 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
                   if inputs.posterior_dir else None)
     if comparison is not None:
         lines += [comparison.replace("## Model comparison", "## 5. Model comparison"), ""]
+    lines += _virtual_experiments(dataset, posterior)
     lines += ["## Caveats", "",
               "- The master curve is an interpolation between the asymptotes `z_N - z_0 = N L0` "
               "and `z_N^3 - z_0^3 = 3 N (T0 v_i)^2 L0`; with `z_0` comparable to `z_N` (50 mm "
