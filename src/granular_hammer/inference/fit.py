@@ -200,8 +200,8 @@ class LaplaceStart(NamedTuple):
 
 def laplace_start(problem: Problem, settings: InferenceSettings,
                   priors: Priors = Priors()) -> LaplaceStart:
-    """Posterior mode (L-BFGS from the prior median, unconstrained space) and the
-    inverse Hessian there: NUTS samples in coordinates whitened by it.
+    """Posterior mode (:func:`_mode_and_hessian`, unconstrained space) and the inverse
+    Hessian there: NUTS samples in coordinates whitened by it.
 
     Directions of non-positive or tiny curvature (a hierarchical funnel near
     tau -> 0) get unit variance, the prior's scale, so the matrix is always positive

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# What the paper's model does on the DEM campaign (data/dem): the posterior, the
+# comparison of the unbounded and confined laws (PSIS-LOO, leave-future-out, Pareto k),
+# the report (with its virtual-experiment section) and leave-one-set-up-out
+# predictions against the 94 % band. Writes under OUT (default results/dem):
+#   OUT/fit/        infer output, comparison.* beside it (read by the report)
+#   OUT/report/     report.md and figures
+#   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
+# Usage: ./scripts/dem_analysis.sh [OUT]     (about 10-20 minutes on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+./scripts/setup.sh
+OUT=${1:-results/dem}
+gh=.venv/bin/granular-hammer
+$gh validate data/dem
+$gh infer data/dem --out "$OUT/fit"
+$gh compare data/dem --models unbounded,confined,auto --out "$OUT/fit"
+$gh report "$OUT/fit" --out "$OUT/report"
+$gh holdout data/dem --out "$OUT/holdout"
