@@ -6,7 +6,7 @@
 #   OUT/fit/        infer output, comparison.* beside it (read by the report)
 #   OUT/report/     report.md and figures
 #   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
-# Usage: ./scripts/dem_analysis.sh [OUT]     (about 10-20 minutes on 2 cores)
+# Usage: ./scripts/dem_analysis.sh [OUT]     (about 15 minutes on 2 cores with 3 series)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
@@ -14,6 +14,6 @@ OUT=${1:-results/dem}
 gh=.venv/bin/granular-hammer
 $gh validate data/dem
 $gh infer data/dem --out "$OUT/fit"
-$gh compare data/dem --models unbounded,confined,auto --out "$OUT/fit"
+$gh compare data/dem --models unbounded,confined --out "$OUT/fit"
 $gh report "$OUT/fit" --out "$OUT/report"
 $gh holdout data/dem --out "$OUT/holdout"
