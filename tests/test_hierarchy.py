@@ -217,23 +217,20 @@ def test_a_cached_potential_starts_each_data_set_from_its_own_start():
     assert not np.allclose(pot.start(first), pot.start(second))
 
 
-def test_rewhiten_ignores_noise_and_corrects_a_wrong_direction():
-    from granular_hammer.inference.sampling import REWHITEN_FACTOR, rewhiten
+def test_rewhiten_corrects_a_wrong_direction():
+    from granular_hammer.inference.sampling import rewhiten
 
     rng = np.random.default_rng(3)
-    dim, n = 30, 100  # 4 chains x 25 draws: the sample covariance's eigenvalues scatter
+    dim, n = 30, 200  # 4 chains x 50 draws of the second half of a phase
     x0, chol = rng.normal(size=dim), np.diag(rng.uniform(0.5, 2.0, dim))
     z = rng.normal(size=(n, dim))
-    eigenvalues = np.linalg.eigvalsh(np.cov(z, rowvar=False))
-    assert eigenvalues.min() < 0.4 and eigenvalues.max() > 1.8  # far from 1, yet right
-    new_x0, new_chol = rewhiten(z, x0, chol)
-    np.testing.assert_array_equal(new_x0, x0)
-    np.testing.assert_array_equal(new_chol, chol)
-    z[:, 4] *= 9.0  # one direction 9x too narrow in sd (81x in variance)
-    assert 81 > REWHITEN_FACTOR
+    z[:, 4] = 4.0 * z[:, 4] + 1.0  # one direction 4x too narrow in sd, its mean off by 1
     new_x0, new_chol = rewhiten(z, x0, chol)
     variance = (new_chol @ new_chol.T)[4, 4] / chol[4, 4] ** 2
-    assert 40 < variance < 100, variance  # shrunk towards 1 by dim / (n + dim)
+    assert 9 < variance < 20, variance  # 16, shrunk towards 1 by dim / (n + dim)
+    assert abs((new_x0 - x0)[4] / chol[4, 4] - 1.0) < 0.4
+    others = np.delete(np.diag(new_chol @ new_chol.T) / np.diag(chol) ** 2, 4)
+    assert np.all((others > 0.6) & (others < 1.5)), others  # the rest stays near 1
 
 
 def test_constrained_draws_in_blocks_equal_one_call():

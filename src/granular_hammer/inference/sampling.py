@@ -125,30 +125,23 @@ def _compiled(potential, config: SamplerConfig, buffer: int, chain_method: str):
             jax.jit(jax.vmap(advance, in_axes=(0, None, None, None, None))))
 
 
-REWHITEN_FACTOR = 20.0
-"""A warm-up phase re-whitens only if the draws' covariance in the current whitened
-coordinates has an eigenvalue beyond this factor from 1 (either way). 4 chains x 25
-draws in 30 dimensions put the eigenvalues of an already right whitening at
-0.09-4.1 (12 clean series x 100 blows): re-whitening from that noise doubled the
-leapfrog steps (15 vs 8 per iteration); the Laplace whitening of the replica's
-hierarchy is off by factors 25-65 in its spreads, which re-whitening corrects."""
-
-
-def rewhiten(z, x0, chol, dense: bool = True, factor: float = REWHITEN_FACTOR):
+def rewhiten(z, x0, chol, dense: bool = True):
     """New ``(x0, L)`` from draws ``z`` (n x dim, pooled over chains) in the current
     whitened coordinates: their mean and covariance, shrunk towards the current
-    whitening (the identity in ``z``) with weight ``dim / (n + dim)``; or ``(x0, L)``
-    unchanged where no direction's variance is off by more than ``factor``
-    (:data:`REWHITEN_FACTOR`)."""
+    whitening (the identity in ``z``) with weight ``dim / (n + dim)``.
+
+    Always, not only where a direction is far off: skipping it unless some
+    eigenvalue of the draws' covariance was beyond a factor 20 (tried 2026-12-16)
+    left the replica's lambda/D direction, off by 14-16, unwhitened (1071 draws per
+    chain to the ESS target against 322), and gained nothing on clean data, where
+    warm-up noise puts the eigenvalues at 0.27-3.7 (13.9 against 14.7 leapfrog
+    steps per iteration, 300 against 234 draws)."""
     z = np.asarray(z)
     n, dim = z.shape
     mean = z.mean(axis=0)
     cov = np.cov(z, rowvar=False).reshape(dim, dim) if n > 1 else np.eye(dim)
     if not dense:
         cov = np.diag(np.diag(cov))
-    eigenvalues = np.linalg.eigvalsh(cov)
-    if n < 2 or (eigenvalues.max() <= factor and eigenvalues.min() >= 1.0 / factor):
-        return np.asarray(x0), np.asarray(chol)
     cov = (n * cov + dim * np.eye(dim)) / (n + dim)
     chol = np.asarray(chol)
     return np.asarray(x0) + chol @ mean, chol @ np.linalg.cholesky(cov)
@@ -278,5 +271,5 @@ def clear_caches() -> None:
     _compiled.cache_clear()
 
 
-__all__ = ["Draws", "PHASES", "REWHITEN_FACTOR", "SEGMENTS", "SamplerConfig", "clear_caches",
+__all__ = ["Draws", "PHASES", "SEGMENTS", "SamplerConfig", "clear_caches",
            "rewhiten", "run_nuts"]
