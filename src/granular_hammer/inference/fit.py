@@ -40,7 +40,7 @@ class InferenceSettings:
     warmup: int = 300
     draws: int | Literal["auto"] = "auto"  # per chain; "auto": until the targets below hold
     max_draws: int = 5000  # per chain, the cap of draws="auto"
-    ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every population parameter
+    ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every judged variable
     seed: int = 0
     model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
     hierarchical: bool = True
