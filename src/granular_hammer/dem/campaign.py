@@ -434,5 +434,5 @@ def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
                 path.unlink()
 
 
-__all__ = ["CannotResume", "SpecChanged", "bed_ready", "provenance", "run_campaign", "run_checks", "run_series",
-           "uehara_depth", "write_dataset_from_states"]
+__all__ = ["CannotResume", "SpecChanged", "bed_ready", "provenance", "run_campaign", "run_checks",
+           "run_series", "uehara_depth", "write_dataset_from_states"]
