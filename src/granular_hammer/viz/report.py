@@ -83,7 +83,8 @@ def _side_file(dataset: Dataset, name: str) -> dict | None:
 def _first_blows(dataset: Dataset, summary: pd.DataFrame | None) -> pd.DataFrame:
     """Each series' first increment z_1 - z_0: measured, the model's with the paper's
     estimates (K_v 6, K_z 15, lambda = D/4 where confined) and, given a posterior,
-    with each experiment's posterior-mean K_v, K_z and the mean lambda/D."""
+    with each experiment's posterior-mean K_v, K_z and the mean lambda/D (n/a for a
+    confined series of a fit without one lambda/D)."""
     from granular_hammer.data.synthetic import simulate_dataset
 
     table = dataset.experiments.reset_index(drop=True)
@@ -108,10 +109,14 @@ def _first_blows(dataset: Dataset, summary: pd.DataFrame | None) -> pd.DataFrame
         def per(name):
             return np.array([summary.loc[f"{name}[{e}]", "mean"] for e in table["experiment_id"]])
 
-        ratio = summary.loc["lambda/D", "mean"] if "lambda/D" in summary.index else 0.25
+        # one lambda/D for every container (the default --lambda janssen); with free
+        # lambdas per container, or none, the confined rows are left out
+        ratio = summary.loc["lambda/D", "mean"] if "lambda/D" in summary.index else np.nan
         lam = np.where(confined, table["container_diameter_m"] * ratio, np.nan)
-        rows["posterior K [mm]"] = increments(per(sites.K_V_EXPERIMENT),
-                                              per(sites.K_Z_EXPERIMENT), lam)
+        known = ~confined | np.isfinite(lam)
+        values = increments(per(sites.K_V_EXPERIMENT), per(sites.K_Z_EXPERIMENT),
+                            np.where(known, lam, np.nan))
+        rows["posterior K [mm]"] = np.where(known, values, np.nan)
     return rows.map(lambda v: f"{v:.3g}" if isinstance(v, float) else v)
 
 
