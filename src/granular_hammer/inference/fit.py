@@ -331,9 +331,10 @@ def choose_parameterisation(centred: Problem, hierarchy: str = "auto") -> tuple[
     ``auto``: the data-centred one wherever every series' no-pooling fit converged to
     a positive-definite block (its centring constants are then meaningful), the
     classic one (K_z centred, K_v non-centred) otherwise. Measured with converged
-    centres (2026-12-16 and the session before, 12 x 100 blows and the shipped
-    replica): data-centred 8-15 leapfrog steps per iteration against 29-64 for the
-    classic form, whose funnel at tau -> 0 is where clean data put the spreads. The
+    centres (2026-12-16): data-centred 14-15 leapfrog steps per iteration on 12 x 100
+    blows at 0, 3 and 15 % scatter and on the shipped replica (322 draws per chain,
+    115 s), the classic form 28.1 on the replica (282 draws, 196 s); on clean data
+    the classic form's funnel at tau -> 0 ran into the tree-depth limit. The
     line gives the no-pooling spread of log K_z beyond the series' own errors (the
     method of moments) against a series' own sd: how much the preparations differ.
     """

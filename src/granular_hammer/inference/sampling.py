@@ -231,8 +231,9 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
         # chain's dual averaging is noisy (on the replica the four chains' step sizes
         # differed by 1.8x). The smallest one, used before, was chosen against
         # divergences in the tail of tau_K_v under the classic parameterisation; with
-        # the data-centred one the replica had 0 divergences either way and took 15
-        # leapfrog steps per iteration with the median against 44.5 with the smallest.
+        # the data-centred one and the median the replica took 15 leapfrog steps per
+        # iteration with 0 divergences (2026-12-16; the previous session's note gave
+        # 44.5 steps with the smallest, not re-measured here).
         common = np.full(width, np.median(np.asarray(state.adapt_state.step_size)))
         state = state._replace(adapt_state=state.adapt_state._replace(
             step_size=jnp.asarray(common)))
