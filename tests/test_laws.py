@@ -94,6 +94,51 @@ def test_selection_by_index_under_vmap_matches_each_law():
         laws.law_index("cubic")
 
 
+def test_a_law_choice_evaluates_only_its_laws_and_selects_the_same(monkeypatch):
+    """A LawChoice over the laws that occur gives what the all-laws selection gives
+    (force and the filter's likelihood, a mixed lateral + Janssen campaign and a
+    one-law one), and does not evaluate the laws left out."""
+    from granular_hammer.inference.kalman import SeriesParameters
+    from granular_hammer.inference.likelihood import campaign_log_likelihood
+
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
+    prefactors = gh.Prefactors(6.0, 15.0, 0.025)
+    index = jnp.array([laws.LATERAL.index, laws.JANSSEN.index, laws.LATERAL.index])
+    force = jax.vmap(lambda k: laws.quasi_static_resistance(0.08, experiment, prefactors, k))
+    choice = laws.law_choice(np.asarray(index))
+    assert choice.used == (laws.LATERAL.index, laws.JANSSEN.index)
+    by_choice = jax.vmap(lambda k: laws.quasi_static_resistance(
+        0.08, experiment, prefactors, laws.LawChoice(k, choice.used)))(index)
+    np.testing.assert_array_equal(np.asarray(by_choice), np.asarray(force(index)))
+    # a law left out of ``used`` is not evaluated (here it would raise)
+    def broken(*args):
+        raise AssertionError("evaluated a law that cannot occur")
+
+    monkeypatch.setattr(laws, "LAWS", tuple(
+        entry if entry is laws.LATERAL else entry._replace(particular=broken)
+        for entry in laws.LAWS))
+    lateral = laws.LawChoice(jnp.asarray(0), (laws.LATERAL.index,))
+    assert float(laws.by_law(lateral, "particular", 0.05, 3e3, 12.0, LAM)) == float(
+        laws.LATERAL.particular(0.05, 3e3, 12.0, LAM))
+    with pytest.raises(AssertionError, match="cannot occur"):
+        laws.by_law(jnp.asarray(0), "particular", 0.05, 3e3, 12.0, LAM)
+    monkeypatch.undo()
+
+    n, blows = 3, 25
+    batch = jax.tree.map(lambda x: jnp.full((n,), x), experiment)
+    rng = np.random.default_rng(0)
+    depth = jnp.asarray(0.04 + 0.002 * np.arange(1, blows + 1)[None, :] ** 0.5
+                        + 1e-4 * rng.standard_normal((n, blows)))
+    mask = jnp.ones((n, blows), bool)
+    params = SeriesParameters(jnp.full(n, 6.0), jnp.full(n, 15.0), jnp.full(n, 0.025),
+                              jnp.full(n, 3e-4), jnp.full(n, 0.05))
+    for law in (index, jnp.zeros(n, int)):
+        every = campaign_log_likelihood(params, batch, depth, mask, law)
+        chosen = campaign_log_likelihood(params, batch, depth, mask,
+                                         laws.law_choice(np.asarray(law)))
+        np.testing.assert_allclose(np.asarray(chosen), np.asarray(every), rtol=1e-12)
+
+
 @pytest.mark.parametrize("law, exponent, tip", [(laws.POWER, 1.5, 0.0), (laws.POWER, 2.7, 3.0),
                                                (laws.JANSSEN, 2.0, 0.0),
                                                (laws.LATERAL_TIP, 2.0, 4.0)],

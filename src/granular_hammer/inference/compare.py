@@ -78,7 +78,7 @@ def _future_scores(problem, future, params, include_weight=False):
     one = functools.partial(innovation_log_densities, method=problem.solver,
                             include_weight=include_weight)
     per_impact = jax.vmap(one)(params, problem.experiments, problem.depth, problem.mask,
-                               jnp.asarray(problem.law))
+                               problem.law_choice)
     return jnp.sum(jnp.where(future & problem.mask, per_impact, 0.0), axis=1)
 
 

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from granular_hammer.inference.kalman import SeriesParameters, series_log_likelihood
+from granular_hammer.physics.laws import as_law
 from granular_hammer.physics.ode import SolverOptions, forward_mode_options, impact_series
 from granular_hammer.physics.parameters import Experiment
 
@@ -120,7 +121,7 @@ def campaign_depths(params: SeriesParameters, experiments: Experiment, n_impacts
     """
     n = jnp.shape(experiments.impactor_diameter)[0]
     return _jit_depths(_per_experiment(params, n), experiments,
-                       jnp.broadcast_to(jnp.asarray(law, dtype=int), (n,)), n_impacts, method,
+                       as_law(law, n), n_impacts, method,
                        options, include_weight)
 
 
@@ -152,7 +153,7 @@ def campaign_log_likelihood(params: SeriesParameters, experiments: Experiment, d
     Reverse-mode differentiable with respect to ``params``; compiled once per shape."""
     n = jnp.shape(depth)[0]
     return _jit_filter(_per_experiment(params, n), experiments, depth, mask,
-                       jnp.broadcast_to(jnp.asarray(law, dtype=int), (n,)), method, options,
+                       as_law(law, n), method, options,
                        include_weight)
 
 

@@ -220,15 +220,15 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                                         priors.increment_scatter))
         params = SeriesParameters(kv_e, kz_e, lam_e, jnp.full(n_exp, sigma),
                                   jnp.full(n_exp, scatter), tip_e, exponent_e)
-        log_lik = campaign_log_likelihood(params, experiments, problem.depth, problem.mask, law,
-                                          method, options, include_weight)
+        log_lik = campaign_log_likelihood(params, experiments, problem.depth, problem.mask,
+                                          problem.law_choice, method, options, include_weight)
         numpyro.factor(sites.DEPTH, jnp.sum(log_lik))
         return
     if noise != "measurement":
         raise ValueError(f"unknown noise model {noise!r}; use {' or '.join(NOISE_MODELS)}")
     depth = campaign_depths(SeriesParameters(kv_e, kz_e, lam_e, tip=tip_e, exponent=exponent_e),
-                            experiments, problem.n_impacts, law, method, options,
-                            include_weight)
+                            experiments, problem.n_impacts, problem.law_choice, method,
+                            options, include_weight)
     valid = jax.lax.stop_gradient(jnp.all(jnp.isfinite(depth), axis=1))
     ok = jnp.all(valid)
     # Double-where: never let a non-stopping impactor's inf depth reach the density.

@@ -90,7 +90,7 @@ def impact_coefficients(experiment: Experiment, prefactors: Prefactors, law=0,
         janssen_length=laws.safe_length(prefactors.janssen_length, law),
         speed_sq=experiment.impact_velocity**2,
         weight=2.0 * GRAVITY * jnp.asarray(weight_factor, dtype=float),
-        law=jnp.asarray(law, dtype=int),
+        law=laws.as_law(law),
         exponent=laws.safe_exponent(prefactors.exponent, law),
         diameter=d,
     )

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from granular_hammer.physics._types import Array
-from granular_hammer.physics.laws import can_stop
+from granular_hammer.physics.laws import as_law, can_stop
 from granular_hammer.physics.parameters import Experiment, ImpactorCannotStopError, Prefactors
 
 OneImpact = Callable[[Array, Experiment, Prefactors, Array, Array], tuple[Array, Array]]
@@ -82,7 +82,7 @@ def run_series(one_impact: OneImpact, experiment: Experiment, prefactors: Prefac
 
 def _run_series(one_impact, experiment, prefactors, n_impacts, law, include_weight,
                 increment_factors) -> ImpactSeries:
-    law = jnp.asarray(law, dtype=int)
+    law = as_law(law)
     stops, safe, weight_factor = safeguard(experiment, prefactors, law, include_weight)
     if increment_factors is None:
         increment_factors = jnp.ones(n_impacts)
@@ -115,7 +115,7 @@ def run_campaign(one_impact: OneImpact, experiments: Experiment, prefactors: Pre
     n = jnp.shape(experiments.impactor_diameter)[0]
     experiments = _broadcast_leading(experiments, n)
     prefactors = _broadcast_leading(prefactors, n)
-    law = jnp.broadcast_to(jnp.asarray(law, dtype=int), (n,))
+    law = as_law(law, n)
     if increment_factors is None:
         increment_factors = jnp.ones((n, n_impacts))
     return _jit_campaign(one_impact, experiments, prefactors, n_impacts, law,

@@ -15,7 +15,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from granular_hammer.physics.parameters import GRAVITY, Experiment, Prefactors
 
@@ -137,25 +139,85 @@ def law_index(name: str) -> int:
     raise ValueError(f"unknown friction law {name!r}; known: " + ", ".join(LAW_NAMES))
 
 
+class LawChoice:
+    """An experiment's law index together with the laws that can occur (static).
+
+    ``select`` and ``by_law`` given one evaluate only the laws in ``used``, instead of
+    every entry of :data:`LAWS` (a campaign on one law computes one law, not four): on
+    the 12 x 100 unbounded benchmark campaign the filter's gradient took 0.82 ms
+    instead of 1.33 ms (2026-12-16). ``used`` must hold every index that ``index``
+    takes; it is part of the tree's structure, not a leaf (``index`` is the leaf that
+    ``vmap`` batches). Built by :func:`law_choice`."""
+
+    __slots__ = ("index", "used")
+
+    def __init__(self, index, used: tuple[int, ...]):
+        self.index, self.used = index, tuple(used)
+
+    def __repr__(self) -> str:
+        return f"LawChoice(index={self.index!r}, used={self.used})"
+
+
+def _flatten_choice(choice: LawChoice):
+    return (choice.index,), choice.used
+
+
+jax.tree_util.register_pytree_node(
+    LawChoice, _flatten_choice, lambda used, children: LawChoice(children[0], used))
+
+
+def law_choice(law, used=None) -> LawChoice:
+    """``law`` (indices) as a :class:`LawChoice` over ``used`` (default: the indices
+    that occur in ``law``, which must then be concrete)."""
+    if isinstance(law, LawChoice):
+        return law
+    if used is None:
+        used = np.unique(np.asarray(law)).tolist()
+    return LawChoice(jnp.asarray(law, dtype=int), tuple(sorted(int(k) for k in used)))
+
+
+def as_law(law, n: int | None = None):
+    """A law argument as an int index array (broadcast to ``(n,)`` if given), or the
+    :class:`LawChoice` it is, with its index broadcast likewise."""
+    if isinstance(law, LawChoice):
+        index = law.index if n is None else jnp.broadcast_to(law.index, (n,))
+        return LawChoice(index, law.used)
+    law = jnp.asarray(law, dtype=int)
+    return law if n is None else jnp.broadcast_to(law, (n,))
+
+
+def _indices(law):
+    """``(index array, laws that can occur)`` of a law argument."""
+    if isinstance(law, LawChoice):
+        return law.index, law.used
+    return jnp.asarray(law), tuple(range(len(LAWS)))
+
+
 def select(law, values):
-    """``values[law]`` elementwise: every law's value is computed and the experiment's
-    picked (what ``lax.switch`` does under ``vmap`` anyway), so each entry must be
-    finite on every input (see :func:`safe_length`)."""
-    law = jnp.asarray(law)
-    out = values[0]
-    for k in range(1, len(values)):
-        out = jnp.where(law == k, values[k], out)
+    """``values[law]`` elementwise: the value of every law that can occur is computed
+    and the experiment's picked (what ``lax.switch`` does under ``vmap`` anyway), so
+    each such entry must be finite on every input (see :func:`safe_length`).
+    ``values`` has one entry per law of :data:`LAWS` (only those that can occur are
+    read); ``law`` is an index array or a :class:`LawChoice`."""
+    index, used = _indices(law)
+    out = values[used[0]]
+    for k in used[1:]:
+        out = jnp.where(index == k, values[k], out)
     return out
 
 
 def by_law(law, field: str, *args):
-    """Evaluate the table's ``field`` for every law and pick the experiment's; a law
-    without that function (no closed form) gives NaN."""
+    """Evaluate the table's ``field`` for every law that can occur and pick the
+    experiment's; a law without that function (no closed form) gives NaN."""
+    _, used = _indices(law)
     values = []
     for entry in LAWS:
         function = getattr(entry, field)
-        values.append(jnp.full(jnp.shape(args[0]), jnp.nan) if function is None
-                      else function(*args))
+        if entry.index not in used:
+            values.append(None)
+        else:
+            values.append(jnp.full(jnp.shape(args[0]), jnp.nan) if function is None
+                          else function(*args))
     return select(law, values)
 
 
@@ -266,7 +328,8 @@ def can_stop(start_depth, experiment: Experiment, prefactors: Prefactors, law,
 
 
 __all__ = [
-    "JANSSEN", "LATERAL", "LATERAL_TIP", "LAWS", "LAW_NAMES", "POWER", "FrictionLaw", "by_law",
+    "JANSSEN", "LATERAL", "LATERAL_TIP", "LAWS", "LAW_NAMES", "POWER", "FrictionLaw",
+    "LawChoice", "as_law", "by_law", "law_choice",
     "can_stop", "friction", "friction_confined", "friction_unbounded", "has_closed_form",
     "inertial_drag", "law_index", "net_resistance", "quasi_static_resistance", "safe_exponent",
     "safe_length", "select", "shape", "tip_pressure", "uses_exponent", "uses_length", "weight",
