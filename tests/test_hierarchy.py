@@ -167,6 +167,30 @@ def test_laplace_start_of_the_hierarchy_converges_on_clean_data():
     assert np.all(np.linalg.eigvalsh(np.asarray(start.covariance)) > 0)
 
 
+def test_hierarchy_s_mode_search_starts_from_the_no_pooling_fit_for_any_seed():
+    """Seeds 0-2 on 12 clean series x 100 blows: the mode search from the no-pooling
+    fit converges to one mode (the same potential to 1e-6 nats, every experiment's
+    K_v within 5 % of the true 4.5). From the prior's bulk alone (its medians from 15
+    random prior draws) seed 1 ended at potential -7287 against -7974, K_v from 0.0003
+    to 29, and sampling never left that point (R-hat 23)."""
+    import jax.numpy as jnp
+
+    from granular_hammer.inference import fit
+
+    problem = prepare(_regime_campaign())
+    energies = []
+    for seed in (0, 1, 2):
+        settings = InferenceSettings(seed=seed)
+        centred, separate = fit._no_pooling(problem, settings)
+        start = fit.laplace_start(centred, settings, separate=separate)
+        assert start.converged, seed
+        pot = fit._potential(fit._model_of(settings, fit.Priors(), centred), centred, seed)
+        energies.append(float(pot.energy(centred, start.x)))
+        kv = np.asarray(pot.constrain_all(centred, jnp.stack([start.x]))[sites.K_V_EXPERIMENT])
+        np.testing.assert_allclose(kv, 4.5, rtol=0.05)
+    np.testing.assert_allclose(energies, energies[0], rtol=0, atol=1e-6)
+
+
 def test_unconstrained_start_is_initialize_models():
     """The compiled start equals numpyro's eager ``initialize_model`` (pooled, both
     hierarchies, no pooling)."""

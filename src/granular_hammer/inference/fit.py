@@ -199,19 +199,62 @@ class LaplaceStart(NamedTuple):
 
 
 def laplace_start(problem: Problem, settings: InferenceSettings,
-                  priors: Priors = Priors()) -> LaplaceStart:
+                  priors: Priors = Priors(), separate: dict | None = None) -> LaplaceStart:
     """Posterior mode (:func:`_mode_and_hessian`, unconstrained space) and the inverse
     Hessian there: NUTS samples in coordinates whitened by it.
+
+    With ``separate`` (the no-pooling fit's unconstrained values, see
+    :func:`_no_pooling`) the search starts at the point that fit gives
+    (:func:`_start_from_separate`), and from the prior's bulk only if that does not
+    converge; without, from the prior's bulk. The prior's bulk alone was not safe:
+    its medians are estimated from 15 prior draws, and with ``seed=1`` on 12 clean
+    series x 100 blows the search from there ended at a wrong point (potential -7287
+    against -7974 at the mode, per-experiment K_v from 0.0003 to 29 for a true 4.5),
+    where warm-up went to the tree-depth limit and R-hat was 23 (2026-12-16). Of the
+    points tried the first converged one is kept, else the lowest.
 
     Directions of non-positive or tiny curvature (a hierarchical funnel near
     tau -> 0) get unit variance, the prior's scale, so the matrix is always positive
     definite. Compiled once per model and data shape.
     """
     pot = _potential(_model_of(settings, priors, problem), problem, settings.seed)
-    x, hessian, converged = _mode_and_hessian(pot, problem)
+    starts = [] if separate is None else [_start_from_separate(pot, problem, separate)]
+    starts.append(None)
+    tried = []
+    for start in starts:
+        x, hessian, converged = _mode_and_hessian(pot, problem, start)
+        value = float(pot.energy(problem, x))
+        tried.append((converged, value if np.isfinite(value) else math.inf, x, hessian))
+        if converged:
+            break
+    converged, _, x, hessian = min(tried, key=lambda t: (not t[0], t[1]))
     eigenvalues, vectors = jnp.linalg.eigh(hessian)
     covariance = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
     return LaplaceStart(x, covariance, converged)
+
+
+def _start_from_separate(pot: _Potential, problem: Problem, separate: dict):
+    """A start for the hierarchy from the no-pooling fit's values ``separate``
+    (unconstrained): its noise, scatter, lambda and the other shared sites as they
+    are, the population log K at the mean of the series' own, each experiment at its
+    own (the data-centred ``eps_K`` at 0, the conditional posterior's centre for a
+    series that its normal approximation describes; classic: its log K_z, eps_K_v
+    0); the spreads at the prior's bulk."""
+    values = dict(pot.unravel(pot.start(problem)))
+    for name, value in separate.items():
+        if name in values and np.shape(values[name]) == np.shape(value):
+            values[name] = jnp.asarray(value)
+    own_v = np.asarray(separate[sites.LOG_K_V_EXPERIMENT])
+    own_z = np.asarray(separate[sites.LOG_K_Z_EXPERIMENT])
+    values[sites.LOG_K_V] = jnp.asarray(np.mean(own_v))
+    values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z))
+    if sites.EPS_K in values:
+        values[sites.EPS_K] = jnp.zeros_like(values[sites.EPS_K])
+    if sites.EPS_K_V in values:
+        values[sites.EPS_K_V] = jnp.zeros_like(values[sites.EPS_K_V])
+    from jax.flatten_util import ravel_pytree
+
+    return ravel_pytree({name: values[name] for name in pot.unravel(pot.start(problem))})[0]
 
 
 NEWTON_DECREMENT = 1e-6
@@ -236,8 +279,9 @@ def _saddle_free(hessian, floor: float = 1.0, power: float = 1.0):
     return 0.5 * (scaled @ vectors.T + vectors @ scaled.T)
 
 
-def _mode_and_hessian(pot: _Potential, problem: Problem, newton_steps: int = 30):
-    """The posterior mode from ``pot.start(problem)`` and the Hessian there (central
+def _mode_and_hessian(pot: _Potential, problem: Problem, start=None, newton_steps: int = 30):
+    """The posterior mode from ``start`` (default ``pot.start(problem)``, the prior's
+    bulk) and the Hessian there (central
     differences of the exact gradient): ``(x, hessian, converged)``.
 
     BFGS, its inverse Hessian started from the saddle-free curvature at the start
@@ -256,7 +300,7 @@ def _mode_and_hessian(pot: _Potential, problem: Problem, newton_steps: int = 30)
         value, gradient = pot.value_and_grad(problem, jnp.asarray(x))
         return float(value), np.asarray(gradient, dtype=float)
 
-    x = np.asarray(pot.start(problem), dtype=float)
+    x = np.asarray(pot.start(problem) if start is None else start, dtype=float)
     value, gradient = objective(x)
     if not np.isfinite(value):
         return jnp.asarray(x), _hessian(grad, jnp.asarray(x)), False
@@ -293,6 +337,12 @@ def _mode_and_hessian(pot: _Potential, problem: Problem, newton_steps: int = 30)
 
 def series_centres(problem: Problem, settings: InferenceSettings,
                    priors: Priors = Priors()) -> Problem:
+    """``problem`` with the centring constants of the hierarchy (see :func:`_no_pooling`)."""
+    return _no_pooling(problem, settings, priors)[0]
+
+
+def _no_pooling(problem: Problem, settings: InferenceSettings,
+                priors: Priors = Priors()) -> tuple[Problem, dict]:
     """``problem`` with the centring constants of the hierarchy: where each series on
     its own (no pooling, the population priors) puts log (K_v, K_z), and the
     precision of its likelihood alone there (the 2 x 2 curvature block of that
@@ -300,7 +350,8 @@ def series_centres(problem: Problem, settings: InferenceSettings,
     (:func:`~granular_hammer.inference.model._data_centred`): the posterior is the
     same whatever they are, only the sampler's geometry depends on them. An
     experiment whose block is not positive definite, or a no-pooling fit that fails,
-    gets zero precision (the plain non-centred form)."""
+    gets zero precision (the plain non-centred form). Also returns the fit's
+    unconstrained values (the hierarchy's mode search starts from them)."""
     n_exp = problem.depth.shape[0]
     plain = replace(problem, centre=None, centre_precision=None)
     model = bound_model(priors, "separate", settings.lambda_mode,
@@ -322,7 +373,7 @@ def series_centres(problem: Problem, settings: InferenceSettings,
     ok &= np.all(np.linalg.eigvalsh(np.where(ok[:, None, None], precision, 1.0)) > 0, axis=1)
     precision = np.where(ok[:, None, None], precision, 0.0)
     centre = np.where(ok[:, None], centre, 0.0)
-    return replace(problem, centre=centre, centre_precision=precision)
+    return replace(problem, centre=centre, centre_precision=precision), values
 
 
 def choose_parameterisation(centred: Problem, hierarchy: str = "auto") -> tuple[str, str]:
@@ -391,7 +442,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     compiled program (only the first pays for compilation)."""
     from granular_hammer.inference.sampling import SamplerConfig, run_nuts
 
-    notes = ()
+    notes, separate = (), None
     if settings.hierarchical:
         # the model samples the data-centred form exactly when the problem carries
         # centring constants: set them (or drop them) here, and say which
@@ -401,14 +452,17 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
         elif problem.centre is not None:
             use, why = "data-centred", "centring constants given"
         else:
-            centred = series_centres(problem, settings, priors)
+            centred, separate = _no_pooling(problem, settings, priors)
             use, why = choose_parameterisation(centred, settings.hierarchy)
             if use == "data-centred":
                 problem = centred
         notes = (f"hierarchy: {use} parameterisation ({why})",)
     model = _model_of(settings, priors, problem)
     pot = _potential(model, problem, settings.seed)
-    start = laplace_start(problem, settings, priors)
+    start = laplace_start(problem, settings, priors, separate)
+    if not start.converged:
+        notes += ("the mode search did not converge (warm-up starts from the lowest point "
+                  "found; check the verdict)",)
     chain_method = effective_chain_method(settings)
     auto = settings.draws == "auto"
     first = _first_auto_draws(settings) if auto else int(settings.draws)
