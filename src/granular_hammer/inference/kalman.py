@@ -57,7 +57,8 @@ class SeriesParameters(NamedTuple):
     Attributes:
         inertial: K_v [-].
         friction: K_z [-].
-        janssen_length: lambda [m] (ignored by laws that do not use it).
+        janssen_length: lambda [m] (ignored by laws that do not use it; None: no
+            experiment uses it, and the Jacobian has one column less).
         noise: sd of the photo error sigma [m] (the filter's; unused by the
             measurement-noise depths).
         scatter: log-sd s of each blow's increment factor [-] (None: 0).
@@ -67,7 +68,7 @@ class SeriesParameters(NamedTuple):
 
     inertial: jnp.ndarray
     friction: jnp.ndarray
-    janssen_length: jnp.ndarray
+    janssen_length: jnp.ndarray | None
     noise: jnp.ndarray | None = None
     scatter: jnp.ndarray | None = None
     tip: jnp.ndarray | None = None
@@ -75,7 +76,8 @@ class SeriesParameters(NamedTuple):
 
     @property
     def prefactors(self) -> Prefactors:
-        return Prefactors(self.inertial, self.friction, self.janssen_length,
+        return Prefactors(self.inertial, self.friction,
+                          1.0 if self.janssen_length is None else self.janssen_length,
                           0.0 if self.tip is None else self.tip,
                           2.0 if self.exponent is None else self.exponent)
 

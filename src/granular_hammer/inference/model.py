@@ -218,7 +218,9 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         # Signed, like tau_K_v: the filter depends on scatter**2 only.
         scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,
                                         priors.increment_scatter))
-        params = SeriesParameters(kv_e, kz_e, lam_e, jnp.full(n_exp, sigma),
+        # lambda only where some law reads it: one forward-mode tangent less
+        params = SeriesParameters(kv_e, kz_e, lam_e if problem.any_confined else None,
+                                  jnp.full(n_exp, sigma),
                                   jnp.full(n_exp, scatter), tip_e, exponent_e)
         log_lik = campaign_log_likelihood(params, experiments, problem.depth, problem.mask,
                                           problem.law_choice, method, options, include_weight)
