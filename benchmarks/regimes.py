@@ -10,7 +10,7 @@ regime, in one process: the SciPy peer of ``benchmarks/inference.py`` (solve_ivp
 with an event per blow, least_squares over log K_v, log K_z), then
 ``granular_hammer.inference.infer`` with the command line's model (hierarchical,
 process noise) and the sampler settings given here (default: those of ``infer``,
-4 chains, 300 warm-up, ``draws="auto"``: until every variable the verdict judges
+4 chains, 200 warm-up, ``draws="auto"``: until every variable the verdict judges
 has R-hat <= 1.01 and bulk and tail ESS >= 400), timed from the call to the summary. Printed:
 seconds, leapfrog steps per iteration, divergences, max R-hat, min bulk and tail
 ESS over the population-level parameters, ESS per second, and the ratio to the

@@ -315,3 +315,14 @@ def test_same_shapes_with_other_ids_compile_nothing_new(tiny):
     assert list(idata.posterior["K_v_experiment"].coords["experiment"].values) == list(
         problem.experiment_ids)
     assert lowerings == [], f"{len(lowerings)} programs compiled again"
+
+
+def test_command_line_sampler_defaults_are_the_settings_defaults():
+    """``infer``'s flags default to :class:`InferenceSettings` (the README and the
+    benchmarks quote those)."""
+    from granular_hammer import cli
+
+    args = cli.build_parser().parse_args(["infer", "data/replica", "--out", "unused"])
+    settings = cli._settings(args)
+    for name in ("chains", "warmup", "draws", "seed", "hierarchy", "chain_method"):
+        assert getattr(settings, name) == getattr(InferenceSettings(), name), name

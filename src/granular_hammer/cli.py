@@ -480,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
                           "(infers K_p), power (infers n; no closed form: solved by quadrature)")
     inf.add_argument("--chains", type=int, default=4)
-    inf.add_argument("--warmup", type=int, default=300,
+    inf.add_argument("--warmup", type=int, default=200,  # fit.InferenceSettings.warmup
                      help="warm-up iterations per chain (from the Laplace start)")
     inf.add_argument("--draws", type=_draw_count, default="auto",
                      help="draws per chain, or auto (the default): until every variable the "

@@ -37,7 +37,11 @@ class InferenceSettings:
     """Sampler settings (see ``granular-hammer infer --help``)."""
 
     chains: int = 4
-    warmup: int = 300
+    # 200 warm-up iterations (3 phases of ~67): measured 2026-12-16 against 300, 0
+    # divergences on the replica, the DEM campaign and the three regimes of
+    # benchmarks/regimes.py, 5500-7500 leapfrog steps per chain to converged against
+    # 7600-12600; 150 gave divergences on the DEM data (5, and 48 at target 0.8)
+    warmup: int = 200
     draws: int | Literal["auto"] = "auto"  # per chain; "auto": until the targets below hold
     max_draws: int = 5000  # per chain, the cap of draws="auto"
     ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every judged variable
