@@ -88,6 +88,8 @@ def main() -> None:
     parser.add_argument("--draws", default="auto")
     parser.add_argument("--chain-method", default="parallel",
                         choices=["parallel", "vectorized", "sequential"])
+    parser.add_argument("--seed", type=int, default=0, help="the sampler's seed (the data "
+                        "stay the same)")
     parser.add_argument("--skip-scipy", action="store_true")
     parser.add_argument("--progress", action="store_true", help="the sampler's progress lines")
     parser.add_argument("--command", action="store_true",
@@ -106,7 +108,8 @@ def main() -> None:
           f"{platform.machine()}, jax {jax.__version__}; {args.chains} chains "
           f"{args.chain_method}, warm-up {args.warmup}, draws {draws}", flush=True)
     settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=draws,
-                                 chain_method=args.chain_method, progress_bar=args.progress)
+                                 chain_method=args.chain_method, progress_bar=args.progress,
+                                 seed=args.seed)
     rows = []
     for name in args.regimes.split(","):
         data = campaign(*REGIMES[name])
