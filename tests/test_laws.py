@@ -131,11 +131,14 @@ def test_a_law_choice_evaluates_only_its_laws_and_selects_the_same(monkeypatch):
                         + 1e-4 * rng.standard_normal((n, blows)))
     mask = jnp.ones((n, blows), bool)
     params = SeriesParameters(jnp.full(n, 6.0), jnp.full(n, 15.0), jnp.full(n, 0.025),
-                              jnp.full(n, 3e-4), jnp.full(n, 0.05))
-    for law in (index, jnp.zeros(n, int)):
-        every = campaign_log_likelihood(params, batch, depth, mask, law)
+                              jnp.full(n, 3e-4), jnp.full(n, 0.05), exponent=jnp.full(n, 2.3))
+    power = jnp.full(n, laws.POWER.index)
+    for law, method in ((index, "closed_form"), (jnp.zeros(n, int), "closed_form"),
+                        (power, "quadrature")):
+        every = campaign_log_likelihood(params, batch, depth, mask, law, method)
         chosen = campaign_log_likelihood(params, batch, depth, mask,
-                                         laws.law_choice(np.asarray(law)))
+                                         laws.law_choice(np.asarray(law)), method)
+        assert np.all(np.isfinite(np.asarray(every))), method
         np.testing.assert_allclose(np.asarray(chosen), np.asarray(every), rtol=1e-12)
 
 

@@ -130,7 +130,7 @@ def _speed_sq_terms(z, start_depth, start_speed_sq, c: ImpactCoefficients,
 
 def _expand(c: ImpactCoefficients) -> ImpactCoefficients:
     """Coefficients broadcast against a trailing axis of quadrature nodes."""
-    return ImpactCoefficients(*(jnp.asarray(x)[..., None] for x in c))
+    return jax.tree.map(lambda x: jnp.asarray(x)[..., None], c)  # a LawChoice's index too
 
 
 def _speed_sq(z, start_depth, start_speed_sq, c: ImpactCoefficients, quadrature: bool = False):
