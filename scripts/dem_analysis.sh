@@ -6,14 +6,16 @@
 #   OUT/fit/        infer output, comparison.* beside it (read by the report)
 #   OUT/report/     report.md and figures
 #   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
-# Usage: ./scripts/dem_analysis.sh [OUT]     (about 15 minutes on 2 cores with 3 series)
+# Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (about 15 minutes on 2 cores with 3 series)
+# DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
 OUT=${1:-results/dem}
+DATA=${2:-data/dem}
 gh=.venv/bin/granular-hammer
-$gh validate data/dem
-$gh infer data/dem --out "$OUT/fit"
-$gh compare data/dem --models unbounded,confined --out "$OUT/fit"
+$gh validate "$DATA"
+$gh infer "$DATA" --out "$OUT/fit"
+$gh compare "$DATA" --models unbounded,confined --out "$OUT/fit"
 $gh report "$OUT/fit" --out "$OUT/report"
-$gh holdout data/dem --out "$OUT/holdout"
+$gh holdout "$DATA" --out "$OUT/holdout"
