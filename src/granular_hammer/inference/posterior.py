@@ -110,7 +110,8 @@ def _one_predictive_draw(problem: Problem, draw: dict, factors, errors,
                               jnp.full(n_exp, scatter), tip, exponent)
     method = problem.solver
     series = campaign_series(problem.experiments, params.prefactors, problem.n_impacts,
-                             problem.law_choice, method=method, increment_factors=jnp.exp(scatter * factors),
+                             problem.law_choice, method=method,
+                             increment_factors=jnp.exp(scatter * factors),
                              include_weight=include_weight)
     log_lik = jax.vmap(functools.partial(innovation_log_densities, method=method,
                                          include_weight=include_weight))(
