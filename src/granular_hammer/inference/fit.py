@@ -227,7 +227,7 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
     tried = []
     for start in starts:
         x, hessian, converged = _mode_and_hessian(pot, problem, start)
-        value = float(pot.energy(problem, x))
+        value = float(pot.value_and_grad(problem, x)[0])  # compiled; energy runs eagerly
         tried.append((converged, value if np.isfinite(value) else math.inf, x, hessian))
         if converged:
             break
@@ -244,6 +244,8 @@ def _start_from_separate(pot: _Potential, problem: Problem, separate: dict):
     own (the data-centred ``eps_K`` at 0, the conditional posterior's centre for a
     series that its normal approximation describes; classic: its log K_z, eps_K_v
     0); the spreads at the prior's bulk."""
+    from jax.flatten_util import ravel_pytree
+
     values = dict(pot.unravel(pot.start(problem)))
     for name, value in separate.items():
         if name in values and np.shape(values[name]) == np.shape(value):
@@ -256,9 +258,7 @@ def _start_from_separate(pot: _Potential, problem: Problem, separate: dict):
         values[sites.EPS_K] = jnp.zeros_like(values[sites.EPS_K])
     if sites.EPS_K_V in values:
         values[sites.EPS_K_V] = jnp.zeros_like(values[sites.EPS_K_V])
-    from jax.flatten_util import ravel_pytree
-
-    return ravel_pytree({name: values[name] for name in pot.unravel(pot.start(problem))})[0]
+    return ravel_pytree(values)[0]  # the sites of the start, nothing added: its layout
 
 
 NEWTON_DECREMENT = 1e-6

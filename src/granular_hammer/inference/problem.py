@@ -20,7 +20,7 @@ import numpy as np
 
 from granular_hammer.data.schema import Dataset
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LATERAL, LAWS, LawChoice, law_index
+from granular_hammer.physics.laws import JANSSEN, LATERAL, LAWS, LawChoice, law_choice, law_index
 
 ModelName = Literal["unbounded", "confined", "auto"]
 MODELS = ("unbounded", "confined", "auto")
@@ -84,8 +84,7 @@ class Problem:
     def law_choice(self) -> LawChoice:
         """The law indices with the laws that occur (static): the likelihoods then
         evaluate only those laws (:class:`~granular_hammer.physics.laws.LawChoice`)."""
-        return LawChoice(jnp.asarray(self.law, dtype=int),
-                         tuple(sorted(law_index(name) for name in self.laws_used)))
+        return law_choice(self.law, [law_index(name) for name in self.laws_used])
 
     @property
     def closed_form(self) -> bool:

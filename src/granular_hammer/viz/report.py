@@ -114,8 +114,7 @@ def _first_blows(dataset: Dataset, summary: pd.DataFrame | None) -> pd.DataFrame
         ratio = summary.loc["lambda/D", "mean"] if "lambda/D" in summary.index else np.nan
         lam = np.where(confined, table["container_diameter_m"] * ratio, np.nan)
         known = ~confined | np.isfinite(lam)
-        values = increments(per(sites.K_V_EXPERIMENT), per(sites.K_Z_EXPERIMENT),
-                            np.where(known, lam, np.nan))
+        values = increments(per(sites.K_V_EXPERIMENT), per(sites.K_Z_EXPERIMENT), lam)
         rows["posterior K [mm]"] = np.where(known, values, np.nan)
     return rows.map(lambda v: f"{v:.3g}" if isinstance(v, float) else v)
 
