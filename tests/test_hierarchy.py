@@ -237,7 +237,7 @@ def test_a_cached_potential_starts_each_data_set_from_its_own_start():
         ref = initialize_model(jax.random.PRNGKey(0), model, model_args=(data,),
                                init_strategy=fit.init_to_prior_bulk()).param_info.z
         np.testing.assert_allclose(np.asarray(pot.start(data)), ravel_pytree(ref)[0],
-                                   rtol=0, atol=1e-12)
+                                   rtol=1e-12, atol=1e-12)  # compiled against eager
     assert not np.allclose(pot.start(first), pot.start(second))
 
 

@@ -103,16 +103,41 @@ class _Potential(NamedTuple):
 _POTENTIALS: dict = {}
 
 
+def _exact_median(fn):
+    """The median of the model's prior distributions where it has a formula (None
+    otherwise)."""
+    import numpyro.distributions as dist
+
+    if isinstance(fn, dist.ExpandedDistribution):
+        inner = _exact_median(fn.base_dist)
+        return None if inner is None else jnp.broadcast_to(inner, fn.shape())
+    if isinstance(fn, (dist.Normal, dist.MultivariateNormal)):
+        return jnp.broadcast_to(fn.loc, fn.shape())
+    if isinstance(fn, dist.LogNormal):
+        return jnp.broadcast_to(jnp.exp(fn.loc), fn.shape())
+    if isinstance(fn, dist.HalfNormal):
+        return jnp.broadcast_to(0.6744897501960817 * fn.scale, fn.shape())
+    return None
+
+
 def init_to_prior_bulk(site=None):
-    """numpyro init strategy: prior medians, except that a signed scale starts at
-    half its prior sd instead of its median 0, where its gradient vanishes by
-    symmetry and the mode search would never leave it (a spread of exactly zero)."""
+    """numpyro init strategy: prior medians, exact where the distribution has a
+    formula for its median (normal, log-normal, half-normal, multivariate normal:
+    every site of the campaign model but the power law's exponent), numpyro's median
+    of 15 prior draws otherwise; except that a signed scale starts at half its prior
+    sd instead of its median 0, where its gradient vanishes by symmetry and the mode
+    search would never leave it (a spread of exactly zero). Exact medians make the
+    start independent of the seed and keep random-number generation out of the
+    compiled start (its compilation took 0.7-0.9 s per model)."""
     if site is None:
         return functools.partial(init_to_prior_bulk)  # numpyro expects a partial
-    if (site["type"] == "sample" and not site["is_observed"]
-            and site["name"].endswith("_signed")):
+    if site["type"] == "sample" and not site["is_observed"]:
         fn = site["fn"]
-        return jnp.broadcast_to(0.5 * fn.scale, fn.shape())
+        if site["name"].endswith("_signed"):
+            return jnp.broadcast_to(0.5 * fn.scale, fn.shape())
+        median = _exact_median(fn)
+        if median is not None:
+            return median
     return init_to_median(site)
 
 
@@ -128,6 +153,11 @@ def _start_function(model, seed: int):
     from numpyro.distributions import biject_to
     from numpyro.handlers import seed as seeded
     from numpyro.handlers import substitute, trace
+
+    if isinstance(model, functools.partial) and "likelihood" in model.keywords:
+        # the prior alone: the same latent sites, drawn in the same order
+        model = functools.partial(model.func, *model.args,
+                                  **{**model.keywords, "likelihood": False})
 
     @jax.jit
     def start(data):
@@ -476,7 +506,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     more = _until_converged(pot, problem, settings) if auto else None
     draws = run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
                      settings.seed, chain_method, progress=settings.progress_bar, more=more,
-                     max_draws=settings.max_draws)
+                     max_draws=settings.max_draws, value_and_grad=pot.value_and_grad)
     values = constrained(pot, problem, draws.x.reshape((-1, draws.x.shape[-1])))
     samples = {k: np.asarray(v).reshape(draws.x.shape[:2] + np.shape(v)[1:])
                for k, v in values.items()}

@@ -136,10 +136,12 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                    lambda_mode: Literal["janssen", "free"] = "janssen",
                    method: str = "closed_form", options: SolverOptions = SolverOptions(),
                    observed: bool = True, noise: Literal["measurement", "process"] = "measurement",
-                   include_weight: bool = False):
+                   include_weight: bool = False, likelihood: bool = True):
     """numpyro model of a campaign; see the module docstring. Laws with an extra
     parameter add one population-level site each: ``K_p`` (lateral+tip) and ``n``
-    (power), shared by the experiments that use the law."""
+    (power), shared by the experiments that use the law. ``likelihood=False``: the
+    prior alone, every latent site as with it (what a start point is read from,
+    without tracing and compiling the solver)."""
     n_exp = problem.depth.shape[0]
     log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
@@ -218,6 +220,8 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         # Signed, like tau_K_v: the filter depends on scatter**2 only.
         scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,
                                         priors.increment_scatter))
+        if not likelihood:
+            return
         # lambda only where some law reads it: one forward-mode tangent less
         params = SeriesParameters(kv_e, kz_e, lam_e if problem.any_confined else None,
                                   jnp.full(n_exp, sigma),
@@ -228,6 +232,8 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         return
     if noise != "measurement":
         raise ValueError(f"unknown noise model {noise!r}; use {' or '.join(NOISE_MODELS)}")
+    if not likelihood:
+        return
     depth = campaign_depths(SeriesParameters(kv_e, kz_e, lam_e, tip=tip_e, exponent=exponent_e),
                             experiments, problem.n_impacts, problem.law_choice, method,
                             options, include_weight)
@@ -253,7 +259,8 @@ def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
     """
     return functools.partial(campaign_model, priors=priors, hierarchical=hierarchical,
                              lambda_mode=lambda_mode, method=method, options=SolverOptions(),
-                             observed=observed, noise=noise, include_weight=include_weight)
+                             observed=observed, noise=noise, include_weight=include_weight,
+                             likelihood=True)
 
 
 __all__ = ["NOISE_MODELS", "Priors", "bound_model", "campaign_model"]

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from numpyro.infer.hmc import hmc
+from numpyro.infer.util import ParamInfo
 
 SEGMENTS = 10
 """Progress is reported about this many times per run (one compiled loop, called
@@ -95,9 +96,13 @@ def _compiled(potential, config: SamplerConfig, buffer: int, chain_method: str):
 
     init_kernel, sample_kernel = hmc(potential_fn_gen=potential_fn_gen, algo="NUTS")
 
-    def init(key, z0, step_size, data, x0, chol):
+    def init(key, z0, energy0, grad0, step_size, data, x0, chol):
+        # the potential and its gradient at the start come in (ParamInfo): the init
+        # program then does not contain the likelihood, which is traced and compiled
+        # once, in ``advance`` (it was traced and compiled here a second time)
         return init_kernel(
-            z0, adapt_steps, step_size=step_size, adapt_step_size=True,
+            ParamInfo(z0, energy0, grad0), adapt_steps, step_size=step_size,
+            adapt_step_size=True,
             adapt_mass_matrix=False, dense_mass=False, target_accept_prob=config.target_accept,
             max_tree_depth=config.max_tree_depth, find_heuristic_step_size=False,
             model_args=(data, x0, chol), rng_key=key)
@@ -119,10 +124,25 @@ def _compiled(potential, config: SamplerConfig, buffer: int, chain_method: str):
         return jax.lax.fori_loop(0, n, body, (state, buffers))
 
     if chain_method == "parallel":
-        return (jax.pmap(init, in_axes=(0, 0, 0, None, None, None)),
+        return (jax.pmap(init, in_axes=(0, 0, 0, 0, 0, None, None, None)),
                 jax.pmap(advance, in_axes=(0, None, None, None, None)))
-    return (jax.jit(jax.vmap(init, in_axes=(0, 0, 0, None, None, None))),
+    return (jax.jit(jax.vmap(init, in_axes=(0, 0, 0, 0, 0, None, None, None))),
             jax.jit(jax.vmap(advance, in_axes=(0, None, None, None, None))))
+
+
+@functools.lru_cache(maxsize=16)
+def _value_and_grad(potential):
+    return jax.jit(lambda data, x: jax.value_and_grad(lambda y: potential(data, y))(x))
+
+
+def _start_energies(value_and_grad, data, z, x0, chol):
+    """Potential and its gradient in ``z`` at each chain's ``z`` (rows)."""
+    energies, grads = [], []
+    for row in np.asarray(z):
+        value, grad = value_and_grad(data, jnp.asarray(x0 + chol @ row))
+        energies.append(float(value))
+        grads.append(chol.T @ np.asarray(grad, dtype=float))  # d/dz of V(x0 + L z)
+    return jnp.asarray(energies), jnp.asarray(np.stack(grads))
 
 
 def rewhiten(z, x0, chol, dense: bool = True):
@@ -167,7 +187,8 @@ class _Progress:
 
 def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed: int,
              chain_method: str = "vectorized", progress: bool = True,
-             jitter: float = 0.5, more=None, max_draws: int | None = None) -> Draws:
+             jitter: float = 0.5, more=None, max_draws: int | None = None,
+             value_and_grad=None) -> Draws:
     """Sample ``exp(-potential(data, x))`` with NUTS in ``z = L^-1 (x - x0)``.
 
     Warm-up runs in phases (:func:`_phase_lengths`): the first in the given
@@ -181,7 +202,11 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
     ``more``, if given, is called with the :class:`Draws` so far after the first
     ``config.draws`` per chain and after every extension; it returns how many more
     draws per chain to run (0: done). ``max_draws`` caps the draws per chain.
+    ``value_and_grad(data, x)``: the potential and its gradient, compiled (default:
+    ``jax.jit`` of ``potential``'s), for each chain's start of a phase.
     """
+    if value_and_grad is None:
+        value_and_grad = _value_and_grad(potential)
     total = config.warmup + config.draws
     buffer = math.ceil(total / SEGMENTS)
     key = jax.random.PRNGKey(seed)
@@ -216,8 +241,9 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
         step = np.ones(width)
         warm_steps = []
         for k, length in enumerate(phases):
-            state = init(keys[k][group], jnp.asarray(z), jnp.asarray(step), data,
-                         jnp.asarray(g_x0), jnp.asarray(g_chol))
+            energy0, grad0 = _start_energies(value_and_grad, data, z, g_x0, g_chol)
+            state = init(keys[k][group], jnp.asarray(z), energy0, grad0, jnp.asarray(step),
+                         data, jnp.asarray(g_x0), jnp.asarray(g_chol))
             state, out = run(state, length, g_x0, g_chol)
             warm_steps.append(out[2])
             step = np.asarray(state.adapt_state.step_size)
@@ -270,6 +296,7 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
 def clear_caches() -> None:
     """Forget the compiled samplers."""
     _compiled.cache_clear()
+    _value_and_grad.cache_clear()
 
 
 __all__ = ["Draws", "PHASES", "SEGMENTS", "SamplerConfig", "clear_caches",
