@@ -10,7 +10,7 @@ regime, in one process: the SciPy peer of ``benchmarks/inference.py`` (solve_ivp
 with an event per blow, least_squares over log K_v, log K_z), then
 ``granular_hammer.inference.infer`` with the command line's model (hierarchical,
 process noise) and the sampler settings given here (default: those of ``infer``,
-4 chains, 200 warm-up, ``draws="auto"``: until every variable the verdict judges
+4 chains, 150 warm-up, ``draws="auto"``: until every variable the verdict judges
 has R-hat <= 1.01 and bulk and tail ESS >= 400), timed from the call to the summary. Printed:
 seconds, leapfrog steps per iteration, divergences, max R-hat, min bulk and tail
 ESS over the population-level parameters, ESS per second, and the ratio to the
@@ -54,9 +54,13 @@ def campaign(preparation: float, scatter: float, n_experiments: int = 12,
     return Dataset(data.experiments, impacts, f"regime p{preparation} s{scatter}")
 
 
-def command_seconds(data) -> tuple[float, float]:
-    """Wall clock of ``granular-hammer infer`` on ``data`` in a new process: with an
-    empty compilation cache, then with the cache the first run left."""
+def command_seconds(data) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Wall clock of ``granular-hammer infer`` on ``data`` in a new process, with an
+    empty compilation cache, then with the cache the first run left: ``((cold,
+    warm) to exit, (cold, warm) to the posterior)``, the latter as the command
+    prints it ("posterior in X s from the command's start": before it writes the
+    outputs and plots)."""
+    import re
     import os
     import subprocess
     import sys
@@ -69,13 +73,16 @@ def command_seconds(data) -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as tmp:
         folder = write_dataset(data, Path(tmp) / "data")
         env = {**os.environ, "XDG_CACHE_HOME": str(Path(tmp) / "cache")}
+        posterior = []
         for k in range(2):
             start = time.perf_counter()
-            subprocess.run([str(exe), "infer", str(folder), "--out", str(Path(tmp) / f"out{k}")],
-                           env=env, check=True, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
+            run = subprocess.run([str(exe), "infer", str(folder), "--out",
+                                  str(Path(tmp) / f"out{k}")], env=env, check=True,
+                                 capture_output=True, text=True)
             seconds.append(time.perf_counter() - start)
-    return seconds[0], seconds[1]
+            found = re.search(r"posterior in ([0-9.]+) s from the command's start", run.stdout)
+            posterior.append(float(found.group(1)) if found else float("nan"))
+    return (seconds[0], seconds[1]), (posterior[0], posterior[1])
 
 
 def main() -> None:
@@ -136,11 +143,17 @@ def main() -> None:
                "K_z": table.loc["K_z", "mean"], "K_z_sd": table.loc["K_z", "sd"],
                "scipy_K_v": point.get("K_v"), "scipy_K_z": point.get("K_z")}
         if args.command:
-            row["command_cold_s"], row["command_warm_s"] = command_seconds(data)
-            row["command_cold_ratio"] = row["command_cold_s"] / point["seconds"]
-            row["command_warm_ratio"] = row["command_warm_s"] / point["seconds"]
-            print(f"{name:6s} command {row['command_cold_s']:.1f} s (empty cache), "
-                  f"{row['command_warm_s']:.1f} s (warm cache)", flush=True)
+            (row["command_cold_s"], row["command_warm_s"]), (
+                row["command_posterior_cold_s"], row["command_posterior_warm_s"]) = (
+                command_seconds(data))
+            for which in ("cold", "warm"):
+                row[f"command_{which}_ratio"] = row[f"command_{which}_s"] / point["seconds"]
+                row[f"command_posterior_{which}_ratio"] = (
+                    row[f"command_posterior_{which}_s"] / point["seconds"])
+            print(f"{name:6s} command: posterior after {row['command_posterior_cold_s']:.1f} s, "
+                  f"exit after {row['command_cold_s']:.1f} s (empty cache); "
+                  f"{row['command_posterior_warm_s']:.1f} s, {row['command_warm_s']:.1f} s "
+                  "(warm cache)", flush=True)
         rows.append(row)
         print(f"{name:6s} posterior {seconds:6.1f} s ({row['draws_per_chain']} draws/chain, "
               f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "

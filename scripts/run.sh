@@ -6,5 +6,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh
-.venv/bin/granular-hammer infer --out results "$@"  # 4 parallel chains, 200 warm-up, draws auto
+.venv/bin/granular-hammer infer --out results "$@"  # 4 parallel chains, 150 warm-up, draws auto
 .venv/bin/granular-hammer report results --out results/report

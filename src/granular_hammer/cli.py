@@ -9,15 +9,19 @@ data-set folder do not import JAX at all.
 
 from __future__ import annotations
 
-import argparse
-import sys
-import warnings
-from pathlib import Path
+import time
 
-from granular_hammer.compile_cache import enable_compilation_cache
-from granular_hammer.data.results import ResultsError
-from granular_hammer.data.schema import DataError, DataWarning, write_json
-from granular_hammer.units import from_mm, to_mm
+_STARTED = time.perf_counter()  # before anything heavy is imported: the command's start
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from granular_hammer.compile_cache import enable_compilation_cache  # noqa: E402
+from granular_hammer.data.results import ResultsError  # noqa: E402
+from granular_hammer.data.schema import DataError, DataWarning, write_json  # noqa: E402
+from granular_hammer.units import from_mm, to_mm  # noqa: E402
 
 LAW_CHOICES = ("lateral", "lateral+tip", "power")
 """Friction laws of open beds (``granular_hammer.physics.laws.LAWS`` less the Janssen-like
@@ -99,8 +103,11 @@ def _cmd_infer(args) -> int:
         idata, table, diagnostics, problem = infer(dataset, settings)
     except ValueError as err:
         return _fail(str(err))
+    seconds = time.perf_counter() - _STARTED
     for note in problem.notes:
         print(note)
+    print(f"posterior in {seconds:.1f} s from the command's start (imports, data checks, "
+          "compilation or the compilation cache, mode search, sampling, summary)")
     from granular_hammer.data import results
 
     out = results.write_fit(args.out, dataset, idata, table, diagnostics.verdict(), data_dir)
@@ -480,7 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
                           "(infers K_p), power (infers n; no closed form: solved by quadrature)")
     inf.add_argument("--chains", type=int, default=4)
-    inf.add_argument("--warmup", type=int, default=200,  # fit.InferenceSettings.warmup
+    inf.add_argument("--warmup", type=int, default=150,  # fit.InferenceSettings.warmup
                      help="warm-up iterations per chain (from the Laplace start)")
     inf.add_argument("--draws", type=_draw_count, default="auto",
                      help="draws per chain, or auto (the default): until every variable the "

@@ -192,5 +192,5 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
     return per, totals, fits
 
 
-__all__ = ["candidate_settings", "compare_models", "future_log_density", "pointwise_loo", "series_parameter_draws",
-           "truncate"]
+__all__ = ["candidate_settings", "compare_models", "future_log_density", "pointwise_loo",
+           "series_parameter_draws", "truncate"]

@@ -37,11 +37,11 @@ class InferenceSettings:
     """Sampler settings (see ``granular-hammer infer --help``)."""
 
     chains: int = 4
-    # 200 warm-up iterations (3 phases of ~67): measured 2026-12-16 against 300, 0
-    # divergences on the replica, the DEM campaign and the three regimes of
-    # benchmarks/regimes.py, 5500-7500 leapfrog steps per chain to converged against
-    # 7600-12600; 150 gave divergences on the DEM data (5, and 48 at target 0.8)
-    warmup: int = 200
+    # 150 warm-up iterations in phases of 30, 50 and 70 (sampling.PHASE_FRACTIONS):
+    # measured 2026-12-16 on 10 fits (three regimes, DEM data, replica; seeds 0, 1),
+    # 15 % fewer leapfrog steps to converged than 3 x 67 and no divergence (3 x 67
+    # had 4 on the DEM data, 3 x 50 5); 300 took 20-40 % more than 200
+    warmup: int = 150
     draws: int | Literal["auto"] = "auto"  # per chain; "auto": until the targets below hold
     max_draws: int = 5000  # per chain, the cap of draws="auto"
     ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every judged variable
@@ -241,7 +241,7 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
     :func:`_no_pooling`) the search starts at the point that fit gives
     (:func:`_start_from_separate`), and from the prior's bulk only if that does not
     converge; without, from the prior's bulk. The prior's bulk alone was not safe:
-    its medians are estimated from 15 prior draws, and with ``seed=1`` on 12 clean
+    its medians were then estimated from 15 prior draws, and with ``seed=1`` on 12 clean
     series x 100 blows the search from there ended at a wrong point (potential -7287
     against -7974 at the mode, per-experiment K_v from 0.0003 to 29 for a true 4.5),
     where warm-up went to the tree-depth limit and R-hat was 23 (2026-12-16). Of the

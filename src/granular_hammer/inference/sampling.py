@@ -71,13 +71,28 @@ class Draws(NamedTuple):
     seconds: float  # wall clock of the sampling loop, compilation included
 
 
+PHASE_FRACTIONS = (0.2, 1 / 3)
+"""Shares of the warm-up of the first two phases (the third gets the rest): 30, 50
+and 70 of 150 iterations. A short first phase in the Laplace whitening (its second
+half, 15 iterations x 4 chains, is enough to correct a direction off by 10x), a
+longer second one in the corrected whitening, and the longest last, where only the
+step size adapts. Measured 2026-12-16 on 10 fits (the three regimes of
+benchmarks/regimes.py, the 3 finished DEM series and the replica, sampler seeds 0
+and 1), leapfrog steps per chain to converged, all warm-up included: (30, 50, 70)
+64 100 in all and no divergence; (40, 40, 70) 64 700 with 7 divergences on the DEM
+data; (60, 90) in two phases 72 200; equal thirds of 200 75 200 with 4 divergences
+on the DEM data."""
+
+
 def _phase_lengths(warmup: int) -> tuple[int, ...]:
-    """Warm-up iterations per phase; the last one, the longest, ends with numpyro's
-    final step-size averaging. Short warm-ups get one phase."""
+    """Warm-up iterations per phase (:data:`PHASE_FRACTIONS`); the last one, the
+    longest, ends with numpyro's final step-size averaging. Short warm-ups (under
+    90) get one phase."""
     if warmup < 30 * PHASES:
         return (warmup,)
-    first = warmup // PHASES
-    return (first,) * (PHASES - 1) + (warmup - (PHASES - 1) * first,)
+    first = round(PHASE_FRACTIONS[0] * warmup)
+    second = round(PHASE_FRACTIONS[1] * warmup)
+    return (first, second, warmup - first - second)
 
 
 @functools.lru_cache(maxsize=16)
@@ -299,5 +314,5 @@ def clear_caches() -> None:
     _value_and_grad.cache_clear()
 
 
-__all__ = ["Draws", "PHASES", "SEGMENTS", "SamplerConfig", "clear_caches",
+__all__ = ["Draws", "PHASES", "PHASE_FRACTIONS", "SEGMENTS", "SamplerConfig", "clear_caches",
            "rewhiten", "run_nuts"]
