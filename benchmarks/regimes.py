@@ -14,7 +14,9 @@ process noise) and the sampler settings given here (default: those of ``infer``,
 has R-hat <= 1.01 and bulk and tail ESS >= 400), timed from the call to the summary. Printed:
 seconds, leapfrog steps per iteration, divergences, max R-hat, min bulk and tail
 ESS over the population-level parameters, ESS per second, and the ratio to the
-point fit; converged says whether the targets hold.
+point fit; converged says whether the targets hold. ``--repeat N`` times both N
+times, alternating (the machine's load changes by 20-30 % within minutes), and
+reports the medians; the first fit of the first regime includes the compilation.
 """
 
 from __future__ import annotations
@@ -60,8 +62,8 @@ def command_seconds(data) -> tuple[tuple[float, float], tuple[float, float]]:
     warm) to exit, (cold, warm) to the posterior)``, the latter as the command
     prints it ("posterior in X s from the command's start": before it writes the
     outputs and plots)."""
-    import re
     import os
+    import re
     import subprocess
     import sys
     import tempfile
@@ -98,6 +100,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the sampler's seed (the data "
                         "stay the same)")
     parser.add_argument("--skip-scipy", action="store_true")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="time the point fit and the posterior this many times each, "
+                             "alternating, and report the medians (the first posterior of the "
+                             "first regime compiles: posterior_first_s)")
     parser.add_argument("--progress", action="store_true", help="the sampler's progress lines")
     parser.add_argument("--command", action="store_true",
                         help="also time the command line (`granular-hammer infer DIR --out "
@@ -120,10 +126,15 @@ def main() -> None:
     rows = []
     for name in args.regimes.split(","):
         data = campaign(*REGIMES[name])
-        point = {"seconds": float("nan")} if args.skip_scipy else scipy_point_fit(data)
-        start = time.perf_counter()
-        idata, table, diagnostics, _ = infer(data, settings)
-        seconds = time.perf_counter() - start
+        scipy_seconds, posterior_seconds = [], []
+        for _ in range(args.repeat):  # alternating, so that both see the same machine
+            point = {"seconds": float("nan")} if args.skip_scipy else scipy_point_fit(data)
+            scipy_seconds.append(point["seconds"])
+            start = time.perf_counter()
+            idata, table, diagnostics, _ = infer(data, settings)
+            posterior_seconds.append(time.perf_counter() - start)
+        seconds = float(np.median(posterior_seconds))
+        point["seconds"] = float(np.median(scipy_seconds))
         population = [n for n in (sites.K_V, sites.K_Z, sites.RATIO, sites.A, sites.B,
                                   sites.NOISE, sites.SCATTER, sites.TAU_K_V, sites.TAU_K_Z)
                       if n in table.index or sites.DISPLAY_NAMES.get(n, n) in table.index]
@@ -134,6 +145,7 @@ def main() -> None:
         steps = float(np.asarray(idata.sample_stats["n_steps"]).mean())
         converged = r_hat <= 1.01 and min(bulk, tail) >= 400 and divergences == 0
         row = {"regime": name, "posterior_s": seconds, "scipy_s": point["seconds"],
+               "posterior_first_s": posterior_seconds[0], "repeats": args.repeat,
                "ratio_to_scipy": seconds / point["seconds"],
                "draws_per_chain": int(idata.posterior.sizes["draw"]),
                "leapfrog_per_iteration": steps, "divergences": divergences,
