@@ -74,9 +74,10 @@ class Draws(NamedTuple):
 PHASE_FRACTIONS = (0.2, 1 / 3)
 """Shares of the warm-up of the first two phases (the third gets the rest): 30, 50
 and 70 of 150 iterations. A short first phase in the Laplace whitening (its second
-half, 15 iterations x 4 chains, is enough to correct a direction off by 10x), a
-longer second one in the corrected whitening, and the longest last, where only the
-step size adapts. Measured 2026-12-16 on 10 fits (the three regimes of
+half, 15 iterations x 4 chains, re-whitens; on the replica, whose lambda/D direction
+that whitening has off by 14-16, the draws per chain to converged stayed at
+295-380), a longer second one in the corrected whitening, and the longest last,
+where only the step size adapts. Measured 2026-12-16 on 10 fits (the three regimes of
 benchmarks/regimes.py, the 3 finished DEM series and the replica, sampler seeds 0
 and 1), leapfrog steps per chain to converged, all warm-up included: (30, 50, 70)
 64 100 in all and no divergence; (40, 40, 70) 64 700 with 7 divergences on the DEM
