@@ -102,3 +102,31 @@ def test_candidates_are_models_or_laws():
     assert candidate_settings("janssen", base).model == "confined"
     with pytest.raises(ValueError, match="unknown model or law"):
         candidate_settings("cubic", base)
+
+
+def _totals(loo, dse, lfo):
+    import pandas as pd
+
+    frame = pd.DataFrame({"model": ["unbounded", "confined"], "elpd_loo": loo,
+                          "elpd_lfo": lfo, "dse": dse})
+    frame["loo_rank"] = frame["elpd_loo"].rank(ascending=False).astype(int) - 1
+    return frame
+
+
+def test_comparison_headline_separates_only_beyond_the_noise():
+    """The headline names a preferred model only when the lead is beyond the noise
+    (PSIS-LOO: twice the dse of the difference; leave-future-out: 1 nat); identical
+    candidates (0 nats apart) are called a tie, not "preferred by 0.0 nats"."""
+    import pandas as pd
+
+    from granular_hammer.viz.report import comparison_markdown
+
+    per = pd.DataFrame({"experiment": ["a"], "elpd": [0.0]}).set_index("experiment")
+    clear = comparison_markdown(per, _totals([548.1, 629.6], [16.3, 0.0], [280.6, 320.1]), 0.5)
+    assert "**Leave-future-out prefers `confined`** by 39.5 nats over `unbounded`" in clear
+    assert "PSIS-LOO prefers `confined` by 81.5 +- 16.3 nats over `unbounded`" in clear
+    tie = comparison_markdown(per, _totals([600.0, 600.0], [0.0, 0.0], [300.0, 300.0]), 0.5)
+    assert "does not separate" in tie and "prefers" not in tie
+    noisy = comparison_markdown(per, _totals([600.0, 610.0], [8.0, 0.0], [300.0, 305.0]), 0.5)
+    assert "PSIS-LOO does not separate `confined` and `unbounded` (10.0 +- 8.0 nats:" in noisy
+    assert "Leave-future-out prefers `confined`** by 5.0 nats" in noisy

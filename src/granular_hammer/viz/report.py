@@ -325,9 +325,24 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
     return "\n".join(lines)
 
 
-def _second_gap(totals: pd.DataFrame) -> float:
-    ordered = totals.sort_values("loo_rank")["elpd_loo"].to_numpy()
-    return float(ordered[0] - ordered[1])
+TIE_NATS = 1.0
+"""Differences of elpd below this are called a tie (leave-future-out has no standard
+error; PSIS-LOO also ties under twice its ``dse``)."""
+
+
+def _loo_verdict(totals: pd.DataFrame) -> str:
+    """PSIS-LOO's ranking in words: the first candidate and its lead over the second
+    with the standard error of that difference (ArviZ's ``dse``); a lead under twice
+    its ``dse`` does not separate them."""
+    ordered = totals.sort_values("loo_rank")
+    best, second = ordered.iloc[0], ordered.iloc[1]
+    gap = float(best["elpd_loo"] - second["elpd_loo"])
+    dse = float(second["dse"]) if "dse" in ordered else float("nan")
+    lead = f"{gap:.1f} +- {dse:.1f} nats" if np.isfinite(dse) else f"{gap:.1f} nats"
+    if gap < TIE_NATS or (np.isfinite(dse) and gap < 2 * dse):
+        return (f"PSIS-LOO does not separate `{best['model']}` and `{second['model']}` "
+                f"({lead}: under twice its standard error or {TIE_NATS:.0f} nat)")
+    return f"PSIS-LOO prefers `{best['model']}` by {lead} over `{second['model']}`"
 
 
 def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float) -> str:
@@ -338,17 +353,21 @@ def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float
              f"model refitted on the first {fraction:.0%} of every series predicts the rest "
              "(joint predictive density of the future blows). Higher elpd is better; "
              "differences of a few nats are within noise (compare with `dse`).", ""]
+    loo = _loo_verdict(totals) if "loo_rank" in totals and len(totals) > 1 else None
     if "elpd_lfo" in totals and len(totals) > 1:
         best = totals.loc[totals["elpd_lfo"].idxmax()]
-        runner = totals.drop(index=best.name)["elpd_lfo"].max()
-        lines += [f"**Leave-future-out prefers `{best['model']}`** by "
-                  f"{best['elpd_lfo'] - runner:.1f} nats over the next candidate"
-                  + (f"; PSIS-LOO ranks `{totals.loc[totals['loo_rank'].idxmin(), 'model']}` "
-                     "first." if "loo_rank" in totals else "."), ""]
-    elif "loo_rank" in totals and len(totals) > 1:
-        best = totals.loc[totals["loo_rank"].idxmin()]
-        lines += [f"**PSIS-LOO prefers `{best['model']}`** by {_second_gap(totals):.1f} nats "
-                  "over the next candidate (leave-future-out not run).", ""]
+        runner = totals.drop(index=best.name)
+        gap = float(best["elpd_lfo"] - runner["elpd_lfo"].max())
+        second = runner.loc[runner["elpd_lfo"].idxmax(), "model"]
+        if gap < TIE_NATS:
+            head = (f"**Leave-future-out does not separate `{best['model']}` and `{second}`** "
+                    f"({gap:.1f} nats apart, a tie below {TIE_NATS:.0f} nat)")
+        else:
+            head = (f"**Leave-future-out prefers `{best['model']}`** by {gap:.1f} nats over "
+                    f"`{second}`")
+        lines += [head + (f"; {loo}." if loo else "."), ""]
+    elif loo:
+        lines += [f"**{loo}** (leave-future-out not run).", ""]
     for _, row in totals.iterrows():
         if isinstance(row.get("law_parameter"), str) and row["law_parameter"]:
             lines.append(f"- `{row['model']}`: {row['law_parameter']} = "
