@@ -269,3 +269,26 @@ def test_constrained_draws_in_blocks_equal_one_call():
     one = pot.constrain_all(problem, xs)
     for name, value in one.items():
         np.testing.assert_allclose(blocks[name], np.asarray(value), rtol=1e-12, atol=0)
+
+
+def test_constrained_draws_from_the_prior_alone_equal_the_full_models():
+    """With process noise the compiled constraining map runs the model without its
+    likelihood; every site and deterministic must equal the full model's."""
+    import jax
+    from numpyro.infer.util import constrain_fn
+
+    from granular_hammer.inference import fit
+
+    settings = InferenceSettings()
+    data = series_centres(prepare(_clean_campaign(n_experiments=3, n_impacts=15)), settings)
+    model = fit._model_of(settings, fit.Priors(), data)
+    assert model.keywords["noise"] == "process"
+    pot = fit._potential(model, data, 0)
+    xs = pot.start(data) + 0.1 * jax.random.normal(jax.random.PRNGKey(2), (3, 12))
+    fast = pot.constrain_all(data, xs)
+    for k, x in enumerate(xs):
+        full = constrain_fn(model, (data,), {}, pot.unravel(x), return_deterministic=True)
+        assert set(full) == set(fast)
+        for name, value in full.items():
+            np.testing.assert_allclose(np.asarray(fast[name][k]), np.asarray(value),
+                                       rtol=1e-12, atol=1e-15)

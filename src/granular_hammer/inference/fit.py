@@ -141,6 +141,16 @@ def init_to_prior_bulk(site=None):
     return init_to_median(site)
 
 
+def _prior_only(model):
+    """The campaign model without its likelihood (the same latent sites and
+    deterministics, in the same order; the measurement-noise model also lacks its
+    ``depth_model``), or None for a model that has no such switch."""
+    if isinstance(model, functools.partial) and "likelihood" in model.keywords:
+        return functools.partial(model.func, *model.args,
+                                 **{**model.keywords, "likelihood": False})
+    return None
+
+
 def _start_function(model, seed: int):
     """``start(data)``: the unconstrained start of every latent sample site
     (:func:`init_to_prior_bulk`), as numpyro's ``initialize_model`` finds it on its
@@ -154,10 +164,7 @@ def _start_function(model, seed: int):
     from numpyro.handlers import seed as seeded
     from numpyro.handlers import substitute, trace
 
-    if isinstance(model, functools.partial) and "likelihood" in model.keywords:
-        # the prior alone: the same latent sites, drawn in the same order
-        model = functools.partial(model.func, *model.args,
-                                  **{**model.keywords, "likelihood": False})
+    model = _prior_only(model) or model
 
     @jax.jit
     def start(data):
@@ -204,10 +211,16 @@ def _potential(model, problem: Problem, seed: int) -> _Potential:
         values = constrain_fn(model, (data,), {}, unravel(x))
         return {k: v for k, v in values.items() if k in names}
 
+    # With process noise every deterministic comes before the likelihood: the prior
+    # alone gives them without tracing the filter (measurement noise needs the depths).
+    prior = _prior_only(model)
+    deterministic_model = (prior if prior is not None
+                           and model.keywords.get("noise") == "process" else model)
+
     @jax.jit
     def constrain_all(data, xs):
-        return jax.lax.map(lambda x: constrain_fn(model, (data,), {}, unravel(x),
-                                                  return_deterministic=True),
+        return jax.lax.map(lambda x: constrain_fn(deterministic_model, (data,), {},
+                                                  unravel(x), return_deterministic=True),
                            xs, batch_size=256)
 
     if len(_POTENTIALS) > 16:
