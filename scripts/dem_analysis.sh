@@ -6,7 +6,8 @@
 #   OUT/fit/        infer output, comparison.* beside it (read by the report)
 #   OUT/report/     report.md and figures
 #   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
-# Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (about 15 minutes on 2 cores with 3 series)
+# Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
+# warm compilation cache, 2026-12-16)
 # DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
