@@ -68,6 +68,7 @@ def command_seconds(data) -> tuple[tuple[float, float], tuple[float, float]]:
     import sys
     import tempfile
 
+    from granular_hammer.cli import POSTERIOR_READY
     from granular_hammer.data.schema import write_dataset
 
     exe = Path(sys.executable).with_name("granular-hammer")
@@ -82,7 +83,8 @@ def command_seconds(data) -> tuple[tuple[float, float], tuple[float, float]]:
                                   str(Path(tmp) / f"out{k}")], env=env, check=True,
                                  capture_output=True, text=True)
             seconds.append(time.perf_counter() - start)
-            found = re.search(r"posterior in ([0-9.]+) s from the command's start", run.stdout)
+            found = re.search(re.escape(POSTERIOR_READY).replace(r"\{:\.1f\}", "([0-9.]+)"),
+                              run.stdout)
             posterior.append(float(found.group(1)) if found else float("nan"))
     return (seconds[0], seconds[1]), (posterior[0], posterior[1])
 

@@ -23,6 +23,8 @@ from granular_hammer.data.results import ResultsError  # noqa: E402
 from granular_hammer.data.schema import DataError, DataWarning, write_json  # noqa: E402
 from granular_hammer.units import from_mm, to_mm  # noqa: E402
 
+POSTERIOR_READY = "posterior in {:.1f} s from the command's start"
+"""What ``infer`` prints once the posterior is summarised (benchmarks/regimes.py reads it)."""
 LAW_CHOICES = ("lateral", "lateral+tip", "power")
 """Friction laws of open beds (``granular_hammer.physics.laws.LAWS`` less the Janssen-like
 law, which ``--model`` places; a test keeps the two lists equal without importing JAX
@@ -106,8 +108,8 @@ def _cmd_infer(args) -> int:
     seconds = time.perf_counter() - _STARTED
     for note in problem.notes:
         print(note)
-    print(f"posterior in {seconds:.1f} s from the command's start (imports, data checks, "
-          "compilation or the compilation cache, mode search, sampling, summary)")
+    print(POSTERIOR_READY.format(seconds) + " (imports, data checks, compilation or the "
+          "compilation cache, mode search, sampling, summary)")
     from granular_hammer.data import results
 
     out = results.write_fit(args.out, dataset, idata, table, diagnostics.verdict(), data_dir)

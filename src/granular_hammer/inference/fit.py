@@ -21,7 +21,7 @@ from numpyro.infer import init_to_median
 
 from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sampling, sites
-from granular_hammer.inference.model import Priors, bound_model
+from granular_hammer.inference.model import Priors, bound_model, campaign_model
 from granular_hammer.inference.problem import ModelName, Problem, prepare
 
 R_HAT_TARGET = 1.01
@@ -145,7 +145,7 @@ def _prior_only(model):
     """The campaign model without its likelihood (the same latent sites and
     deterministics, in the same order; the measurement-noise model also lacks its
     ``depth_model``), or None for a model that has no such switch."""
-    if isinstance(model, functools.partial) and "likelihood" in model.keywords:
+    if isinstance(model, functools.partial) and model.func is campaign_model:
         return functools.partial(model.func, *model.args,
                                  **{**model.keywords, "likelihood": False})
     return None

@@ -259,8 +259,7 @@ def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
     """
     return functools.partial(campaign_model, priors=priors, hierarchical=hierarchical,
                              lambda_mode=lambda_mode, method=method, options=SolverOptions(),
-                             observed=observed, noise=noise, include_weight=include_weight,
-                             likelihood=True)
+                             observed=observed, noise=noise, include_weight=include_weight)
 
 
 __all__ = ["NOISE_MODELS", "Priors", "bound_model", "campaign_model"]

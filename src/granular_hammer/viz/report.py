@@ -330,19 +330,22 @@ TIE_NATS = 1.0
 error; PSIS-LOO also ties under twice its ``dse``)."""
 
 
-def _loo_verdict(totals: pd.DataFrame) -> str:
-    """PSIS-LOO's ranking in words: the first candidate and its lead over the second
-    with the standard error of that difference (ArviZ's ``dse``); a lead under twice
-    its ``dse`` does not separate them."""
-    ordered = totals.sort_values("loo_rank")
+def _ranking(totals: pd.DataFrame, method: str, score: str, dse: str | None = None):
+    """``(claim, detail)``: which candidate ``score`` (an elpd column) puts first and
+    by how much over the second, with the standard error of that difference where
+    the column ``dse`` gives it; a lead under :data:`TIE_NATS` or under twice its
+    standard error is a tie, not a preference."""
+    ordered = totals.sort_values(score, ascending=False)
     best, second = ordered.iloc[0], ordered.iloc[1]
-    gap = float(best["elpd_loo"] - second["elpd_loo"])
-    dse = float(second["dse"]) if "dse" in ordered else float("nan")
-    lead = f"{gap:.1f} +- {dse:.1f} nats" if np.isfinite(dse) else f"{gap:.1f} nats"
-    if gap < TIE_NATS or (np.isfinite(dse) and gap < 2 * dse):
-        return (f"PSIS-LOO does not separate `{best['model']}` and `{second['model']}` "
-                f"({lead}: under twice its standard error or {TIE_NATS:.0f} nat)")
-    return f"PSIS-LOO prefers `{best['model']}` by {lead} over `{second['model']}`"
+    gap = float(best[score] - second[score])
+    error = float(second[dse]) if dse is not None and dse in ordered else float("nan")
+    lead = f"{gap:.1f} +- {error:.1f} nats" if np.isfinite(error) else f"{gap:.1f} nats"
+    if gap < TIE_NATS or (np.isfinite(error) and gap < 2 * error):
+        bound = (f"twice its standard error or {TIE_NATS:.0f} nat" if np.isfinite(error)
+                 else f"{TIE_NATS:.0f} nat")
+        return (f"{method} does not separate `{best['model']}` and `{second['model']}`",
+                f"({lead}: under {bound})")
+    return f"{method} prefers `{best['model']}`", f"by {lead} over `{second['model']}`"
 
 
 def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float) -> str:
@@ -353,19 +356,12 @@ def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float
              f"model refitted on the first {fraction:.0%} of every series predicts the rest "
              "(joint predictive density of the future blows). Higher elpd is better; "
              "differences of a few nats are within noise (compare with `dse`).", ""]
-    loo = _loo_verdict(totals) if "loo_rank" in totals and len(totals) > 1 else None
-    if "elpd_lfo" in totals and len(totals) > 1:
-        best = totals.loc[totals["elpd_lfo"].idxmax()]
-        runner = totals.drop(index=best.name)
-        gap = float(best["elpd_lfo"] - runner["elpd_lfo"].max())
-        second = runner.loc[runner["elpd_lfo"].idxmax(), "model"]
-        if gap < TIE_NATS:
-            head = (f"**Leave-future-out does not separate `{best['model']}` and `{second}`** "
-                    f"({gap:.1f} nats apart, a tie below {TIE_NATS:.0f} nat)")
-        else:
-            head = (f"**Leave-future-out prefers `{best['model']}`** by {gap:.1f} nats over "
-                    f"`{second}`")
-        lines += [head + (f"; {loo}." if loo else "."), ""]
+    several = len(totals) > 1
+    loo = (" ".join(_ranking(totals, "PSIS-LOO", "elpd_loo", "dse"))
+           if several and "elpd_loo" in totals else None)
+    if several and "elpd_lfo" in totals:
+        claim, detail = _ranking(totals, "Leave-future-out", "elpd_lfo")
+        lines += [f"**{claim}** {detail}" + (f"; {loo}." if loo else "."), ""]
     elif loo:
         lines += [f"**{loo}** (leave-future-out not run).", ""]
     for _, row in totals.iterrows():
