@@ -169,6 +169,31 @@ def test_report_refuses_bad_data_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("name, content, expected", [
+    ("provenance.json", "{not json", "provenance.json: not valid JSON: Expecting property name "
+     "enclosed in double quotes at line 1, column 2"),
+    ("provenance.json", "[1, 2]", "provenance.json: must hold a JSON object"),
+    ("provenance.json", '{"series": {"a": {"wall_clock_s": [1, true]}}}',
+     "provenance.json: field series.a.wall_clock_s must be a list of numbers"),
+    ("provenance.json", '{"material": 5}', "provenance.json: field material must be a JSON object"),
+    ("checks.json", '{"repose": {"mu": null}}', "checks.json: field repose.mu must be a number"),
+    ("truth.json", '{"K_v": "4.5"}', "truth.json: field K_v must be a number"),
+    ("truth.json", b"\xff\xfe", "truth.json: not UTF-8 text"),
+])
+def test_report_refuses_a_malformed_side_file_and_writes_nothing(tmp_path, capsys, name,
+                                                                 content, expected):
+    """The JSON files beside the data (what a DEM run or a simulation left there) are
+    checked before anything is written, with the file and the field named."""
+    data = _tiny(tmp_path)
+    path = data / name
+    path.write_bytes(content) if isinstance(content, bytes) else path.write_text(content)
+    out = tmp_path / "report"
+    assert main(["report", str(data), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and expected in err[0], err
+    assert not out.exists()
+
+
 def test_report_on_virtual_experiments_states_what_they_are_and_the_first_blow(tmp_path):
     """A data folder with a DEM provenance gets a section saying what the data are,
     the bed's checks, and each first blow measured and from the model with the
@@ -187,8 +212,10 @@ def test_report_on_virtual_experiments_states_what_they_are_and_the_first_blow(t
                                                   "grain_diameter_max_m": 2.2e-3,
                                                   "normal_stiffness_n_m": 12000.0,
                                                   "restitution": 0.5, "friction": 0.5},
+        "beds": {"wide": {"shape": "periodic", "width_m": 0.1}},
         "series": {"fig2a_h100": {"bed": "wide", "blows_done": 6, "status": "running",
-                                  "wall_clock_s": [3600.0]}}}))
+                                  "wall_clock_s": [3600.0], "surface_m": 0.1,
+                                  "deepest_m": [0.05, 0.06, 0.058]}}}))
     (folder / "checks.json").write_text(json.dumps({
         "repose": {"angle_deg": 15.5, "mu": 0.277},
         "ball_drops": {"0.050": {"drop_height_m": 0.05, "ball_diameter_m": 0.016,
@@ -200,6 +227,11 @@ def test_report_on_virtual_experiments_states_what_they_are_and_the_first_blow(t
     section = page[page.index("## Virtual experiments"):page.index("## Caveats")]
     assert "discrete-element simulations** (LAMMPS 20250722)" in section
     assert "| fig2a_h100 | wide | 6 | running | 1.00 |" in section
+    # the geometry: box period in impactor diameters (0.1 m / d), bed depth, deepest tip,
+    # and tip to floor (0.1 - 0.06 m) in mean grain diameters (2 mm) and in d
+    d = float(exps.set_index("experiment_id").loc["fig2a_h100", "impactor_diameter_m"])
+    assert (f"| fig2a_h100 | period {0.1 / d:.1f} d | 100.0 | 60.0 | 20 | {0.04 / d:.1f} |"
+            in section)
     assert "15.5 degrees (mu = 0.277)" in section and "| 5 | 16 | 20.0 | 25.0 | 0.80 |" in section
     reference = simulate_dataset(exps, gh.paper.ESTIMATES["K_v"], gh.paper.ESTIMATES["K_z"],
                                  janssen_length=np.where(exps["container_diameter_m"].notna(),

@@ -22,7 +22,7 @@ from granular_hammer.analysis.phenomenology import (
     scaling_prefactors,
 )
 from granular_hammer.data import results
-from granular_hammer.data.schema import Dataset, load_dataset
+from granular_hammer.data.schema import DataError, Dataset, load_dataset
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE, ESTIMATES, scaling_amplitudes
 from granular_hammer.units import to_mm
@@ -44,8 +44,72 @@ def resolve_inputs(folder: Path) -> ReportInputs:
     """A data-set folder, or an ``infer`` output folder (``posterior.nc`` + ``data/``)."""
     folder = Path(folder)
     if results.is_fit_folder(folder):
-        return ReportInputs(load_dataset(results.data_dir(folder)), folder)
-    return ReportInputs(load_dataset(folder))
+        inputs = ReportInputs(load_dataset(results.data_dir(folder)), folder)
+    else:
+        inputs = ReportInputs(load_dataset(folder))
+    check_side_files(Path(str(inputs.dataset.source)))
+    return inputs
+
+
+_NUMBER, _NUMBERS, _STRING = "a number", "a list of numbers", "a string"
+_SIDE_FIELDS = {
+    # file: {field: what it must be}; a dict is a JSON object with those fields, and
+    # its "*" stands for every field it has
+    results.TRUTH: {"K_v": _NUMBER, "K_z": _NUMBER, "janssen_ratio": _NUMBER,
+                    "increment_scatter": _NUMBER, "measurement_noise_m": _NUMBER},
+    results.PROVENANCE: {
+        "material": {"grain_diameter_min_m": _NUMBER, "grain_diameter_max_m": _NUMBER},
+        "series": {"*": {"blows_done": _NUMBER, "wall_clock_s": _NUMBERS,
+                         "deepest_m": _NUMBERS, "surface_m": _NUMBER, "bed": _STRING}},
+        "beds": {"*": {"width_m": _NUMBER, "shape": _STRING}}},
+    results.CHECKS: {
+        "repose": {"angle_deg": _NUMBER, "mu": _NUMBER},
+        "ball_drops": {"*": {k: _NUMBER for k in ("drop_height_m", "ball_diameter_m", "depth_m",
+                                                  "uehara_depth_m", "ratio_dem_to_uehara")}}},
+}
+
+
+def check_side_files(folder: Path) -> None:
+    """The JSON files a report reads beside the data (``truth.json``,
+    ``provenance.json``, ``checks.json``), checked before anything is written: each
+    must parse, hold an object, and give every field the report reads the type it
+    needs (absent fields are fine: the report leaves out what it cannot say).
+    Raises :class:`DataError` naming the file and the field (or the JSON line and
+    column)."""
+    import json
+
+    for name, fields in _SIDE_FIELDS.items():
+        path = folder / name
+        if not path.exists():
+            continue
+        try:
+            value = json.loads(path.read_text())
+        except UnicodeDecodeError as err:
+            raise DataError(path, None, None, f"not UTF-8 text ({err.reason})") from None
+        except json.JSONDecodeError as err:
+            raise DataError(path, None, None, f"not valid JSON: {err.msg} at line {err.lineno}, "
+                            f"column {err.colno}") from None
+        _check_fields(value, fields, path)
+
+
+def _check_fields(value, fields: dict, path, where: str = "") -> None:
+    """``where``: the dotted path of ``value`` in the file ("" at the top)."""
+    def number(v):
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    if not isinstance(value, dict):
+        raise DataError(path, None, None, f"field {where} must be a JSON object" if where
+                        else "must hold a JSON object")
+    for key, kind in fields.items():
+        for k in (list(value) if key == "*" else [key] if key in value else []):
+            item, label = value[k], f"{where}.{k}" if where else str(k)
+            if isinstance(kind, dict):
+                _check_fields(item, kind, path, label)
+                continue
+            ok = (number(item) if kind == _NUMBER else isinstance(item, str)
+                  if kind == _STRING else isinstance(item, list) and all(map(number, item)))
+            if not ok:
+                raise DataError(path, None, None, f"field {label} must be {kind}")
 
 
 def _fmt(value, sd=None, digits=3) -> str:
@@ -143,18 +207,26 @@ def _virtual_experiments(dataset: Dataset, posterior) -> list[str]:
                                for k, v in series.items()])
         lines += ["Campaign status (series not `finished` are still being computed; their "
                   "depths so far are fitted):", "", _markdown_table(status), ""]
+    geometry = _dem_geometry(dataset, provenance)
+    if geometry is not None:
+        lines += ["Geometry: how far each series stayed from the bed's floor and how wide its "
+                  "box is, against the paper's set-up (tip at least 10 grain diameters above "
+                  "the bottom, after Stone et al. 2004; unbounded for D > 8 d). A periodic box "
+                  "has no wall: the impactor meets its own image one period away.", "",
+                  _markdown_table(geometry), ""]
     checks = _side_file(dataset, results.CHECKS)
     if checks and "repose" in checks:
-        mu = checks["repose"]["mu"]
+        repose = checks["repose"]
+        mu = repose.get("mu", np.nan)
         lines += [f"The bed against measured physics: angle of repose "
-                  f"{checks['repose']['angle_deg']:.1f} degrees (mu = {mu:.3f}); a ball "
+                  f"{repose.get('angle_deg', np.nan):.1f} degrees (mu = {mu:.3f}); a ball "
                   "dropped from three heights against Uehara et al.'s law "
                   "`(0.14/mu) (rho_b/rho_g)^(1/2) D_b^(2/3) H^(1/3)` with that mu:", ""]
-        drops = pd.DataFrame([{"h [cm]": f"{100 * d['drop_height_m']:.0f}",
-                               "D_b [mm]": f"{1e3 * d['ball_diameter_m']:.0f}",
-                               "DEM depth [mm]": f"{1e3 * d['depth_m']:.1f}",
-                               "Uehara [mm]": f"{1e3 * d['uehara_depth_m']:.1f}",
-                               "ratio": f"{d['ratio_dem_to_uehara']:.2f}"}
+        drops = pd.DataFrame([{"h [cm]": f"{100 * d.get('drop_height_m', np.nan):.0f}",
+                               "D_b [mm]": f"{1e3 * d.get('ball_diameter_m', np.nan):.0f}",
+                               "DEM depth [mm]": f"{1e3 * d.get('depth_m', np.nan):.1f}",
+                               "Uehara [mm]": f"{1e3 * d.get('uehara_depth_m', np.nan):.1f}",
+                               "ratio": f"{d.get('ratio_dem_to_uehara', np.nan):.2f}"}
                               for d in checks.get("ball_drops", {}).values()])
         if len(drops):
             lines += [_markdown_table(drops), ""]
@@ -162,6 +234,40 @@ def _virtual_experiments(dataset: Dataset, posterior) -> list[str]:
               _markdown_table(_first_blows(dataset, None if posterior is None
                                            else posterior[0])), ""]
     return lines
+
+
+def _dem_geometry(dataset: Dataset, provenance: dict) -> pd.DataFrame | None:
+    """Per DEM series: the box (periodic: its period in impactor diameters; a
+    cylinder: d/D), the bed's depth, the deepest the tip went during any blow, and
+    what was left between tip and floor in grain diameters d_g and in d. None when
+    the provenance lacks what it needs (a file from elsewhere: the section goes
+    without the table rather than failing)."""
+    beds, series = provenance.get("beds"), provenance.get("series")
+    material = provenance.get("material", {})
+    if not isinstance(beds, dict) or not isinstance(series, dict):
+        return None
+    diameters = dataset.experiments.set_index("experiment_id")["impactor_diameter_m"]
+    rows = []
+    try:
+        grain = 0.5 * (float(material["grain_diameter_min_m"])
+                       + float(material["grain_diameter_max_m"]))
+        for name, entry in series.items():
+            bed = beds.get(entry.get("bed"), {})
+            deepest = [float(v) for v in entry.get("deepest_m", [])]
+            if name not in diameters.index or not deepest or "surface_m" not in entry:
+                continue
+            d, surface, width = (float(diameters[name]), float(entry["surface_m"]),
+                                 float(bed.get("width_m", np.nan)))
+            box = (f"period {width / d:.1f} d" if bed.get("shape") == "periodic"
+                   else f"d/D {d / width:.2f}")
+            clearance = surface - max(deepest)
+            rows.append({"series": name, "box": box, "bed depth [mm]": f"{to_mm(surface):.1f}",
+                         "deepest tip [mm]": f"{to_mm(max(deepest)):.1f}",
+                         "tip to floor [d_g]": f"{clearance / grain:.0f}",
+                         "tip to floor [d]": f"{clearance / d:.1f}"})
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return None
+    return pd.DataFrame(rows) if rows else None
 
 
 def _truth_value(truth: dict, name: str) -> float:
