@@ -1,6 +1,7 @@
 """The paper's phenomenological analysis: master-curve fits, A and B, alpha, report."""
 
 import math
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -189,6 +190,38 @@ def test_report_refuses_a_malformed_side_file_and_writes_nothing(tmp_path, capsy
     path.write_bytes(content) if isinstance(content, bytes) else path.write_text(content)
     out = tmp_path / "report"
     assert main(["report", str(data), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and expected in err[0], err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("broken, content, expected", [
+    ("posterior.nc", "not netCDF", "posterior.nc: not a readable posterior file (OSError"),
+    ("summary.csv", "", "summary.csv: not a readable CSV file"),
+    ("summary.csv", "parameter,mean\nK_v,4\n", "summary.csv: no column sd, hdi_3%"),
+    ("summary.csv", "parameter,mean,sd,hdi_3%,hdi_97%,r_hat,ess_bulk\nK_v,x,1,1,1,1,1\n",
+     "summary.csv: column mean holds text"),
+    ("no_ratio", "", "posterior.nc: no K_v_over_K_z draws"),
+])
+def test_report_refuses_a_broken_fit_folder_and_writes_nothing(tmp_path, capsys, broken,
+                                                               content, expected):
+    """An ``infer`` folder whose posterior or summary is not one: a one-line error
+    naming the file, before any figure is written."""
+    import arviz as az
+
+    from granular_hammer.data import results
+    from granular_hammer.inference import sites
+
+    fit = tmp_path / "fit"
+    shutil.copytree(_tiny(tmp_path), fit / results.DATA)
+    draws = {sites.RATIO if broken != "no_ratio" else "x": np.full((2, 10), 0.4)}
+    az.from_dict(posterior=draws).to_netcdf(str(fit / results.POSTERIOR))
+    (fit / results.SUMMARY).write_text("parameter,mean,sd,hdi_3%,hdi_97%,r_hat,ess_bulk\n"
+                                       "K_v,4,1,2,6,1.0,500\n")
+    if broken != "no_ratio":
+        (fit / broken).write_text(content)
+    out = tmp_path / "report"
+    assert main(["report", str(fit), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and expected in err[0], err
     assert not out.exists()

@@ -67,10 +67,20 @@ def posterior_file(folder) -> Path:
 
 
 def read_posterior(folder):
-    """The InferenceData of an ``infer`` folder."""
+    """The InferenceData of an ``infer`` folder (a :class:`ResultsError` naming the
+    file if it is not one: unreadable, or without a posterior group)."""
     import arviz as az
 
-    return az.from_netcdf(str(posterior_file(folder)))
+    path = posterior_file(folder)
+    try:
+        idata = az.from_netcdf(str(path))
+    except Exception as err:  # netCDF4/h5netcdf/xarray raise many kinds on a bad file
+        raise ResultsError(f"{path}: not a readable posterior file ({type(err).__name__}: "
+                           f"{str(err).splitlines()[0] if str(err) else 'no detail'})") from None
+    if "posterior" not in idata.groups():
+        raise ResultsError(f"{path}: has no posterior group (not written by `granular-hammer "
+                           "infer`)")
+    return idata
 
 
 def data_dir(folder) -> Path:
@@ -82,10 +92,32 @@ def data_dir(folder) -> Path:
     return path
 
 
+SUMMARY_COLUMNS = ("mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk")
+"""The columns of ``summary.csv`` that readers use (ArviZ's summary writes them)."""
+
+
 def read_summary(folder):
+    """``summary.csv`` of an ``infer`` folder, one row per parameter (a
+    :class:`ResultsError` naming the file if it cannot be read or lacks a column of
+    :data:`SUMMARY_COLUMNS`)."""
     import pandas as pd
 
-    return pd.read_csv(Path(folder) / SUMMARY, index_col=0)
+    path = Path(folder) / SUMMARY
+    if not path.is_file():
+        raise ResultsError(f"{path}: not found (run `granular-hammer infer` first)")
+    try:
+        table = pd.read_csv(path, index_col=0)
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as err:
+        raise ResultsError(f"{path}: not a readable CSV file ({str(err).splitlines()[0]})"
+                           ) from None
+    missing = [c for c in SUMMARY_COLUMNS if c not in table.columns]
+    if missing:
+        raise ResultsError(f"{path}: no column {', '.join(missing)} (not written by "
+                           "`granular-hammer infer`)")
+    for column in SUMMARY_COLUMNS:
+        if not pd.api.types.is_numeric_dtype(table[column]):
+            raise ResultsError(f"{path}: column {column} holds text where numbers belong")
+    return table
 
 
 def read_verdict(folder) -> str | None:
@@ -108,6 +140,6 @@ def read_comparison_markdown(folder) -> str | None:
 
 
 __all__ = ["COMPARISON", "COMPARISON_MARKDOWN", "COMPARISON_TOTALS", "DATA", "DIAGNOSTICS",
-           "POSTERIOR", "ResultsError", "SUMMARY", "TRUTH", "data_dir", "is_fit_folder",
-           "posterior_file", "read_comparison_markdown", "read_posterior", "read_summary",
-           "read_verdict", "write_comparison", "write_fit"]
+           "POSTERIOR", "ResultsError", "SUMMARY", "SUMMARY_COLUMNS", "TRUTH", "data_dir",
+           "is_fit_folder", "posterior_file", "read_comparison_markdown", "read_posterior",
+           "read_summary", "read_verdict", "write_comparison", "write_fit"]

@@ -38,6 +38,7 @@ class ReportInputs:
     dataset: Dataset
     posterior_dir: Path | None = None
     notes: list[str] = field(default_factory=list)
+    posterior: tuple | None = None  # (summary, K_v/K_z draws, verdict), read on resolving
 
 
 def resolve_inputs(folder: Path) -> ReportInputs:
@@ -48,6 +49,8 @@ def resolve_inputs(folder: Path) -> ReportInputs:
     else:
         inputs = ReportInputs(load_dataset(folder))
     check_side_files(Path(str(inputs.dataset.source)))
+    if inputs.posterior_dir is not None:
+        inputs.posterior = _posterior_rows(inputs.posterior_dir)
     return inputs
 
 
@@ -123,6 +126,9 @@ def _fmt(value, sd=None, digits=3) -> str:
 def _posterior_rows(posterior_dir: Path) -> tuple[pd.DataFrame, np.ndarray, str]:
     summary = results.read_summary(posterior_dir)
     idata = results.read_posterior(posterior_dir)
+    if sites.RATIO not in idata.posterior:
+        raise results.ResultsError(f"{results.posterior_file(posterior_dir)}: no "
+                                   f"{sites.RATIO} draws (not written by `granular-hammer infer`)")
     ratio = np.asarray(idata.posterior[sites.RATIO]).ravel()
     return summary, ratio, results.read_verdict(posterior_dir) or ""
 
@@ -312,9 +318,9 @@ def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
                                                              out / "fig3bc_scaling.png")
     written["fig4"] = figures.figure_confinement(dataset, table, out / "fig4_confinement.png")
 
-    posterior = None
+    posterior = inputs.posterior
     if inputs.posterior_dir is not None:
-        posterior = _posterior_rows(inputs.posterior_dir)
+        posterior = posterior or _posterior_rows(inputs.posterior_dir)
         written["ratio"] = figures.figure_ratio(posterior[1], scaling, out / "ratio.png")
 
     written["report"] = out / "report.md"
