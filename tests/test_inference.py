@@ -202,7 +202,7 @@ def test_report_from_infer_output_adds_the_posterior(cli_run, capsys):
     assert main(["report", str(out), "--out", str(report)]) == 0
     page = (report / "report.md").read_text()
     assert (report / "ratio.png").is_file() and (report / "phenomenology.csv").is_file()
-    assert "## 4. The ODE model's posterior" in page and "| K_v/K_z |" in page
+    assert "## 5. The ODE model's posterior" in page and "| K_v/K_z |" in page
     assert "report on the data set and posterior" in capsys.readouterr().out
 
 

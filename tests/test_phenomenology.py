@@ -13,6 +13,7 @@ from granular_hammer.analysis.phenomenology import (
     fit_series,
     fit_through_origin,
     master_curve,
+    resistance_per_blow,
     scaling_prefactors,
 )
 from granular_hammer.cli import main
@@ -127,6 +128,41 @@ def test_alpha_one_third_unbounded_and_lower_when_confined():
     for exp_id in ("walls35", "walls40"):
         assert table.loc[exp_id, "alpha"] < 0.25
         assert table.loc[exp_id, "alpha"] + 3 * table.loc[exp_id, "alpha_sd"] < 1 / 3
+
+
+def test_resistance_per_blow_recovers_the_friction_law_from_the_depths_alone():
+    """Energy balance against the model's own exact depths (closed form, drag made
+    negligible: K_v = 0.01, an inertial length of metres): over each span the
+    effective K_z must be the lateral law's K_z (to 0.5 %, the share drag still
+    takes), and for the Janssen-like law K_z 3 lambda^3 (e^(z_b/lambda) -
+    e^(z_a/lambda)) / (z_b^3 - z_a^3), the work of its friction; the local exponent
+    is 2 for the lateral law (to 0.02, drag's share) and grows with depth for the
+    Janssen-like one."""
+    exps = replica_experiments()
+    exps = exps[exps["experiment_id"].isin(["fig2b_d25", "fig4_dD40"])].reset_index(drop=True)
+    lam = np.where(exps["container_diameter_m"].notna(), 0.25 * exps["container_diameter_m"],
+                   np.nan)
+    data = simulate_dataset(exps, 0.01, KZ, janssen_length=lam, n_impacts=60,
+                            solver="closed_form")
+    spans = resistance_per_blow(data)
+    assert list(spans.groupby("experiment_id").size()) == [3, 3]
+    assert spans.groupby("experiment_id")["last"].max().tolist() == [60, 60]
+    open_ = spans[spans.experiment_id == "fig2b_d25"]
+    np.testing.assert_allclose(open_["K_z_eff"], KZ, rtol=5e-3)
+    np.testing.assert_allclose(open_["exponent"].iloc[1:], 2.0, atol=0.02)
+    boxed = spans[spans.experiment_id == "fig4_dD40"]
+    length = float(lam[exps["experiment_id"] == "fig4_dD40"][0])
+    za, zb = boxed["depth_from_m"].to_numpy(), boxed["depth_to_m"].to_numpy()
+    work = 3 * length**3 * (np.exp(zb / length) - np.exp(za / length)) / (zb**3 - za**3)
+    np.testing.assert_allclose(boxed["K_z_eff"], KZ * work, rtol=5e-3)
+    exponents = boxed["exponent"].to_numpy()[1:]
+    assert exponents[0] > 2.5 and exponents[1] > exponents[0]
+    # a span that did not advance gives NaN, not a division by zero
+    flat = data.impacts.copy()
+    flat.loc[flat.experiment_id == "fig2b_d25", "depth_m"] = float(
+        exps.loc[exps.experiment_id == "fig2b_d25", "initial_depth_m"].iloc[0])
+    spans = resistance_per_blow(Dataset(data.experiments, flat, "flat"))
+    assert spans[spans.experiment_id == "fig2b_d25"][["K_z_eff", "exponent"]].isna().all().all()
 
 
 def _tiny(tmp_path):

@@ -104,7 +104,8 @@ def fit_series(impact, depth, initial_depth, free_alpha: bool = False) -> Series
 
 def scaling_variables(dataset: Dataset) -> pd.DataFrame:
     """Per experiment: d/D, v_i, ``v_i/sqrt(g d)`` (z_c/d axis) and
-    ``rho v_i d^(5/2)/(m sqrt g)`` (N_c axis), from :class:`~granular_hammer.physics.parameters.Experiment`."""
+    ``rho v_i d^(5/2)/(m sqrt g)`` (N_c axis), from
+    :class:`~granular_hammer.physics.parameters.Experiment`."""
     e = dataset.experiment_batch()
     d, v_i = np.asarray(e.impactor_diameter), np.asarray(e.impact_velocity)
     m, rho = np.asarray(e.total_mass), np.asarray(e.bulk_density)
@@ -154,6 +155,75 @@ def fit_dataset(dataset: Dataset) -> pd.DataFrame:
     merged = fits[columns + ["n_impacts", "residual_m", "residual_alpha_m", "note"]].merge(
         table, on="experiment_id")
     return merged[columns + [c for c in merged.columns if c not in columns]]
+
+
+RESISTANCE_WINDOWS = 3
+"""Each series is cut into this many equal spans of blows for :func:`resistance_per_blow`."""
+
+
+def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS) -> pd.DataFrame:
+    """The granular resistance each series met, read from its depths by energy
+    balance alone: no model, no fit.
+
+    Every blow gives the impactor the energy ``E = m_i^2 g h / m``, all of it spent
+    along the advance against drag and friction (the weight's work ``m g dz`` is
+    left out: a few per cent of it at most). Over a span of blows ``N_a -> N_b`` the
+    mean resistance is ``F = (N_b - N_a) E / (z_b - z_a)``, and the friction
+    prefactor that the paper's lateral law ``F = K_z rho g d z^2`` would need to
+    absorb that energy is
+
+        ``K_z,eff = 3 (N_b - N_a) E / (rho g d (z_b^3 - z_a^3))``,
+
+    exact for that law when drag takes no share. Drag's share of a blow's energy is
+    about ``dz / L0`` (``L0 = m / (K_v rho d^2)``, centimetres), so ``K_z,eff`` is an
+    upper bound on K_z early in a series and tends to it where each advance is much
+    shorter than L0. Under the paper's unbounded law ``K_z,eff`` therefore levels
+    off and the local exponent ``n = d ln F / d ln z`` between two spans tends to 2;
+    under its confined law ``F ~ exp(z / lambda)`` the exponent grows as
+    ``z / lambda``. A resistance that grows faster than the law allows is what the
+    model can only absorb as increment scatter.
+
+    Returns one row per experiment and span: ``experiment_id``, ``first``/``last``
+    blow of the span (measured blows nearest the span's ends; 0 is the start at z0),
+    ``depth_from_m``, ``depth_to_m``, ``mean_resistance_n``, ``K_z_eff`` and
+    ``exponent`` (from the previous span, each span's force placed at the depth where
+    ``z^2`` equals its mean over the span, so that the lateral law gives exactly 2;
+    NaN for the first span, or where a span did not advance). Series with fewer than
+    ``windows + 1`` measured depths are left out.
+    """
+    e = dataset.experiment_batch()
+    energy = np.asarray(e.hammer_mass) ** 2 * GRAVITY * np.asarray(e.drop_height) / np.asarray(
+        e.total_mass)
+    scale = np.asarray(e.bulk_density) * GRAVITY * np.asarray(e.impactor_diameter)
+    z0 = dataset.experiments["initial_depth_m"].to_numpy(float)
+    rows = []
+    for k, exp_id in enumerate(dataset.experiment_ids):
+        series = dataset.impacts[dataset.impacts["experiment_id"] == exp_id].sort_values("impact")
+        impact = np.r_[0, series["impact"].to_numpy(int)]
+        depth = np.r_[z0[k], series["depth_m"].to_numpy(float)]
+        if impact.size < windows + 1:
+            continue
+        targets = np.linspace(0, impact[-1], windows + 1)
+        ends = np.unique([int(np.argmin(np.abs(impact - t))) for t in targets])
+        previous = None
+        for a, b in zip(ends[:-1], ends[1:], strict=True):
+            blows, advance = impact[b] - impact[a], depth[b] - depth[a]
+            moved = advance > 0
+            force = blows * energy[k] / advance if moved else np.nan
+            kz = (3.0 * blows * energy[k] / (scale[k] * (depth[b] ** 3 - depth[a] ** 3))
+                  if moved else np.nan)
+            # the depth at which z^2 equals its mean over the span: the lateral law's
+            # exponent comes out exactly 2
+            middle = math.sqrt((depth[a] ** 2 + depth[a] * depth[b] + depth[b] ** 2) / 3.0)
+            exponent = (math.log(force / previous[0]) / math.log(middle / previous[1])
+                        if previous is not None and moved and np.isfinite(previous[0])
+                        and middle > previous[1] else np.nan)
+            rows.append({"experiment_id": exp_id, "first": int(impact[a]), "last": int(impact[b]),
+                         "depth_from_m": depth[a], "depth_to_m": depth[b],
+                         "mean_resistance_n": force, "K_z_eff": kz, "exponent": exponent})
+            previous = (force, middle)
+    return pd.DataFrame(rows, columns=["experiment_id", "first", "last", "depth_from_m",
+                                       "depth_to_m", "mean_resistance_n", "K_z_eff", "exponent"])
 
 
 class ScalingFit(NamedTuple):
@@ -238,6 +308,6 @@ def scaling_prefactors(table: pd.DataFrame,
     return ScalingPrefactors(a_fit, b_fit, ratio, ratio_sd, root, root_sd, kv, kv_sd, kz, kz_sd)
 
 
-__all__ = ["ScalingPrefactors", "ScalingFit", "SeriesFit", "fit_dataset",
-           "fit_series", "fit_through_origin", "master_curve", "scaling_prefactors",
-           "scaling_variables"]
+__all__ = ["RESISTANCE_WINDOWS", "ScalingPrefactors", "ScalingFit", "SeriesFit", "fit_dataset",
+           "fit_series", "fit_through_origin", "master_curve", "resistance_per_blow",
+           "scaling_prefactors", "scaling_variables"]

@@ -17,8 +17,10 @@ import numpy as np
 import pandas as pd
 
 from granular_hammer.analysis.phenomenology import (
+    RESISTANCE_WINDOWS,
     ScalingPrefactors,
     fit_dataset,
+    resistance_per_blow,
     scaling_prefactors,
 )
 from granular_hammer.data import results
@@ -39,6 +41,7 @@ class ReportInputs:
     posterior_dir: Path | None = None
     notes: list[str] = field(default_factory=list)
     posterior: tuple | None = None  # (summary, K_v/K_z draws, verdict), read on resolving
+    resistance: pd.DataFrame | None = None  # resistance_per_blow, once computed
 
 
 def resolve_inputs(folder: Path) -> ReportInputs:
@@ -276,6 +279,42 @@ def _dem_geometry(dataset: Dataset, provenance: dict) -> pd.DataFrame | None:
     return pd.DataFrame(rows) if rows else None
 
 
+def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset) -> list[str]:
+    """Section 4: the effective K_z of each span of blows and the local exponent
+    (:func:`~granular_hammer.analysis.phenomenology.resistance_per_blow`)."""
+    lines = ["## 4. The resistance each series met (energy balance)", "",
+             "Every blow spends `E = m_i^2 g h / m` along its advance; over a span of blows "
+             "that gives the mean resistance and the friction prefactor the paper's lateral "
+             "law would need, `K_z,eff = 3 Delta N E / (rho g d (z_b^3 - z_a^3))`, from the "
+             "depths alone (no model, no fit; an upper bound on K_z early on, where drag "
+             "takes a share). Under the unbounded law K_z,eff levels off and the local "
+             "exponent `n = d ln F / d ln z` tends to 2; under the confined law it grows as "
+             f"z / lambda. Each series is cut into {RESISTANCE_WINDOWS} spans of blows "
+             "(`resistance.csv` has every number):", ""]
+    if spans is None or spans.empty:
+        return lines + ["No series has enough measured depths.", ""]
+    ratio = dict(zip(dataset.experiment_ids, dataset.confinement(), strict=True))
+    rows, last = [], {}
+    for exp_id, group in spans.groupby("experiment_id", sort=False):
+        exponents = group["exponent"].to_numpy(float)
+        last[exp_id] = exponents[-1]
+        rows.append({"series": exp_id, "d/D": f"{ratio[exp_id]:.2f}",
+                     "blows": " / ".join(f"{a}-{b}" for a, b in zip(group["first"], group["last"],
+                                                                      strict=True)),
+                     "depth [mm]": f"{to_mm(group['depth_from_m'].iloc[0]):.1f}-"
+                                   f"{to_mm(group['depth_to_m'].iloc[-1]):.1f}",
+                     "K_z,eff per span": " -> ".join(_fmt(v) for v in group["K_z_eff"]),
+                     "n per span": " -> ".join(_fmt(v, digits=2) for v in exponents[1:])})
+    lines += [_markdown_table(pd.DataFrame(rows)), ""]
+    for label, keep in (("unbounded", lambda r: r < CONFINED_ABOVE),
+                        ("confined", lambda r: r >= CONFINED_ABOVE)):
+        values = np.array([v for e, v in last.items() if keep(ratio[e]) and np.isfinite(v)])
+        if values.size:
+            lines.append(f"Median exponent over the last two spans, {label} series: "
+                         f"{np.median(values):.2f} ({values.size} series; the lateral law: 2).")
+    return lines + [""]
+
+
 def _truth_value(truth: dict, name: str) -> float:
     kv, kz = truth.get("K_v", np.nan), truth.get("K_z", np.nan)
     a, b = scaling_amplitudes(kv, kz)
@@ -301,6 +340,9 @@ def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
     table = fit_dataset(dataset)
     written = {"phenomenology": out / "phenomenology.csv"}
     table.to_csv(written["phenomenology"], index=False, float_format="%.6g")
+    inputs.resistance = resistance_per_blow(dataset)
+    written["resistance"] = out / "resistance.csv"
+    inputs.resistance.to_csv(written["resistance"], index=False, float_format="%.6g")
 
     try:
         scaling: ScalingPrefactors | None = scaling_prefactors(table)
@@ -391,7 +433,8 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
               f"({small.size} series), {_fmt(big.mean()) if big.size else 'n/a'} above "
               f"({big.size} series).", ""]
 
-    lines += ["## 4. The ODE model's posterior", ""]
+    lines += _resistance_section(inputs.resistance, dataset)
+    lines += ["## 5. The ODE model's posterior", ""]
     if posterior is None:
         lines += ["No posterior given: run `granular-hammer infer DATA_DIR --out OUT` and then "
                   "`granular-hammer report OUT --out REPORT` to compare the Bayesian fit of "
@@ -416,7 +459,7 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
     comparison = (results.read_comparison_markdown(inputs.posterior_dir)
                   if inputs.posterior_dir else None)
     if comparison is not None:
-        lines += [comparison.replace("## Model comparison", "## 5. Model comparison"), ""]
+        lines += [comparison.replace("## Model comparison", "## 6. Model comparison"), ""]
     lines += _virtual_experiments(dataset, posterior)
     lines += ["## Caveats", "",
               "- The master curve is an interpolation between the asymptotes `z_N - z_0 = N L0` "
