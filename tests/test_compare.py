@@ -130,3 +130,29 @@ def test_comparison_headline_separates_only_beyond_the_noise():
     noisy = comparison_markdown(per, _totals([600.0, 610.0], [8.0, 0.0], [300.0, 305.0]), 0.5)
     assert "PSIS-LOO does not separate `confined` and `unbounded` (10.0 +- 8.0 nats:" in noisy
     assert "Leave-future-out prefers `confined`** by 5.0 nats" in noisy
+
+
+def test_comparison_names_the_fits_not_to_trust():
+    """A candidate whose fit or leave-future-out refit did not converge, or whose
+    future density is -inf, is named under the headline with what went wrong (on the
+    DEM data the power law's fit had R-hat 1.59 and the tip law's refit 1000
+    divergences and -inf, and the headline gave their numbers as they were)."""
+    import pandas as pd
+
+    from granular_hammer.viz.report import comparison_markdown
+
+    per = pd.DataFrame({"experiment": ["a"], "elpd": [0.0]}).set_index("experiment")
+    totals = _totals([700.0, 740.0], [6.0, 0.0], [-np.inf, 380.0])
+    totals["max_r_hat"] = [1.004, 1.59]
+    totals["divergences"] = [0, 202]
+    totals["lfo_max_r_hat"] = [np.nan, 1.003]
+    totals["lfo_divergences"] = [1000, 0]
+    page = comparison_markdown(per, totals, 0.5)
+    assert "**Fits not to trust**" in page
+    assert "- `confined`: its fit has max R-hat 1.59 and 202 divergences" in page
+    assert ("- `unbounded`: its leave-future-out refit has max R-hat nan and 1000 divergences; "
+            "its leave-future-out density is -inf") in page
+    clean = _totals([700.0, 740.0], [6.0, 0.0], [350.0, 380.0])
+    clean["max_r_hat"], clean["divergences"] = [1.004, 1.006], [0, 0]
+    assert "not to trust" not in comparison_markdown(per, clean, 0.5)
+

@@ -257,6 +257,60 @@ def test_rewhiten_corrects_a_wrong_direction():
     assert np.all((others > 0.6) & (others < 1.5)), others  # the rest stays near 1
 
 
+def test_whitening_factor_survives_a_covariance_cholesky_cannot_factor():
+    """A Laplace covariance spanning more than 1/eps (a scale whose curvature is huge)
+    made Cholesky return NaN and the sampler ran on NaN: the factor falls back to the
+    eigenvector square root, and is Cholesky's own wherever that works."""
+    import jax.numpy as jnp
+
+    from granular_hammer.inference.sampling import whitening_factor
+
+    rng = np.random.default_rng(0)
+    rotation, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    # rounding leaves an eigenvalue of -1e-17 where the exact one is positive and tiny
+    covariance = (rotation * np.array([1.0, 0.3, 1e-3, 1e-9, 1e-17, -1e-17])) @ rotation.T
+    assert not np.all(np.isfinite(np.asarray(jnp.linalg.cholesky(covariance))))
+    for cholesky in (np.linalg.cholesky, jnp.linalg.cholesky):
+        factor = whitening_factor(covariance, cholesky)
+        assert np.all(np.isfinite(factor))
+        np.testing.assert_allclose(factor @ factor.T, covariance, atol=1e-15)
+    good = covariance + 0.1 * np.eye(6)
+    assert np.array_equal(whitening_factor(good), np.linalg.cholesky(good))
+
+
+def test_jittered_starts_are_pulled_in_where_the_potential_explodes():
+    """A chain's start where the potential is not finite, or far above the centre's,
+    is halved towards the centre; a centre without a finite potential is an error,
+    not 1000 iterations of NaN."""
+    import jax
+    import jax.numpy as jnp
+
+    from granular_hammer.inference.sampling import (
+        START_EXCESS_NATS,
+        SamplerStartError,
+        _finite_starts,
+    )
+
+    def potential(data, x):  # a Gaussian inside |x_0| < 0.1, NaN outside
+        return jnp.where(jnp.abs(x[0]) < 0.1, 0.5 * jnp.sum(x**2) * data, jnp.nan)
+
+    value_and_grad = jax.jit(jax.value_and_grad(lambda d, x: potential(d, x), argnums=1))
+
+    def vg(data, x):
+        return potential(data, x), value_and_grad(data, x)
+
+    z = np.array([[0.05, 1.0], [0.8, -1.0], [3.0, 2.0]])
+    starts = _finite_starts(vg, 1.0, np.zeros(2), np.eye(2), z)
+    np.testing.assert_array_equal(starts[0], z[0])  # already fine: untouched
+    for row, original in zip(starts[1:], z[1:], strict=True):
+        assert abs(row[0]) < 0.1 and np.isclose(row[1] / original[1], row[0] / original[0])
+    # far above the centre (a finite 1e40) is pulled in as well
+    starts = _finite_starts(vg, 1e40, np.zeros(2), np.eye(2), np.array([[0.05, 1.0]]))
+    assert float(potential(1e40, starts[0])) <= START_EXCESS_NATS
+    with pytest.raises(SamplerStartError, match="not finite"):
+        _finite_starts(vg, 1.0, np.array([0.5, 0.0]), np.eye(2), z)
+
+
 def test_constrained_draws_in_blocks_equal_one_call():
     from granular_hammer.inference import fit
 

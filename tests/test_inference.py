@@ -291,6 +291,25 @@ def test_verdict_says_why_with_one_chain():
     assert Diagnostics(1.001, 500.0, 500.0, 0, 1000).ok
 
 
+def test_draws_that_are_not_numbers_fail_the_verdict():
+    """A run whose draws are NaN (a sampler that never left an invalid point) is
+    FAILED, not "R-hat undefined: run more chains" as its NaN R-hat once read."""
+    import arviz as az
+
+    from granular_hammer.inference import sites
+    from granular_hammer.inference.posterior import diagnose
+
+    nan = np.full((2, 50), np.nan)
+    idata = az.from_dict(posterior={sites.K_V: nan, sites.K_Z: nan},
+                         sample_stats={"diverging": np.ones((2, 50), dtype=bool)})
+    table = az.summary(idata, round_to="none")
+    diagnostics = diagnose(idata, table)
+    assert diagnostics.non_finite == 100 and diagnostics.failed and not diagnostics.ok
+    verdict = diagnostics.verdict()
+    assert "verdict: FAILED - 100 of 100 draws are not numbers" in verdict
+    assert "one" not in verdict.split("FAILED")[1].split(";")[0]
+
+
 def test_same_shapes_with_other_ids_compile_nothing_new(tiny):
     """The experiment ids, the model's name and the notes are labels, not part of the
     compiled programs: a second campaign of the same shapes with other ids reuses

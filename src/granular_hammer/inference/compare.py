@@ -169,6 +169,7 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
             per[f"lfo_{model}"] = lfo_e
             row["elpd_lfo"] = float(lfo_e.sum())
             row["lfo_divergences"] = past_diag.divergences
+            row["lfo_max_r_hat"] = past_diag.max_r_hat
         totals.append(row)
     if len(models) == 2:
         a, b = models

@@ -515,7 +515,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     first = _first_auto_draws(settings) if auto else int(settings.draws)
     config = SamplerConfig(settings.warmup, first, settings.target_accept,
                            dense_mass=settings.dense_mass, adapt_mass=settings.adapt_mass)
-    chol = jnp.linalg.cholesky(start.covariance)
+    chol = sampling.whitening_factor(start.covariance, jnp.linalg.cholesky)
     more = _until_converged(pot, problem, settings) if auto else None
     draws = run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
                      settings.seed, chain_method, progress=settings.progress_bar, more=more,

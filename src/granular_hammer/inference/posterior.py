@@ -196,11 +196,18 @@ class Diagnostics:
     min_ess_tail: float
     divergences: int
     n_samples: int
+    non_finite: int = 0  # draws in which a judged parameter is NaN or infinite
 
     @property
     def ok(self) -> bool:
         return (self.max_r_hat <= R_HAT_TARGET and self.min_ess_bulk >= ESS_TARGET
-                and self.min_ess_tail >= ESS_TARGET and self.divergences == 0)
+                and self.min_ess_tail >= ESS_TARGET and self.divergences == 0
+                and self.non_finite == 0)
+
+    @property
+    def failed(self) -> bool:
+        """Draws that are not numbers: the sampler never found a valid point."""
+        return self.non_finite > 0
 
     def verdict(self) -> str:
         lines = [
@@ -210,6 +217,12 @@ class Diagnostics:
             f"divergences {self.divergences} of {self.n_samples}"]
         if self.ok:
             lines.append("verdict: OK - chains agree and the posterior is well explored")
+            return "\n".join(lines)
+        if self.failed:
+            lines.append(f"verdict: FAILED - {self.non_finite} of {self.n_samples} draws are "
+                         "not numbers (NaN or infinite): the sampler never left an invalid "
+                         "point, so there is no posterior here; check the data and the notes "
+                         "above, or try --no-hierarchical or another --law")
             return "\n".join(lines)
         lines.append("verdict: CHECK -")
         if math.isnan(self.max_r_hat):
@@ -231,8 +244,13 @@ def diagnose(idata, table) -> Diagnostics:
     key = table.loc[[n for n in table.index if not n.startswith(("z_c_m", "N_c"))]]
     divergences = int(np.asarray(idata.sample_stats["diverging"]).sum())
     n = int(np.prod(np.asarray(idata.sample_stats["diverging"]).shape))
+    bad = np.zeros(np.asarray(idata.sample_stats["diverging"]).shape, dtype=bool)
+    for name in (sites.K_V, sites.K_Z, sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT):
+        if name in idata.posterior:
+            values = np.asarray(idata.posterior[name])
+            bad |= ~np.isfinite(values.reshape(values.shape[:2] + (-1,))).all(axis=2)
     return Diagnostics(float(key["r_hat"].max()), float(key["ess_bulk"].min()),
-                       float(key["ess_tail"].min()), divergences, n)
+                       float(key["ess_tail"].min()), divergences, n, int(bad.sum()))
 
 
 __all__ = ["Diagnostics", "diagnose", "summarize", "to_inference_data"]

@@ -151,6 +151,37 @@ def _value_and_grad(potential):
     return jax.jit(lambda data, x: jax.value_and_grad(lambda y: potential(data, y))(x))
 
 
+START_EXCESS_NATS = 1000.0
+"""A chain's jittered start may sit at most this far above the centre's potential (a
+Gaussian's jitter of 0.5 adds about dim / 8); further out it is pulled in."""
+
+
+class SamplerStartError(FloatingPointError):
+    """The sampler's start has no finite potential: nothing to sample from."""
+
+
+def _finite_starts(value_and_grad, data, x0, chol, z):
+    """The chains' starts ``z`` (rows), each halved towards the centre ``x0`` until
+    its potential is finite and within :data:`START_EXCESS_NATS` of the centre's (at
+    most 40 halvings). On exact DEM depths (photo error near zero) a start 0.5 away
+    in the Laplace whitening had a potential of 1e51 and every iteration diverged.
+    Raises :class:`SamplerStartError` if the centre itself is not finite."""
+    centre = float(value_and_grad(data, jnp.asarray(x0))[0])
+    if not np.isfinite(centre):
+        raise SamplerStartError(f"the posterior's potential at the sampler's start is "
+                                f"{centre} (not finite): the mode search found no valid point")
+    z = np.array(z, dtype=float)
+    for row in z:
+        for _ in range(40):
+            value = float(value_and_grad(data, jnp.asarray(x0 + chol @ row))[0])
+            if np.isfinite(value) and value <= centre + START_EXCESS_NATS:
+                break
+            row *= 0.5
+        else:
+            row[:] = 0.0
+    return z
+
+
 def _start_energies(value_and_grad, data, z, x0, chol):
     """Potential and its gradient in ``z`` at each chain's ``z`` (rows)."""
     energies, grads = [], []
@@ -159,6 +190,26 @@ def _start_energies(value_and_grad, data, z, x0, chol):
         energies.append(float(value))
         grads.append(chol.T @ np.asarray(grad, dtype=float))  # d/dz of V(x0 + L z)
     return jnp.asarray(energies), jnp.asarray(np.stack(grads))
+
+
+def whitening_factor(covariance, cholesky=np.linalg.cholesky) -> np.ndarray:
+    """``L`` with ``L L^T = covariance``: its Cholesky factor, or, where rounding makes
+    that fail (a covariance spanning more than 1/eps, as the Laplace one does when a
+    scale's curvature is huge, e.g. a photo error near zero on exact DEM depths:
+    Cholesky gave NaN and the sampler ran every iteration on NaN), the eigenvector
+    square root with every eigenvalue at least ``1e-300``. NUTS with an identity
+    metric in ``z = L^-1 (x - x0)`` is the same for any such ``L`` (they differ by
+    a rotation of ``z``). ``cholesky``: NumPy's (raises where it fails) or JAX's
+    (NaN where it fails)."""
+    try:
+        chol = np.asarray(cholesky(covariance))
+    except np.linalg.LinAlgError:
+        chol = None
+    if chol is not None and np.all(np.isfinite(chol)):
+        return chol
+    covariance = np.asarray(covariance, dtype=float)
+    eigenvalues, vectors = np.linalg.eigh(np.where(np.isfinite(covariance), covariance, 0.0))
+    return vectors * np.sqrt(np.maximum(eigenvalues, 1e-12 * np.max(eigenvalues)))
 
 
 def rewhiten(z, x0, chol, dense: bool = True):
@@ -180,7 +231,7 @@ def rewhiten(z, x0, chol, dense: bool = True):
         cov = np.diag(np.diag(cov))
     cov = (n * cov + dim * np.eye(dim)) / (n + dim)
     chol = np.asarray(chol)
-    return np.asarray(x0) + chol @ mean, chol @ np.linalg.cholesky(cov)
+    return np.asarray(x0) + chol @ mean, chol @ whitening_factor(cov)
 
 
 class _Progress:
@@ -229,7 +280,8 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
     k_init, k_start = jax.random.split(key)
     x0, chol = np.asarray(x0, dtype=float), np.asarray(chol, dtype=float)
     dim = x0.size
-    z_start = jitter * np.asarray(jax.random.normal(k_start, (chains, dim)))
+    z_start = _finite_starts(value_and_grad, data, x0, chol,
+                             jitter * np.asarray(jax.random.normal(k_start, (chains, dim))))
     keys = jax.random.split(k_init, chains * PHASES).reshape(PHASES, chains, -1)
     groups = ([slice(c, c + 1) for c in range(chains)] if chain_method == "sequential"
               else [slice(0, chains)])
@@ -315,5 +367,6 @@ def clear_caches() -> None:
     _value_and_grad.cache_clear()
 
 
-__all__ = ["Draws", "PHASES", "PHASE_FRACTIONS", "SEGMENTS", "SamplerConfig", "clear_caches",
-           "rewhiten", "run_nuts"]
+__all__ = ["Draws", "PHASES", "PHASE_FRACTIONS", "SEGMENTS", "START_EXCESS_NATS",
+           "SamplerConfig", "SamplerStartError", "clear_caches", "rewhiten", "run_nuts",
+           "whitening_factor"]

@@ -503,6 +503,34 @@ def _ranking(totals: pd.DataFrame, method: str, score: str, dse: str | None = No
     return f"{method} prefers `{best['model']}`", f"by {lead} over `{second['model']}`"
 
 
+def _doubtful_fits(totals: pd.DataFrame) -> list[str]:
+    """One line per candidate whose fit or leave-future-out refit did not converge
+    (R-hat above its target or undefined, divergences) or whose future density is
+    not finite: a comparison of elpds is only as good as the fits behind them."""
+    from granular_hammer.inference.fit import R_HAT_TARGET
+
+    lines = []
+    for _, row in totals.iterrows():
+        problems = []
+        for label, r_hat, divergences in (
+                ("fit", row.get("max_r_hat"), row.get("divergences")),
+                ("leave-future-out refit", row.get("lfo_max_r_hat"), row.get("lfo_divergences"))):
+            said = []
+            if r_hat is not None and not float(r_hat) <= R_HAT_TARGET:  # NaN included
+                said.append(f"max R-hat {float(r_hat):.3g}")
+            if divergences is not None and np.isfinite(divergences) and divergences > 0:
+                said.append(f"{int(divergences)} divergence" + ("s" if divergences > 1 else ""))
+            if said:
+                problems.append(f"its {label} has " + " and ".join(said))
+        lfo = row.get("elpd_lfo")
+        if lfo is not None and not np.isfinite(lfo):
+            problems.append(f"its leave-future-out density is {lfo} (the refit's draws "
+                            "cannot predict the rest of a series)")
+        if problems:
+            lines.append(f"- `{row['model']}`: " + "; ".join(problems))
+    return lines
+
+
 def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float) -> str:
     """The model-comparison tables (``granular-hammer compare``) as Markdown."""
     names = list(totals["model"])
@@ -519,6 +547,10 @@ def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float
         lines += [f"**{claim}** {detail}" + (f"; {loo}." if loo else "."), ""]
     elif loo:
         lines += [f"**{loo}** (leave-future-out not run).", ""]
+    doubts = _doubtful_fits(totals)
+    if doubts:
+        lines += ["**Fits not to trust** (the ranking above counts them as they are):", "",
+                  *doubts, ""]
     for _, row in totals.iterrows():
         if isinstance(row.get("law_parameter"), str) and row["law_parameter"]:
             lines.append(f"- `{row['model']}`: {row['law_parameter']} = "
