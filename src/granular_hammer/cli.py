@@ -666,6 +666,8 @@ def main(argv=None) -> int:
             code = _fail(str(err))
         except (FileNotFoundError, ResultsError) as err:
             code = _fail(str(err))
+        except FloatingPointError as err:  # sampling.SamplerStartError: nothing to sample
+            code = _fail(f"numerical failure: {err}", 3)
     # Replayed only once the recorder is gone: inside the block every replayed warning
     # would be recorded again, appended to the list being read (an endless loop).
     _show_warnings(caught)
