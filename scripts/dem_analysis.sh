@@ -6,8 +6,10 @@
 #   OUT/fit/        infer output, comparison.* beside it (read by the report)
 #   OUT/report/     report.md and figures
 #   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
+#   OUT/laws/       comparison.* of the open beds' friction laws (lateral z^2 against a
+#                   power law z^n with n free; the tubes keep the Janssen-like law)
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
-# warm compilation cache, 2026-12-16)
+# warm compilation cache, 2026-12-16; the law comparison adds about 4 minutes)
 # DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,3 +22,4 @@ $gh infer "$DATA" --out "$OUT/fit"
 $gh compare "$DATA" --models unbounded,confined --out "$OUT/fit"
 $gh report "$OUT/fit" --out "$OUT/report"
 $gh holdout "$DATA" --out "$OUT/holdout"
+$gh compare "$DATA" --laws lateral,power --model confined --out "$OUT/laws"
