@@ -273,7 +273,8 @@ def test_whitening_factor_survives_a_covariance_cholesky_cannot_factor():
     for cholesky in (np.linalg.cholesky, jnp.linalg.cholesky):
         factor = whitening_factor(covariance, cholesky)
         assert np.all(np.isfinite(factor))
-        np.testing.assert_allclose(factor @ factor.T, covariance, atol=1e-15)
+        # exact but for the eigenvalues below 1e-12 of the largest, raised to that floor
+        np.testing.assert_allclose(factor @ factor.T, covariance, rtol=0, atol=2e-12)
     good = covariance + 0.1 * np.eye(6)
     assert np.array_equal(whitening_factor(good), np.linalg.cholesky(good))
 

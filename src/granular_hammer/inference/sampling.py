@@ -197,7 +197,9 @@ def whitening_factor(covariance, cholesky=np.linalg.cholesky) -> np.ndarray:
     that fail (a covariance spanning more than 1/eps, as the Laplace one does when a
     scale's curvature is huge, e.g. a photo error near zero on exact DEM depths:
     Cholesky gave NaN and the sampler ran every iteration on NaN), the eigenvector
-    square root with every eigenvalue at least ``1e-300``. NUTS with an identity
+    square root with every eigenvalue at least 1e-12 of the largest (a floor at
+    1e-300 left a factor so ill-conditioned that re-expressing a chain's position in
+    the next phase's coordinates threw it to a potential of 1e37). NUTS with an identity
     metric in ``z = L^-1 (x - x0)`` is the same for any such ``L`` (they differ by
     a rotation of ``z``). ``cholesky``: NumPy's (raises where it fails) or JAX's
     (NaN where it fails)."""
@@ -209,7 +211,8 @@ def whitening_factor(covariance, cholesky=np.linalg.cholesky) -> np.ndarray:
         return chol
     covariance = np.asarray(covariance, dtype=float)
     eigenvalues, vectors = np.linalg.eigh(np.where(np.isfinite(covariance), covariance, 0.0))
-    return vectors * np.sqrt(np.maximum(eigenvalues, 1e-12 * np.max(eigenvalues)))
+    floor = 1e-12 * max(float(np.max(np.abs(eigenvalues))), 1e-300)
+    return vectors * np.sqrt(np.maximum(eigenvalues, floor))
 
 
 def rewhiten(z, x0, chol, dense: bool = True):
