@@ -183,7 +183,8 @@ def test_report_cli_writes_every_figure_and_table(tmp_path, capsys):
     assert main(["report", str(data), "--out", str(out)]) == 0
     for name in ("phenomenology.csv", "report.md", "fig1b_series.png", "fig2a_energy.png",
                  "fig2b_diameter.png", "fig2c_density.png", "fig3a_master_curve.png",
-                 "fig3bc_scaling.png", "fig4_confinement.png"):
+                 "fig3bc_scaling.png", "fig4_confinement.png", "resistance.csv",
+                 "resistance.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     table = pd.read_csv(out / "phenomenology.csv")
     assert list(table.columns[:7]) == ["experiment_id", "z_c_m", "z_c_m_sd", "N_c", "N_c_sd",
@@ -191,6 +192,10 @@ def test_report_cli_writes_every_figure_and_table(tmp_path, capsys):
     assert len(table) == 8 and table["z_c_m"].notna().all()
     page = (out / "report.md").read_text()
     assert "A = " in page and "B = " in page and "![confinement](fig4_confinement.png)" in page
+    assert "## 4. The resistance each series met" in page
+    assert "![resistance](resistance.png)" in page
+    spans = pd.read_csv(out / "resistance.csv")
+    assert set(spans["experiment_id"]) == set(table["experiment_id"]) and len(spans) == 3 * 8
     assert "wrote" in capsys.readouterr().out
 
 

@@ -222,8 +222,9 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS) -> 
                          "depth_from_m": depth[a], "depth_to_m": depth[b],
                          "mean_resistance_n": force, "K_z_eff": kz, "exponent": exponent})
             previous = (force, middle)
-    return pd.DataFrame(rows, columns=["experiment_id", "first", "last", "depth_from_m",
-                                       "depth_to_m", "mean_resistance_n", "K_z_eff", "exponent"])
+    frame = pd.DataFrame(rows, columns=["experiment_id", "first", "last", "depth_from_m",
+                                        "depth_to_m", "mean_resistance_n", "K_z_eff", "exponent"])
+    return frame.astype({"first": int, "last": int} | {c: float for c in frame.columns[3:]})
 
 
 class ScalingFit(NamedTuple):

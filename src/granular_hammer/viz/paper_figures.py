@@ -18,6 +18,7 @@ import pandas as pd
 from granular_hammer.analysis.phenomenology import (
     ScalingPrefactors,
     master_curve,
+    resistance_per_blow,
 )
 from granular_hammer.data.schema import Dataset
 from granular_hammer.paper import CONFINED_ABOVE, GRAVITY, RATIO
@@ -255,6 +256,47 @@ def figure_confinement(dataset: Dataset, table: pd.DataFrame, path) -> Path:
     inset.set_xlabel("d/D", fontsize=7)
     inset.set_ylabel(r"$\alpha$", fontsize=7)
     inset.tick_params(labelsize=6)
+    return _save(fig, path)
+
+
+RESISTANCE_FIGURE_SPANS = 10
+"""Spans per series in :func:`figure_resistance` (finer than the report's table)."""
+
+
+def figure_resistance(dataset: Dataset, path, spans: int = RESISTANCE_FIGURE_SPANS) -> Path:
+    """Not in the paper: each series' effective friction prefactor ``K_z,eff`` (from
+    the depths by energy balance, :func:`resistance_per_blow`, ``spans`` spans per
+    series, fewer where a series has fewer depths) against depth, log-log. The
+    paper's lateral law is a horizontal line (a constant K_z), its Janssen-like law
+    rises as ``exp(z/lambda)/z^2``."""
+    plt = _pyplot()
+    pieces, seen = [], set()
+    for k in range(spans, 0, -1):  # a short series gets as many spans as it can hold
+        part = resistance_per_blow(dataset, windows=k)
+        part = part[~part["experiment_id"].isin(seen)]
+        seen |= set(part["experiment_id"])
+        pieces.append(part)
+    table = pd.concat(pieces, ignore_index=True)
+    fig, ax = plt.subplots(figsize=(7.6, 3.9))
+    values = pd.to_numeric(table["K_z_eff"], errors="coerce")
+    table = table[np.isfinite(values) & (values > 0)]
+    if table.empty:
+        _empty(ax, "no series with two or more measured depths that advanced")
+        return _save(fig, path)
+    ratio = dict(zip(dataset.experiment_ids, dataset.confinement(), strict=True))
+    cmap = plt.get_cmap("viridis")
+    top = max(max(ratio.values()), CONFINED_ABOVE)
+    for exp_id, group in table.groupby("experiment_id", sort=False):
+        a, b = group["depth_from_m"].to_numpy(), group["depth_to_m"].to_numpy()
+        depth = np.sqrt((a**2 + a * b + b**2) / 3.0)
+        ax.loglog(to_mm(depth), group["K_z_eff"], "o-", ms=2.5, lw=0.7,
+                  color=cmap(ratio[exp_id] / top * 0.9),
+                  label=f"{exp_id} (d/D {ratio[exp_id]:.2f})")
+    ax.set_xlabel("depth (rms over the span) [mm]")
+    ax.set_ylabel(r"$K_{z,\mathrm{eff}} = 3 \Delta N E / (\rho g d (z_b^3 - z_a^3))$")
+    ax.set_title("resistance by energy balance (lateral law: flat)", fontsize=8)
+    ax.legend(fontsize=5, loc="center left", bbox_to_anchor=(1.01, 0.5),
+              ncol=2 if table["experiment_id"].nunique() > 12 else 1)
     return _save(fig, path)
 
 

@@ -279,7 +279,7 @@ def _dem_geometry(dataset: Dataset, provenance: dict) -> pd.DataFrame | None:
     return pd.DataFrame(rows) if rows else None
 
 
-def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset) -> list[str]:
+def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset, written) -> list[str]:
     """Section 4: the effective K_z of each span of blows and the local exponent
     (:func:`~granular_hammer.analysis.phenomenology.resistance_per_blow`)."""
     lines = ["## 4. The resistance each series met (energy balance)", "",
@@ -305,7 +305,8 @@ def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset) -> list[st
                                    f"{to_mm(group['depth_to_m'].iloc[-1]):.1f}",
                      "K_z,eff per span": " -> ".join(_fmt(v) for v in group["K_z_eff"]),
                      "n per span": " -> ".join(_fmt(v, digits=2) for v in exponents[1:])})
-    lines += [_markdown_table(pd.DataFrame(rows)), ""]
+    lines += [_markdown_table(pd.DataFrame(rows)), "",
+              f"![resistance]({written['resistance_figure'].name})", ""]
     for label, keep in (("unbounded", lambda r: r < CONFINED_ABOVE),
                         ("confined", lambda r: r >= CONFINED_ABOVE)):
         values = np.array([v for e, v in last.items() if keep(ratio[e]) and np.isfinite(v)])
@@ -359,6 +360,7 @@ def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
         written["fig3bc"] = figures.figure_crossover_scaling(table, scaling,
                                                              out / "fig3bc_scaling.png")
     written["fig4"] = figures.figure_confinement(dataset, table, out / "fig4_confinement.png")
+    written["resistance_figure"] = figures.figure_resistance(dataset, out / "resistance.png")
 
     posterior = inputs.posterior
     if inputs.posterior_dir is not None:
@@ -433,7 +435,7 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
               f"({small.size} series), {_fmt(big.mean()) if big.size else 'n/a'} above "
               f"({big.size} series).", ""]
 
-    lines += _resistance_section(inputs.resistance, dataset)
+    lines += _resistance_section(inputs.resistance, dataset, written)
     lines += ["## 5. The ODE model's posterior", ""]
     if posterior is None:
         lines += ["No posterior given: run `granular-hammer infer DATA_DIR --out OUT` and then "
