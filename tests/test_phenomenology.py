@@ -157,6 +157,14 @@ def test_resistance_per_blow_recovers_the_friction_law_from_the_depths_alone():
     np.testing.assert_allclose(boxed["K_z_eff"], KZ * work, rtol=5e-3)
     exponents = boxed["exponent"].to_numpy()[1:]
     assert exponents[0] > 2.5 and exponents[1] > exponents[0]
+    assert ((spans["depth_m"] > spans["depth_from_m"])
+            & (spans["depth_m"] < spans["depth_to_m"])).all()
+    # a series shorter than the spans asked for: left out, or cut into fewer spans
+    short = Dataset(data.experiments, data.impacts[data.impacts["impact"] <= 2], "short")
+    assert resistance_per_blow(short).empty
+    assert list(resistance_per_blow(short, short="fewer")["last"]) == [1, 2, 1, 2]
+    with pytest.raises(ValueError, match="short"):
+        resistance_per_blow(short, short="pad")
     # a span that did not advance gives NaN, not a division by zero
     flat = data.impacts.copy()
     flat.loc[flat.experiment_id == "fig2b_d25", "depth_m"] = float(

@@ -161,7 +161,8 @@ RESISTANCE_WINDOWS = 3
 """Each series is cut into this many equal spans of blows for :func:`resistance_per_blow`."""
 
 
-def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS) -> pd.DataFrame:
+def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS,
+                        short: str = "skip") -> pd.DataFrame:
     """The granular resistance each series met, read from its depths by energy
     balance alone: no model, no fit.
 
@@ -185,12 +186,16 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS) -> 
 
     Returns one row per experiment and span: ``experiment_id``, ``first``/``last``
     blow of the span (measured blows nearest the span's ends; 0 is the start at z0),
-    ``depth_from_m``, ``depth_to_m``, ``mean_resistance_n``, ``K_z_eff`` and
-    ``exponent`` (from the previous span, each span's force placed at the depth where
-    ``z^2`` equals its mean over the span, so that the lateral law gives exactly 2;
-    NaN for the first span, or where a span did not advance). Series with fewer than
-    ``windows + 1`` measured depths are left out.
+    ``depth_from_m``, ``depth_to_m``, ``depth_m`` (where the span's force is placed:
+    the depth at which ``z^2`` equals its mean over the span, so that the lateral law's
+    exponent comes out exactly 2), ``mean_resistance_n``, ``K_z_eff`` and ``exponent``
+    (from the previous span; NaN for the first span, or where a span did not
+    advance). A series with fewer than ``windows + 1`` measured depths is left out
+    (``short="skip"``) or cut into as many spans as it has depths less one
+    (``short="fewer"``).
     """
+    if short not in ("skip", "fewer"):
+        raise ValueError(f"short must be 'skip' or 'fewer', got {short!r}")
     e = dataset.experiment_batch()
     energy = np.asarray(e.hammer_mass) ** 2 * GRAVITY * np.asarray(e.drop_height) / np.asarray(
         e.total_mass)
@@ -201,9 +206,10 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS) -> 
         series = dataset.impacts[dataset.impacts["experiment_id"] == exp_id].sort_values("impact")
         impact = np.r_[0, series["impact"].to_numpy(int)]
         depth = np.r_[z0[k], series["depth_m"].to_numpy(float)]
-        if impact.size < windows + 1:
+        spans = windows if short == "skip" else min(windows, impact.size - 1)
+        if spans < 1 or impact.size < spans + 1:
             continue
-        targets = np.linspace(0, impact[-1], windows + 1)
+        targets = np.linspace(0, impact[-1], spans + 1)
         ends = np.unique([int(np.argmin(np.abs(impact - t))) for t in targets])
         previous = None
         for a, b in zip(ends[:-1], ends[1:], strict=True):
@@ -212,18 +218,17 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS) -> 
             force = blows * energy[k] / advance if moved else np.nan
             kz = (3.0 * blows * energy[k] / (scale[k] * (depth[b] ** 3 - depth[a] ** 3))
                   if moved else np.nan)
-            # the depth at which z^2 equals its mean over the span: the lateral law's
-            # exponent comes out exactly 2
             middle = math.sqrt((depth[a] ** 2 + depth[a] * depth[b] + depth[b] ** 2) / 3.0)
             exponent = (math.log(force / previous[0]) / math.log(middle / previous[1])
                         if previous is not None and moved and np.isfinite(previous[0])
                         and middle > previous[1] else np.nan)
             rows.append({"experiment_id": exp_id, "first": int(impact[a]), "last": int(impact[b]),
-                         "depth_from_m": depth[a], "depth_to_m": depth[b],
+                         "depth_from_m": depth[a], "depth_to_m": depth[b], "depth_m": middle,
                          "mean_resistance_n": force, "K_z_eff": kz, "exponent": exponent})
             previous = (force, middle)
     frame = pd.DataFrame(rows, columns=["experiment_id", "first", "last", "depth_from_m",
-                                        "depth_to_m", "mean_resistance_n", "K_z_eff", "exponent"])
+                                        "depth_to_m", "depth_m", "mean_resistance_n", "K_z_eff",
+                                        "exponent"])
     return frame.astype({"first": int, "last": int} | {c: float for c in frame.columns[3:]})
 
 

@@ -270,16 +270,9 @@ def figure_resistance(dataset: Dataset, path, spans: int = RESISTANCE_FIGURE_SPA
     paper's lateral law is a horizontal line (a constant K_z), its Janssen-like law
     rises as ``exp(z/lambda)/z^2``."""
     plt = _pyplot()
-    pieces, seen = [], set()
-    for k in range(spans, 0, -1):  # a short series gets as many spans as it can hold
-        part = resistance_per_blow(dataset, windows=k)
-        part = part[~part["experiment_id"].isin(seen)]
-        seen |= set(part["experiment_id"])
-        pieces.append(part)
-    table = pd.concat(pieces, ignore_index=True)
+    table = resistance_per_blow(dataset, windows=spans, short="fewer")
     fig, ax = plt.subplots(figsize=(7.6, 3.9))
-    values = pd.to_numeric(table["K_z_eff"], errors="coerce")
-    table = table[np.isfinite(values) & (values > 0)]
+    table = table[np.isfinite(table["K_z_eff"]) & (table["K_z_eff"] > 0)]
     if table.empty:
         _empty(ax, "no series with two or more measured depths that advanced")
         return _save(fig, path)
@@ -287,9 +280,7 @@ def figure_resistance(dataset: Dataset, path, spans: int = RESISTANCE_FIGURE_SPA
     cmap = plt.get_cmap("viridis")
     top = max(max(ratio.values()), CONFINED_ABOVE)
     for exp_id, group in table.groupby("experiment_id", sort=False):
-        a, b = group["depth_from_m"].to_numpy(), group["depth_to_m"].to_numpy()
-        depth = np.sqrt((a**2 + a * b + b**2) / 3.0)
-        ax.loglog(to_mm(depth), group["K_z_eff"], "o-", ms=2.5, lw=0.7,
+        ax.loglog(to_mm(group["depth_m"]), group["K_z_eff"], "o-", ms=2.5, lw=0.7,
                   color=cmap(ratio[exp_id] / top * 0.9),
                   label=f"{exp_id} (d/D {ratio[exp_id]:.2f})")
     ax.set_xlabel("depth (rms over the span) [mm]")

@@ -41,7 +41,6 @@ class ReportInputs:
     posterior_dir: Path | None = None
     notes: list[str] = field(default_factory=list)
     posterior: tuple | None = None  # (summary, K_v/K_z draws, verdict), read on resolving
-    resistance: pd.DataFrame | None = None  # resistance_per_blow, once computed
 
 
 def resolve_inputs(folder: Path) -> ReportInputs:
@@ -341,9 +340,9 @@ def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
     table = fit_dataset(dataset)
     written = {"phenomenology": out / "phenomenology.csv"}
     table.to_csv(written["phenomenology"], index=False, float_format="%.6g")
-    inputs.resistance = resistance_per_blow(dataset)
+    spans = resistance_per_blow(dataset)
     written["resistance"] = out / "resistance.csv"
-    inputs.resistance.to_csv(written["resistance"], index=False, float_format="%.6g")
+    spans.to_csv(written["resistance"], index=False, float_format="%.6g")
 
     try:
         scaling: ScalingPrefactors | None = scaling_prefactors(table)
@@ -368,11 +367,12 @@ def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
         written["ratio"] = figures.figure_ratio(posterior[1], scaling, out / "ratio.png")
 
     written["report"] = out / "report.md"
-    written["report"].write_text(_page(dataset, table, scaling, posterior, written, inputs))
+    written["report"].write_text(_page(dataset, table, scaling, posterior, written, inputs,
+                                       spans))
     return written
 
 
-def _page(dataset, table, scaling, posterior, written, inputs) -> str:
+def _page(dataset, table, scaling, posterior, written, inputs, spans) -> str:
     n_exp, n_depths = len(dataset.experiments), len(dataset.impacts)
     ratio = dataset.confinement()
     n_confined = int(np.sum(ratio >= CONFINED_ABOVE))
@@ -435,7 +435,7 @@ def _page(dataset, table, scaling, posterior, written, inputs) -> str:
               f"({small.size} series), {_fmt(big.mean()) if big.size else 'n/a'} above "
               f"({big.size} series).", ""]
 
-    lines += _resistance_section(inputs.resistance, dataset, written)
+    lines += _resistance_section(spans, dataset, written)
     lines += ["## 5. The ODE model's posterior", ""]
     if posterior is None:
         lines += ["No posterior given: run `granular-hammer infer DATA_DIR --out OUT` and then "
