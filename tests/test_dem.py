@@ -173,3 +173,70 @@ def test_uehara_depth_by_hand():
     # d = (0.14/mu) (rho_b/rho_g)^(1/2) D^(2/3) H^(1/3)
     by_hand = 0.14 / 0.4 * (7800 / 2500) ** 0.5 * 0.016 ** (2 / 3) * 0.12 ** (1 / 3)
     assert uehara_depth(0.4, 7800, 2500, 0.016, 0.12) == pytest.approx(by_hand, rel=1e-12)
+
+
+def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
+    """A pour is saved while it runs (here after every chunk); stopped after its first
+    save, it goes on from that save, ends with a bed like an unbroken pour's, and
+    leaves no save behind."""
+    from granular_hammer.dem import campaign as runner
+
+    campaign = load_campaign(spec)
+    settings = runner.material_settings(campaign)
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_first_save(line):
+        if "pour saved" in line:
+            raise Stop(line)
+
+    beds = tmp_path / "stopped" / "beds"
+    restart, info_path = beds / "cup.restart.gz", beds / "cup.json"
+    with pytest.raises(Stop):
+        runner._prepare(campaign, "cup", info_path, restart, 1, stop_at_first_save,
+                        checkpoint_every_s=0.0)
+    assert not restart.exists() and not info_path.exists()
+    saves = runner._saved_pours(beds, "cup")
+    assert [n for n, _, _ in saves] == [1]
+    saved = json.loads(saves[0][2].read_text())
+    assert saved["phase"] == "pour" and saved["poured_s"] > 0 and saved["settings"] == settings
+    lines = []
+    resumed = runner._prepare(campaign, "cup", info_path, restart, 1, lines.append,
+                              checkpoint_every_s=1e9)
+    assert any("pour resumed from save 1 (pour" in line for line in lines)
+    assert restart.exists() and json.loads(info_path.read_text())["grains"] == resumed["grains"]
+    assert sorted(p.name for p in beds.iterdir()) == ["cup.json", "cup.restart.gz"]
+    assert resumed["resumed_pour"] is True
+    whole = runner._prepare(campaign, "cup", tmp_path / "whole" / "cup.json",
+                            tmp_path / "whole" / "cup.restart.gz", 1, lambda line: None)
+    assert resumed["grains"] == whole["grains"] and resumed["box_top_m"] == whole["box_top_m"]
+    assert resumed["simulated_s"] > saved["poured_s"]
+    # chaos: not the same grains' places, the same bed to within a grain's layering
+    assert resumed["packing_fraction"] == pytest.approx(whole["packing_fraction"], abs=0.02)
+    assert resumed["surface_m"] == pytest.approx(whole["surface_m"], abs=2.2e-3)
+    # a save from the settling under the working friction resumes in that phase (here
+    # the pour's save relabelled, which runs the same commands as a real one)
+    with pytest.raises(Stop):
+        runner._prepare(campaign, "cup", tmp_path / "late" / "cup.json",
+                        tmp_path / "late" / "cup.restart.gz", 1, stop_at_first_save,
+                        checkpoint_every_s=0.0)
+    saved_path = runner._saved_pours(tmp_path / "late", "cup")[0][2]
+    saved_path.write_text(json.dumps({**json.loads(saved_path.read_text()), "phase": "settle"}))
+    lines = []
+    late = runner._prepare(campaign, "cup", tmp_path / "late" / "cup.json",
+                           tmp_path / "late" / "cup.restart.gz", 1, lines.append)
+    assert any("pour resumed from save 1 (settle" in line for line in lines)
+    assert late["grains"] == whole["grains"] and 0.5 < late["packing_fraction"] < 0.66
+    # a save made under other grains or contacts is refused, naming the file
+    with pytest.raises(Stop):
+        runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
+                        tmp_path / "other" / "cup.restart.gz", 1, stop_at_first_save,
+                        checkpoint_every_s=0.0)
+    saved_path = runner._saved_pours(tmp_path / "other", "cup")[0][2]
+    changed = json.loads(saved_path.read_text())
+    changed["settings"]["friction"] = 0.9
+    saved_path.write_text(json.dumps(changed))
+    with pytest.raises(runner.SpecChanged, match="cup.pour_001.json"):
+        runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
+                        tmp_path / "other" / "cup.restart.gz", 1, lambda line: None)

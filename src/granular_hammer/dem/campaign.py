@@ -6,6 +6,8 @@ Layout of an output folder ``OUT``::
     OUT/provenance.json                    engine, material, contacts, beds, costs
     OUT/state/beds/<bed>.json              a prepared bed's measurements
     OUT/state/beds/<bed>.restart.gz        the bed (reused by every series in it)
+    OUT/state/beds/<bed>.pour_NNN.*        a pour under way, saved every 10 minutes
+                                           (restart and progress; removed when done)
     OUT/state/<series>/state.json          depths so far, costs, status
     OUT/state/<series>/blow_NNN.restart.gz the series after its last blow (the one
                                            that state.json names; older ones removed)
@@ -139,17 +141,69 @@ def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> di
         lock.unlink(missing_ok=True)
 
 
-def _prepare(campaign, name, info_path, restart, threads, say) -> dict:
+def _saved_pours(folder: Path, name: str) -> list[tuple[int, Path, Path]]:
+    """A pour's saves, newest first: (number, restart, progress) where both exist."""
+    found = []
+    for progress in folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"):
+        number = int(progress.name[len(name) + 6:len(name) + 9])
+        restart = folder / f"{name}.pour_{number:03d}.restart.gz"
+        if restart.exists():
+            found.append((number, restart, progress))
+    return sorted(found, reverse=True)
+
+
+def _prepare(campaign, name, info_path, restart, threads, say,
+             checkpoint_every_s: float = 600.0) -> dict:
+    """Pour the bed, saving the pour every ``checkpoint_every_s`` of wall clock as
+    ``<bed>.pour_NNN.restart.gz`` with its progress in ``<bed>.pour_NNN.json`` (the
+    restart first, then its progress, then the older saves removed), and resuming
+    from the newest complete save when one exists. A checkout of a progress commit
+    may hold newer progress files than restarts: the newest pair that is complete
+    is the one used."""
     bed = campaign.beds[name]
-    say(f"bed {name}: pouring and settling ({bed.shape}, {bed.width_m * 1e3:.0f} mm wide, "
-        f"{bed.height_m * 1e3:.0f} mm high, seed {bed.seed})")
+    folder = restart.parent
+    settings = material_settings(campaign)
+    saves = _saved_pours(folder, name)
     with tempfile.TemporaryDirectory() as scratch:
-        raw = Path(scratch) / "bed.restart"
-        info = engine.prepare_bed(campaign.material, bed, raw, threads=threads)
+        scratch = Path(scratch)
+        resume = None
+        if saves:
+            number, saved, progress_path = saves[0]
+            progress = json.loads(progress_path.read_text())
+            _check_settings(progress.get("settings"), settings, progress_path)
+            resume = (_gunzip(saved, scratch), progress)
+            say(f"bed {name}: pour resumed from save {number} ({progress['phase']}, "
+                f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated, "
+                f"{progress['wall_clock_s']:.0f} s so far)")
+        else:
+            number = 0
+            say(f"bed {name}: pouring and settling ({bed.shape}, {bed.width_m * 1e3:.0f} mm "
+                f"wide, {bed.height_m * 1e3:.0f} mm high, seed {bed.seed})")
+
+        def checkpoint(lmp, progress):
+            nonlocal number
+            number += 1
+            stem = f"{name}.pour_{number:03d}"
+            _write_restart(lmp, folder / f"{stem}.restart.gz", scratch)
+            _write_json(folder / f"{stem}.json", {**progress, "settings": settings})
+            for _, old_restart, old_progress in _saved_pours(folder, name):
+                if old_restart.name != f"{stem}.restart.gz":
+                    old_restart.unlink()
+                    old_progress.unlink()
+            say(f"bed {name}: pour saved ({progress['phase']}, "
+                f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated)")
+
+        raw = scratch / "bed.restart"
+        info = engine.prepare_bed(campaign.material, bed, raw, threads=threads,
+                                  checkpoint=checkpoint, checkpoint_every_s=checkpoint_every_s,
+                                  resume=resume)
         restart.parent.mkdir(parents=True, exist_ok=True)
         _gzip(raw, restart)
-    info["settings"] = material_settings(campaign)
+    info["settings"] = settings
     _write_json(info_path, info)
+    for stale in [*folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"),
+                  *folder.glob(f"{name}.pour_[0-9][0-9][0-9].restart.gz")]:
+        stale.unlink()
     say(f"bed {name}: {info['grains']} grains, packing fraction {info['packing_fraction']:.3f}, "
         f"surface at {info['surface_m'] * 1e3:.1f} mm, {info['wall_clock_s']:.0f} s")
     return info

@@ -155,25 +155,116 @@ def _kinetic_energy_per_grain(lmp) -> float:
     return float(lmp.get_thermo("ke")) / max(1, lmp.get_natoms())
 
 
-def _settle(lmp, material: Material, chunk_s: float, max_s: float, threshold: float) -> float:
-    """Run until the mean kinetic energy per atom is below ``threshold`` [J]."""
+def _settle(lmp, material: Material, chunk_s: float, max_s: float, threshold: float,
+            elapsed: float = 0.0, after_chunk=None) -> float:
+    """Run until the mean kinetic energy per atom is below ``threshold`` [J], or for
+    ``max_s`` of simulated time counted from ``elapsed`` (a resumed run's time so far).
+    ``after_chunk(elapsed)`` is called after each chunk that did not settle."""
     dt = material.contact()["time_step"]
     steps = max(1, int(chunk_s / dt))
-    elapsed = 0.0
     while elapsed < max_s:
         lmp.command(f"run {steps}")
         elapsed += steps * dt
         if _kinetic_energy_per_grain(lmp) < threshold:
             break
+        if after_chunk is not None:
+            after_chunk(elapsed)
     return elapsed
 
 
+POUR_S, SETTLE_S = 1.5, 0.3
+"""Most simulated time for the pour (preparation friction) and the settling after it."""
+
+
 def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = None,
-                threads: int = 1) -> dict:
+                threads: int = 1, checkpoint=None, checkpoint_every_s: float = 600.0,
+                resume: tuple[Path, dict] | None = None) -> dict:
     """Pour and settle a bed, switch to the working friction, measure it, and write
-    ``restart``. Returns its provenance (grains, surface, packing fraction, times)."""
+    ``restart``. Returns its provenance (grains, surface, packing fraction, times).
+
+    A pour takes most of an hour for a 64 mm bed, so it can be stopped and resumed:
+    every ``checkpoint_every_s`` seconds of wall clock (at the end of a chunk that
+    did not settle) ``checkpoint(lmp, progress)`` is called to save the run (the
+    caller writes the restart); ``resume = (restart_file, progress)`` goes on from
+    such a save. ``progress`` holds the phase ("pour" or "settle"), the simulated
+    time of the pour and of the settling so far, the box height and the wall clock
+    spent so far."""
     started = time.perf_counter()
     c = material.contact()
+    mean_volume = math.pi / 6 * np.mean(np.linspace(material.grain_diameter_min_m,
+                                                    material.grain_diameter_max_m, 101) ** 3)
+    # Grain potential energy scale m g d: settled when KE is 1e-5 of it per grain.
+    mass = material.grain_density_kg_m3 * mean_volume
+    threshold = 1e-5 * mass * GRAVITY * material.grain_diameter_m
+    if resume is None:
+        progress = {"phase": "pour", "poured_s": 0.0, "settled_s": 0.0, "wall_clock_s": 0.0}
+        lmp, progress["box_top_m"] = _pour_start(material, bed, mean_volume, log, threads)
+    else:
+        raw, progress = resume[0], dict(resume[1])
+        lmp = _new(log, threads)
+        lmp.command("units si")  # read_restart sets the rest
+        lmp.command(f"read_restart {raw}")
+        lmp.command("newton off")
+        lmp.command("comm_modify vel yes")
+        friction = (material.preparation_friction if progress["phase"] == "pour"
+                    else material.friction)
+        _common(lmp, bed, material, friction, progress["box_top_m"])
+        _integrate_all(lmp)
+    top = progress["box_top_m"]
+    spent_before = progress["wall_clock_s"]
+    last_save = time.perf_counter()
+
+    def after_chunk(elapsed: float) -> None:
+        nonlocal last_save
+        if checkpoint is None or time.perf_counter() - last_save < checkpoint_every_s:
+            return
+        progress["poured_s" if progress["phase"] == "pour" else "settled_s"] = elapsed
+        progress["wall_clock_s"] = spent_before + time.perf_counter() - started
+        checkpoint(lmp, dict(progress))
+        last_save = time.perf_counter()
+
+    try:
+        if progress["phase"] == "pour":
+            progress["poured_s"] = _settle(lmp, material, 0.02, POUR_S, threshold,
+                                           progress["poured_s"], after_chunk)
+            # The working friction, then settle again under it.
+            lmp.command(f"pair_style gran/hooke/history "
+                        f"{_contact_args(material, material.friction)}")
+            lmp.command("pair_coeff * *")
+            lmp.command("unfix floor")
+            if bed.shape == "cylinder":
+                lmp.command("unfix side")
+                lmp.command("region container delete")
+            _walls(lmp, bed, material, material.friction, top)
+            progress["phase"] = "settle"
+        progress["settled_s"] = _settle(lmp, material, 0.01, SETTLE_S, threshold,
+                                        progress["settled_s"], after_chunk)
+        surface = surface_height(lmp, bed, material)
+        phi = packing_fraction(lmp, bed, surface)
+        restart.parent.mkdir(parents=True, exist_ok=True)
+        lmp.command(f"write_restart {restart}")
+        info = {"bed": bed.name, "grains": int(lmp.get_natoms()), "surface_m": surface,
+                "packing_fraction": phi,
+                "simulated_s": progress["poured_s"] + progress["settled_s"],
+                "wall_clock_s": spent_before + time.perf_counter() - started,
+                "box_top_m": top, "time_step_s": c["time_step"], "seed": bed.seed}
+        if resume is not None:
+            info["resumed_pour"] = True
+        return info
+    finally:
+        lmp.close()
+
+
+def _integrate_all(lmp) -> None:
+    lmp.command("fix integrate all nve/sphere")
+    lmp.command("compute_modify thermo_temp dynamic/dof yes")
+    lmp.command("thermo_style custom step atoms ke")
+    lmp.command("thermo 5000")
+
+
+def _pour_start(material: Material, bed: Bed, mean_volume: float, log, threads):
+    """A LAMMPS instance with the bed's grains on a loose lattice above the floor,
+    ready to fall under the preparation friction; and the box's height."""
     d_max = material.grain_diameter_max_m
     spacing = 1.05 * d_max
     if bed.shape == "periodic":
@@ -184,8 +275,6 @@ def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = 
         per_layer = int(math.pi * (usable / spacing) ** 2)
         lateral = None
     area = bed.width_m**2 if bed.shape == "periodic" else math.pi / 4 * bed.width_m**2
-    mean_volume = math.pi / 6 * np.mean(np.linspace(material.grain_diameter_min_m, d_max,
-                                                    101) ** 3)
     n_grains = int(0.61 * area * bed.height_m / mean_volume)
     layers = math.ceil(n_grains / max(1, per_layer))
     fill_top = d_max + layers * spacing
@@ -215,33 +304,11 @@ def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = 
         lmp.command(f"displace_atoms all random {0.05 * d_max} {0.05 * d_max} 0 "
                     f"{bed.seed * 104729 + 3} units box")
         _common(lmp, bed, material, material.preparation_friction, top)
-        lmp.command("fix integrate all nve/sphere")
-        lmp.command("compute_modify thermo_temp dynamic/dof yes")
-        lmp.command("thermo_style custom step atoms ke")
-        lmp.command("thermo 5000")
-        # Grain potential energy scale m g d: settled when KE is 1e-5 of it per grain.
-        mass = material.grain_density_kg_m3 * mean_volume
-        threshold = 1e-5 * mass * GRAVITY * material.grain_diameter_m
-        poured = _settle(lmp, material, 0.02, 1.5, threshold)
-        # The working friction, then settle again under it.
-        lmp.command(f"pair_style gran/hooke/history {_contact_args(material, material.friction)}")
-        lmp.command("pair_coeff * *")
-        lmp.command("unfix floor")
-        if bed.shape == "cylinder":
-            lmp.command("unfix side")
-            lmp.command("region container delete")
-        _walls(lmp, bed, material, material.friction, top)
-        settled = _settle(lmp, material, 0.01, 0.3, threshold)
-        surface = surface_height(lmp, bed, material)
-        phi = packing_fraction(lmp, bed, surface)
-        restart.parent.mkdir(parents=True, exist_ok=True)
-        lmp.command(f"write_restart {restart}")
-        return {"bed": bed.name, "grains": int(lmp.get_natoms()), "surface_m": surface,
-                "packing_fraction": phi, "simulated_s": poured + settled,
-                "wall_clock_s": time.perf_counter() - started, "box_top_m": top,
-                "time_step_s": c["time_step"], "seed": bed.seed}
-    finally:
+        _integrate_all(lmp)
+    except BaseException:
         lmp.close()
+        raise
+    return lmp, top
 
 
 def impactor_shell(series: Series, material: Material, tip_z: float, length: float):
@@ -391,8 +458,9 @@ def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
     """One blow: the impactor (with the hammer's mass) leaves at ``v_i`` downwards
     and penetrates, undamped, until it first stops going down; then the system comes
     to rest under a viscous drag on every body (damping time ``relaxation_time_s`` of
-    the spec, :data:`RELAXATION_TIME` by default), until the impactor's position is stable (less than
-    :data:`STILL_DISPLACEMENT` over each of two windows of :data:`STILL_WINDOW`) and
+    the spec, :data:`RELAXATION_TIME` by default), until the impactor's position is
+    stable (less than :data:`STILL_DISPLACEMENT` over each of two windows of
+    :data:`STILL_WINDOW`) and
     its speed below the spec's rest speed; the new tip depth below the initial free
     surface is recorded in ``state`` with the blow's cost.
 
@@ -592,6 +660,7 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
         lmp.close()
 
 
-__all__ = ["BlowFailed", "drop_ball", "repose_angle", "DemUnavailable", "SeriesState", "blow", "impact_velocity",
-           "resume_series", "start_series", "tip_height", "engine_version", "impactor_shell", "load_lammps",
-           "packing_fraction", "prepare_bed", "surface_height"]
+__all__ = ["BlowFailed", "DemUnavailable", "POUR_S", "SETTLE_S", "SeriesState", "blow",
+           "drop_ball", "engine_version", "impact_velocity", "impactor_shell", "load_lammps",
+           "packing_fraction", "prepare_bed", "repose_angle", "resume_series", "start_series",
+           "surface_height", "tip_height"]
