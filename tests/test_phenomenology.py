@@ -14,6 +14,7 @@ from granular_hammer.analysis.phenomenology import (
     fit_through_origin,
     master_curve,
     resistance_per_blow,
+    resistance_scaling,
     scaling_prefactors,
 )
 from granular_hammer.cli import main
@@ -130,6 +131,91 @@ def test_alpha_one_third_unbounded_and_lower_when_confined():
         assert table.loc[exp_id, "alpha"] + 3 * table.loc[exp_id, "alpha_sd"] < 1 / 3
 
 
+def _open_bed_series(heights, n_impacts=30):
+    exps = replica_experiments()
+    row = exps[exps["container_diameter_m"].isna()].iloc[[0]]
+    rows = pd.concat([row] * len(heights), ignore_index=True)
+    rows["experiment_id"] = [f"h{h:g}" for h in heights]
+    rows["drop_height_m"] = heights
+    return rows
+
+
+def _hardening_depths(exps, beta, n_impacts=30):
+    """Series blow by blow from the closed form with the friction K_z N^beta at blow
+    N: a bed that hardens with the blows (no law of the package has it)."""
+    import jax
+
+    from granular_hammer.data.schema import experiment_fields
+    from granular_hammer.physics.closed_form import closed_form_rest_depth
+    from granular_hammer.physics.parameters import Experiment, Prefactors
+
+    rows = []
+    for _, exp in exps.iterrows():
+        experiment = Experiment(**experiment_fields(exp))
+        z = float(exp["initial_depth_m"])
+        for n in range(1, n_impacts + 1):
+            z, ok = closed_form_rest_depth(z, experiment, Prefactors(KV, KZ * n**beta))
+            assert bool(ok)
+            z = float(jax.device_get(z))
+            rows.append({"experiment_id": exp["experiment_id"], "impact": n, "depth_m": z})
+    return Dataset(exps, pd.DataFrame(rows), "hardening")
+
+
+def test_resistance_scaling_recovers_the_law_the_depths_were_made_with():
+    """Against the closed form (exact depths, three drop heights): the paper's
+    lateral law gives alpha = 2, beta = 0 and its K_z, K_v (to 1e-3), with and
+    without the weight; the power law z^3 gives alpha = 3; a friction that grows as
+    N^0.5 at blow N gives beta = 0.5. Confined series are left out, one open series
+    is not enough, a photo error is flagged in the docs, not here."""
+    exps = _open_bed_series([0.05, 0.2, 0.8])
+    lateral = simulate_dataset(exps, KV, KZ, n_impacts=30, solver="closed_form")
+    fit = resistance_scaling(lateral, weight=False)
+    assert fit.n_series == 3 and fit.n_blows == 90 and fit.excluded == 0 and fit.at_bound == ""
+    assert fit.alpha == pytest.approx(2.0, abs=1e-3) and fit.beta == pytest.approx(0.0, abs=1e-3)
+    assert fit.friction == pytest.approx(KZ, rel=1e-3)
+    assert fit.inertial == pytest.approx(KV, rel=1e-3)
+    assert fit.residual_sd < 1e-6 and 0.5 < fit.correlation < 1.0
+    heavy = simulate_dataset(exps, KV, KZ, n_impacts=30, solver="closed_form",
+                             include_weight=True)
+    fit = resistance_scaling(heavy, weight=True)
+    assert fit.alpha == pytest.approx(2.0, abs=1e-3) and fit.beta == pytest.approx(0.0, abs=1e-3)
+    assert fit.friction == pytest.approx(KZ, rel=1e-3)
+    power = simulate_dataset(exps, KV, KZ, n_impacts=30, solver="diffrax", law="power",
+                             exponent=3.0)
+    fit = resistance_scaling(power, weight=False)
+    assert fit.alpha == pytest.approx(3.0, abs=1e-3) and fit.beta == pytest.approx(0.0, abs=1e-3)
+    assert fit.friction == pytest.approx(KZ, rel=1e-3)
+    hardening = _hardening_depths(exps, 0.5)
+    fit = resistance_scaling(hardening, weight=False)
+    assert fit.beta == pytest.approx(0.5, abs=1e-3) and fit.alpha == pytest.approx(2.0, abs=1e-3)
+    assert fit.inertial == pytest.approx(KV, rel=1e-3)
+    from granular_hammer.viz.report import _scaling_paragraph
+
+    text = " ".join(_scaling_paragraph(fit))
+    assert "**beta = 0.50 ± 0.00**" in text and "depends on the blows taken" in text
+    assert "no dependence on the blows" in " ".join(
+        _scaling_paragraph(resistance_scaling(lateral, weight=False)))
+    assert "not done" in " ".join(_scaling_paragraph(None))
+    # with a scatter of 3 % per advance the truth is within 3 sd of the fit
+    rng = np.random.default_rng(1)
+    noisy = hardening.impacts.copy()
+    for exp_id, group in noisy.groupby("experiment_id"):
+        z0 = float(exps.loc[exps.experiment_id == exp_id, "initial_depth_m"].iloc[0])
+        steps = np.diff(np.r_[z0, group["depth_m"].to_numpy()])
+        steps *= np.exp(0.03 * rng.standard_normal(steps.size))
+        noisy.loc[group.index, "depth_m"] = z0 + np.cumsum(steps)
+    fit = resistance_scaling(Dataset(exps, noisy, "noisy"), weight=False)
+    assert abs(fit.beta - 0.5) < 3 * fit.beta_sd and abs(fit.alpha - 2.0) < 3 * fit.alpha_sd
+    assert 0 < fit.beta_sd < 0.2
+    # one open series cannot separate depth from blows; confined ones do not count
+    tubes = exps.copy()
+    tubes.loc[1:, "container_diameter_m"] = 2.0 * tubes["impactor_diameter_m"].iloc[0]
+    boxed = simulate_dataset(tubes, KV, KZ, janssen_length=np.where(
+        tubes["container_diameter_m"].notna(), 0.25 * tubes["container_diameter_m"], np.nan),
+        n_impacts=30, solver="closed_form")
+    assert resistance_scaling(boxed) is None
+
+
 def test_resistance_per_blow_recovers_the_friction_law_from_the_depths_alone():
     """Energy balance against the model's own exact depths (closed form, drag made
     negligible: K_v = 0.01, an inertial length of metres): over each span the
@@ -202,6 +288,7 @@ def test_report_cli_writes_every_figure_and_table(tmp_path, capsys):
     assert "A = " in page and "B = " in page and "![confinement](fig4_confinement.png)" in page
     assert "## 4. The resistance each series met" in page
     assert "![resistance](resistance.png)" in page
+    assert "**Depth or blows?**" in page and "beta = " in page
     spans = pd.read_csv(out / "resistance.csv")
     assert set(spans["experiment_id"]) == set(table["experiment_id"]) and len(spans) == 3 * 8
     assert "wrote" in capsys.readouterr().out

@@ -196,16 +196,9 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS,
     """
     if short not in ("skip", "fewer"):
         raise ValueError(f"short must be 'skip' or 'fewer', got {short!r}")
-    e = dataset.experiment_batch()
-    energy = np.asarray(e.hammer_mass) ** 2 * GRAVITY * np.asarray(e.drop_height) / np.asarray(
-        e.total_mass)
-    scale = np.asarray(e.bulk_density) * GRAVITY * np.asarray(e.impactor_diameter)
-    z0 = dataset.experiments["initial_depth_m"].to_numpy(float)
+    energy, scale = _blow_energy_and_scale(dataset)
     rows = []
-    for k, exp_id in enumerate(dataset.experiment_ids):
-        series = dataset.impacts[dataset.impacts["experiment_id"] == exp_id].sort_values("impact")
-        impact = np.r_[0, series["impact"].to_numpy(int)]
-        depth = np.r_[z0[k], series["depth_m"].to_numpy(float)]
+    for k, (exp_id, impact, depth) in enumerate(_series_from_start(dataset)):
         spans = windows if short == "skip" else min(windows, impact.size - 1)
         if spans < 1 or impact.size < spans + 1:
             continue
@@ -230,6 +223,182 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS,
                                         "depth_to_m", "depth_m", "mean_resistance_n", "K_z_eff",
                                         "exponent"])
     return frame.astype({"first": int, "last": int} | {c: float for c in frame.columns[3:]})
+
+
+def _blow_energy_and_scale(dataset: Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """Per experiment: the energy a blow gives, ``m_i^2 g h / m`` [J], and the lateral
+    law's force scale ``rho g d`` [N/m^2]."""
+    e = dataset.experiment_batch()
+    energy = np.asarray(e.hammer_mass) ** 2 * GRAVITY * np.asarray(e.drop_height) / np.asarray(
+        e.total_mass)
+    return energy, np.asarray(e.bulk_density) * GRAVITY * np.asarray(e.impactor_diameter)
+
+
+def _series_from_start(dataset: Dataset):
+    """``(experiment_id, impact, depth)`` per experiment, each starting with blow 0 at
+    the initial depth."""
+    z0 = dataset.experiments["initial_depth_m"].to_numpy(float)
+    for k, exp_id in enumerate(dataset.experiment_ids):
+        series = dataset.impacts[dataset.impacts["experiment_id"] == exp_id].sort_values("impact")
+        yield (exp_id, np.r_[0, series["impact"].to_numpy(int)],
+               np.r_[z0[k], series["depth_m"].to_numpy(float)])
+
+
+SCALING_FIRST_BLOW = 1
+"""First blow used by :func:`resistance_scaling`."""
+SCALING_LAGS = 3
+"""Lags of the Newey-West covariance in :func:`resistance_scaling` (blows)."""
+_SCALING_NODES = 32
+
+
+class ResistanceScaling(NamedTuple):
+    """The friction ``F = K rho g d^(3-alpha) z^alpha N^beta`` with the paper's drag
+    ``K_v rho d^2 v^2``, fitted blow by blow to the depths.
+
+    Attributes:
+        alpha, alpha_sd: the exponent of depth (the lateral law: 2).
+        beta, beta_sd: the exponent of the blow number at a given depth (both of
+            the paper's laws: 0; above 0 the bed hardens with the blows).
+        friction, friction_sd: ``K`` (the lateral law's K_z where alpha = 2).
+        inertial, inertial_sd: ``K_v``.
+        residual_sd: rms misfit of the log energy of a blow (about the relative
+            error of its advance).
+        correlation: correlation of ``ln z`` and ``ln N`` over the blows used (near
+            1 the two exponents cannot be told apart).
+        n_blows, n_series: blows and series used.
+        excluded: blows left out because they did not advance.
+        at_bound: names of the parameters that ended on a search bound ("" if none).
+    """
+
+    alpha: float
+    alpha_sd: float
+    beta: float
+    beta_sd: float
+    friction: float
+    friction_sd: float
+    inertial: float
+    inertial_sd: float
+    residual_sd: float
+    correlation: float
+    n_blows: int
+    n_series: int
+    excluded: int
+    at_bound: str
+
+
+_SCALING_BOUNDS = {"alpha": (0.0, 30.0), "beta": (-5.0, 5.0),
+                   "inertial": (math.log(1e-3), math.log(1e3))}
+
+
+def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
+                       lags: int = SCALING_LAGS, weight: bool = True) -> ResistanceScaling | None:
+    """Does the resistance depend on depth alone, or also on the blows the bed has
+    taken? A test across the unbounded series, without the Bayesian model.
+
+    Each blow ``N`` starts at the measured ``z_{N-1}`` with the energy ``E = m_i^2 g
+    h / m`` and stops at the measured ``z_N``. Under the paper's equation of motion
+    with a friction ``F(z) = K rho g d^(3-alpha) z^alpha N^beta`` (the power law of
+    the package, with a factor for the blows taken) the kinetic energy ``w`` obeys
+    ``dw/dz = -a w - F(z) + m g`` with ``a = 2 K_v rho d^2 / m``, whose exact stopping
+    condition is ``E + m g J = N^beta int F(s) e^(a (s - z_{N-1})) ds`` over the
+    advance, with ``J`` the same integral of 1 (32-point Gauss-Legendre; the weight
+    term only where ``weight``). ``ln K``, ``alpha``, ``beta`` and ``ln K_v`` are
+    fitted by least squares of the log of both sides over the blows of every
+    unbounded series (``d/D`` below the confinement threshold) from ``first_blow``
+    on. Both of the paper's unbounded laws give ``alpha = 2, beta = 0``; on the
+    model's own depths the fit returns its K_z and K_v exactly (tested). Series
+    hit from different heights reach a given depth after different numbers of blows,
+    which is what separates ``beta`` from ``alpha``: within one series ``ln z`` and
+    ``ln N`` are nearly collinear (``correlation``).
+
+    The sd are Newey-West (Bartlett kernel, ``lags`` blows) within each series and
+    independent between series: successive blows of one series share their errors
+    (a blow that went deep leaves less for the next). Checked by simulation (30
+    replications of three 30-blow series with a 10 % scatter per advance): the
+    errors over the sd have a spread of 1.1 for ``beta`` and 1.5 for ``alpha``, so
+    ``alpha``'s sd is too small by about half again. A photo error of the order of
+    a late blow's advance biases this per-blow fit (errors in the depths it starts
+    from); it is meant for exact or nearly exact depths (a simulation, a precise
+    rig). Blows that did not advance are left out (counted). Returns None with fewer
+    than two unbounded series or fewer than eight usable blows.
+    """
+    from scipy.optimize import least_squares
+
+    energy, scale = _blow_energy_and_scale(dataset)
+    e = dataset.experiment_batch()
+    mass = np.asarray(e.total_mass, float)
+    drag_scale = 2.0 * np.asarray(e.bulk_density) * np.asarray(e.impactor_diameter) ** 2 / mass
+    diameter = np.asarray(e.impactor_diameter, float)
+    open_bed = dataset.confinement() < CONFINED_ABOVE
+    rows, excluded = [], 0
+    for k, (_, impact, depth) in enumerate(_series_from_start(dataset)):
+        if not open_bed[k]:
+            continue
+        za, zb, n = depth[:-1], depth[1:], impact[1:]
+        use = (n >= first_blow) & (np.diff(impact) == 1)
+        moved = zb > za
+        excluded += int(np.sum(use & ~moved))
+        use &= moved
+        for a_, b_, n_ in zip(za[use], zb[use], n[use], strict=True):
+            rows.append((k, a_, b_, n_))
+    if len(rows) < 8 or len({r[0] for r in rows}) < 2:
+        return None
+    k, za, zb, n = (np.array(c) for c in zip(*rows, strict=True))
+    k = k.astype(int)
+    nodes, weights = np.polynomial.legendre.leggauss(_SCALING_NODES)
+    t, w = 0.5 * (nodes + 1.0), 0.5 * weights
+    span = zb - za
+    s = za[:, None] + span[:, None] * t  # quadrature nodes along each advance
+    log_energy_in = np.log(energy[k])
+    grav = GRAVITY * mass[k] if weight else np.zeros(len(k))
+
+    def residual(theta):
+        log_k, alpha, beta, log_kv = theta
+        a = drag_scale[k] * math.exp(log_kv)
+        growth = a[:, None] * span[:, None] * t  # a (s - z_{N-1})
+        log_w = np.log(w) + np.log(span)[:, None]
+        friction = (log_k + np.log(scale[k] * diameter[k] ** (2.0 - alpha))
+                    + beta * np.log(n) + _logsumexp(alpha * np.log(s) + growth + log_w))
+        # E + m g J, J = (e^(a D) - 1) / a
+        weight_work = grav * np.expm1(a * span) / a
+        return friction - (log_energy_in + np.log1p(weight_work / energy[k]))
+
+    # start: the lateral law without drag, K_z = F / (rho g d z^2)
+    start_k = float(np.median(np.log(energy[k] / span / (scale[k] * za * zb))))
+    lower = [-np.inf, _SCALING_BOUNDS["alpha"][0], _SCALING_BOUNDS["beta"][0],
+             _SCALING_BOUNDS["inertial"][0]]
+    upper = [np.inf, _SCALING_BOUNDS["alpha"][1], _SCALING_BOUNDS["beta"][1],
+             _SCALING_BOUNDS["inertial"][1]]
+    fit = least_squares(residual, [start_k, 2.0, 0.0, 0.0], bounds=(lower, upper),
+                        x_scale=[1.0, 1.0, 0.1, 1.0], xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    theta, r, jac = fit.x, fit.fun, fit.jac
+    bread = np.linalg.pinv(jac.T @ jac)
+    meat = np.zeros((4, 4))
+    for g in np.unique(k):
+        score = jac[k == g] * r[k == g, None]
+        meat += score.T @ score
+        for lag in range(1, min(lags, len(score) - 1) + 1):
+            cross = score[lag:].T @ score[:-lag]
+            meat += (1.0 - lag / (lags + 1.0)) * (cross + cross.T)
+    dof = len(r) / max(1, len(r) - 4)
+    sd = np.sqrt(np.maximum(np.diag(bread @ meat @ bread) * dof, 0.0))
+    names = ("alpha", "beta", "inertial")
+    at_bound = [name for name, value in zip(names, theta[1:], strict=True)
+                if min(abs(value - b) for b in _SCALING_BOUNDS[name]) < 1e-6]
+    friction, inertial = math.exp(theta[0]), math.exp(theta[3])
+    return ResistanceScaling(
+        alpha=float(theta[1]), alpha_sd=float(sd[1]), beta=float(theta[2]), beta_sd=float(sd[2]),
+        friction=friction, friction_sd=friction * float(sd[0]),
+        inertial=inertial, inertial_sd=inertial * float(sd[3]),
+        residual_sd=float(np.sqrt(np.mean(r**2) * dof)),
+        correlation=float(np.corrcoef(np.log(np.sqrt(za * zb)), np.log(n))[0, 1]),
+        n_blows=len(r), n_series=len(np.unique(k)), excluded=excluded,
+        at_bound=",".join(at_bound))
+
+
+def _logsumexp(x):
+    top = np.max(x, axis=-1)
+    return top + np.log(np.sum(np.exp(x - top[:, None]), axis=-1))
 
 
 class ScalingFit(NamedTuple):
@@ -314,6 +483,7 @@ def scaling_prefactors(table: pd.DataFrame,
     return ScalingPrefactors(a_fit, b_fit, ratio, ratio_sd, root, root_sd, kv, kv_sd, kz, kz_sd)
 
 
-__all__ = ["RESISTANCE_WINDOWS", "ScalingPrefactors", "ScalingFit", "SeriesFit", "fit_dataset",
-           "fit_series", "fit_through_origin", "master_curve", "resistance_per_blow",
+__all__ = ["RESISTANCE_WINDOWS", "SCALING_FIRST_BLOW", "SCALING_LAGS", "ResistanceScaling",
+           "ScalingFit", "ScalingPrefactors", "SeriesFit", "fit_dataset", "fit_series",
+           "fit_through_origin", "master_curve", "resistance_per_blow", "resistance_scaling",
            "scaling_prefactors", "scaling_variables"]

@@ -21,6 +21,7 @@ from granular_hammer.analysis.phenomenology import (
     ScalingPrefactors,
     fit_dataset,
     resistance_per_blow,
+    resistance_scaling,
     scaling_prefactors,
 )
 from granular_hammer.data import results
@@ -312,7 +313,37 @@ def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset, written) -
         if values.size:
             lines.append(f"Median exponent over the last two spans, {label} series: "
                          f"{np.median(values):.2f} ({values.size} series; the lateral law: 2).")
-    return lines + [""]
+    return lines + [""] + _scaling_paragraph(resistance_scaling(dataset))
+
+
+SCALING_BETA_RESOLVED = 0.05
+"""Smallest |beta| the report calls a dependence on the blows (with 3 sd as well):
+the resistance changes by 3.5 % per doubling of N."""
+
+
+def _scaling_paragraph(fit) -> list[str]:
+    """Depth or blows: :func:`~granular_hammer.analysis.phenomenology.resistance_scaling`
+    over the unbounded series."""
+    head = ("**Depth or blows?** Each blow's energy balance, with the paper's drag "
+            "`K_v rho d^2 v^2` and a friction `K rho g d^(3-alpha) z^alpha N^beta` (N the "
+            "blow), fitted over the unbounded series")
+    if fit is None:
+        return [head + ": not done (it needs at least two unbounded series, of "
+                "different blow energies to tell depth from blows).", ""]
+    bound = f"; on a search bound: {fit.at_bound}" if fit.at_bound else ""
+    resolved = abs(fit.beta) > max(3 * fit.beta_sd, SCALING_BETA_RESOLVED)
+    verdict = ("the resistance depends on the blows taken, not on depth alone: the bed "
+               f"{'hardens' if fit.beta > 0 else 'softens'} with the blows, which neither "
+               "of the paper's laws contains" if resolved else
+               "no dependence on the blows taken is resolved")
+    return [head + f" ({fit.n_series} series, {fit.n_blows} blows"
+            + (f", {fit.excluded} that did not advance left out" if fit.excluded else "")
+            + f"): alpha = {fit.alpha:.2f} ± {fit.alpha_sd:.2f}, **beta = {fit.beta:.2f} ± "
+            f"{fit.beta_sd:.2f}**, K = {_fmt(fit.friction)} ± {_fmt(fit.friction_sd)}, K_v = "
+            f"{_fmt(fit.inertial)} ± {_fmt(fit.inertial_sd)}; the misfit of a blow's log energy "
+            f"{fit.residual_sd:.2f}; corr(ln z, ln N) = {fit.correlation:.2f}{bound}. Both of "
+            f"the paper's laws have alpha = 2, beta = 0: {verdict}. (Newey-West sd; on exact "
+            "depths only: a photo error of the order of an advance biases it.)", ""]
 
 
 def _truth_value(truth: dict, name: str) -> float:
