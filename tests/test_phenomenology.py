@@ -15,6 +15,7 @@ from granular_hammer.analysis.phenomenology import (
     master_curve,
     resistance_per_blow,
     resistance_scaling,
+    resistance_scaling_without_each,
     scaling_prefactors,
 )
 from granular_hammer.cli import main
@@ -191,8 +192,12 @@ def test_resistance_scaling_recovers_the_law_the_depths_were_made_with():
     assert fit.inertial == pytest.approx(KV, rel=1e-3)
     from granular_hammer.viz.report import _scaling_paragraph
 
-    text = " ".join(_scaling_paragraph(fit))
+    each = resistance_scaling_without_each(hardening, weight=False)
+    assert sorted(each) == sorted(exps["experiment_id"])
+    assert all(f.n_series == 2 and f.beta == pytest.approx(0.5, abs=1e-3) for f in each.values())
+    text = " ".join(_scaling_paragraph(fit, each))
     assert "**beta = 0.50 ± 0.00**" in text and "depends on the blows taken" in text
+    assert "beta = 0.50 ± 0.00 without h0.05" in text
     assert "no dependence on the blows" in " ".join(
         _scaling_paragraph(resistance_scaling(lateral, weight=False)))
     assert "not done" in " ".join(_scaling_paragraph(None))

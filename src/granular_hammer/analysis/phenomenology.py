@@ -396,6 +396,24 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
         at_bound=",".join(at_bound))
 
 
+def resistance_scaling_without_each(dataset: Dataset, **options) -> dict:
+    """:func:`resistance_scaling` with each unbounded series left out in turn (where
+    three or more are there): ``{left-out id: fit or None}``, the robustness of a
+    result that rests on a few series."""
+    ids = [e for e, r in zip(dataset.experiment_ids, dataset.confinement(), strict=True)
+           if r < CONFINED_ABOVE]
+    if len(ids) < 3:
+        return {}
+    out = {}
+    for left in ids:
+        keep = dataset.experiments["experiment_id"] != left
+        out[left] = resistance_scaling(
+            Dataset(dataset.experiments[keep].reset_index(drop=True),
+                    dataset.impacts[dataset.impacts["experiment_id"] != left],
+                    dataset.source), **options)
+    return out
+
+
 def _logsumexp(x):
     top = np.max(x, axis=-1)
     return top + np.log(np.sum(np.exp(x - top[:, None]), axis=-1))
@@ -486,4 +504,5 @@ def scaling_prefactors(table: pd.DataFrame,
 __all__ = ["RESISTANCE_WINDOWS", "SCALING_FIRST_BLOW", "SCALING_LAGS", "ResistanceScaling",
            "ScalingFit", "ScalingPrefactors", "SeriesFit", "fit_dataset", "fit_series",
            "fit_through_origin", "master_curve", "resistance_per_blow", "resistance_scaling",
+           "resistance_scaling_without_each",
            "scaling_prefactors", "scaling_variables"]

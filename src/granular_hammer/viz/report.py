@@ -22,6 +22,7 @@ from granular_hammer.analysis.phenomenology import (
     fit_dataset,
     resistance_per_blow,
     resistance_scaling,
+    resistance_scaling_without_each,
     scaling_prefactors,
 )
 from granular_hammer.data import results
@@ -313,7 +314,8 @@ def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset, written) -
         if values.size:
             lines.append(f"Median exponent over the last two spans, {label} series: "
                          f"{np.median(values):.2f} ({values.size} series; the lateral law: 2).")
-    return lines + [""] + _scaling_paragraph(resistance_scaling(dataset))
+    return lines + [""] + _scaling_paragraph(resistance_scaling(dataset),
+                                             resistance_scaling_without_each(dataset))
 
 
 SCALING_BETA_RESOLVED = 0.05
@@ -321,7 +323,7 @@ SCALING_BETA_RESOLVED = 0.05
 the resistance changes by 3.5 % per doubling of N."""
 
 
-def _scaling_paragraph(fit) -> list[str]:
+def _scaling_paragraph(fit, without_each: dict | None = None) -> list[str]:
     """Depth or blows: :func:`~granular_hammer.analysis.phenomenology.resistance_scaling`
     over the unbounded series."""
     head = ("**Depth or blows?** Each blow's energy balance, with the paper's drag "
@@ -342,8 +344,18 @@ def _scaling_paragraph(fit) -> list[str]:
             f"{fit.beta_sd:.2f}**, K = {_fmt(fit.friction)} ± {_fmt(fit.friction_sd)}, K_v = "
             f"{_fmt(fit.inertial)} ± {_fmt(fit.inertial_sd)}; the misfit of a blow's log energy "
             f"{fit.residual_sd:.2f}; corr(ln z, ln N) = {fit.correlation:.2f}{bound}. Both of "
-            f"the paper's laws have alpha = 2, beta = 0: {verdict}. (Newey-West sd; on exact "
-            "depths only: a photo error of the order of an advance biases it.)", ""]
+            f"the paper's laws have alpha = 2, beta = 0: {verdict}."
+            + _without_each_text(without_each or {})
+            + " (Newey-West sd; on exact depths only: a photo error of the order of an "
+            "advance biases it.)", ""]
+
+
+def _without_each_text(without_each: dict) -> str:
+    fits = {k: f for k, f in without_each.items() if f is not None}
+    if not fits:
+        return ""
+    parts = ", ".join(f"{f.beta:.2f} ± {f.beta_sd:.2f} without {k}" for k, f in fits.items())
+    return f" Each unbounded series left out in turn: beta = {parts}."
 
 
 def _truth_value(truth: dict, name: str) -> float:
