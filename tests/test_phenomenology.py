@@ -172,6 +172,7 @@ def test_resistance_scaling_recovers_the_law_the_depths_were_made_with():
     lateral = simulate_dataset(exps, KV, KZ, n_impacts=30, solver="closed_form")
     fit = resistance_scaling(lateral, weight=False)
     assert fit.n_series == 3 and fit.n_blows == 90 and fit.excluded == 0 and fit.at_bound == ""
+    assert fit.converged
     assert fit.alpha == pytest.approx(2.0, abs=1e-3) and fit.beta == pytest.approx(0.0, abs=1e-3)
     assert fit.friction == pytest.approx(KZ, rel=1e-3)
     assert fit.inertial == pytest.approx(KV, rel=1e-3)

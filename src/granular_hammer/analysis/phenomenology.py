@@ -268,6 +268,7 @@ class ResistanceScaling(NamedTuple):
         n_blows, n_series: blows and series used.
         excluded: blows left out because they did not advance.
         at_bound: names of the parameters that ended on a search bound ("" if none).
+        converged: whether the least-squares search met its tolerances.
     """
 
     alpha: float
@@ -284,6 +285,7 @@ class ResistanceScaling(NamedTuple):
     n_series: int
     excluded: int
     at_bound: str
+    converged: bool
 
 
 _SCALING_BOUNDS = {"alpha": (0.0, 30.0), "beta": (-5.0, 5.0),
@@ -350,7 +352,7 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
     span = zb - za
     s = za[:, None] + span[:, None] * t  # quadrature nodes along each advance
     log_energy_in = np.log(energy[k])
-    grav = GRAVITY * mass[k] if weight else np.zeros(len(k))
+    grav = GRAVITY * mass[k]
 
     def residual(theta):
         log_k, alpha, beta, log_kv = theta
@@ -359,9 +361,12 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
         log_w = np.log(w) + np.log(span)[:, None]
         friction = (log_k + np.log(scale[k] * diameter[k] ** (2.0 - alpha))
                     + beta * np.log(n) + _logsumexp(alpha * np.log(s) + growth + log_w))
-        # E + m g J, J = (e^(a D) - 1) / a
-        weight_work = grav * np.expm1(a * span) / a
-        return friction - (log_energy_in + np.log1p(weight_work / energy[k]))
+        if not weight:
+            return friction - log_energy_in
+        # ln(E + m g J), J = (e^(a D) - 1) / a, without overflow at large a D
+        x = a * span
+        log_j = x + np.log(-np.expm1(-x)) - np.log(a)
+        return friction - np.logaddexp(log_energy_in, np.log(grav) + log_j)
 
     # start: the lateral law without drag, K_z = F / (rho g d z^2)
     start_k = float(np.median(np.log(energy[k] / span / (scale[k] * za * zb))))
@@ -393,7 +398,7 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
         residual_sd=float(np.sqrt(np.mean(r**2) * dof)),
         correlation=float(np.corrcoef(np.log(np.sqrt(za * zb)), np.log(n))[0, 1]),
         n_blows=len(r), n_series=len(np.unique(k)), excluded=excluded,
-        at_bound=",".join(at_bound))
+        at_bound=",".join(at_bound), converged=bool(fit.success))
 
 
 def resistance_scaling_without_each(dataset: Dataset, **options) -> dict:

@@ -333,6 +333,8 @@ def _scaling_paragraph(fit, without_each: dict | None = None) -> list[str]:
         return [head + ": not done (it needs at least two unbounded series, of "
                 "different blow energies to tell depth from blows).", ""]
     bound = f"; on a search bound: {fit.at_bound}" if fit.at_bound else ""
+    if not fit.converged:
+        bound += "; **the search did not converge: do not use these numbers**"
     resolved = abs(fit.beta) > max(3 * fit.beta_sd, SCALING_BETA_RESOLVED)
     verdict = ("the resistance depends on the blows taken, not on depth alone: the bed "
                f"{'hardens' if fit.beta > 0 else 'softens'} with the blows, which neither "
