@@ -295,6 +295,7 @@ def test_report_cli_writes_every_figure_and_table(tmp_path, capsys):
     assert "## 4. The resistance each series met" in page
     assert "![resistance](resistance.png)" in page
     assert "**Depth or blows?**" in page and "beta = " in page
+    assert "left out in turn: beta from " in page  # 7 open series: a range, not a list
     spans = pd.read_csv(out / "resistance.csv")
     assert set(spans["experiment_id"]) == set(table["experiment_id"]) and len(spans) == 3 * 8
     assert "wrote" in capsys.readouterr().out

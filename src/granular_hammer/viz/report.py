@@ -356,6 +356,10 @@ def _without_each_text(without_each: dict) -> str:
     fits = {k: f for k, f in without_each.items() if f is not None}
     if not fits:
         return ""
+    if len(fits) > 4:
+        betas = [f.beta for f in fits.values()]
+        return (f" Each unbounded series left out in turn: beta from {min(betas):.2f} to "
+                f"{max(betas):.2f} ({len(fits)} fits).")
     parts = ", ".join(f"{f.beta:.2f} ± {f.beta_sd:.2f} without {k}" for k, f in fits.items())
     return f" Each unbounded series left out in turn: beta = {parts}."
 
