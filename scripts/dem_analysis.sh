@@ -8,6 +8,8 @@
 #   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
 #   OUT/laws/       comparison.* of the open beds' friction laws (lateral z^2 against a
 #                   power law z^n with n free; the tubes keep the Janssen-like law)
+#   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
+#                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
 # warm compilation cache, 2026-12-16; the law comparison adds about 4 minutes)
 # DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
@@ -23,3 +25,4 @@ $gh compare "$DATA" --models unbounded,confined --out "$OUT/fit"
 $gh report "$OUT/fit" --out "$OUT/report"
 $gh holdout "$DATA" --out "$OUT/holdout"
 $gh compare "$DATA" --laws lateral,power --model confined --out "$OUT/laws"
+$gh infer "$DATA" --out "$OUT/fit_weight" --weight
