@@ -240,3 +240,10 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     with pytest.raises(runner.SpecChanged, match="cup.pour_001.json"):
         runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
                         tmp_path / "other" / "cup.restart.gz", 1, lambda line: None)
+    # and so is a save of a bed of another size under the same name
+    changed["settings"]["friction"] = settings["friction"]
+    changed["bed"]["width_m"] = 0.03
+    saved_path.write_text(json.dumps(changed))
+    with pytest.raises(runner.SpecChanged, match="width_m 0.03 -> 0.021"):
+        runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
+                        tmp_path / "other" / "cup.restart.gz", 1, lambda line: None)

@@ -160,9 +160,12 @@ def _prepare(campaign, name, info_path, restart, threads, say,
     from the newest complete save when one exists. A checkout of a progress commit
     may hold newer progress files than restarts: the newest pair that is complete
     is the one used."""
+    from dataclasses import asdict
+
     bed = campaign.beds[name]
     folder = restart.parent
     settings = material_settings(campaign)
+    geometry = asdict(bed)
     saves = _saved_pours(folder, name)
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
@@ -171,6 +174,7 @@ def _prepare(campaign, name, info_path, restart, threads, say,
             number, saved, progress_path = saves[0]
             progress = json.loads(progress_path.read_text())
             _check_settings(progress.get("settings"), settings, progress_path)
+            _check_settings(progress.get("bed"), geometry, progress_path)
             resume = (_gunzip(saved, scratch), progress)
             say(f"bed {name}: pour resumed from save {number} ({progress['phase']}, "
                 f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated, "
@@ -185,7 +189,8 @@ def _prepare(campaign, name, info_path, restart, threads, say,
             number += 1
             stem = f"{name}.pour_{number:03d}"
             _write_restart(lmp, folder / f"{stem}.restart.gz", scratch)
-            _write_json(folder / f"{stem}.json", {**progress, "settings": settings})
+            _write_json(folder / f"{stem}.json", {**progress, "settings": settings,
+                                                  "bed": geometry})
             for _, old_restart, old_progress in _saved_pours(folder, name):
                 if old_restart.name != f"{stem}.restart.gz":
                     old_restart.unlink()
