@@ -92,6 +92,13 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     err = capsys.readouterr().err
     assert "state.json" in err and "normal_stiffness_n_m 3000.0 -> 12000.0" in err
     assert (out / "impacts.csv").read_text() == before
+    # a bed of the same name but another size is not reused
+    from granular_hammer.dem import campaign as runner
+
+    wider = tmp_path / "wider.toml"
+    wider.write_text(spec.read_text().replace("width_m = 0.021", "width_m = 0.025"))
+    with pytest.raises(runner.SpecChanged, match=r"cup.json.*width_m 0.021 -> 0.025"):
+        runner.bed_ready(load_campaign(wider), "cup", out, 1, print)
 
 
 def test_a_state_ahead_of_its_restart_resumes_from_the_restart(spec, tmp_path, capsys):

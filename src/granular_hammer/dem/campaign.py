@@ -27,6 +27,7 @@ import os
 import shutil
 import tempfile
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import pandas as pd
@@ -76,8 +77,6 @@ class CannotResume(ValueError):
 
 def material_settings(campaign: Campaign) -> dict:
     """What a prepared bed depends on: grains and contacts."""
-    from dataclasses import asdict
-
     return asdict(campaign.material)
 
 
@@ -122,6 +121,7 @@ def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> di
         if info_path.exists():
             info = json.loads(info_path.read_text())
             _check_settings(info.get("settings"), material_settings(campaign), info_path)
+            _check_settings(info.get("geometry"), asdict(campaign.beds[name]), info_path)
             if restart.exists():
                 return info
         try:
@@ -160,8 +160,6 @@ def _prepare(campaign, name, info_path, restart, threads, say,
     from the newest complete save when one exists. A checkout of a progress commit
     may hold newer progress files than restarts: the newest pair that is complete
     is the one used."""
-    from dataclasses import asdict
-
     bed = campaign.beds[name]
     folder = restart.parent
     settings = material_settings(campaign)
@@ -205,6 +203,7 @@ def _prepare(campaign, name, info_path, restart, threads, say,
         restart.parent.mkdir(parents=True, exist_ok=True)
         _gzip(raw, restart)
     info["settings"] = settings
+    info["geometry"] = geometry
     _write_json(info_path, info)
     for stale in [*folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"),
                   *folder.glob(f"{name}.pour_[0-9][0-9][0-9].restart.gz")]:
@@ -366,8 +365,6 @@ def write_dataset_from_states(campaign: Campaign, out: Path) -> Path:
 
 
 def provenance(campaign: Campaign, states: dict) -> dict:
-    from dataclasses import asdict
-
     material = campaign.material
     beds = {}
     for name, bed in campaign.beds.items():
