@@ -204,6 +204,47 @@ def test_report_from_infer_output_adds_the_posterior(cli_run, capsys):
     assert (report / "ratio.png").is_file() and (report / "phenomenology.csv").is_file()
     assert "## 5. The ODE model's posterior" in page and "| K_v/K_z |" in page
     assert "report on the data set and posterior" in capsys.readouterr().out
+    # the residual structure, from the fit's own posterior predictive
+    residuals = pd.read_csv(report / "residuals.csv")
+    idata = az.from_netcdf(str(out / "posterior.nc"))
+    draws = idata.posterior_predictive["depth"].stack(s=("chain", "draw")).values
+    np.testing.assert_allclose(residuals["residual_m"],
+                               idata.observed_data["depth"].values - np.median(draws, axis=1),
+                               rtol=1e-5, atol=1e-9)
+    assert "Residuals against the posterior predictive" in page
+    for exp_id in residuals["experiment_id"].unique():
+        assert f"| {exp_id} | " in page[page.index("Residuals against"):]
+
+
+def test_residual_summary_by_hand():
+    """Two series of four blows; the predictive draws are the data shifted by -1 mm
+    in the first series (its residual is +1 mm, outside a band 0.4 mm wide) and by 0
+    in the second, where one depth is moved out of the band by hand."""
+    from granular_hammer.inference.posterior import predictive_residuals, residual_summary
+
+    depth = np.array([0.010, 0.012, 0.013, 0.014, 0.020, 0.021, 0.022, 0.023])
+    spread = np.linspace(-2e-4, 2e-4, 101)
+    shift = np.r_[np.full(4, -1e-3), np.zeros(4)]
+    draws = (depth + shift)[None, :, None] + spread[None, None, :]  # chain, obs, draw
+    observed = depth.copy()
+    observed[7] += 5e-4
+    idata = az.from_dict(
+        posterior_predictive={"depth": np.moveaxis(draws, 2, 1)},
+        observed_data={"depth": observed},
+        coords={"observation": np.arange(8)}, dims={"depth": ["observation"]})
+    idata.observed_data = idata.observed_data.assign_coords(
+        experiment_id=("observation", ["a"] * 4 + ["b"] * 4),
+        impact=("observation", [1, 2, 3, 4] * 2))
+    table = predictive_residuals(idata)
+    np.testing.assert_allclose(table["residual_m"], -shift + (observed - depth), atol=1e-12)
+    assert list(table["inside"]) == [False] * 4 + [True, True, True, False]
+    summary = residual_summary(table).set_index("experiment_id")
+    assert summary.loc["a", "first_half_mean_m"] == pytest.approx(1e-3)
+    assert summary.loc["a", "second_half_mean_m"] == pytest.approx(1e-3)
+    assert summary.loc["b", "first_half_mean_m"] == pytest.approx(0.0, abs=1e-12)
+    assert summary.loc["b", "second_half_mean_m"] == pytest.approx(2.5e-4)
+    assert summary.loc["b", "largest_abs_m"] == pytest.approx(5e-4)
+    assert list(summary["inside_fraction"]) == [0.0, 0.75]
 
 
 PLANNED = ["--impactor-diameter-m", "0.033", "--impactor-mass-kg", "0.21", "--hammer-mass-kg",

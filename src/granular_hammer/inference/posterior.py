@@ -176,6 +176,46 @@ def _process_noise_draws(samples, problem: Problem, rng, include_weight: bool = 
 
 
 
+PREDICTIVE_BAND = (0.03, 0.97)
+"""Quantiles of the posterior-predictive band (94 %, ArviZ's default HDI mass)."""
+
+
+def predictive_residuals(idata, band=PREDICTIVE_BAND):
+    """Per measured depth: the data against the posterior predictive (a DataFrame with
+    ``experiment_id``, ``impact``, ``depth_m``, ``median_m``, ``lo_m``, ``hi_m``,
+    ``residual_m`` = data - median, and ``inside`` the band)."""
+    import pandas as pd
+
+    pp = idata.posterior_predictive[sites.DEPTH].stack(sample=("chain", "draw")).values
+    obs = idata.observed_data
+    lo, mid, hi = np.quantile(pp, [band[0], 0.5, band[1]], axis=1)
+    depth = np.asarray(obs[sites.DEPTH].values, float)
+    return pd.DataFrame({"experiment_id": obs["experiment_id"].values,
+                         "impact": np.asarray(obs["impact"].values, int), "depth_m": depth,
+                         "median_m": mid, "lo_m": lo, "hi_m": hi, "residual_m": depth - mid,
+                         "inside": (depth >= lo) & (depth <= hi)})
+
+
+def residual_summary(residuals):
+    """Residual structure per experiment, from :func:`predictive_residuals`: the mean
+    residual over the first and the second half of the series' blows (a model that
+    is right has both near 0; a series that sinks faster first and slower later than
+    the model can shows a positive first half), the largest |residual|, and the
+    fraction of depths inside the band."""
+    import pandas as pd
+
+    rows = []
+    for exp_id, group in residuals.groupby("experiment_id", sort=False):
+        half = 0.5 * group["impact"].max()
+        early, late = group[group["impact"] <= half], group[group["impact"] > half]
+        rows.append({"experiment_id": exp_id, "blows": len(group),
+                     "first_half_mean_m": early["residual_m"].mean(),
+                     "second_half_mean_m": late["residual_m"].mean() if len(late) else np.nan,
+                     "largest_abs_m": group["residual_m"].abs().max(),
+                     "inside_fraction": group["inside"].mean()})
+    return pd.DataFrame(rows)
+
+
 def summarize(idata):
     """``az.summary`` (mean, sd, hdi_3%, hdi_97%, r_hat, ess_bulk, ess_tail, ...) with
     the key rows first, then per-experiment K_v, K_z, z_c and N_c."""
@@ -253,4 +293,5 @@ def diagnose(idata, table) -> Diagnostics:
                        float(key["ess_tail"].min()), divergences, n, int(bad.sum()))
 
 
-__all__ = ["Diagnostics", "diagnose", "summarize", "to_inference_data"]
+__all__ = ["PREDICTIVE_BAND", "Diagnostics", "diagnose", "predictive_residuals",
+           "residual_summary", "summarize", "to_inference_data"]

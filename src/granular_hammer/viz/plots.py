@@ -5,8 +5,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
-
 from granular_hammer.inference import sites
 from granular_hammer.paper import RATIO
 from granular_hammer.units import to_mm
@@ -35,11 +33,12 @@ def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
     """Per experiment, two panels: z_N versus N (data, posterior-predictive median and
     94% band) and, below it at a scale where a misfit shows, the residual: data minus
     the predictive median, with the 94% predictive band of the residual."""
+    from granular_hammer.inference.posterior import predictive_residuals
+
     plt = _pyplot()
-    pp = idata.posterior_predictive[sites.DEPTH].stack(sample=("chain", "draw")).values
-    obs = idata.observed_data[sites.DEPTH].values
-    experiment = idata.observed_data["experiment_id"].values
-    impact = idata.observed_data["impact"].values
+    table = predictive_residuals(idata, hdi)
+    obs, experiment = table["depth_m"].to_numpy(), table["experiment_id"].to_numpy()
+    impact = table["impact"].to_numpy()
     ids = list(dict.fromkeys(experiment))
     cols = min(len(ids), 4)
     rows = math.ceil(len(ids) / cols)
@@ -52,7 +51,7 @@ def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
         res_ax = fig.add_subplot(inner[1], sharex=ax)
         sel = experiment == exp_id
         n = impact[sel]
-        lo, mid, hi = np.quantile(pp[sel], [hdi[0], 0.5, hdi[1]], axis=1)
+        lo, mid, hi = (table[c].to_numpy()[sel] for c in ("lo_m", "median_m", "hi_m"))
         ax.fill_between(n, to_mm(lo), to_mm(hi), color="C0", alpha=0.3, lw=0,
                         label="94% predictive")
         ax.plot(n, to_mm(mid), color="C0", lw=1.2, label="posterior median")
@@ -64,7 +63,7 @@ def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
             res_ax.set_ylabel("data - median [mm]", fontsize=8)
         res_ax.fill_between(n, to_mm(lo - mid), to_mm(hi - mid), color="C0", alpha=0.3, lw=0)
         res_ax.axhline(0.0, color="C0", lw=0.8)
-        outside = (obs[sel] < lo) | (obs[sel] > hi)
+        outside = ~table["inside"].to_numpy()[sel]
         res_ax.plot(n[~outside], to_mm(obs[sel] - mid)[~outside], "k.", ms=2.5)
         res_ax.plot(n[outside], to_mm(obs[sel] - mid)[outside], ".", color="C3", ms=3.5,
                     label="outside the 94% band")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -42,7 +43,7 @@ class ReportInputs:
     dataset: Dataset
     posterior_dir: Path | None = None
     notes: list[str] = field(default_factory=list)
-    posterior: tuple | None = None  # (summary, K_v/K_z draws, verdict), read on resolving
+    posterior: PosteriorRows | None = None  # read on resolving
 
 
 def resolve_inputs(folder: Path) -> ReportInputs:
@@ -127,14 +128,32 @@ def _fmt(value, sd=None, digits=3) -> str:
     return f"{value:.{digits}g} ± {sd:.2g}"
 
 
-def _posterior_rows(posterior_dir: Path) -> tuple[pd.DataFrame, np.ndarray, str]:
+class PosteriorRows(NamedTuple):
+    """What the report takes from an ``infer`` folder."""
+
+    summary: pd.DataFrame
+    ratio: np.ndarray  # K_v/K_z draws
+    verdict: str
+    residuals: pd.DataFrame | None = None  # posterior.predictive_residuals, if it has them
+
+
+def _posterior_rows(posterior_dir: Path) -> PosteriorRows:
     summary = results.read_summary(posterior_dir)
     idata = results.read_posterior(posterior_dir)
     if sites.RATIO not in idata.posterior:
         raise results.ResultsError(f"{results.posterior_file(posterior_dir)}: no "
                                    f"{sites.RATIO} draws (not written by `granular-hammer infer`)")
     ratio = np.asarray(idata.posterior[sites.RATIO]).ravel()
-    return summary, ratio, results.read_verdict(posterior_dir) or ""
+    residuals = None
+    if {"posterior_predictive", "observed_data"} <= set(idata.groups()):
+        from granular_hammer.inference.posterior import predictive_residuals
+
+        try:
+            residuals = predictive_residuals(idata)
+        except (KeyError, ValueError) as err:
+            raise results.ResultsError(f"{results.posterior_file(posterior_dir)}: its posterior "
+                                       f"predictive cannot be read ({err})") from None
+    return PosteriorRows(summary, ratio, results.read_verdict(posterior_dir) or "", residuals)
 
 
 def _truth(dataset: Dataset) -> dict | None:
@@ -242,7 +261,7 @@ def _virtual_experiments(dataset: Dataset, posterior) -> list[str]:
             lines += [_markdown_table(drops), ""]
     lines += ["The first blow, measured and from the model (closed form, no weight):", "",
               _markdown_table(_first_blows(dataset, None if posterior is None
-                                           else posterior[0])), ""]
+                                           else posterior.summary)), ""]
     return lines
 
 
@@ -364,6 +383,32 @@ def _without_each_text(without_each: dict) -> str:
     return f" Each unbounded series left out in turn: beta = {parts}."
 
 
+def _residual_lines(residuals: pd.DataFrame | None) -> list[str]:
+    """Section 5's residual structure (:func:`~granular_hammer.inference.posterior.
+    residual_summary`): where the data leave the posterior predictive."""
+    if residuals is None or residuals.empty:
+        return []
+    from granular_hammer.inference.posterior import residual_summary
+
+    table = residual_summary(residuals)
+
+    def mm(column):
+        return [_fmt(to_mm(v), digits=2) for v in table[column]]
+
+    rows = pd.DataFrame({
+        "series": table["experiment_id"], "blows": table["blows"],
+        "data - median, first half [mm]": mm("first_half_mean_m"),
+        "second half [mm]": mm("second_half_mean_m"),
+        "largest residual, absolute [mm]": mm("largest_abs_m"),
+        "inside the 94 % band": [f"{v:.0%}" for v in table["inside_fraction"]]})
+    inside = residuals["inside"].mean()
+    return ["Residuals against the posterior predictive (data minus its median, mean over "
+            "each half of a series' blows; `residuals.csv` has every depth): a model that "
+            "describes the data has both halves near 0 and about 94 % of the depths inside "
+            f"the band; here {inside:.0%} of all depths are inside.", "",
+            _markdown_table(rows), ""]
+
+
 def _truth_value(truth: dict, name: str) -> float:
     kv, kz = truth.get("K_v", np.nan), truth.get("K_z", np.nan)
     a, b = scaling_amplitudes(kv, kz)
@@ -413,7 +458,10 @@ def write_report(inputs: ReportInputs, out) -> dict[str, Path]:
     posterior = inputs.posterior
     if inputs.posterior_dir is not None:
         posterior = posterior or _posterior_rows(inputs.posterior_dir)
-        written["ratio"] = figures.figure_ratio(posterior[1], scaling, out / "ratio.png")
+        written["ratio"] = figures.figure_ratio(posterior.ratio, scaling, out / "ratio.png")
+        if posterior.residuals is not None:
+            written["residuals"] = out / "residuals.csv"
+            posterior.residuals.to_csv(written["residuals"], index=False, float_format="%.6g")
 
     written["report"] = out / "report.md"
     written["report"].write_text(_page(dataset, table, scaling, posterior, written, inputs,
@@ -491,7 +539,7 @@ def _page(dataset, table, scaling, posterior, written, inputs, spans) -> str:
                   "`granular-hammer report OUT --out REPORT` to compare the Bayesian fit of "
                   "the full impact-by-impact model with the scaling estimates above.", ""]
     else:
-        summary, ratio_draws, verdict = posterior
+        summary, ratio_draws, verdict, residuals = posterior
         rows = [n for n in sites.KEY_ROWS if n in summary.index]
         post = summary.loc[rows, ["mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk"]]
         post = post.reset_index().rename(columns={post.index.name or "index": "parameter"})
@@ -507,6 +555,7 @@ def _page(dataset, table, scaling, posterior, written, inputs, spans) -> str:
             + (f" and {_fmt(scaling.ratio, scaling.ratio_sd)} from the scaling fit above."
                if scaling is not None else "."),
             "", f"![ratio]({written['ratio'].name})", "", "```", verdict, "```", ""]
+        lines += _residual_lines(residuals)
     comparison = (results.read_comparison_markdown(inputs.posterior_dir)
                   if inputs.posterior_dir else None)
     if comparison is not None:
