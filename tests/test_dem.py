@@ -5,6 +5,7 @@ from its restart file where it stopped."""
 import json
 import shutil
 
+import numpy as np
 import pytest
 
 from granular_hammer.cli import main
@@ -61,6 +62,18 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     assert 300 < bed["grains"] < 1000 and 0.5 < bed["packing_fraction"] < 0.66
     # the interrupted run's data set is already valid
     assert len(load_dataset(out).impacts) == 1
+    # the packing around the impactor after that blow, at the tip the runner recorded
+    from granular_hammer.dem.campaign import packing_after_blows
+
+    packing = packing_after_blows(load_campaign(spec), out, "cup",
+                                  out / "state" / "beds" / "cup.restart.gz",
+                                  [("smoke", 1, out / "state" / "smoke" / "blow_001.restart.gz")])
+    assert sorted(packing["region"]) == ["beside", "far", "under", "under_deeper"]
+    far = packing.set_index("region").loc["far"]  # 18-23 mm from the axis of a 21 mm cup
+    assert np.isnan(far["packing"]) and np.isnan(far["change"])
+    assert packing["tip_depth_m"].to_numpy() == pytest.approx(first, abs=1e-9)
+    under = packing.set_index("region").loc["under"]  # reaches below this shallow cup's floor
+    assert 0.1 < under["packing"] < 0.7 and 0.1 < under["pristine_packing"] < 0.7
     # a copy of the stopped run goes on from its restart file
     assert main(["dem", str(spec), "--out", str(out)]) == 0
     text = capsys.readouterr().out
@@ -148,8 +161,6 @@ def test_bad_specs_are_refused_naming_the_entry(tmp_path, capsys):
 
 def test_impactor_shell_is_a_cylinder_with_a_60_degree_cone():
     import math
-
-    import numpy as np
 
     from granular_hammer.dem.engine import impactor_shell
     from granular_hammer.dem.spec import Material, Series
@@ -254,3 +265,25 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     with pytest.raises(runner.SpecChanged, match="width_m 0.03 -> 0.021"):
         runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
                         tmp_path / "other" / "cup.restart.gz", 1, lambda line: None)
+
+
+def test_packing_near_impactor_on_a_cubic_lattice():
+    """Spheres of diameter a on a simple cubic lattice of spacing a fill pi/6 of space:
+    every region gives that to 3 %, across the periodic box's edges too (the axis is
+    the box's centre; the lattice is shifted so that the regions straddle the edges)."""
+    from granular_hammer.dem.engine import GRAIN, IMPACTOR, packing_near_impactor
+    from granular_hammer.dem.spec import Bed
+
+    a, d, width = 1e-3, 16e-3, 64e-3
+    axis = np.arange(0.5 * a, width, a)
+    depth_axis = np.arange(0.5 * a, 0.1, a)
+    x, y, z = np.meshgrid(axis, axis, depth_axis, indexing="ij")
+    points = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    points[:, :2] = (points[:, :2] + 0.3 * width) % width  # the lattice wraps round
+    radius = np.full(len(points), 0.5 * a)
+    kind = np.full(len(points), GRAIN)
+    kind[:10] = IMPACTOR  # the impactor's spheres are not grains
+    bed = Bed("box", "periodic", width, 0.1)
+    regions = packing_near_impactor(points, radius, kind, bed, 0.1, 0.04, d)
+    for name, value in regions.items():
+        assert value == pytest.approx(np.pi / 6, rel=0.03), name

@@ -30,6 +30,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from granular_hammer.dem import engine
@@ -479,6 +480,36 @@ def run_checks(spec_path, out, threads: int = 1, heights=(0.05, 0.10, 0.20),
     return checks
 
 
+def packing_after_blows(campaign: Campaign, out: Path, bed_name: str, bed_restart: Path,
+                        restarts: list[tuple[str, int, Path]]) -> pd.DataFrame:
+    """How the blows changed the packing around the impactor: for each
+    ``(series id, blow, blow_NNN.restart.gz)`` of a series in ``bed_name``, the solid
+    fraction in the regions of :func:`engine.packing_near_impactor` after that blow,
+    beside the pristine bed's (``bed_restart``, the bed's ``.restart.gz``) in the same
+    regions at the same tip depth. One row per restart and region."""
+    info = json.loads((out / STATE / "beds" / f"{bed_name}.json").read_text())
+    bed, surface = campaign.beds[bed_name], info["surface_m"]
+    series = {s.id: s for s in campaign.series}
+    rows = []
+    with tempfile.TemporaryDirectory() as scratch:
+        pristine = engine.read_bodies(_gunzip(Path(bed_restart), Path(scratch)))
+        for series_id, blow, path in restarts:
+            if series[series_id].bed != bed_name:
+                raise ValueError(f"{series_id} is not a series of bed {bed_name}")
+            x, r, kind = engine.read_bodies(_gunzip(Path(path), Path(scratch)))
+            shell = kind == engine.IMPACTOR
+            tip = surface - float(np.min(x[shell, 2] - r[shell]))
+            d = series[series_id].impactor_diameter_m
+            after = engine.packing_near_impactor(x, r, kind, bed, surface, tip, d)
+            before = engine.packing_near_impactor(*pristine, bed, surface, tip, d)
+            rows += [{"experiment_id": series_id, "blow": blow, "tip_depth_m": tip,
+                      "region": region, "packing": after[region],
+                      "pristine_packing": before[region],
+                      "change": (after[region] / before[region] - 1.0
+                                 if before[region] > 0 else math.nan)} for region in after]
+    return pd.DataFrame(rows)
+
+
 def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
     states = _states(campaign, out)
     for name in campaign.beds:
@@ -490,5 +521,6 @@ def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
                 path.unlink()
 
 
-__all__ = ["CannotResume", "SpecChanged", "bed_ready", "provenance", "run_campaign", "run_checks",
-           "run_series", "uehara_depth", "write_dataset_from_states"]
+__all__ = ["CannotResume", "SpecChanged", "bed_ready", "packing_after_blows", "provenance",
+           "run_campaign", "run_checks", "run_series", "uehara_depth",
+           "write_dataset_from_states"]

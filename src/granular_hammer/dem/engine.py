@@ -151,6 +151,63 @@ def packing_fraction(lmp, bed: Bed, surface: float) -> float:
     return float(np.sum(4.0 / 3.0 * math.pi * r[sel] ** 3) / (area * (hi - lo)))
 
 
+def read_bodies(restart: Path):
+    """Positions, radii and types of every sphere in a (gunzipped) restart file: the
+    grains (type 1) and the impactor's shell (type 2)."""
+    lmp = _new(None)
+    try:
+        lmp.command("units si")
+        lmp.command(f"read_restart {restart}")
+        return _grains(lmp)
+    finally:
+        lmp.close()
+
+
+def packing_near_impactor(x, r, kind, bed: Bed, surface: float, tip_depth: float,
+                          diameter: float) -> dict[str, float]:
+    """Solid fraction of the grains in four regions around the impactor's axis (the
+    bed's centre; lateral distances by the minimum image in a periodic box), from the
+    volumes of the grains whose centres lie in each region. Depths below ``surface``;
+    ``tip_depth`` and ``diameter`` d of the impactor [m]:
+
+    - ``under``: within d of the axis, from the tip to d below it;
+    - ``under_deeper``: the same, from d to 2 d below the tip;
+    - ``beside``: d/2 + d_g to d + d_g from the axis (the grains along the shaft, a
+      grain clear of its shell), from 0.3 of the tip's depth to 5 mm above the tip;
+    - ``far``: 1.5 d to 1.95 d from the axis (within half a 4 d period), at the
+      depths of ``under``.
+
+    Given a pristine bed's spheres and the same tip depth, the same regions give the
+    packing the impactor found there; the difference is what the blows did. In a
+    cylinder a region is cut at the wall, and is NaN where nothing of it is inside
+    (``far`` in a narrow tube)."""
+    grain = kind == GRAIN
+    x, r = x[grain], r[grain]
+    cx, cy = _centre(bed)
+    dx, dy = x[:, 0] - cx, x[:, 1] - cy
+    if bed.shape == "periodic":
+        w = bed.width_m
+        dx, dy = (dx + w / 2) % w - w / 2, (dy + w / 2) % w - w / 2
+    rho, depth = np.hypot(dx, dy), surface - x[:, 2]
+    volume = 4.0 / 3.0 * math.pi * r**3
+    d_g = 2.0 * float(np.mean(r))
+
+    wall = math.inf if bed.shape == "periodic" else 0.5 * bed.width_m
+
+    def fraction(r_lo, r_hi, z_lo, z_hi):
+        r_hi = min(r_hi, wall)  # in a cylinder, the part of the region inside it
+        if r_lo >= r_hi or z_lo >= z_hi:
+            return math.nan
+        sel = (rho >= r_lo) & (rho < r_hi) & (depth >= z_lo) & (depth < z_hi)
+        return float(volume[sel].sum() / (math.pi * (r_hi**2 - r_lo**2) * (z_hi - z_lo)))
+
+    d, tip = diameter, tip_depth
+    return {"under": fraction(0.0, d, tip, tip + d),
+            "under_deeper": fraction(0.0, d, tip + d, tip + 2 * d),
+            "beside": fraction(0.5 * d + d_g, d + d_g, 0.3 * tip, tip - 5e-3),
+            "far": fraction(1.5 * d, 1.95 * d, tip, tip + d)}
+
+
 def _kinetic_energy_per_grain(lmp) -> float:
     return float(lmp.get_thermo("ke")) / max(1, lmp.get_natoms())
 
@@ -662,5 +719,5 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
 
 __all__ = ["BlowFailed", "DemUnavailable", "POUR_S", "SETTLE_S", "SeriesState", "blow",
            "drop_ball", "engine_version", "impact_velocity", "impactor_shell", "load_lammps",
-           "packing_fraction", "prepare_bed", "repose_angle", "resume_series", "start_series",
-           "surface_height", "tip_height"]
+           "packing_fraction", "packing_near_impactor", "prepare_bed", "read_bodies",
+           "repose_angle", "resume_series", "start_series", "surface_height", "tip_height"]
