@@ -196,12 +196,25 @@ def test_resistance_scaling_recovers_the_law_the_depths_were_made_with():
     each = resistance_scaling_without_each(hardening, weight=False)
     assert sorted(each) == sorted(exps["experiment_id"])
     assert all(f.n_series == 2 and f.beta == pytest.approx(0.5, abs=1e-3) for f in each.values())
-    text = " ".join(_scaling_paragraph(fit, each))
+    per_series = resistance_scaling(hardening, weight=False, history="series")
+    text = " ".join(_scaling_paragraph(fit, each, per_series))
     assert "**beta = 0.50 ± 0.00**" in text and "depends on the blows taken" in text
+    assert f"fits worse: AIC {per_series.aic - fit.aic:+.1f}" in text
     assert "beta = 0.50 ± 0.00 without h0.05" in text
     assert "no dependence on the blows" in " ".join(
         _scaling_paragraph(resistance_scaling(lateral, weight=False)))
     assert "not done" in " ".join(_scaling_paragraph(None))
+    # the alternative, a prefactor per series (the set-up, not the blows taken): worse
+    # on the hardening bed, exact (and better) on series of different K_z
+    assert np.isnan(per_series.beta) and per_series.aic > fit.aic + 50
+    kz = np.array([10.0, 15.0, 22.0])
+    mixed = simulate_dataset(exps, KV, kz, n_impacts=30, solver="closed_form")
+    own = resistance_scaling(mixed, weight=False, history="series")
+    assert own.alpha == pytest.approx(2.0, abs=1e-3)
+    assert own.friction == pytest.approx(np.exp(np.mean(np.log(kz))), rel=1e-3)
+    assert own.aic < resistance_scaling(mixed, weight=False).aic - 50
+    with pytest.raises(ValueError, match="history"):
+        resistance_scaling(mixed, history="energy")
     # with a scatter of 3 % per advance the truth is within 3 sd of the fit
     rng = np.random.default_rng(1)
     noisy = hardening.impacts.copy()

@@ -269,6 +269,7 @@ class ResistanceScaling(NamedTuple):
         excluded: blows left out because they did not advance.
         at_bound: names of the parameters that ended on a search bound ("" if none).
         converged: whether the least-squares search met its tolerances.
+        aic: ``n ln(RSS / n) + 2 p`` (lower is better), to compare ``history`` modes.
     """
 
     alpha: float
@@ -286,6 +287,7 @@ class ResistanceScaling(NamedTuple):
     excluded: int
     at_bound: str
     converged: bool
+    aic: float
 
 
 _SCALING_BOUNDS = {"alpha": (0.0, 30.0), "beta": (-5.0, 5.0),
@@ -293,7 +295,8 @@ _SCALING_BOUNDS = {"alpha": (0.0, 30.0), "beta": (-5.0, 5.0),
 
 
 def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
-                       lags: int = SCALING_LAGS, weight: bool = True) -> ResistanceScaling | None:
+                       lags: int = SCALING_LAGS, weight: bool = True,
+                       history: str = "blows") -> ResistanceScaling | None:
     """Does the resistance depend on depth alone, or also on the blows the bed has
     taken? A test across the unbounded series, without the Bayesian model.
 
@@ -312,6 +315,12 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
     hit from different heights reach a given depth after different numbers of blows,
     which is what separates ``beta`` from ``alpha``: within one series ``ln z`` and
     ``ln N`` are nearly collinear (``correlation``).
+
+    The sd are Newey-West (Bartlett kernel, ``lags`` blows) within each series and
+    ``history="series"`` fits the alternative: no ``N^beta`` (beta = 0, reported as
+    NaN) but a prefactor of each series' own (``friction`` is then their geometric
+    mean), i.e. a resistance set by the set-up (its blow energy, its bed) and not by
+    the blows taken; ``aic`` (``n ln(RSS/n) + 2 p``) compares the two on the same blows.
 
     The sd are Newey-West (Bartlett kernel, ``lags`` blows) within each series and
     independent between series: successive blows of one series share their errors
@@ -354,8 +363,20 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
     log_energy_in = np.log(energy[k])
     grav = GRAVITY * mass[k]
 
+    if history not in ("blows", "series"):
+        raise ValueError(f"history must be 'blows' or 'series', got {history!r}")
+    groups = np.unique(k)
+    member = np.searchsorted(groups, k)
+    per_series = history == "series"
+
+    def unpack(theta):
+        """(ln K per blow, alpha, beta, ln K_v) from the free parameters."""
+        if per_series:
+            return theta[2 + member], theta[0], 0.0, theta[1]
+        return theta[3], theta[0], theta[1], theta[2]
+
     def residual(theta):
-        log_k, alpha, beta, log_kv = theta
+        log_k, alpha, beta, log_kv = unpack(theta)
         a = drag_scale[k] * math.exp(log_kv)
         growth = a[:, None] * span[:, None] * t  # a (s - z_{N-1})
         log_w = np.log(w) + np.log(span)[:, None]
@@ -370,35 +391,45 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
 
     # start: the lateral law without drag, K_z = F / (rho g d z^2)
     start_k = float(np.median(np.log(energy[k] / span / (scale[k] * za * zb))))
-    lower = [-np.inf, _SCALING_BOUNDS["alpha"][0], _SCALING_BOUNDS["beta"][0],
-             _SCALING_BOUNDS["inertial"][0]]
-    upper = [np.inf, _SCALING_BOUNDS["alpha"][1], _SCALING_BOUNDS["beta"][1],
-             _SCALING_BOUNDS["inertial"][1]]
-    fit = least_squares(residual, [start_k, 2.0, 0.0, 0.0], bounds=(lower, upper),
-                        x_scale=[1.0, 1.0, 0.1, 1.0], xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    names = ["alpha", "inertial"] if per_series else ["alpha", "beta", "inertial"]
+    lower = [_SCALING_BOUNDS[name][0] for name in names]
+    upper = [_SCALING_BOUNDS[name][1] for name in names]
+    start = [2.0, 0.0] if per_series else [2.0, 0.0, 0.0]
+    scales = [1.0, 1.0] if per_series else [1.0, 0.1, 1.0]
+    n_k = len(groups) if per_series else 1
+    fit = least_squares(residual, start + [start_k] * n_k,
+                        bounds=(lower + [-np.inf] * n_k, upper + [np.inf] * n_k),
+                        x_scale=scales + [1.0] * n_k, xtol=1e-12, ftol=1e-12, gtol=1e-12)
     theta, r, jac = fit.x, fit.fun, fit.jac
+    n_par = len(theta)
     bread = np.linalg.pinv(jac.T @ jac)
-    meat = np.zeros((4, 4))
-    for g in np.unique(k):
+    meat = np.zeros((n_par, n_par))
+    for g in groups:
         score = jac[k == g] * r[k == g, None]
         meat += score.T @ score
         for lag in range(1, min(lags, len(score) - 1) + 1):
             cross = score[lag:].T @ score[:-lag]
             meat += (1.0 - lag / (lags + 1.0)) * (cross + cross.T)
-    dof = len(r) / max(1, len(r) - 4)
-    sd = np.sqrt(np.maximum(np.diag(bread @ meat @ bread) * dof, 0.0))
-    names = ("alpha", "beta", "inertial")
-    at_bound = [name for name, value in zip(names, theta[1:], strict=True)
+    dof = len(r) / max(1, len(r) - n_par)
+    cov = bread @ meat @ bread * dof
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    at_bound = [name for name, value in zip(names, theta, strict=False)
                 if min(abs(value - b) for b in _SCALING_BOUNDS[name]) < 1e-6]
-    friction, inertial = math.exp(theta[0]), math.exp(theta[3])
+    k_index = len(names) + np.arange(n_k)
+    log_k = float(np.mean(theta[k_index]))
+    log_k_sd = float(np.sqrt(max(np.mean(cov[np.ix_(k_index, k_index)]), 0.0)))
+    beta, beta_sd = (math.nan, math.nan) if per_series else (float(theta[1]), float(sd[1]))
+    i_kv = names.index("inertial")
+    friction, inertial = math.exp(log_k), math.exp(theta[i_kv])
     return ResistanceScaling(
-        alpha=float(theta[1]), alpha_sd=float(sd[1]), beta=float(theta[2]), beta_sd=float(sd[2]),
-        friction=friction, friction_sd=friction * float(sd[0]),
-        inertial=inertial, inertial_sd=inertial * float(sd[3]),
+        alpha=float(theta[0]), alpha_sd=float(sd[0]), beta=beta, beta_sd=beta_sd,
+        friction=friction, friction_sd=friction * log_k_sd,
+        inertial=inertial, inertial_sd=inertial * float(sd[i_kv]),
         residual_sd=float(np.sqrt(np.mean(r**2) * dof)),
         correlation=float(np.corrcoef(np.log(np.sqrt(za * zb)), np.log(n))[0, 1]),
         n_blows=len(r), n_series=len(np.unique(k)), excluded=excluded,
-        at_bound=",".join(at_bound), converged=bool(fit.success))
+        at_bound=",".join(at_bound), converged=bool(fit.success),
+        aic=float(len(r) * math.log(float(np.mean(r**2))) + 2 * n_par))
 
 
 def resistance_scaling_without_each(dataset: Dataset, **options) -> dict:

@@ -333,8 +333,9 @@ def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset, written) -
         if values.size:
             lines.append(f"Median exponent over the last two spans, {label} series: "
                          f"{np.median(values):.2f} ({values.size} series; the lateral law: 2).")
-    return lines + [""] + _scaling_paragraph(resistance_scaling(dataset),
-                                             resistance_scaling_without_each(dataset))
+    return lines + [""] + _scaling_paragraph(
+        resistance_scaling(dataset), resistance_scaling_without_each(dataset),
+        resistance_scaling(dataset, history="series"))
 
 
 SCALING_BETA_RESOLVED = 0.05
@@ -342,7 +343,7 @@ SCALING_BETA_RESOLVED = 0.05
 the resistance changes by 3.5 % per doubling of N."""
 
 
-def _scaling_paragraph(fit, without_each: dict | None = None) -> list[str]:
+def _scaling_paragraph(fit, without_each: dict | None = None, per_series=None) -> list[str]:
     """Depth or blows: :func:`~granular_hammer.analysis.phenomenology.resistance_scaling`
     over the unbounded series."""
     head = ("**Depth or blows?** Each blow's energy balance, with the paper's drag "
@@ -367,8 +368,19 @@ def _scaling_paragraph(fit, without_each: dict | None = None) -> list[str]:
             f"{fit.residual_sd:.2f}; corr(ln z, ln N) = {fit.correlation:.2f}{bound}. Both of "
             f"the paper's laws have alpha = 2, beta = 0: {verdict}."
             + _without_each_text(without_each or {})
+            + _per_series_text(fit, per_series)
             + " (Newey-West sd; on exact depths only: a photo error of the order of an "
             "advance biases it.)", ""]
+
+
+def _per_series_text(fit, per_series) -> str:
+    if per_series is None or not per_series.converged:
+        return ""
+    better = "worse" if per_series.aic > fit.aic else "better"
+    return (f" The alternative, a prefactor of each series' own instead of `N^beta` (the "
+            f"set-up, its blow energy, not the blows taken), fits {better}: AIC "
+            f"{per_series.aic - fit.aic:+.1f} (alpha = {per_series.alpha:.2f} ± "
+            f"{per_series.alpha_sd:.2f}).")
 
 
 def _without_each_text(without_each: dict) -> str:
