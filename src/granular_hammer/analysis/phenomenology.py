@@ -196,7 +196,7 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS,
     """
     if short not in ("skip", "fewer"):
         raise ValueError(f"short must be 'skip' or 'fewer', got {short!r}")
-    energy, scale = _blow_energy_and_scale(dataset)
+    energy, scale = _blow_energy_and_scale(dataset.experiment_batch())
     rows = []
     for k, (exp_id, impact, depth) in enumerate(_series_from_start(dataset)):
         spans = windows if short == "skip" else min(windows, impact.size - 1)
@@ -225,10 +225,10 @@ def resistance_per_blow(dataset: Dataset, windows: int = RESISTANCE_WINDOWS,
     return frame.astype({"first": int, "last": int} | {c: float for c in frame.columns[3:]})
 
 
-def _blow_energy_and_scale(dataset: Dataset) -> tuple[np.ndarray, np.ndarray]:
-    """Per experiment: the energy a blow gives, ``m_i^2 g h / m`` [J], and the lateral
-    law's force scale ``rho g d`` [N/m^2]."""
-    e = dataset.experiment_batch()
+def _blow_energy_and_scale(e) -> tuple[np.ndarray, np.ndarray]:
+    """Per experiment of a batched ``Experiment`` (``Dataset.experiment_batch``): the
+    energy a blow gives, ``m_i^2 g h / m`` [J], and the lateral law's force scale
+    ``rho g d`` [N/m^2]."""
     energy = np.asarray(e.hammer_mass) ** 2 * GRAVITY * np.asarray(e.drop_height) / np.asarray(
         e.total_mass)
     return energy, np.asarray(e.bulk_density) * GRAVITY * np.asarray(e.impactor_diameter)
@@ -335,8 +335,8 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
     """
     from scipy.optimize import least_squares
 
-    energy, scale = _blow_energy_and_scale(dataset)
     e = dataset.experiment_batch()
+    energy, scale = _blow_energy_and_scale(e)
     mass = np.asarray(e.total_mass, float)
     drag_scale = 2.0 * np.asarray(e.bulk_density) * np.asarray(e.impactor_diameter) ** 2 / mass
     diameter = np.asarray(e.impactor_diameter, float)

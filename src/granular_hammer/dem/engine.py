@@ -151,13 +151,22 @@ def packing_fraction(lmp, bed: Bed, surface: float) -> float:
     return float(np.sum(4.0 / 3.0 * math.pi * r[sel] ** 3) / (area * (hi - lo)))
 
 
+def _read_restart(restart: Path, log=None, threads: int = 1):
+    """A LAMMPS instance holding a (gunzipped) restart file's atoms and box, with the
+    settings every run here uses that a restart does not store."""
+    lmp = _new(log, threads)
+    lmp.command("units si")  # read_restart sets the rest
+    lmp.command(f"read_restart {restart}")
+    lmp.command("newton off")
+    lmp.command("comm_modify vel yes")
+    return lmp
+
+
 def read_bodies(restart: Path):
     """Positions, radii and types of every sphere in a (gunzipped) restart file: the
     grains (type 1) and the impactor's shell (type 2)."""
-    lmp = _new(None)
+    lmp = _read_restart(restart)
     try:
-        lmp.command("units si")
-        lmp.command(f"read_restart {restart}")
         return _grains(lmp)
     finally:
         lmp.close()
@@ -258,11 +267,7 @@ def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = 
         lmp, progress["box_top_m"] = _pour_start(material, bed, mean_volume, log, threads)
     else:
         raw, progress = resume[0], dict(resume[1])
-        lmp = _new(log, threads)
-        lmp.command("units si")  # read_restart sets the rest
-        lmp.command(f"read_restart {raw}")
-        lmp.command("newton off")
-        lmp.command("comm_modify vel yes")
+        lmp = _read_restart(raw, log, threads)
         friction = (material.preparation_friction if progress["phase"] == "pour"
                     else material.friction)
         _common(lmp, bed, material, friction, progress["box_top_m"])
@@ -417,11 +422,7 @@ def _centre(bed: Bed) -> tuple[float, float]:
 
 
 def _open_restart(restart: Path, bed: Bed, material: Material, top: float, log, threads):
-    lmp = _new(log, threads)
-    lmp.command("units si")  # read_restart sets the rest
-    lmp.command(f"read_restart {restart}")
-    lmp.command("newton off")
-    lmp.command("comm_modify vel yes")
+    lmp = _read_restart(restart, log, threads)
     _common(lmp, bed, material, material.friction, top)
     lmp.command(f"group grains type {GRAIN}")
     lmp.command(f"group imp type {IMPACTOR}")

@@ -29,14 +29,14 @@ def _grid(n: int, width: float = 3.2, height: float = 2.6):
     return fig, axes.flat
 
 
-def posterior_predictive_plot(idata, path, hdi=(0.03, 0.97)):
+def posterior_predictive_plot(idata, path, hdi=None):
     """Per experiment, two panels: z_N versus N (data, posterior-predictive median and
     94% band) and, below it at a scale where a misfit shows, the residual: data minus
     the predictive median, with the 94% predictive band of the residual."""
-    from granular_hammer.inference.posterior import predictive_residuals
+    from granular_hammer.inference.posterior import PREDICTIVE_BAND, predictive_residuals
 
     plt = _pyplot()
-    table = predictive_residuals(idata, hdi)
+    table = predictive_residuals(idata, PREDICTIVE_BAND if hdi is None else hdi)
     obs, experiment = table["depth_m"].to_numpy(), table["experiment_id"].to_numpy()
     impact = table["impact"].to_numpy()
     ids = list(dict.fromkeys(experiment))
