@@ -1,6 +1,6 @@
 """Drag laws in inference: each law's data are predicted best (leave-future-out) by
 that law, its extra parameter is recovered, and on the paper's law the extended laws
-reduce to it (n = 2 inside its interval, K_p compatible with 0)."""
+reduce to it (n = 2 inside its interval, K_p compatible with 0, beta with 0)."""
 
 import numpy as np
 import pytest
@@ -62,6 +62,34 @@ def test_on_the_paper_s_law_the_extended_laws_reduce_to_it():
     assert tip.loc["K_p", "mean"] * 0.5 / KZ < 0.1, tip.loc[["K_p"]]
     assert _inside(tip, "K_z", KZ)
     assert np.isfinite(tip.loc["K_p", "r_hat"])
+    _, hard, diag_hard, _ = infer(data, replace(SETTINGS, law="lateral+hardening"))
+    assert _inside(hard, "beta", 0.0), hard.loc[["beta"]]
+    assert hard.loc["beta", "sd"] < 0.05, hard.loc[["beta"]]
+    assert diag_hard.divergences == 0
+
+
+def test_a_hardening_bed_s_beta_is_recovered_and_the_paper_s_law_misses_it():
+    """Data whose friction grows as N^0.4 with the blows: lateral+hardening recovers
+    beta and K_z; the paper's law, which has no history term, has to bend K_z and the
+    increment scatter to follow them."""
+    from dataclasses import replace
+
+    data = _data("lateral+hardening", hardening=0.4)
+    _, hard, diag, _ = infer(data, replace(SETTINGS, law="lateral+hardening"))
+    assert _inside(hard, "beta", 0.4), hard.loc[["beta"]]
+    assert _inside(hard, "K_z", KZ), hard.loc[["K_z"]]
+    assert diag.divergences == 0 and diag.max_r_hat < 1.05
+    _, lateral, _, _ = infer(data, SETTINGS)
+    assert not _inside(lateral, "K_z", KZ), lateral.loc[["K_z"]]
+    assert lateral.loc["increment_scatter", "mean"] > 2 * hard.loc["increment_scatter", "mean"]
+
+
+@pytest.mark.slow
+def test_lfo_prefers_the_hardening_law_on_its_own_data():
+    per, totals, _ = compare_models(_data("lateral+hardening", hardening=0.4), SETTINGS,
+                                    models=("lateral", "lateral+hardening"), fraction=0.5)
+    lfo = totals.set_index("model")["elpd_lfo"]
+    assert lfo["lateral+hardening"] > lfo["lateral"] + 2.0, totals
 
 
 @pytest.mark.slow

@@ -173,3 +173,77 @@ def test_quadrature_solver_matches_the_adaptive_ode(law, exponent, tip, weight):
         _, by_ode = jax.jvp(lambda a, b: depth(a, b, "diffrax", forward_mode_options(adaptive)),
                             (6.0, 15.0), tangent)
         np.testing.assert_allclose(float(by_quad), float(by_ode), rtol=1e-7)
+
+
+@pytest.mark.parametrize("beta", [0.5, -0.3])
+def test_hardening_law_without_drag_is_its_friction_only_oracle(beta):
+    """K_v -> 0 with blow k meeting k^beta times the lateral friction:
+    z_N^3 = z_0^3 + 3 (m v_i^2 / (2 K_z rho g d)) sum_{k <= N} k^(-beta), written out
+    here, against diffrax at rtol 1e-11."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    prefactors = gh.Prefactors(1e-7, 15.0, hardening=beta)
+    ode = gh.impact_series(experiment, prefactors, 40, laws.LATERAL_HARDENING.index,
+                           gh.SolverOptions(adaptive=True, rtol=1e-11, atol=1e-13))
+    work = (0.5 * float(experiment.total_mass) * float(experiment.impact_velocity) ** 2
+            / (15.0 * 1550.0 * gh.GRAVITY * 0.033))
+    blows = np.arange(1, 41)
+    oracle = np.cbrt(0.05**3 + 3.0 * work * np.cumsum(blows ** -beta))
+    np.testing.assert_allclose(ode.depth, oracle, rtol=2e-6)
+    np.testing.assert_allclose(gh.physics.closed_form.friction_only_depths(
+        experiment, prefactors, 40, laws.LATERAL_HARDENING.index), oracle, rtol=1e-12)
+
+
+@pytest.mark.parametrize("weight", [False, True])
+def test_hardening_law_closed_form_matches_diffrax_and_is_lateral_at_beta_0(weight):
+    """With drag: the closed form blow by blow against diffrax (rtol 1e-12) at
+    beta = 0.4; at beta = 0 the law is the lateral law bit for bit, and the history
+    exponent is read only by this law."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    index = laws.LATERAL_HARDENING.index
+    hard = gh.Prefactors(6.0, 15.0, hardening=0.4)
+    exact = gh.closed_form_series(experiment, hard, 60, index, include_weight=weight)
+    ode = gh.impact_series(experiment, hard, 60, index,
+                           gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14),
+                           include_weight=weight)
+    np.testing.assert_allclose(exact.depth, ode.depth, rtol=0, atol=1e-10)
+    lateral = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0), 60,
+                                    laws.LATERAL.index, include_weight=weight)
+    assert float(lateral.depth[0]) == float(exact.depth[0])  # 1^beta = 1
+    assert float(jnp.min(lateral.depth[1:] - exact.depth[1:])) > 0  # harder: shallower
+    at_zero = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0, hardening=0.0), 60,
+                                    index, include_weight=weight)
+    assert np.array_equal(np.asarray(at_zero.depth), np.asarray(lateral.depth))
+    ignored = gh.closed_form_series(experiment, hard, 60, laws.LATERAL.index,
+                                    include_weight=weight)
+    assert np.array_equal(np.asarray(ignored.depth), np.asarray(lateral.depth))
+
+
+def test_filter_follows_the_hardening_series_and_its_beta_gradient_is_exact():
+    """The Kalman filter's per-blow map is the series' (closed form in the filter,
+    diffrax in the series): fed the exact series with no scatter, every innovation is
+    zero. Its gradient in beta (forward-mode Jacobian behind a custom VJP) against
+    central finite differences."""
+    from granular_hammer.inference.kalman import SeriesParameters
+    from granular_hammer.inference.likelihood import campaign_log_likelihood
+
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    index = laws.LATERAL_HARDENING.index
+    series = gh.impact_series(experiment, gh.Prefactors(6.0, 15.0, hardening=0.6), 30, index,
+                              gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
+    batch = jax.tree.map(lambda x: jnp.full((1,), x), experiment)
+    depth, mask = series.depth[None, :], jnp.ones((1, 30), bool)
+    sigma = 1e-4
+
+    def log_lik(beta, scatter=0.0):
+        params = SeriesParameters(jnp.full(1, 6.0), jnp.full(1, 15.0), None,
+                                  jnp.full(1, sigma), jnp.full(1, scatter),
+                                  hardening=jnp.full(1, beta))
+        return campaign_log_likelihood(params, batch, depth, mask, jnp.full(1, index))[0]
+
+    perfect = -0.5 * 30 * np.log(2 * np.pi * sigma**2)
+    np.testing.assert_allclose(float(log_lik(0.6)), perfect, rtol=0, atol=1e-6)
+    assert float(log_lik(0.5)) < perfect - 100.0
+    grad = float(jax.grad(log_lik)(0.55, 0.05))
+    h = 1e-6
+    numeric = (float(log_lik(0.55 + h, 0.05)) - float(log_lik(0.55 - h, 0.05))) / (2 * h)
+    np.testing.assert_allclose(grad, numeric, rtol=1e-5)

@@ -14,6 +14,7 @@ import time
 _STARTED = time.perf_counter()  # before anything heavy is imported: the command's start
 
 import argparse  # noqa: E402
+import math  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -25,7 +26,7 @@ from granular_hammer.units import from_mm, to_mm  # noqa: E402
 
 POSTERIOR_READY = "posterior in {:.1f} s from the command's start"
 """What ``infer`` prints once the posterior is summarised (benchmarks/regimes.py reads it)."""
-LAW_CHOICES = ("lateral", "lateral+tip", "power")
+LAW_CHOICES = ("lateral", "lateral+tip", "power", "lateral+hardening")
 """Friction laws of open beds (``granular_hammer.physics.laws.LAWS`` less the Janssen-like
 law, which ``--model`` places; a test keeps the two lists equal without importing JAX
 here)."""
@@ -48,8 +49,8 @@ def _cmd_simulate(args) -> int:
         return _fail("--noise-mm must be >= 0")
     if args.kv <= 0 or args.kz <= 0 or (args.lambda_m is not None and args.lambda_m <= 0):
         return _fail("--kv, --kz and --lambda-m must be > 0")
-    if args.kp < 0 or args.exponent <= 0:
-        return _fail("--kp must be >= 0 and --exponent > 0")
+    if args.kp < 0 or args.exponent <= 0 or not math.isfinite(args.hardening):
+        return _fail("--kp must be >= 0, --exponent > 0 and --hardening finite")
     if args.law == "power" and args.solver == "closed_form":
         return _fail("the power law has no closed form: use --solver quadrature or diffrax")
     experiments = load_experiments(args.experiments_csv)
@@ -58,12 +59,13 @@ def _cmd_simulate(args) -> int:
             experiments, args.kv, args.kz, janssen_length=args.lambda_m,
             n_impacts=args.impacts, noise_m=from_mm(args.noise_mm), seed=args.seed,
             solver=args.solver, include_weight=args.weight, law=args.law, tip=args.kp,
-            exponent=args.exponent)
+            exponent=args.exponent, hardening=args.hardening)
     except ImpactorCannotStopError as err:
         return _fail(str(err))
     out = write_dataset(dataset, args.out)
     extra = {"lateral": "", "lateral+tip": f", K_p = {args.kp}",
-             "power": f", n = {args.exponent}"}[args.law]
+             "power": f", n = {args.exponent}",
+             "lateral+hardening": f", beta = {args.hardening}"}[args.law]
     law = (f"{args.law}{extra}" if args.lambda_m is None
            else f"confined (lambda = {args.lambda_m} m)")
     print(f"simulated {len(experiments)} experiments x {args.impacts} impacts, {law} law, "
@@ -460,9 +462,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="Janssen length lambda [m]: use the confined law everywhere")
     sim.add_argument("--law", choices=LAW_CHOICES, default="lateral",
                      help="friction law (without --lambda-m): lateral K_z rho g d z^2, "
-                          "lateral+tip adds K_p rho g d^2 z, power K_z rho g d^(3-n) z^n")
+                          "lateral+tip adds K_p rho g d^2 z, power K_z rho g d^(3-n) z^n, "
+                          "lateral+hardening multiplies blow N's friction by N^beta")
     sim.add_argument("--kp", type=float, default=0.0, help="tip prefactor K_p (lateral+tip)")
     sim.add_argument("--exponent", type=float, default=2.0, help="exponent n (power)")
+    sim.add_argument("--hardening", type=float, default=0.0,
+                     help="history exponent beta (lateral+hardening)")
     sim.add_argument("--impacts", type=int, default=125, help="blows per experiment")
     sim.add_argument("--noise-mm", type=float, default=0.0,
                      help="sd of the depth measurement error [mm]; 0 = the model exactly")
@@ -487,7 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="where the Janssen-like law applies; auto: where d/D >= 0.3")
     inf.add_argument("--law", choices=LAW_CHOICES, default="lateral",
                      help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
-                          "(infers K_p), power (infers n; no closed form: solved by quadrature)")
+                          "(infers K_p), power (infers n; no closed form: solved by quadrature), "
+                          "lateral+hardening (infers beta: blow N meets N^beta times the "
+                          "friction)")
     inf.add_argument("--chains", type=int, default=4)
     inf.add_argument("--warmup", type=int, default=150,  # fit.InferenceSettings.warmup
                      help="warm-up iterations per chain (from the Laplace start)")

@@ -54,7 +54,14 @@ from granular_hammer.data.schema import (
 )
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LATERAL_TIP, LAWS, POWER, law_index
+from granular_hammer.physics.laws import (
+    JANSSEN,
+    LATERAL_HARDENING,
+    LATERAL_TIP,
+    LAWS,
+    POWER,
+    law_index,
+)
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
@@ -128,7 +135,7 @@ def load_candidates(path) -> pd.DataFrame:
     return table
 
 
-def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, tau,
+def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, hardening, tau,
                    n_impacts: int, method: str, include_weight: bool):
     """Population Fisher information (P x P) of one candidate series at one draw."""
     big_d = fields["container_diameter"]
@@ -137,7 +144,8 @@ def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, t
         lam = jnp.where(law == JANSSEN.index, jnp.exp(t[2]) * big_d, 1.0) if t.shape[0] > 2 \
             else jnp.ones(())
         prefactors = Prefactors(jnp.exp(t[0])[None], jnp.exp(t[1])[None], jnp.atleast_1d(lam),
-                                jnp.atleast_1d(tip), jnp.atleast_1d(exponent))
+                                jnp.atleast_1d(tip), jnp.atleast_1d(exponent),
+                                jnp.atleast_1d(hardening))
         experiment = Experiment(**{k: jnp.atleast_1d(v) for k, v in fields.items()})
         series = campaign_series(experiment, prefactors, n_impacts, jnp.atleast_1d(law),
                                  method=method, include_weight=include_weight)
@@ -161,20 +169,21 @@ def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, t
 
 
 @functools.partial(jax.jit, static_argnames=("n_impacts", "method", "include_weight"))
-def _expected_fisher(draws, fields, law, n_valid, tip_on, power_on, n_impacts, method,
-                     include_weight):
+def _expected_fisher(draws, fields, law, n_valid, tip_on, power_on, hardening_on, n_impacts,
+                     method, include_weight):
     """Fisher information per candidate (leading axis of ``fields`` ...), averaged over
     the posterior draws (leading axis of ``draws``): one compiled program per shape."""
-    def one(theta_s, noise_s, scatter_s, tau_s, tip_s, exponent_s, f, law_c, n_c, tip_c,
-            power_c):
+    def one(theta_s, noise_s, scatter_s, tau_s, tip_s, exponent_s, hardening_s, f, law_c, n_c,
+            tip_c, power_c, hardening_c):
         return _series_fisher(theta_s, f, law_c, n_c, noise_s, scatter_s, tip_c * tip_s,
-                              jnp.where(power_c, exponent_s, 2.0), tau_s, n_impacts, method,
-                              include_weight)
+                              jnp.where(power_c, exponent_s, 2.0),
+                              jnp.where(hardening_c, hardening_s, 0.0), tau_s, n_impacts,
+                              method, include_weight)
 
-    over_draws = jax.vmap(one, in_axes=(0,) * 6 + (None,) * 5)
+    over_draws = jax.vmap(one, in_axes=(0,) * 7 + (None,) * 6)
     per_candidate = jax.vmap(lambda *a: over_draws(*a).mean(axis=0),
-                             in_axes=(None,) * 6 + (0,) * 5)
-    return per_candidate(*draws, fields, law, n_valid, tip_on, power_on)
+                             in_axes=(None,) * 7 + (0,) * 6)
+    return per_candidate(*draws, fields, law, n_valid, tip_on, power_on, hardening_on)
 
 
 def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_v,K_z",
@@ -203,6 +212,8 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     tip = (_flat(posterior, sites.TIP)[pick] if sites.TIP in posterior else np.zeros(pick.size))
     exponent = (_flat(posterior, sites.EXPONENT)[pick] if sites.EXPONENT in posterior
                 else np.full(pick.size, 2.0))
+    hardening = (_flat(posterior, sites.HARDENING)[pick] if sites.HARDENING in posterior
+                 else np.zeros(pick.size))
     include_weight = bool(posterior.attrs.get("include_weight", 0))
 
     table = candidates.reset_index(drop=True).copy()
@@ -217,18 +228,21 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     entry = LAWS[law_index(open_law)]
     tip_c = np.where(law == LATERAL_TIP.index, 1.0, 0.0) if entry.infers_tip else np.zeros(len(law))
     power_c = law == POWER.index
+    hardening_c = law == LATERAL_HARDENING.index
     method = "closed_form" if all(LAWS[k].closed_form for k in np.unique(law)) else "quadrature"
     n_valid = table[IMPACTS_COLUMN].to_numpy(int)
     n_impacts = int(n_valid.max())
 
-    draw_args = tuple(jnp.asarray(x) for x in (theta, noise, scatter, tau, tip, exponent))
+    draw_args = tuple(jnp.asarray(x) for x in (theta, noise, scatter, tau, tip, exponent,
+                                               hardening))
     fisher = np.empty((len(table), p, p))
     for start in range(0, len(table), chunk):
         index = np.minimum(np.arange(start, start + chunk), len(table) - 1)
         f = {k: jnp.asarray(v[index]) for k, v in fields.items()}
         out = _expected_fisher(draw_args, f, jnp.asarray(law[index]),
                                jnp.asarray(n_valid[index]), jnp.asarray(tip_c[index]),
-                               jnp.asarray(power_c[index]), n_impacts, method, include_weight)
+                               jnp.asarray(power_c[index]), jnp.asarray(hardening_c[index]),
+                               n_impacts, method, include_weight)
         m = min(start + chunk, len(table)) - start
         fisher[start:start + m] = np.asarray(out)[:m]
 

@@ -78,6 +78,7 @@ class Worlds:
     open_law: str = "lateral"  # the law where the bed is not confined
     tip: np.ndarray | float = 0.0  # K_p per draw (lateral+tip)
     exponent: np.ndarray | float = 2.0  # n per draw (power)
+    hardening: np.ndarray | float = 0.0  # beta per draw (lateral+hardening)
 
     @property
     def law(self) -> int:
@@ -96,7 +97,7 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
     The confined law is used when ``d/D >= confinement_threshold`` (as ``--model
     auto``); it needs ``lambda_over_D`` in the posterior (a fit that had confined
     experiments with ``--lambda janssen``). Elsewhere ``law`` (default: the law the
-    fit used in open beds), with its K_p or n from the posterior.
+    fit used in open beds), with its K_p, n or beta from the posterior.
     """
     law = law or posterior.attrs.get("open_law", "lateral")
     entry = LAWS[law_index(law)]
@@ -124,7 +125,8 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
     include_weight = bool(posterior.attrs.get("include_weight", 0))
     extra = {}
     for needed, site, name in ((entry.infers_tip, sites.TIP, "tip"),
-                               (entry.uses_exponent, sites.EXPONENT, "exponent")):
+                               (entry.uses_exponent, sites.EXPONENT, "exponent"),
+                               (entry.infers_hardening, sites.HARDENING, "hardening")):
         if needed and not confined:
             if site not in posterior:
                 raise ValueError(f"the {law} law needs {site}, which this posterior does not "
@@ -143,6 +145,8 @@ def _depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_heigh
                                         jnp.asarray(worlds.janssen_length),
                                         jnp.broadcast_to(jnp.asarray(worlds.tip), (worlds.n,)),
                                         jnp.broadcast_to(jnp.asarray(worlds.exponent),
+                                                         (worlds.n,)),
+                                        jnp.broadcast_to(jnp.asarray(worlds.hardening),
                                                          (worlds.n,))),
                              n_impacts, jnp.full(worlds.n, worlds.law),
                              method="closed_form" if closed else "quadrature",

@@ -25,7 +25,7 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
                      n_impacts=125, noise_m: float = 0.0, increment_scatter: float = 0.0,
                      missing_fraction: float = 0.0, seed: int = 0, solver: str = "diffrax",
                      options=None, source: str = "<simulated>", include_weight: bool = False,
-                     law: str = "lateral", tip=0.0, exponent=2.0) -> Dataset:
+                     law: str = "lateral", tip=0.0, exponent=2.0, hardening=0.0) -> Dataset:
     """Simulate measured series for a validated experiment table.
 
     Args:
@@ -43,10 +43,13 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
             :class:`~granular_hammer.physics.ode.SolverOptions`.
         include_weight: add the weight ``m g`` of impactor and hammer.
         law: friction law of the experiments without a Janssen length (``lateral``,
-            ``lateral+tip``, ``power``; :data:`~granular_hammer.physics.laws.LAWS`).
+            ``lateral+tip``, ``power``, ``lateral+hardening``;
+            :data:`~granular_hammer.physics.laws.LAWS`).
         tip: K_p of the tip pressure ``K_p rho g d^2 z`` (any law; ``lateral+tip``
             is the lateral law with it).
         exponent: n of the ``power`` law.
+        hardening: beta of the ``lateral+hardening`` law (blow N meets ``N^beta``
+            times the friction).
 
     Returns:
         :class:`Dataset` with the experiment table and the simulated impacts.
@@ -80,6 +83,7 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
         janssen_length=np.where(confined, lam, np.inf),
         tip=_per_experiment(tip, n_exp, "tip"),
         exponent=_per_experiment(exponent, n_exp, "exponent"),
+        hardening=_per_experiment(hardening, n_exp, "hardening"),
     )
     if solver == "closed_form" and not bool(np.all(np.asarray(has_closed_form(law)))):
         raise ValueError("the power law has no closed form: simulate it with the diffrax "

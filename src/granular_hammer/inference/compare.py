@@ -34,7 +34,7 @@ from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
 from granular_hammer.inference.problem import MODELS, Problem, prepare
-from granular_hammer.physics.laws import JANSSEN, LATERAL_TIP, LAW_NAMES, POWER
+from granular_hammer.physics.laws import JANSSEN, LATERAL_HARDENING, LATERAL_TIP, LAW_NAMES, POWER
 
 
 def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]]:
@@ -51,7 +51,8 @@ def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]
 def series_parameter_draws(posterior, problem: Problem, thin: int = 1) -> SeriesParameters:
     """:class:`SeriesParameters` of every ``thin``-th draw, fields ``(draws, experiments)``
     (a measurement-noise fit has no increment scatter: 0; the tip pressure and the
-    exponent where the fit has them, on the experiments whose law uses them)."""
+    exponent and the history term where the fit has them, on the experiments whose law
+    uses them)."""
     n_exp = len(problem.law)
 
     def flat(name, per_experiment):
@@ -61,13 +62,17 @@ def series_parameter_draws(posterior, problem: Problem, thin: int = 1) -> Series
 
     noise = flat(sites.NOISE, False)
     scatter = flat(sites.SCATTER, False) if sites.SCATTER in posterior else np.zeros_like(noise)
-    tip = exponent = None
+    tip = exponent = hardening = None
     if sites.TIP in posterior:
         tip = np.where(problem.law == LATERAL_TIP.index, flat(sites.TIP, False), 0.0)
     if sites.EXPONENT in posterior:
         exponent = np.where(problem.law == POWER.index, flat(sites.EXPONENT, False), 2.0)
+    if sites.HARDENING in posterior:
+        hardening = np.where(problem.law == LATERAL_HARDENING.index,
+                             flat(sites.HARDENING, False), 0.0)
     return SeriesParameters(flat(sites.K_V_EXPERIMENT, True), flat(sites.K_Z_EXPERIMENT, True),
-                            flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter, tip, exponent)
+                            flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter, tip, exponent,
+                            hardening)
 
 
 @functools.partial(jax.jit, static_argnames="include_weight")

@@ -43,6 +43,7 @@ from granular_hammer.physics.closed_form import (
     slope_at_rest,
 )
 from granular_hammer.physics.impacts import safeguard
+from granular_hammer.physics.laws import at_blow, hardening_factor
 from granular_hammer.physics.ode import SolverOptions, _one_impact_solver, forward_mode_options
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
@@ -64,6 +65,8 @@ class SeriesParameters(NamedTuple):
         scatter: log-sd s of each blow's increment factor [-] (None: 0).
         tip: K_p of the tip pressure [-] (None: 0, no tip).
         exponent: n of the power law [-] (None: 2; read only by that law).
+        hardening: beta of the history term ``N^beta`` [-] (None: 0; read only by
+            lateral+hardening).
     """
 
     inertial: jnp.ndarray
@@ -73,13 +76,15 @@ class SeriesParameters(NamedTuple):
     scatter: jnp.ndarray | None = None
     tip: jnp.ndarray | None = None
     exponent: jnp.ndarray | None = None
+    hardening: jnp.ndarray | None = None
 
     @property
     def prefactors(self) -> Prefactors:
         return Prefactors(self.inertial, self.friction,
                           1.0 if self.janssen_length is None else self.janssen_length,
                           0.0 if self.tip is None else self.tip,
-                          2.0 if self.exponent is None else self.exponent)
+                          2.0 if self.exponent is None else self.exponent,
+                          0.0 if self.hardening is None else self.hardening)
 
 
 def series_log_likelihood(params: SeriesParameters, experiment: Experiment, depth, mask, law,
@@ -115,8 +120,11 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
         coefficients = impact_coefficients(experiment, safe, law, weight_factor)
         quadrature = method == "quadrature"
 
-        def rest_and_slope(z):
-            nxt, slope, converged = rest_depth_and_slope(z, coefficients, quadrature)
+        def rest_and_slope(z, blow):
+            # friction linear in K_z: the history term scales one coefficient
+            c = coefficients._replace(friction=coefficients.friction * hardening_factor(
+                blow, safe.hardening, law))
+            nxt, slope, converged = rest_depth_and_slope(z, c, quadrature)
             return nxt, slope, jax.lax.stop_gradient(converged) > 0.5
     else:
         # The rest depth from the ODE; its slope from the equation itself (linear in
@@ -124,14 +132,15 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
         # once, by the likelihood's Jacobian, not a second time for f'(z).
         one_impact = _one_impact_solver(method, forward_mode_options(options))
 
-        def rest_and_slope(z):
-            nxt, ok = one_impact(z, experiment, safe, law, weight_factor)
-            return nxt, slope_at_rest(nxt, z, experiment, safe, law, weight_factor), ok
+        def rest_and_slope(z, blow):
+            now = at_blow(safe, blow, law)
+            nxt, ok = one_impact(z, experiment, now, law, weight_factor)
+            return nxt, slope_at_rest(nxt, z, experiment, now, law, weight_factor), ok
 
     def step(carry, data):
         mean, var = carry
-        y, observed = data
-        nxt, slope, solved = rest_and_slope(mean)
+        y, observed, blow = data
+        nxt, slope, solved = rest_and_slope(mean, blow)
         increment = nxt - mean
         mean_p = mean + c1 * increment
         var_p = (1.0 + c1 * (slope - 1.0)) ** 2 * var + c2 * increment**2
@@ -147,7 +156,8 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
         return (mean, var), jnp.where(solved, jnp.where(observed, log_density, 0.0), jnp.nan)
 
     z0 = jnp.asarray(experiment.initial_depth, dtype=float)
-    _, per_impact = jax.lax.scan(step, (z0, jnp.zeros_like(z0)), (depth, mask))
+    blows = jnp.arange(1, jnp.shape(depth)[0] + 1)
+    _, per_impact = jax.lax.scan(step, (z0, jnp.zeros_like(z0)), (depth, mask, blows))
     return jnp.where(stops, per_impact, -jnp.inf)
 
 

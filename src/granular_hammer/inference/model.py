@@ -34,7 +34,7 @@ from granular_hammer.inference.likelihood import (
 )
 from granular_hammer.inference.problem import Problem
 from granular_hammer.paper import scaling_amplitudes
-from granular_hammer.physics.laws import LATERAL_TIP, POWER
+from granular_hammer.physics.laws import LATERAL_HARDENING, LATERAL_TIP, POWER
 from granular_hammer.physics.ode import SolverOptions
 
 NOISE_MODELS = ("measurement", "process")
@@ -64,6 +64,10 @@ class Priors:
     # 1 is a pressure-like linear law (Katsuragi & Durian's spheres), the slender-body
     # literature finds 1-2.5 (Hill et al. 2005; Brzinski et al. 2013).
     exponent: tuple[float, float, float, float] = (2.0, 0.5, 1.0, 4.0)
+    # lateral+hardening: beta of N^beta K_z rho g d z^2, normal around the paper's 0
+    # (depth alone) with sd 1: over 30 blows beta = 1 is a friction 30 times larger at
+    # the same depth; a softening bed (beta < 0, one that dilates) is allowed as well.
+    hardening: tuple[float, float] = (0.0, 1.0)
 
 
 def _signed_scale(name: str, signed_name: str, scale: float):
@@ -138,10 +142,10 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                    observed: bool = True, noise: Literal["measurement", "process"] = "measurement",
                    include_weight: bool = False, likelihood: bool = True):
     """numpyro model of a campaign; see the module docstring. Laws with an extra
-    parameter add one population-level site each: ``K_p`` (lateral+tip) and ``n``
-    (power), shared by the experiments that use the law. ``likelihood=False``: the
-    prior alone, every latent site as with it (what a start point is read from,
-    without tracing and compiling the solver)."""
+    parameter add one population-level site each: ``K_p`` (lateral+tip), ``n``
+    (power) and ``beta`` (lateral+hardening), shared by the experiments that use the
+    law. ``likelihood=False``: the prior alone, every latent site as with it (what a
+    start point is read from, without tracing and compiling the solver)."""
     n_exp = problem.depth.shape[0]
     log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
@@ -207,7 +211,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     numpyro.deterministic(sites.CROSSOVER_IMPACTS, experiments.crossover_impacts(kv_e, kz_e))
     numpyro.deterministic(sites.LAMBDA_EXPERIMENT, lam_e)
     law = jnp.asarray(problem.law)
-    tip_e = exponent_e = None
+    tip_e = exponent_e = hardening_e = None
     if problem.any_tip:
         # signed, like the spreads: K_p = |t| is smooth through 0 (the paper's law)
         kp = jnp.abs(_signed_scale(sites.TIP, sites.TIP_SIGNED, priors.tip))
@@ -216,6 +220,9 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         loc, scale, low, high = priors.exponent
         n = numpyro.sample(sites.EXPONENT, dist.TruncatedNormal(loc, scale, low=low, high=high))
         exponent_e = jnp.where(law == POWER.index, n, 2.0)
+    if problem.any_hardening:
+        beta = numpyro.sample(sites.HARDENING, dist.Normal(*priors.hardening))
+        hardening_e = jnp.where(law == LATERAL_HARDENING.index, beta, 0.0)
     if noise == "process":
         # Signed, like tau_K_v: the filter depends on scatter**2 only.
         scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,
@@ -225,7 +232,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         # lambda only where some law reads it: one forward-mode tangent less
         params = SeriesParameters(kv_e, kz_e, lam_e if problem.any_confined else None,
                                   jnp.full(n_exp, sigma),
-                                  jnp.full(n_exp, scatter), tip_e, exponent_e)
+                                  jnp.full(n_exp, scatter), tip_e, exponent_e, hardening_e)
         log_lik = campaign_log_likelihood(params, experiments, problem.depth, problem.mask,
                                           problem.law_choice, method, options, include_weight)
         numpyro.factor(sites.DEPTH, jnp.sum(log_lik))
@@ -234,7 +241,8 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         raise ValueError(f"unknown noise model {noise!r}; use {' or '.join(NOISE_MODELS)}")
     if not likelihood:
         return
-    depth = campaign_depths(SeriesParameters(kv_e, kz_e, lam_e, tip=tip_e, exponent=exponent_e),
+    depth = campaign_depths(SeriesParameters(kv_e, kz_e, lam_e, tip=tip_e, exponent=exponent_e,
+                                             hardening=hardening_e),
                             experiments, problem.n_impacts, problem.law_choice, method,
                             options, include_weight)
     valid = jax.lax.stop_gradient(jnp.all(jnp.isfinite(depth), axis=1))

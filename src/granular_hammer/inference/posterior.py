@@ -95,7 +95,7 @@ def _one_predictive_draw(problem: Problem, draw: dict, factors, errors,
     series per experiment with increment scatter and photo error, and the filter's
     one-step-ahead log density of each measured depth."""
     from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
-    from granular_hammer.physics.laws import LATERAL_TIP, POWER
+    from granular_hammer.physics.laws import LATERAL_HARDENING, LATERAL_TIP, POWER
     from granular_hammer.physics.ode import campaign_series
 
     n_exp = problem.depth.shape[0]
@@ -105,9 +105,11 @@ def _one_predictive_draw(problem: Problem, draw: dict, factors, errors,
            else None)
     exponent = (jnp.where(law == POWER.index, draw[sites.EXPONENT], 2.0)
                 if sites.EXPONENT in draw else None)
+    hardening = (jnp.where(law == LATERAL_HARDENING.index, draw[sites.HARDENING], 0.0)
+                 if sites.HARDENING in draw else None)
     params = SeriesParameters(draw[sites.K_V_EXPERIMENT], draw[sites.K_Z_EXPERIMENT],
                               draw[sites.LAMBDA_EXPERIMENT], jnp.full(n_exp, sigma),
-                              jnp.full(n_exp, scatter), tip, exponent)
+                              jnp.full(n_exp, scatter), tip, exponent, hardening)
     method = problem.solver
     series = campaign_series(problem.experiments, params.prefactors, problem.n_impacts,
                              problem.law_choice, method=method,
@@ -124,7 +126,8 @@ def _draw_names(problem: Problem) -> tuple[str, ...]:
     names = (sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT, sites.LAMBDA_EXPERIMENT, sites.NOISE,
              sites.SCATTER)
     return names + ((sites.TIP,) if problem.any_tip else ()) + (
-        (sites.EXPONENT,) if problem.any_exponent else ())
+        (sites.EXPONENT,) if problem.any_exponent else ()) + (
+        (sites.HARDENING,) if problem.any_hardening else ())
 
 
 @functools.lru_cache(maxsize=8)

@@ -47,6 +47,7 @@ class Problem:
         any_confined: whether any experiment uses the Janssen length.
         any_exponent: whether any experiment's law has an inferred exponent.
         any_tip: whether any experiment's law has an inferred tip pressure.
+        any_hardening: whether any experiment's law has the history term ``N^beta``.
         open_law: name of the law of the experiments without the Janssen-like law.
         laws_used: names of the laws some experiment uses.
         centre, centre_precision: per experiment, where one series on its own puts log
@@ -70,6 +71,7 @@ class Problem:
     notes: tuple[str, ...] = ()
     any_exponent: bool = False
     any_tip: bool = False
+    any_hardening: bool = False
     open_law: str = LATERAL.name
     laws_used: tuple[str, ...] = (LATERAL.name,)
     centre: np.ndarray | None = None
@@ -104,16 +106,17 @@ _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers
 
 def _flatten(problem: Problem):
     static = (problem.n_impacts, problem.any_confined, problem.any_exponent, problem.any_tip,
-              problem.open_law, problem.laws_used)
+              problem.any_hardening, problem.open_law, problem.laws_used)
     return tuple(getattr(problem, name) for name in _LEAVES), static
 
 
 def _unflatten(static, children) -> Problem:
-    n_impacts, any_confined, any_exponent, any_tip, open_law, laws_used = static
+    n_impacts, any_confined, any_exponent, any_tip, any_hardening, open_law, laws_used = static
     *arrays, centre, centre_precision = children
     return Problem(*arrays, n_impacts=n_impacts, experiment_ids=None, model=None,
                    any_confined=any_confined, any_exponent=any_exponent, any_tip=any_tip,
-                   open_law=open_law, laws_used=laws_used, centre=centre,
+                   any_hardening=any_hardening, open_law=open_law, laws_used=laws_used,
+                   centre=centre,
                    centre_precision=centre_precision)
 
 
@@ -168,7 +171,8 @@ def prepare(dataset: Dataset, model: ModelName = "auto", law: str = LATERAL.name
                    np.asarray(ratio, dtype=float), depth.shape[1], tuple(ids), model,
                    bool(confined.any()), tuple(notes),
                    any_exponent=any(entry.uses_exponent for entry in used),
-                   any_tip=any(entry.infers_tip for entry in used), open_law=open_law,
+                   any_tip=any(entry.infers_tip for entry in used),
+                   any_hardening=any(entry.infers_hardening for entry in used), open_law=open_law,
                    laws_used=tuple(entry.name for entry in used))
 
 

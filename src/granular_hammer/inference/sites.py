@@ -26,6 +26,7 @@ LAMBDA = "lambda_m"
 TIP_SIGNED = "K_p_signed"
 TIP = "K_p"
 EXPONENT = "n"
+HARDENING = "beta"  # lateral+hardening: blow N meets N^beta times the friction
 
 # Per experiment
 EPS_K_V = "eps_K_v"
@@ -48,12 +49,13 @@ EXPERIMENT_SITES = frozenset({K_V_EXPERIMENT, K_Z_EXPERIMENT, EPS_K_V, EPS_K,
 """Variables with one value per experiment (dimension ``experiment``)."""
 
 SUMMARY_HEAD = [K_V, K_Z, RATIO, A, B, NOISE, SCATTER, TAU_K_V, TAU_K_Z, LAMBDA_OVER_D, LAMBDA,
-                TIP, EXPONENT]
+                TIP, EXPONENT, HARDENING]
 """Summary rows, in order, before the per-experiment ones."""
 
 DISPLAY_NAMES = {RATIO: "K_v/K_z", LAMBDA_OVER_D: "lambda/D"}
 """Summary rows use the physicist's names."""
 
 KEY_ROWS = [DISPLAY_NAMES.get(name, name) for name in (K_V, K_Z, RATIO, A, B, LAMBDA_OVER_D,
-                                                        TIP, EXPONENT, SCATTER, NOISE)]
+                                                        TIP, EXPONENT, HARDENING, SCATTER,
+                                                        NOISE)]
 """The summary rows that the command line and the report show first."""

@@ -303,8 +303,11 @@ def friction_only_depths(experiment: Experiment, prefactors: Prefactors, n_impac
     of energy ``m v_i^2 / 2`` each absorbed by friction alone. Lateral:
     ``z_N^3 = z_0^3 + 3 N m v_i^2 / (2 K_z rho g d)``; Janssen-like:
     ``z_N = lambda ln[exp(z_0 / lambda) + N m v_i^2 / (2 K_z rho g d lambda^3)]``.
+    With the history term (lateral+hardening), blow ``k`` meets ``k^beta`` times the
+    friction, so ``N`` becomes ``sum_{k <= N} k^(-beta)``.
     """
-    n = jnp.arange(1, n_impacts + 1)
+    blows = jnp.arange(1, n_impacts + 1)
+    n = jnp.cumsum(1.0 / laws.hardening_factor(blows, prefactors.hardening, law))
     m, v2, z0 = experiment.total_mass, experiment.impact_velocity**2, experiment.initial_depth
     k = prefactors.friction * experiment.bulk_density * GRAVITY * experiment.impactor_diameter
     lam = laws.safe_length(prefactors.janssen_length, law)

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from granular_hammer.physics._types import Array
-from granular_hammer.physics.laws import as_law, can_stop
+from granular_hammer.physics.laws import as_law, at_blow, can_stop
 from granular_hammer.physics.parameters import Experiment, ImpactorCannotStopError, Prefactors
 
 OneImpact = Callable[[Array, Experiment, Prefactors, Array, Array], tuple[Array, Array]]
@@ -87,13 +87,16 @@ def _run_series(one_impact, experiment, prefactors, n_impacts, law, include_weig
     if increment_factors is None:
         increment_factors = jnp.ones(n_impacts)
 
-    def _step(depth, factor):
-        next_depth, ok = one_impact(depth, experiment, safe, law, weight_factor)
+    def _step(depth, inputs):
+        factor, blow = inputs
+        next_depth, ok = one_impact(depth, experiment, at_blow(safe, blow, law), law,
+                                    weight_factor)
         next_depth = depth + factor * (next_depth - depth)
         return next_depth, (next_depth, ok)
 
     z0 = jnp.asarray(experiment.initial_depth, dtype=float)
-    _, (depths, solver_ok) = jax.lax.scan(_step, z0, increment_factors)
+    blows = jnp.arange(1, n_impacts + 1)
+    _, (depths, solver_ok) = jax.lax.scan(_step, z0, (increment_factors, blows))
     depths = jnp.where(stops, depths, jnp.inf)
     return ImpactSeries(depths, stops, solver_ok)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -41,6 +42,8 @@ class FrictionLaw(NamedTuple):
         uses_length: whether ``lam`` (the Janssen length) enters the law.
         uses_exponent: whether ``n`` enters the law.
         infers_tip: whether inference adds the tip pressure ``K_p rho g d^2 z``.
+        infers_hardening: whether inference multiplies blow N's friction by ``N^beta``
+            (a bed that hardens, or softens, with the blows it has taken).
         description: one line for help texts and reports.
     """
 
@@ -52,6 +55,7 @@ class FrictionLaw(NamedTuple):
     uses_length: bool = False
     uses_exponent: bool = False
     infers_tip: bool = False
+    infers_hardening: bool = False
     description: str = ""
 
     @property
@@ -125,7 +129,20 @@ LATERAL_TIP = FrictionLaw("lateral+tip", 3, _lateral_shape, _lateral_particular,
                           description="lateral z^2 plus a tip pressure K_p rho g d^2 z")
 """The paper's law plus a tip pressure ``K_p rho g d^2 z`` (Seguin et al. 2018)."""
 
-LAWS: tuple[FrictionLaw, ...] = (LATERAL, JANSSEN, POWER, LATERAL_TIP)
+LATERAL_HARDENING = FrictionLaw(
+    "lateral+hardening", 4, _lateral_shape, _lateral_particular, _lateral_friction_only,
+    infers_hardening=True,
+    description="lateral K_z N^beta rho g d z^2: the friction grows as N^beta with the blows")
+"""The paper's law with a history term: blow ``N`` meets ``N^beta K_z rho g d z^2``.
+
+Both of the paper's laws make the resistance a function of depth alone; a bed that
+compacts (or dilates) under the blows resists more (or less) at the same depth after
+more of them. ``beta`` is the exponent that
+:func:`~granular_hammer.analysis.phenomenology.resistance_scaling` measures without the
+model; ``beta = 0`` is the paper's law. Each blow keeps the closed form (its friction
+is constant during the blow)."""
+
+LAWS: tuple[FrictionLaw, ...] = (LATERAL, JANSSEN, POWER, LATERAL_TIP, LATERAL_HARDENING)
 """Every law, in index order."""
 
 LAW_NAMES = tuple(law.name for law in LAWS)
@@ -248,6 +265,25 @@ def safe_exponent(exponent, law):
     return jnp.where(uses_exponent(law), exponent, 2.0)
 
 
+def uses_hardening(law):
+    """Whether the experiment's law has the history term ``N^beta``."""
+    return select(law, [jnp.asarray(entry.infers_hardening) for entry in LAWS])
+
+
+def hardening_factor(blow, hardening, law):
+    """``N^beta`` of blow ``blow`` (1 for the first) where the law has the history term,
+    exactly 1 elsewhere: the factor on the friction prefactor during that blow."""
+    beta = jnp.where(uses_hardening(law), hardening, 0.0)
+    return jnp.asarray(blow, dtype=float) ** beta
+
+
+def at_blow(prefactors: Prefactors, blow, law) -> Prefactors:
+    """The prefactors in force during blow ``blow`` (1 for the first): the friction
+    times :func:`hardening_factor`; unchanged, bit for bit, for a law without it."""
+    factor = hardening_factor(blow, prefactors.hardening, law)
+    return eqx.tree_at(lambda p: p.friction, prefactors, prefactors.friction * factor)
+
+
 def shape(depth, janssen_length, exponent, impactor_diameter, law):
     """``f(z)`` of the experiment's law [m^2] (the friction per ``K_z rho g d``)."""
     return by_law(law, "shape", depth, safe_length(janssen_length, law),
@@ -328,9 +364,11 @@ def can_stop(start_depth, experiment: Experiment, prefactors: Prefactors, law,
 
 
 __all__ = [
-    "JANSSEN", "LATERAL", "LATERAL_TIP", "LAWS", "LAW_NAMES", "POWER", "FrictionLaw",
+    "JANSSEN", "LATERAL", "LATERAL_HARDENING", "LATERAL_TIP", "LAWS", "LAW_NAMES", "POWER",
+    "FrictionLaw",
     "LawChoice", "as_law", "by_law", "law_choice",
     "can_stop", "friction", "friction_confined", "friction_unbounded", "has_closed_form",
     "inertial_drag", "law_index", "net_resistance", "quasi_static_resistance", "safe_exponent",
     "safe_length", "select", "shape", "tip_pressure", "uses_exponent", "uses_length", "weight",
+    "at_blow", "hardening_factor", "uses_hardening",
 ]

@@ -124,6 +124,9 @@ class Prefactors(eqx.Module):
             as in the paper.
         exponent: n of the power law ``K_z rho g d^(3-n) z^n`` [-]; only used where
             that law is selected (n = 2 is the paper's lateral law).
+        hardening: beta, the friction of blow N is ``N^beta`` times the law's [-]
+            (the bed hardens with the blows where beta > 0); only used where the
+            lateral+hardening law is selected (0: the paper's laws).
     """
 
     inertial: Array
@@ -131,6 +134,7 @@ class Prefactors(eqx.Module):
     janssen_length: Array = eqx.field(default=math.inf)
     tip: Array = eqx.field(default=0.0)
     exponent: Array = eqx.field(default=2.0)
+    hardening: Array = eqx.field(default=0.0)
 
     def __check_init__(self):
         _check_positive("inertial (K_v)", self.inertial)
@@ -140,6 +144,8 @@ class Prefactors(eqx.Module):
         if _concrete(self.tip) and bool(np.any(~(np.asarray(self.tip) >= 0))):
             raise ValueError(f"tip (K_p) must be >= 0, got {self.tip}")
         _check_positive("exponent (n)", self.exponent)
+        if _concrete(self.hardening) and not bool(np.all(np.isfinite(self.hardening))):
+            raise ValueError(f"hardening (beta) must be finite, got {self.hardening}")
 
     @property
     def ratio(self) -> Array:
