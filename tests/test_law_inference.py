@@ -90,6 +90,9 @@ def test_lfo_prefers_the_hardening_law_on_its_own_data():
                                     models=("lateral", "lateral+hardening"), fraction=0.5)
     lfo = totals.set_index("model")["elpd_lfo"]
     assert lfo["lateral+hardening"] > lfo["lateral"] + 2.0, totals
+    row = totals.set_index("model").loc["lateral+hardening"]
+    assert row["law_parameter"] == "beta"
+    assert row["law_parameter_hdi_3%"] <= 0.4 <= row["law_parameter_hdi_97%"], totals
 
 
 @pytest.mark.slow

@@ -34,3 +34,19 @@ def test_a_law_whose_parameter_the_fit_lacks_is_refused():
     setup = Setup(0.033, 0.21, 0.209, 0.255, 1550.0)
     with pytest.raises(ValueError, match="needs n"):
         posterior_worlds(_posterior(), setup, n_draws=10, law="power")
+
+
+def test_a_hardening_fit_plans_with_its_beta_and_a_hardening_bed_takes_more_blows():
+    setup = Setup(0.033, 0.21, 0.209, 0.255, 1550.0)
+    lateral = posterior_worlds(_posterior(), setup, n_draws=20)
+    posterior = _posterior(beta=np.full((2, 20), 0.3))
+    posterior.attrs["open_law"] = "lateral+hardening"
+    hard = posterior_worlds(posterior, setup, n_draws=20)
+    assert hard.open_law == "lateral+hardening" and np.all(hard.hardening == 0.3)
+    flat = posterior_worlds(_posterior(beta=np.full((2, 20), 0.0)), setup, n_draws=20,
+                            law="lateral+hardening")
+    base = impacts_to_reach(setup, lateral, 0.12, max_impacts=400)
+    np.testing.assert_array_equal(base, impacts_to_reach(setup, flat, 0.12, max_impacts=400))
+    assert np.all(impacts_to_reach(setup, hard, 0.12, max_impacts=400) > base)
+    with pytest.raises(ValueError, match="needs beta"):
+        posterior_worlds(_posterior(), setup, n_draws=10, law="lateral+hardening")

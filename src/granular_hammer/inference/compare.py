@@ -158,9 +158,10 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
                "p_loo": float(loo.p_loo),
                "pareto_k_over_0.7": int(np.sum(np.asarray(loo.pareto_k) > 0.7)),
                "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences}
-        # the law's own parameter (n of the power law, K_p of the tip pressure)
-        extra = next((name for name in (sites.EXPONENT, sites.TIP) if name in table.index),
-                     None)
+        # the law's own parameter (n of the power law, K_p of the tip pressure, beta of
+        # the history term)
+        extra = next((name for name in (sites.EXPONENT, sites.TIP, sites.HARDENING)
+                      if name in table.index), None)
         row["law_parameter"] = extra or ""
         for column, key in (("mean", "law_parameter_mean"), ("sd", "law_parameter_sd"),
                             ("hdi_3%", "law_parameter_hdi_3%"),
