@@ -7,11 +7,16 @@
 #   OUT/report/     report.md and figures
 #   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
 #   OUT/laws/       comparison.* of the open beds' friction laws (lateral z^2 against a
-#                   power law z^n with n free; the tubes keep the Janssen-like law)
+#                   power law z^n with n free and against lateral+hardening, a friction
+#                   that grows as N^beta with the blows; the tubes keep the Janssen-like law)
+#   OUT/fit_hardening/, OUT/report_hardening/, OUT/holdout_hardening/: the posterior,
+#                   its report (residuals) and the hold-out with lateral+hardening in the
+#                   open beds
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
-# warm compilation cache, 2026-12-16; the law comparison adds about 4 minutes)
+# warm compilation cache, 2026-12-16; the law comparison adds about 5 minutes and the
+# hardening fit, report and hold-out about 2.5)
 # DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,5 +29,8 @@ $gh infer "$DATA" --out "$OUT/fit"
 $gh compare "$DATA" --models unbounded,confined --out "$OUT/fit"
 $gh report "$OUT/fit" --out "$OUT/report"
 $gh holdout "$DATA" --out "$OUT/holdout"
-$gh compare "$DATA" --laws lateral,power --model confined --out "$OUT/laws"
+$gh compare "$DATA" --laws lateral,power,lateral+hardening --model confined --out "$OUT/laws"
 $gh infer "$DATA" --out "$OUT/fit_weight" --weight
+$gh infer "$DATA" --out "$OUT/fit_hardening" --law lateral+hardening
+$gh report "$OUT/fit_hardening" --out "$OUT/report_hardening"
+$gh holdout "$DATA" --out "$OUT/holdout_hardening" --law lateral+hardening
