@@ -244,3 +244,21 @@ def test_weak_drag_newton_converges_and_matches_the_ode(kz, atol):
     ode = gh.impact_series(experiment, prefactors, 30,
                            options=gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
     np.testing.assert_allclose(exact.depth, ode.depth, rtol=0, atol=atol)
+
+
+@pytest.mark.parametrize("kv", [1e-3, 1e-4, 1e-6])
+def test_weaker_drag_is_reported_not_silently_wrong(kv):
+    """K_v <= 1e-3: the closed form's terms are 1e11 times their sum or more, and its
+    root was micrometres to centimetres off (9 % of the depth at K_v = 1e-4) while it
+    reported success. Now such a blow is flagged, the eager call raises, and the
+    quadrature solver (no cancellation) matches diffrax there."""
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    prefactors = gh.Prefactors(kv, 15.0)
+    flagged = gh.closed_form_series(experiment, prefactors, 30, check=False)
+    assert not bool(flagged.valid)
+    with pytest.raises(RuntimeError, match="quadrature"):
+        gh.closed_form_series(experiment, prefactors, 30)
+    ode = gh.impact_series(experiment, prefactors, 30,
+                           options=gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
+    quad = gh.impact_series(experiment, prefactors, 30, method="quadrature")
+    np.testing.assert_allclose(quad.depth, ode.depth, rtol=0, atol=TOLERANCE)

@@ -103,7 +103,9 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
             "does not exceed the weight, or K_z = 0")
     if not solved.all():
         bad = [ids[i] for i in np.flatnonzero(~solved)]
-        raise RuntimeError(f"the ODE solver failed (step budget) in experiment(s) {bad}")
+        raise RuntimeError(f"a one-blow solve failed in experiment(s) {bad}: the ODE "
+                           "solver's step budget, or the closed form's precision at very "
+                           "weak drag (use the quadrature solver)")
     depth = np.asarray(series.depth) + noise_m * rng.standard_normal((n_exp, n_max))
     keep = np.arange(1, n_max + 1)[None, :] <= counts[:, None]
     if missing_fraction > 0:

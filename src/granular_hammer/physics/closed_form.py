@@ -39,6 +39,7 @@ from granular_hammer.physics.parameters import GRAVITY, Experiment, Prefactors
 
 _NEWTON_ITERATIONS = 20
 _FLOOR_ULPS = 64.0
+_FLOOR_DEPTH_M = 1e-7  # the largest error of a root accepted at the rounding floor [m]
 _QUADRATURE_NODES = 32
 
 
@@ -184,19 +185,25 @@ def _newton(start_depth, c: ImpactCoefficients, quadrature: bool = False):
         return 1e-12 * (1.0 + jnp.abs(z))
 
     def cond(carry):
-        k, z, _, _, step, at_floor = carry
+        k, z, _, _, step, at_floor, _ = carry
         return (k < _NEWTON_ITERATIONS) & (jnp.abs(step) > tolerance(z)) & ~at_floor
 
     def body(carry):
-        k, z, lo, hi, _, _ = carry
+        k, z, lo, hi, _, _, _ = carry
         decayed, particular = _speed_sq_terms(z, start_depth, c.speed_sq, c, quadrature)
         u = decayed + particular
         # Weak drag (K_v ~ 0.01) makes both terms ~1e8 times u's scale: the residual
         # then cannot get below its rounding error and Newton would never meet the
-        # step tolerance. Within 64 ulps of the terms the root is as exact as it gets.
-        at_floor = jnp.abs(u) <= _FLOOR_ULPS * jnp.finfo(u.dtype).eps * (
-            jnp.abs(decayed) + jnp.abs(particular))
+        # step tolerance. Within 64 ulps of the terms the root is as exact as it gets,
+        # which is exact enough only while that rounding moves the root by less than
+        # _FLOOR_DEPTH_M: weaker drag still (K_v ~ 1e-3 and below, the terms 1e11
+        # times u's scale) leaves a root wrong by micrometres to centimetres, and the
+        # blow is reported as not converged instead (method="quadrature" has no
+        # such cancellation).
+        floor = _FLOOR_ULPS * jnp.finfo(u.dtype).eps * (jnp.abs(decayed) + jnp.abs(particular))
+        at_floor = jnp.abs(u) <= floor
         slope = -c.drag * u - _resistance(z, c) + c.weight  # du/dz from the equation
+        precise = floor <= _FLOOR_DEPTH_M * jnp.abs(slope)
         lo = jnp.where(u > 0, z, lo)
         hi = jnp.where(u > 0, hi, z)
         newton = z - u / slope
@@ -205,12 +212,12 @@ def _newton(start_depth, c: ImpactCoefficients, quadrature: bool = False):
         # root and never converge. Within the tolerance it is clipped instead.
         inside = (newton >= lo - tolerance(z)) & (newton <= hi + tolerance(z))
         z_new = jnp.where(inside, jnp.clip(newton, lo, hi), 0.5 * (lo + hi))
-        return k + 1, z_new, lo, hi, z_new - z, at_floor
+        return k + 1, z_new, lo, hi, z_new - z, at_floor, precise
 
     start = (jnp.array(0), 0.5 * (lo + hi), lo, hi, jnp.asarray(jnp.inf, dtype=float),
-             jnp.array(False))
-    _, z, _, _, step, at_floor = jax.lax.while_loop(cond, body, start)
-    return z, jnp.where((jnp.abs(step) <= tolerance(z)) | at_floor, 1.0, 0.0)
+             jnp.array(False), jnp.array(True))
+    _, z, _, _, step, at_floor, precise = jax.lax.while_loop(cond, body, start)
+    return z, jnp.where((jnp.abs(step) <= tolerance(z)) | (at_floor & precise), 1.0, 0.0)
 
 
 def _slope_at_root(z, start_depth, c: ImpactCoefficients):

@@ -152,8 +152,10 @@ def check_series(series: ImpactSeries) -> ImpactSeries:
             "weight out")
     if not bool(jnp.all(series.solver_succeeded)):
         raise RuntimeError(
-            "the ODE solver failed on at least one impact (step budget exhausted); "
-            "raise SolverOptions.max_steps or loosen the tolerances")
+            "a one-blow solve failed on at least one impact: the ODE solver's step budget "
+            "(raise SolverOptions.max_steps or loosen the tolerances), or the closed form's "
+            "precision at very weak drag (K_v of a few 1e-3 and below: use "
+            "method='quadrature')")
     return series
 
 
