@@ -159,6 +159,20 @@ def test_simulate_refuses_bad_experiment_table_and_writes_nothing(tmp_path, caps
     assert not out.exists()
 
 
+@pytest.mark.parametrize("beta, message", [("nan", "--hardening must be"),
+                                           ("-500", "--hardening must be"),
+                                           ("-8", "implausibly large")])
+def test_simulate_refuses_a_hardening_it_cannot_simulate_and_writes_nothing(tmp_path, capsys,
+                                                                            beta, message):
+    folder = _write(tmp_path / "ok", EXPERIMENTS, None)
+    out = tmp_path / "out"
+    code = main(["simulate", str(folder / "experiments.csv"), "--kv", "6", "--kz", "15",
+                 "--law", "lateral+hardening", "--hardening", beta, "--impacts", "40",
+                 "--solver", "closed_form", "--out", str(out)])
+    assert code == 2 and message in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_non_monotonic_series_warns_but_loads(tmp_path):
     folder = _write(tmp_path / "wobbly", impacts=IMPACTS.replace("a,2,0.0584", "a,2,0.0525"))
     with pytest.warns(DataWarning, match="row 3, column depth_m.*rises by 2.0 mm"):

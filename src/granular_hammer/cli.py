@@ -31,6 +31,8 @@ LAW_CHOICES = ("lateral", "lateral+tip", "power", "lateral+hardening")
 law, which ``--model`` places; a test keeps the two lists equal without importing JAX
 here)."""
 MODEL_CHOICES = ("unbounded", "confined", "auto")
+MAX_HARDENING = 10.0
+"""The largest |beta| that ``simulate --hardening`` accepts (the prior's sd is 1)."""
 
 
 def _fail(message: str, code: int = 2) -> int:
@@ -49,8 +51,11 @@ def _cmd_simulate(args) -> int:
         return _fail("--noise-mm must be >= 0")
     if args.kv <= 0 or args.kz <= 0 or (args.lambda_m is not None and args.lambda_m <= 0):
         return _fail("--kv, --kz and --lambda-m must be > 0")
-    if args.kp < 0 or args.exponent <= 0 or not math.isfinite(args.hardening):
-        return _fail("--kp must be >= 0, --exponent > 0 and --hardening finite")
+    if args.kp < 0 or args.exponent <= 0:
+        return _fail("--kp must be >= 0 and --exponent > 0")
+    if not (math.isfinite(args.hardening) and abs(args.hardening) <= MAX_HARDENING):
+        # beyond that, N^beta over a few hundred blows leaves float64's range
+        return _fail(f"--hardening must be a number from -{MAX_HARDENING} to {MAX_HARDENING}")
     if args.law == "power" and args.solver == "closed_form":
         return _fail("the power law has no closed form: use --solver quadrature or diffrax")
     experiments = load_experiments(args.experiments_csv)
@@ -60,7 +65,7 @@ def _cmd_simulate(args) -> int:
             n_impacts=args.impacts, noise_m=from_mm(args.noise_mm), seed=args.seed,
             solver=args.solver, include_weight=args.weight, law=args.law, tip=args.kp,
             exponent=args.exponent, hardening=args.hardening)
-    except ImpactorCannotStopError as err:
+    except (ImpactorCannotStopError, RuntimeError) as err:  # never stops, or a failed solve
         return _fail(str(err))
     out = write_dataset(dataset, args.out)
     extra = {"lateral": "", "lateral+tip": f", K_p = {args.kp}",
