@@ -12,7 +12,9 @@ of the ODE solver otherwise):
     variance:  P- = (1 + c1 (f'(m) - 1))^2 P + c2 (f(m) - m)^2,   c2 = Var[e^eta]
 
 then conditions on the measured depth where there is one (mask), and sums the
-log densities of the innovations. ``s = 0`` recovers the measurement-only model.
+log densities of the innovations. ``f`` is the map of blow ``N``: it depends on ``N``
+only through the history term ``N^beta`` of the lateral+hardening law, which scales
+the friction coefficient of that blow. ``s = 0`` recovers the measurement-only model.
 :mod:`granular_hammer.inference.likelihood` batches it over a campaign with a
 forward-mode gradient.
 
