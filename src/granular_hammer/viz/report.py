@@ -327,12 +327,14 @@ def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset, written) -
                      "n per span": " -> ".join(_fmt(v, digits=2) for v in exponents[1:])})
     lines += [_markdown_table(pd.DataFrame(rows)), "",
               f"![resistance]({written['resistance_figure'].name})", ""]
-    for label, keep in (("unbounded", lambda r: r < CONFINED_ABOVE),
-                        ("confined", lambda r: r >= CONFINED_ABOVE)):
+    for label, keep, expected in (
+            ("unbounded", lambda r: r < CONFINED_ABOVE, "the lateral law: 2"),
+            ("confined", lambda r: r >= CONFINED_ABOVE,
+             "the confined law: z / lambda at the span's depth, growing")):
         values = np.array([v for e, v in last.items() if keep(ratio[e]) and np.isfinite(v)])
         if values.size:
             lines.append(f"Median exponent over the last two spans, {label} series: "
-                         f"{np.median(values):.2f} ({values.size} series; the lateral law: 2).")
+                         f"{np.median(values):.2f} ({values.size} series; {expected}).")
     return lines + [""] + _scaling_paragraph(
         resistance_scaling(dataset), resistance_scaling_without_each(dataset),
         resistance_scaling(dataset, history="series"))
@@ -567,6 +569,12 @@ def _page(dataset, table, scaling, posterior, written, inputs, spans) -> str:
             + (f" and {_fmt(scaling.ratio, scaling.ratio_sd)} from the scaling fit above."
                if scaling is not None else "."),
             "", f"![ratio]({written['ratio'].name})", "", "```", verdict, "```", ""]
+        if sites.HARDENING in summary.index:
+            beta = summary.loc[sites.HARDENING]
+            lines += [f"The fit's open beds have the history term (lateral+hardening): K_z "
+                      f"is the friction of the first blow, and blow N meets N^beta times it, "
+                      f"beta = {_fmt(beta['mean'], beta['sd'])}, so the ratio above is the "
+                      "first blow's; the paper's law has beta = 0.", ""]
         lines += _residual_lines(residuals)
     comparison = (results.read_comparison_markdown(inputs.posterior_dir)
                   if inputs.posterior_dir else None)
