@@ -39,7 +39,11 @@ from granular_hammer.physics.parameters import GRAVITY, Experiment, Prefactors
 
 _NEWTON_ITERATIONS = 20
 _FLOOR_ULPS = 64.0
-_FLOOR_DEPTH_M = 1e-7  # the largest error of a root accepted at the rounding floor [m]
+_FLOOR_DEPTH_M = 1e-6
+"""The largest bound on a root's error (the floor over ``|du/dz|``) accepted at the
+rounding floor [m]. The bound is 40-100 times the actual error (measured against
+diffrax on replica set-ups at K_v = 0.001-0.03), so accepted roots are good to about
+1e-8 m; K_v = 0.01 passes on every replica set-up, K_v = 0.001 is flagged."""
 _QUADRATURE_NODES = 32
 
 
@@ -197,9 +201,9 @@ def _newton(start_depth, c: ImpactCoefficients, quadrature: bool = False):
         # step tolerance. Within 64 ulps of the terms the root is as exact as it gets,
         # which is exact enough only while that rounding moves the root by less than
         # _FLOOR_DEPTH_M: weaker drag still (K_v ~ 1e-3 and below, the terms 1e11
-        # times u's scale) leaves a root wrong by micrometres to centimetres, and the
-        # blow is reported as not converged instead (method="quadrature" has no
-        # such cancellation).
+        # times u's scale) leaves a root wrong by up to micrometres (centimetres at
+        # K_v = 1e-4), and the blow is reported as not converged instead
+        # (method="quadrature" has no such cancellation).
         floor = _FLOOR_ULPS * jnp.finfo(u.dtype).eps * (jnp.abs(decayed) + jnp.abs(particular))
         at_floor = jnp.abs(u) <= floor
         slope = -c.drag * u - _resistance(z, c) + c.weight  # du/dz from the equation
