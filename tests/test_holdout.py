@@ -29,3 +29,49 @@ def test_held_out_series_inside_its_band_and_a_wrong_bed_outside():
     _, summary = hold_out(wrong, settings, [held], draws=400, say=lambda _: None)
     assert summary.loc[0, "inside_fraction"] < 0.5, summary
     assert summary.loc[0, "last_depth_m"] < summary.loc[0, "last_lo_m"]  # it sank less
+
+
+def _two_preparations():
+    table = replica_experiments()
+    table = table[table["experiment_id"].isin(["fig2a_h100", "fig2a_h200", "fig4_dD40"])]
+    table = table.reset_index(drop=True)
+    again = table[table["experiment_id"] == "fig2a_h200"].copy()
+    again["experiment_id"] = "fig2a_h200_seed2"
+    again["bulk_density_kg_m3"] *= 1.02  # another preparation of the same bed
+    table = pd.concat([table, again], ignore_index=True)
+    return simulate_dataset(table, 6.0, 15.0, n_impacts=5, seed=1)
+
+
+def test_a_set_up_is_what_the_experimenter_chooses_not_the_preparation():
+    from granular_hammer.analysis.holdout import same_setup
+
+    data = _two_preparations()
+    assert same_setup(data, "fig2a_h200") == ["fig2a_h200", "fig2a_h200_seed2"]
+    assert same_setup(data, "fig2a_h100") == ["fig2a_h100"]
+    assert same_setup(data, "fig4_dD40") == ["fig4_dD40"]  # a container: not the open beds
+
+
+def test_leaving_a_set_up_out_leaves_out_its_other_preparations(monkeypatch):
+    import pytest
+
+    import granular_hammer.analysis.holdout as holdout
+
+    trained = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_infer(train, settings):
+        trained.append(tuple(train.experiment_ids))
+        raise Stop
+
+    monkeypatch.setattr(holdout, "infer", fake_infer)
+    data = _two_preparations()
+    settings = InferenceSettings(progress_bar=False)
+    for leave, expected in (("setup", ("fig2a_h100", "fig4_dD40")),
+                            ("series", ("fig2a_h100", "fig4_dD40", "fig2a_h200_seed2"))):
+        with pytest.raises(Stop):
+            holdout.hold_out(data, settings, ["fig2a_h200"], leave=leave, say=lambda _: None)
+        assert trained[-1] == expected, leave
+    with pytest.raises(ValueError, match="leave"):
+        holdout.hold_out(data, settings, ["fig2a_h200"], leave="bed")

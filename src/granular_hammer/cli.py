@@ -375,11 +375,13 @@ def _cmd_holdout(args) -> int:
     from granular_hammer.analysis.holdout import hold_out, holdout_plot
 
     settings = _settings(args)
-    print(f"leave one set-up out: {len(only or dataset.experiment_ids)} fits of "
+    what = "set-up" if args.leave == "setup" else "series"
+    print(f"leave one {what} out: {len(only or dataset.experiment_ids)} series predicted, "
+          f"each fit of "
           f"{settings.chains} x ({settings.warmup} + {settings.draws}) "
           f"{_chains_used(settings)}", flush=True)
     per_blow, summary = hold_out(dataset, settings, only,
-                                 say=lambda line: print(line, flush=True))
+                                 say=lambda line: print(line, flush=True), leave=args.leave)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     per_blow.to_csv(out / "holdout.csv", index=False, float_format="%.6g")
@@ -632,6 +634,10 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("data_dir", nargs="?", default=None)
     hold.add_argument("--out", required=True)
     hold.add_argument("--only", default=None, help="comma-separated experiment ids to hold out")
+    hold.add_argument("--leave", choices=["setup", "series"], default="setup",
+                      help="setup (default): leave out every series of the held-out set-up "
+                           "(same impactor, hammer, drop, container and z0; its other bed "
+                           "preparations too); series: only the held-out series")
     hold.add_argument("--model", choices=MODEL_CHOICES, default="auto")
     hold.add_argument("--law", choices=LAW_CHOICES, default="lateral")
     hold.add_argument("--noise", choices=["process", "measurement"], default="process")

@@ -23,6 +23,12 @@ from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.units import to_mm
 
 BAND = (0.03, 0.97)
+SETUP_COLUMNS = ("impactor_diameter_m", "impactor_mass_kg", "hammer_mass_kg", "drop_height_m",
+                 "container_diameter_m", "initial_depth_m")
+"""What an experimenter chooses: series that agree in all of these are one set-up, each
+series a preparation of its bed (the bulk density is the preparation's, not the
+set-up's)."""
+LEAVE = ("setup", "series")
 
 
 def setup_of(dataset: Dataset, experiment_id: str) -> Setup:
@@ -34,6 +40,16 @@ def without(dataset: Dataset, experiment_id: str) -> Dataset:
     return Dataset(dataset.experiments[keep].reset_index(drop=True),
                    dataset.impacts[dataset.impacts["experiment_id"] != experiment_id]
                    .reset_index(drop=True), dataset.source + f" (without {experiment_id})")
+
+
+def same_setup(dataset: Dataset, experiment_id: str) -> list[str]:
+    """The experiments of ``experiment_id``'s set-up (itself included, in table order):
+    equal :data:`SETUP_COLUMNS`, two missing container diameters counting as equal."""
+    table = dataset.experiments.set_index("experiment_id")
+    mine = table.loc[experiment_id, list(SETUP_COLUMNS)].to_numpy(float)
+    others = table[list(SETUP_COLUMNS)].to_numpy(float)
+    equal = (others == mine) | (np.isnan(others) & np.isnan(mine))
+    return [exp_id for exp_id, row in zip(table.index, equal, strict=True) if row.all()]
 
 
 def predict_series(posterior, setup: Setup, n_impacts: int, draws: int = 1000,
@@ -49,19 +65,37 @@ def predict_series(posterior, setup: Setup, n_impacts: int, draws: int = 1000,
 
 
 def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
-             draws: int = 1000, say=print):
+             draws: int = 1000, say=print, leave: str = "setup"):
     """For each experiment (default: all), fit the others and predict it.
+
+    ``leave="setup"`` (the default) leaves out every series of the experiment's
+    set-up (:func:`same_setup`: another preparation of the same bed is not in the
+    fit either), ``"series"`` only the experiment itself (a repeated set-up's other
+    preparations stay in: the test of a new preparation of a known set-up). One fit
+    per set-up left out, shared by its series.
 
     Returns ``(per_blow, per_experiment)``: per blow the measured depth, the
     predictive median and 94 % band and whether the measurement lies inside; per
-    experiment the fraction inside, the first blow outside, the fit's verdict."""
+    experiment the fraction inside, the first blow outside, the fit's verdict and
+    the series left out of that fit."""
+    if leave not in LEAVE:
+        raise ValueError(f"unknown leave {leave!r}; use {' or '.join(LEAVE)}")
     ids = list(experiment_ids or dataset.experiment_ids)
-    rows, summary = [], []
+    rows, summary, fits = [], [], {}
     for exp_id in ids:
-        train = without(dataset, exp_id)
+        left_out = tuple(same_setup(dataset, exp_id) if leave == "setup" else [exp_id])
+        if len(left_out) == len(dataset.experiment_ids):
+            say(f"{exp_id}: not predicted (every series shares its set-up: nothing left "
+                "to fit)")
+            continue
+        train = dataset
+        for other in left_out:
+            train = without(train, other)
         confined = (settings.model != "unbounded") and np.isfinite(
             setup_of(dataset, exp_id).container_diameter)
-        idata, _, diagnostics, _ = infer(train, replace(settings, progress_bar=False))
+        if left_out not in fits:
+            fits[left_out] = infer(train, replace(settings, progress_bar=False))
+        idata, _, diagnostics, _ = fits[left_out]
         series = dataset.impacts[dataset.impacts["experiment_id"] == exp_id].sort_values(
             "impact")
         n = int(series["impact"].max())
@@ -86,7 +120,8 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
                         "last_lo_m": float(lo[k[-1]]), "last_hi_m": float(hi[k[-1]]),
                         "confined_law": bool(confined), "fit_ok": diagnostics.ok,
                         "fit_max_r_hat": diagnostics.max_r_hat,
-                        "fit_divergences": diagnostics.divergences})
+                        "fit_divergences": diagnostics.divergences,
+                        "left_out": ",".join(left_out)})
         say(f"{exp_id}: {inside.mean():.0%} of {len(z)} blows inside the 94% band "
             f"(last blow: {to_mm(z[-1]):.1f} mm, predicted {to_mm(mid[k[-1]]):.1f} "
             f"[{to_mm(lo[k[-1]]):.1f}, {to_mm(hi[k[-1]]):.1f}] mm)")
@@ -118,4 +153,5 @@ def holdout_plot(per_blow: pd.DataFrame, path):
     return path
 
 
-__all__ = ["hold_out", "holdout_plot", "predict_series", "setup_of", "without"]
+__all__ = ["LEAVE", "SETUP_COLUMNS", "hold_out", "holdout_plot", "predict_series", "same_setup",
+           "setup_of", "without"]
