@@ -12,6 +12,9 @@
 #   OUT/fit_hardening/, OUT/report_hardening/, OUT/holdout_hardening/: the posterior,
 #                   its report (residuals) and the hold-out with lateral+hardening in the
 #                   open beds
+#   OUT/holdout_preparation{,_hardening}/: where a set-up was run in more than one bed
+#                   preparation, each predicted from a fit that has the others
+#                   (holdout --leave series; the default leaves the whole set-up out)
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
@@ -34,3 +37,18 @@ $gh infer "$DATA" --out "$OUT/fit_weight" --weight
 $gh infer "$DATA" --out "$OUT/fit_hardening" --law lateral+hardening
 $gh report "$OUT/fit_hardening" --out "$OUT/report_hardening"
 $gh holdout "$DATA" --out "$OUT/holdout_hardening" --law lateral+hardening
+# A repeated set-up (two bed preparations): each preparation predicted from a fit that
+# has the other one (--leave series), with both laws
+repeated=$(.venv/bin/python - "$DATA" <<'PY'
+import sys
+from granular_hammer.analysis.holdout import same_setup
+from granular_hammer.data.schema import load_dataset
+data = load_dataset(sys.argv[1])
+print(",".join(i for i in data.experiment_ids if len(same_setup(data, i)) > 1))
+PY
+)
+if [ -n "$repeated" ]; then
+  $gh holdout "$DATA" --out "$OUT/holdout_preparation" --leave series --only "$repeated"
+  $gh holdout "$DATA" --out "$OUT/holdout_preparation_hardening" --leave series \
+    --only "$repeated" --law lateral+hardening
+fi
