@@ -38,6 +38,7 @@ def _two_preparations():
     again = table[table["experiment_id"] == "fig2a_h200"].copy()
     again["experiment_id"] = "fig2a_h200_seed2"
     again["bulk_density_kg_m3"] *= 1.02  # another preparation of the same bed
+    again["initial_depth_m"] *= 1 + 1e-15  # as a DEM writes its z0: rounding apart
     table = pd.concat([table, again], ignore_index=True)
     return simulate_dataset(table, 6.0, 15.0, n_impacts=5, seed=1)
 

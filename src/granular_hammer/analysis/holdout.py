@@ -44,11 +44,13 @@ def without(dataset: Dataset, experiment_id: str) -> Dataset:
 
 def same_setup(dataset: Dataset, experiment_id: str) -> list[str]:
     """The experiments of ``experiment_id``'s set-up (itself included, in table order):
-    equal :data:`SETUP_COLUMNS`, two missing container diameters counting as equal."""
+    :data:`SETUP_COLUMNS` equal to 1e-6 relative (a depth written as 0.024000000000000007
+    in one row and 0.023999999999999994 in another is one z0), two missing container
+    diameters counting as equal."""
     table = dataset.experiments.set_index("experiment_id")
     mine = table.loc[experiment_id, list(SETUP_COLUMNS)].to_numpy(float)
     others = table[list(SETUP_COLUMNS)].to_numpy(float)
-    equal = (others == mine) | (np.isnan(others) & np.isnan(mine))
+    equal = np.isclose(others, mine, rtol=1e-6, atol=0.0) | (np.isnan(others) & np.isnan(mine))
     return [exp_id for exp_id, row in zip(table.index, equal, strict=True) if row.all()]
 
 
