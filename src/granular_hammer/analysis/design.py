@@ -32,6 +32,10 @@ forward-mode pass per candidate and draw, where nested Monte Carlo would need a
 likelihood evaluation per inner and outer sample. Where the approximation is
 doubtful (a posterior far from Gaussian, a candidate that could leave the model's
 range) :func:`check_by_refit` measures the realised shrinkage.
+
+A law's own parameter (``K_p``, ``n``, the history exponent ``beta``) is held at
+each posterior draw's value, not part of ``theta``: the gain is about the prefactors
+given the law, and a candidate is not ranked by what it would tell about the law.
 """
 
 from __future__ import annotations
