@@ -8,8 +8,8 @@ error, 3 % increment scatter) on unbounded replica set-ups. Each row is one
 ``granular_hammer.inference.infer`` (pooled prefactors, process noise, the same
 chains, warm-up and draws), timed from the call to the summary: ``lateral`` with the
 closed form (the reference), ``lateral`` with diffrax (the same law through the
-integrator: what the integrator itself costs), ``lateral+tip`` (closed form, one
-more parameter) and ``power`` (no closed form: by quadrature of the solution's
+integrator: what the integrator itself costs), ``lateral+tip`` and
+``lateral+hardening`` (closed form, one more parameter each) and ``power`` (no closed form: by quadrature of the solution's
 integral form, the default, and with diffrax; the Kalman filter's slope comes from
 the equation, so the solver is differentiated once, by the Jacobian).
 Every fit is run twice and the second (compiled) time is reported with the first;
@@ -32,7 +32,8 @@ from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
 
 CANDIDATES = [("lateral", "closed_form"), ("lateral", "diffrax"),
-              ("lateral+tip", "closed_form"), ("power", "quadrature"), ("power", "diffrax")]
+              ("lateral+tip", "closed_form"), ("lateral+hardening", "closed_form"),
+              ("power", "quadrature"), ("power", "diffrax")]
 
 
 def campaign(n_experiments: int, n_impacts: int, seed: int = 0):
@@ -64,7 +65,7 @@ def main() -> None:
             idata, table, diagnostics, _ = infer(data, settings)
             times.append(time.perf_counter() - start)
         steps = float(np.asarray(idata.sample_stats["n_steps"]).mean())
-        extra = {"power": "n", "lateral+tip": "K_p"}.get(law)
+        extra = {"power": "n", "lateral+tip": "K_p", "lateral+hardening": "beta"}.get(law)
         rows.append({
             "law": law, "solver": solver, "first_s": times[0], "second_s": times[1],
             "leapfrog_per_iteration": steps, "min_ess_bulk": diagnostics.min_ess_bulk,

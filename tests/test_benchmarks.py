@@ -24,6 +24,18 @@ def test_sbc_quick_run_writes_ranks_and_coverage(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
+def test_sbc_quick_run_of_the_hardening_law_checks_beta(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["sbc.py", "--quick", "--law", "lateral+hardening",
+                                      "--noise", "process", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit) as exit_info:
+        runpy.run_path(str(BENCHMARKS / "sbc.py"), run_name="__main__")
+    assert exit_info.value.code == 0
+    coverage = pd.read_csv(tmp_path / "sbc_coverage.csv")
+    assert set(coverage["model"]) == {"process"}
+    assert "beta" in set(coverage["parameter"])
+
+
+@pytest.mark.slow
 def test_inference_benchmark_small_run(tmp_path, monkeypatch):
     out = tmp_path / "inference.csv"
     monkeypatch.setattr(sys, "argv", ["inference.py", "--experiments", "3", "--impacts", "20",
@@ -42,7 +54,8 @@ def test_laws_benchmark_small_run(tmp_path, monkeypatch):
                                       "--out", str(out)])
     runpy.run_path(str(BENCHMARKS / "laws.py"), run_name="__main__")
     table = pd.read_csv(out)
-    assert list(table["law"]) == ["lateral", "lateral", "lateral+tip", "power", "power"]
-    assert list(table["solver"]) == ["closed_form", "diffrax", "closed_form", "quadrature",
-                                     "diffrax"]
+    assert list(table["law"]) == ["lateral", "lateral", "lateral+tip", "lateral+hardening",
+                                  "power", "power"]
+    assert list(table["solver"]) == ["closed_form", "diffrax", "closed_form", "closed_form",
+                                     "quadrature", "diffrax"]
     assert (table["second_s"] > 0).all()

@@ -45,7 +45,7 @@ from granular_hammer.physics.closed_form import (
     slope_at_rest,
 )
 from granular_hammer.physics.impacts import safeguard
-from granular_hammer.physics.laws import at_blow, hardening_factor
+from granular_hammer.physics.laws import at_blow, hardening_factor, may_harden
 from granular_hammer.physics.ode import SolverOptions, _one_impact_solver, forward_mode_options
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
@@ -124,8 +124,8 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
 
         def rest_and_slope(z, blow):
             # friction linear in K_z: the history term scales one coefficient
-            c = coefficients._replace(friction=coefficients.friction * hardening_factor(
-                blow, safe.hardening, law))
+            c = coefficients if not may_harden(law) else coefficients._replace(
+                friction=coefficients.friction * hardening_factor(blow, safe.hardening, law))
             nxt, slope, converged = rest_depth_and_slope(z, c, quadrature)
             return nxt, slope, jax.lax.stop_gradient(converged) > 0.5
     else:
