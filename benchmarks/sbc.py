@@ -18,6 +18,9 @@ such data, is expected to under-cover.
 writes ``sbc_replications.csv`` (one row per replication, model and parameter),
 ``sbc_coverage.csv`` (coverage with binomial sd, chi-square of the rank
 histogram) and ``sbc_ranks.png``. ``--quick`` is a smoke run (tests use it).
+``--law lateral+hardening`` calibrates the history term instead: beta is drawn from
+its prior too, the campaign is simulated and fitted with that law, and beta joins
+the parameters checked (``--noise process`` fits only the process-noise model).
 """
 
 from __future__ import annotations
@@ -42,13 +45,23 @@ EXPERIMENTS = ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2c_steel"]
 PARAMETERS = ["K_v", "K_z", "K_v_over_K_z"]
 
 
-def draw_truth(rng: np.random.Generator, priors: Priors) -> dict[str, float]:
-    """One draw of the pooled process-noise model's prior."""
+def draw_truth(rng: np.random.Generator, priors: Priors,
+               hardening: bool = False) -> dict[str, float]:
+    """One draw of the pooled process-noise model's prior (with beta where the law has
+    the history term)."""
     kv = math.exp(rng.normal(*priors.log_inertial))
     kz = math.exp(rng.normal(*priors.log_friction))
-    return {"K_v": kv, "K_z": kz, "K_v_over_K_z": kv / kz,
-            "sigma_m": math.exp(rng.normal(*priors.log_noise)),
-            "increment_scatter": abs(rng.normal(0.0, priors.increment_scatter))}
+    truth = {"K_v": kv, "K_z": kz, "K_v_over_K_z": kv / kz,
+             "sigma_m": math.exp(rng.normal(*priors.log_noise)),
+             "increment_scatter": abs(rng.normal(0.0, priors.increment_scatter))}
+    if hardening:
+        truth["beta"] = float(rng.normal(*priors.hardening))
+    return truth
+
+
+def parameters_of(law: str) -> list[str]:
+    """The parameters whose calibration a run with ``law`` checks."""
+    return PARAMETERS + (["beta"] if law == "lateral+hardening" else [])
 
 
 def rank_and_coverage(draws: np.ndarray, truth: float) -> dict[str, float]:
@@ -59,37 +72,41 @@ def rank_and_coverage(draws: np.ndarray, truth: float) -> dict[str, float]:
 
 
 def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int, thin: int,
-        seed: int, out: Path) -> pd.DataFrame:
+        seed: int, out: Path, law: str = "lateral",
+        noise_models: tuple[str, ...] = ("process", "measurement")) -> pd.DataFrame:
     priors = Priors()
     table = replica_experiments()
     table = table[table["experiment_id"].isin(EXPERIMENTS)].reset_index(drop=True)
     rng = np.random.default_rng(seed)
     rows, skipped = [], []
     out.mkdir(parents=True, exist_ok=True)
+    names = parameters_of(law)
     for r in range(replications):
-        truth = draw_truth(rng, priors)
+        truth = draw_truth(rng, priors, hardening="beta" in names)
         try:
             data = simulate_dataset(table, truth["K_v"], truth["K_z"], n_impacts=n_impacts,
                                     noise_m=truth["sigma_m"],
                                     increment_scatter=truth["increment_scatter"],
                                     missing_fraction=0.03, seed=seed * 100_000 + r,
-                                    solver="closed_form")
-        except (ImpactorCannotStopError, DataError) as err:
+                                    solver="closed_form", law=law,
+                                    hardening=truth.get("beta", 0.0))
+        except (ImpactorCannotStopError, DataError, RuntimeError) as err:
             # A prior draw whose photo error puts a depth above z0 is refused by the data
-            # checks: skipped and counted (a small conditioning of the prior on the data).
+            # checks: skipped and counted (a small conditioning of the prior on the data);
+            # so is one whose bed softens so fast (beta << 0) that a blow fails to solve.
             print(f"[{r + 1}/{replications}] skipped: {err}", flush=True)
             skipped.append(r)
             continue
-        for noise in ("process", "measurement"):
+        for noise in noise_models:
             # One chain: numpyro's single-chain progress-bar loop reuses the compiled
             # sampler from one fit to the next (its silent loop recompiles each time).
             settings = InferenceSettings(chains=chains, warmup=warmup, draws=draws,
                                          seed=seed + r, hierarchical=False, noise=noise,
-                                         progress_bar=chains == 1)
+                                         progress_bar=chains == 1, law=law)
             start = time.perf_counter()
             idata, summary, diagnostics, _ = infer(data, settings)
             seconds = time.perf_counter() - start
-            for name in PARAMETERS:
+            for name in names:
                 values = np.asarray(idata.posterior[name]).reshape(chains, -1)[:, ::thin]
                 row = {"replication": r, "model": noise, "parameter": name,
                        "truth": truth[name], "sigma_true_m": truth["sigma_m"],
@@ -134,10 +151,12 @@ def rank_plot(frame: pd.DataFrame, path: Path, bins: int = 10) -> None:
 
     plt = _pyplot()
     models = sorted(frame.model.unique())
-    fig, axes = plt.subplots(len(models), len(PARAMETERS), figsize=(10, 3 * len(models)),
+    names = [name for name in PARAMETERS + ["beta"] if name in set(frame.parameter)]
+    fig, axes = plt.subplots(len(models), len(names), figsize=(3.4 * len(names),
+                                                               3 * len(models)),
                              squeeze=False)
     for i, model in enumerate(models):
-        for j, name in enumerate(PARAMETERS):
+        for j, name in enumerate(names):
             g = frame[(frame.model == model) & (frame.parameter == name)]
             ax = axes[i, j]
             ax.hist(g["rank"] / g["n_draws"], bins=bins, range=(0, 1), color="C0", alpha=0.8)
@@ -172,6 +191,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", default="benchmarks/results/sbc")
     parser.add_argument("--quick", action="store_true", help="2 replications, tiny chains")
+    parser.add_argument("--law", default="lateral", choices=["lateral", "lateral+hardening"],
+                        help="the open-bed law simulated and fitted (lateral+hardening: "
+                             "beta drawn from its prior and checked too)")
+    parser.add_argument("--noise", default="process,measurement",
+                        help="noise models to fit, comma separated")
     parser.add_argument("--merge", nargs="+", default=None, metavar="DIR",
                         help="only pool the sbc_replications.csv of earlier runs (e.g. one "
                              "per core, different --seed) into --out")
@@ -192,7 +216,7 @@ def main(argv=None) -> int:
         args.replications, args.impacts, args.warmup, args.draws, args.thin = 2, 15, 40, 40, 1
     out = Path(args.out)
     frame = run(args.replications, args.impacts, args.warmup, args.draws, args.chains,
-                args.thin, args.seed, out)
+                args.thin, args.seed, out, args.law, tuple(args.noise.split(",")))
     write_summary(frame, out)
     print(f"wrote {out / 'sbc_replications.csv'}, {out / 'sbc_coverage.csv'}, "
           f"{out / 'sbc_ranks.png'}")
