@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,7 @@ import pandas as pd
 
 import granular_hammer as gh  # noqa: F401  (enables float64)
 from granular_hammer.data.replica import replica_experiments
-from granular_hammer.data.schema import DataError
+from granular_hammer.data.schema import DataError, DataWarning
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.model import Priors
@@ -84,12 +85,16 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
     for r in range(replications):
         truth = draw_truth(rng, priors, hardening="beta" in names)
         try:
-            data = simulate_dataset(table, truth["K_v"], truth["K_z"], n_impacts=n_impacts,
-                                    noise_m=truth["sigma_m"],
-                                    increment_scatter=truth["increment_scatter"],
-                                    missing_fraction=0.03, seed=seed * 100_000 + r,
-                                    solver="closed_form", law=law,
-                                    hardening=truth.get("beta", 0.0))
+            with warnings.catch_warnings():
+                # a depth that rises by more than the noise the data checks assume is
+                # what a prior draw of a large photo error does: expected here
+                warnings.simplefilter("ignore", DataWarning)
+                data = simulate_dataset(table, truth["K_v"], truth["K_z"],
+                                        n_impacts=n_impacts, noise_m=truth["sigma_m"],
+                                        increment_scatter=truth["increment_scatter"],
+                                        missing_fraction=0.03, seed=seed * 100_000 + r,
+                                        solver="closed_form", law=law,
+                                        hardening=truth.get("beta", 0.0))
         except (ImpactorCannotStopError, DataError, RuntimeError) as err:
             # A prior draw whose photo error puts a depth above z0 is refused by the data
             # checks: skipped and counted (a small conditioning of the prior on the data);
