@@ -12,6 +12,7 @@
 #   OUT/fit_hardening/, OUT/report_hardening/, OUT/holdout_hardening/: the posterior,
 #                   its report (residuals) and the hold-out with lateral+hardening in the
 #                   open beds
+#   OUT/preparations.csv: a repeated set-up's preparations, depth by depth
 #   OUT/holdout_preparation{,_hardening}/: where a set-up was run in more than one bed
 #                   preparation, each predicted from a fit that has the others
 #                   (holdout --leave series; the default leaves the whole set-up out)
@@ -48,6 +49,33 @@ print(",".join(i for i in data.experiment_ids if len(same_setup(data, i)) > 1))
 PY
 )
 if [ -n "$repeated" ]; then
+  # the preparations' depths side by side, blow by blow (the scatter between beds)
+  .venv/bin/python - "$DATA" "$OUT/preparations.csv" <<'PY'
+import sys
+import pandas as pd
+from granular_hammer.analysis.holdout import same_setup
+from granular_hammer.data.schema import load_dataset
+data = load_dataset(sys.argv[1])
+rows, done = [], set()
+for exp_id in data.experiment_ids:
+    group = same_setup(data, exp_id)
+    if len(group) < 2 or exp_id in done:
+        continue
+    done.update(group)
+    depth = {g: data.impacts[data.impacts["experiment_id"] == g].set_index("impact")["depth_m"]
+             for g in group}
+    rho = data.experiments.set_index("experiment_id")["bulk_density_kg_m3"]
+    for other in group[1:]:
+        both = pd.concat([depth[group[0]], depth[other]], axis=1, join="inner")
+        for impact, (a, b) in both.iterrows():
+            rows.append({"reference": group[0], "preparation": other, "impact": impact,
+                         "reference_depth_m": a, "depth_m": b, "difference_m": b - a,
+                         "relative_advance": (b - a) / (a - data.experiments.set_index(
+                             "experiment_id").loc[group[0], "initial_depth_m"]),
+                         "bulk_density_ratio": rho[other] / rho[group[0]]})
+pd.DataFrame(rows).to_csv(sys.argv[2], index=False, float_format="%.6g")
+print(f"wrote {sys.argv[2]} ({len(rows)} blows)")
+PY
   $gh holdout "$DATA" --out "$OUT/holdout_preparation" --leave series --only "$repeated"
   $gh holdout "$DATA" --out "$OUT/holdout_preparation_hardening" --leave series \
     --only "$repeated" --law lateral+hardening
