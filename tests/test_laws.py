@@ -247,3 +247,48 @@ def test_filter_follows_the_hardening_series_and_its_beta_gradient_is_exact():
     h = 1e-6
     numeric = (float(log_lik(0.55 + h, 0.05)) - float(log_lik(0.55 - h, 0.05))) / (2 * h)
     np.testing.assert_allclose(grad, numeric, rtol=1e-5)
+
+
+def test_power_hardening_at_n_2_is_lateral_hardening_and_the_model_infers_both(monkeypatch):
+    """power+hardening (quadrature) at n = 2 against lateral+hardening (closed form);
+    the campaign model of a power+hardening problem samples both n and beta and gives
+    them to the open beds only (the tubes keep n = 2, beta = 0)."""
+    import numpyro
+
+    from granular_hammer.data.replica import replica_experiments
+    from granular_hammer.data.synthetic import simulate_dataset
+    from granular_hammer.inference.model import campaign_model
+    from granular_hammer.inference.problem import prepare
+
+    experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+    both = gh.Prefactors(6.0, 15.0, exponent=2.0, hardening=0.3)
+    power = gh.impact_series(experiment, both, 40, laws.POWER_HARDENING.index,
+                             method="quadrature")
+    lateral = gh.closed_form_series(experiment, both, 40, laws.LATERAL_HARDENING.index)
+    np.testing.assert_allclose(power.depth, lateral.depth, rtol=0, atol=1e-10)
+
+    table = replica_experiments()
+    table = table[table["experiment_id"].isin(["fig2a_h100", "fig4_dD40"])].reset_index(
+        drop=True)
+    problem = prepare(simulate_dataset(table, 6.0, 15.0, janssen_length=[np.nan, 0.01],
+                                       n_impacts=5, solver="closed_form"),
+                      law="power+hardening")
+    assert problem.any_exponent and problem.any_hardening and problem.solver == "quadrature"
+    trace = numpyro.handlers.trace(numpyro.handlers.seed(campaign_model, 0)).get_trace(
+        problem, noise="process", likelihood=False)
+    assert {"n", "beta"} <= set(trace)
+    captured = {}
+
+    def spy(params, *args, **kwargs):
+        captured["params"] = params
+        return jnp.zeros(2)
+
+    import granular_hammer.inference.model as model_module
+
+    monkeypatch.setattr(model_module, "campaign_log_likelihood", spy)
+    numpyro.handlers.seed(campaign_model, 0)(problem, noise="process")
+    params = captured["params"]
+    open_, tube = np.asarray(problem.law) == laws.POWER_HARDENING.index, problem.confined
+    assert open_[0] and tube[1]
+    assert float(params.exponent[1]) == 2.0 and float(params.hardening[1]) == 0.0
+    assert float(params.exponent[0]) != 2.0 and float(params.hardening[0]) != 0.0

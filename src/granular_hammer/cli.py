@@ -26,7 +26,7 @@ from granular_hammer.units import from_mm, to_mm  # noqa: E402
 
 POSTERIOR_READY = "posterior in {:.1f} s from the command's start"
 """What ``infer`` prints once the posterior is summarised (benchmarks/regimes.py reads it)."""
-LAW_CHOICES = ("lateral", "lateral+tip", "power", "lateral+hardening")
+LAW_CHOICES = ("lateral", "lateral+tip", "power", "lateral+hardening", "power+hardening")
 """Friction laws of open beds (``granular_hammer.physics.laws.LAWS`` less the Janssen-like
 law, which ``--model`` places; a test keeps the two lists equal without importing JAX
 here)."""
@@ -56,8 +56,9 @@ def _cmd_simulate(args) -> int:
     if not (math.isfinite(args.hardening) and abs(args.hardening) <= MAX_HARDENING):
         # beyond that, N^beta over a few hundred blows leaves float64's range
         return _fail(f"--hardening must be a number from -{MAX_HARDENING} to {MAX_HARDENING}")
-    if args.law == "power" and args.solver == "closed_form":
-        return _fail("the power law has no closed form: use --solver quadrature or diffrax")
+    if args.law.startswith("power") and args.solver == "closed_form":
+        return _fail(f"the {args.law} law has no closed form: use --solver quadrature or "
+                     "diffrax")
     experiments = load_experiments(args.experiments_csv)
     try:
         dataset = simulate_dataset(
@@ -70,7 +71,8 @@ def _cmd_simulate(args) -> int:
     out = write_dataset(dataset, args.out)
     extra = {"lateral": "", "lateral+tip": f", K_p = {args.kp}",
              "power": f", n = {args.exponent}",
-             "lateral+hardening": f", beta = {args.hardening}"}[args.law]
+             "lateral+hardening": f", beta = {args.hardening}",
+             "power+hardening": f", n = {args.exponent}, beta = {args.hardening}"}[args.law]
     law = (f"{args.law}{extra}" if args.lambda_m is None
            else f"confined (lambda = {args.lambda_m} m)")
     print(f"simulated {len(experiments)} experiments x {args.impacts} impacts, {law} law, "
@@ -470,7 +472,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--law", choices=LAW_CHOICES, default="lateral",
                      help="friction law (without --lambda-m): lateral K_z rho g d z^2, "
                           "lateral+tip adds K_p rho g d^2 z, power K_z rho g d^(3-n) z^n, "
-                          "lateral+hardening multiplies blow N's friction by N^beta")
+                          "lateral+hardening multiplies blow N's friction by N^beta, "
+                          "power+hardening both")
     sim.add_argument("--kp", type=float, default=0.0, help="tip prefactor K_p (lateral+tip)")
     sim.add_argument("--exponent", type=float, default=2.0, help="exponent n (power)")
     sim.add_argument("--hardening", type=float, default=0.0,
@@ -501,7 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
                           "(infers K_p), power (infers n; no closed form: solved by quadrature), "
                           "lateral+hardening (infers beta: blow N meets N^beta times the "
-                          "friction)")
+                          "friction), power+hardening (infers n and beta; quadrature)")
     inf.add_argument("--chains", type=int, default=4)
     inf.add_argument("--warmup", type=int, default=150,  # fit.InferenceSettings.warmup
                      help="warm-up iterations per chain (from the Laplace start)")

@@ -58,14 +58,7 @@ from granular_hammer.data.schema import (
 )
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import (
-    JANSSEN,
-    LATERAL_HARDENING,
-    LATERAL_TIP,
-    LAWS,
-    POWER,
-    law_index,
-)
+from granular_hammer.physics.laws import JANSSEN, LATERAL_TIP, LAWS, law_index
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
@@ -231,8 +224,8 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     law = np.where(confined, JANSSEN.index, law_index(open_law))
     entry = LAWS[law_index(open_law)]
     tip_c = np.where(law == LATERAL_TIP.index, 1.0, 0.0) if entry.infers_tip else np.zeros(len(law))
-    power_c = law == POWER.index
-    hardening_c = law == LATERAL_HARDENING.index
+    power_c = np.array([LAWS[k].uses_exponent for k in law])
+    hardening_c = np.array([LAWS[k].infers_hardening for k in law])
     method = "closed_form" if all(LAWS[k].closed_form for k in np.unique(law)) else "quadrature"
     n_valid = table[IMPACTS_COLUMN].to_numpy(int)
     n_impacts = int(n_valid.max())

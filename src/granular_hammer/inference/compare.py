@@ -34,7 +34,13 @@ from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
 from granular_hammer.inference.problem import MODELS, Problem, prepare
-from granular_hammer.physics.laws import JANSSEN, LATERAL_HARDENING, LATERAL_TIP, LAW_NAMES, POWER
+from granular_hammer.physics.laws import (
+    JANSSEN,
+    LATERAL_TIP,
+    LAW_NAMES,
+    uses_exponent,
+    uses_hardening,
+)
 
 
 def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]]:
@@ -66,9 +72,10 @@ def series_parameter_draws(posterior, problem: Problem, thin: int = 1) -> Series
     if sites.TIP in posterior:
         tip = np.where(problem.law == LATERAL_TIP.index, flat(sites.TIP, False), 0.0)
     if sites.EXPONENT in posterior:
-        exponent = np.where(problem.law == POWER.index, flat(sites.EXPONENT, False), 2.0)
+        exponent = np.where(np.asarray(uses_exponent(problem.law)), flat(sites.EXPONENT, False),
+                            2.0)
     if sites.HARDENING in posterior:
-        hardening = np.where(problem.law == LATERAL_HARDENING.index,
+        hardening = np.where(np.asarray(uses_hardening(problem.law)),
                              flat(sites.HARDENING, False), 0.0)
     return SeriesParameters(flat(sites.K_V_EXPERIMENT, True), flat(sites.K_Z_EXPERIMENT, True),
                             flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter, tip, exponent,

@@ -34,7 +34,7 @@ from granular_hammer.inference.likelihood import (
 )
 from granular_hammer.inference.problem import Problem
 from granular_hammer.paper import scaling_amplitudes
-from granular_hammer.physics.laws import LATERAL_HARDENING, LATERAL_TIP, POWER
+from granular_hammer.physics.laws import LATERAL_TIP, uses_exponent, uses_hardening
 from granular_hammer.physics.ode import SolverOptions
 
 NOISE_MODELS = ("measurement", "process")
@@ -219,10 +219,10 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     if problem.any_exponent:
         loc, scale, low, high = priors.exponent
         n = numpyro.sample(sites.EXPONENT, dist.TruncatedNormal(loc, scale, low=low, high=high))
-        exponent_e = jnp.where(law == POWER.index, n, 2.0)
+        exponent_e = jnp.where(uses_exponent(law), n, 2.0)
     if problem.any_hardening:
         beta = numpyro.sample(sites.HARDENING, dist.Normal(*priors.hardening))
-        hardening_e = jnp.where(law == LATERAL_HARDENING.index, beta, 0.0)
+        hardening_e = jnp.where(uses_hardening(law), beta, 0.0)
     if noise == "process":
         # Signed, like tau_K_v: the filter depends on scatter**2 only.
         scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,

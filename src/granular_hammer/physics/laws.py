@@ -142,7 +142,17 @@ more of them. ``beta`` is the exponent that
 model; ``beta = 0`` is the paper's law. Each blow keeps the closed form (its friction
 is constant during the blow)."""
 
-LAWS: tuple[FrictionLaw, ...] = (LATERAL, JANSSEN, POWER, LATERAL_TIP, LATERAL_HARDENING)
+POWER_HARDENING = FrictionLaw(
+    "power+hardening", 5, _power_shape, None, _power_friction_only, uses_exponent=True,
+    infers_hardening=True,
+    description="K_z N^beta rho g d^(3-n) z^n: the power law with the history term")
+"""The power law with the history term: blow ``N`` meets ``N^beta K_z rho g
+d^(3-n) z^n``, so that depth (``n``) and blows (``beta``) compete for the same
+hardening, as in :func:`~granular_hammer.analysis.phenomenology.resistance_scaling`.
+No closed form with drag: solved by quadrature or diffrax, like the power law."""
+
+LAWS: tuple[FrictionLaw, ...] = (LATERAL, JANSSEN, POWER, LATERAL_TIP, LATERAL_HARDENING,
+                                 POWER_HARDENING)
 """Every law, in index order."""
 
 LAW_NAMES = tuple(law.name for law in LAWS)
@@ -288,7 +298,9 @@ def hardening_factor(blow, hardening, law):
 
 def at_blow(prefactors: Prefactors, blow, law) -> Prefactors:
     """The prefactors in force during blow ``blow`` (1 for the first): the friction
-    times :func:`hardening_factor`; unchanged, bit for bit, for a law without it."""
+    times :func:`hardening_factor`; unchanged, bit for bit, for a law without it.
+    (Every law with the history term reads it through here or through the filter's
+    per-blow coefficient, whatever its shape: lateral+hardening, power+hardening.)"""
     if not may_harden(law):
         return prefactors
     factor = hardening_factor(blow, prefactors.hardening, law)
@@ -376,7 +388,7 @@ def can_stop(start_depth, experiment: Experiment, prefactors: Prefactors, law,
 
 __all__ = [
     "JANSSEN", "LATERAL", "LATERAL_HARDENING", "LATERAL_TIP", "LAWS", "LAW_NAMES", "POWER",
-    "FrictionLaw",
+    "POWER_HARDENING", "FrictionLaw",
     "LawChoice", "as_law", "by_law", "law_choice",
     "can_stop", "friction", "friction_confined", "friction_unbounded", "has_closed_form",
     "inertial_drag", "law_index", "net_resistance", "quasi_static_resistance", "safe_exponent",
