@@ -7,8 +7,9 @@
 #   OUT/report/     report.md and figures
 #   OUT/holdout/    holdout.csv, holdout_summary.csv, holdout.png
 #   OUT/laws/       comparison.* of the open beds' friction laws (lateral z^2 against a
-#                   power law z^n with n free and against lateral+hardening, a friction
-#                   that grows as N^beta with the blows; the tubes keep the Janssen-like law)
+#                   power law z^n with n free, against lateral+hardening, a friction
+#                   that grows as N^beta with the blows, and power+hardening, both; the
+#                   tubes keep the Janssen-like law)
 #   OUT/fit_hardening/, OUT/report_hardening/, OUT/holdout_hardening/: the posterior,
 #                   its report (residuals) and the hold-out with lateral+hardening in the
 #                   open beds
@@ -33,7 +34,8 @@ $gh infer "$DATA" --out "$OUT/fit"
 $gh compare "$DATA" --models unbounded,confined --out "$OUT/fit"
 $gh report "$OUT/fit" --out "$OUT/report"
 $gh holdout "$DATA" --out "$OUT/holdout"
-$gh compare "$DATA" --laws lateral,power,lateral+hardening --model confined --out "$OUT/laws"
+$gh compare "$DATA" --laws lateral,power,lateral+hardening,power+hardening --model confined \
+  --out "$OUT/laws"
 $gh infer "$DATA" --out "$OUT/fit_weight" --weight
 $gh infer "$DATA" --out "$OUT/fit_hardening" --law lateral+hardening
 $gh report "$OUT/fit_hardening" --out "$OUT/report_hardening"
