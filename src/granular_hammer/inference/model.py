@@ -143,9 +143,10 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                    include_weight: bool = False, likelihood: bool = True):
     """numpyro model of a campaign; see the module docstring. Laws with an extra
     parameter add one population-level site each: ``K_p`` (lateral+tip), ``n``
-    (power) and ``beta`` (lateral+hardening), shared by the experiments that use the
-    law. ``likelihood=False``: the prior alone, every latent site as with it (what a
-    start point is read from, without tracing and compiling the solver)."""
+    (power, power+hardening) and ``beta`` (lateral+hardening, power+hardening), shared by
+    the experiments that use the law. ``likelihood=False``: the prior alone, every
+    latent site as with it (what a start point is read from, without tracing and
+    compiling the solver)."""
     n_exp = problem.depth.shape[0]
     log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))

@@ -26,7 +26,7 @@ LAMBDA = "lambda_m"
 TIP_SIGNED = "K_p_signed"
 TIP = "K_p"
 EXPONENT = "n"
-HARDENING = "beta"  # lateral+hardening: blow N meets N^beta times the friction
+HARDENING = "beta"  # the +hardening laws: blow N meets N^beta times the friction
 
 # Per experiment
 EPS_K_V = "eps_K_v"
