@@ -56,7 +56,9 @@ def _cmd_simulate(args) -> int:
     if not (math.isfinite(args.hardening) and abs(args.hardening) <= MAX_HARDENING):
         # beyond that, N^beta over a few hundred blows leaves float64's range
         return _fail(f"--hardening must be a number from -{MAX_HARDENING} to {MAX_HARDENING}")
-    if args.law.startswith("power") and args.solver == "closed_form":
+    from granular_hammer.physics.laws import LAWS, law_index
+
+    if args.solver == "closed_form" and not LAWS[law_index(args.law)].closed_form:
         return _fail(f"the {args.law} law has no closed form: use --solver quadrature or "
                      "diffrax")
     experiments = load_experiments(args.experiments_csv)

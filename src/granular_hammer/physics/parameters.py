@@ -125,8 +125,9 @@ class Prefactors(eqx.Module):
         exponent: n of the power law ``K_z rho g d^(3-n) z^n`` [-]; only used where
             that law is selected (n = 2 is the paper's lateral law).
         hardening: beta, the friction of blow N is ``N^beta`` times the law's [-]
-            (the bed hardens with the blows where beta > 0); only used where the
-            lateral+hardening law is selected (0: the paper's laws).
+            (the bed hardens with the blows where beta > 0); only used where a law
+            with the history term is selected, lateral+hardening or power+hardening
+            (0: the paper's laws).
     """
 
     inertial: Array

@@ -571,7 +571,7 @@ def _page(dataset, table, scaling, posterior, written, inputs, spans) -> str:
             "", f"![ratio]({written['ratio'].name})", "", "```", verdict, "```", ""]
         if sites.HARDENING in summary.index:
             beta = summary.loc[sites.HARDENING]
-            lines += [f"The fit's open beds have the history term (lateral+hardening): K_z "
+            lines += [f"The fit's open beds have the history term (a +hardening law): K_z "
                       f"is the friction of the first blow, and blow N meets N^beta times it, "
                       f"beta = {_fmt(beta['mean'], beta['sd'])}, so the ratio above is the "
                       "first blow's; the paper's law has beta = 0.", ""]
