@@ -17,6 +17,8 @@
 #   OUT/holdout_preparation{,_hardening}/: where a set-up was run in more than one bed
 #                   preparation, each predicted from a fit that has the others
 #                   (holdout --leave series; the default leaves the whole set-up out)
+#   OUT/fit_per_law/, OUT/holdout_per_law/: lateral+hardening with the tubes' own
+#                   population K_z (--kz-population per-law), and the tubes held out
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
@@ -40,6 +42,22 @@ $gh infer "$DATA" --out "$OUT/fit_weight" --weight
 $gh infer "$DATA" --out "$OUT/fit_hardening" --law lateral+hardening
 $gh report "$OUT/fit_hardening" --out "$OUT/report_hardening"
 $gh holdout "$DATA" --out "$OUT/holdout_hardening" --law lateral+hardening
+# The tubes with their own population K_z (--kz-population per-law: their K_z multiplies
+# lambda^2 exp(z/lambda), the open beds' z^2), with the history term in the open beds:
+# the fit, and each tube predicted from a fit that has the other tube
+$gh infer "$DATA" --out "$OUT/fit_per_law" --law lateral+hardening --kz-population per-law
+tubes=$(.venv/bin/python - "$DATA" <<'PY'
+import sys
+from granular_hammer.data.schema import load_dataset
+from granular_hammer.paper import CONFINED_ABOVE
+data = load_dataset(sys.argv[1])
+print(",".join(i for i, r in zip(data.experiment_ids, data.confinement()) if r >= CONFINED_ABOVE))
+PY
+)
+if [ -n "$tubes" ]; then
+  $gh holdout "$DATA" --out "$OUT/holdout_per_law" --law lateral+hardening \
+    --kz-population per-law --only "$tubes"
+fi
 # A repeated set-up (two bed preparations): each preparation predicted from a fit that
 # has the other one (--leave series), with both laws
 repeated=$(.venv/bin/python - "$DATA" <<'PY'

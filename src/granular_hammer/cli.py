@@ -111,7 +111,9 @@ def _cmd_infer(args) -> int:
           f"{'hierarchical' if settings.hierarchical else 'pooled'} model, {settings.law} law "
           f"in open beds, {settings.noise} "
           f"noise, solver {settings.solver}"
-          f"{', weight included' if settings.include_weight else ''}, float64")
+          f"{', weight included' if settings.include_weight else ''}"
+          f"{', K_z population per law' if settings.friction_population == 'per-law' else ''}"
+          ", float64")
     try:
         idata, table, diagnostics, problem = infer(dataset, settings)
     except ValueError as err:
@@ -157,6 +159,12 @@ def _draws_text(settings) -> str:
     return str(settings.draws)
 
 
+KZ_POPULATION_HELP = ("shared (default, the paper's premise): one population K_z for "
+                      "every experiment; per-law: the experiments under the Janssen-like law "
+                      "scatter around their own population K_z_janssen (their K_z multiplies "
+                      "lambda^2 exp(z/lambda), the open beds' z^2), with the same spread")
+
+
 def _settings(args, **more):
     """The sampler settings of a sampling command (``--chains`` ... ``--weight``)."""
     from granular_hammer.inference.fit import InferenceSettings
@@ -164,7 +172,8 @@ def _settings(args, **more):
     common = dict(chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
                   hierarchical=getattr(args, "hierarchical", True), noise=args.noise,
                   hierarchy=getattr(args, "hierarchy", "auto"),
-                  chain_method=args.chain_method, include_weight=args.weight)
+                  chain_method=args.chain_method, include_weight=args.weight,
+                  friction_population=getattr(args, "kz_population", "shared"))
     for name in ("model", "law"):
         if getattr(args, name, None) is not None and name not in more:
             common[name] = getattr(args, name)
@@ -550,6 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--weight", action="store_true",
                      help="include the weight m g of impactor and hammer (off in the paper's "
                           "model); plan uses what the fit used")
+    inf.add_argument("--kz-population", choices=["shared", "per-law"], default="shared",
+                     help=KZ_POPULATION_HELP)
     inf.set_defaults(func=_cmd_infer)
 
     rep = sub.add_parser("report", help="the paper's analysis: master curve, z_c and N_c "
@@ -588,6 +599,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--weight", action="store_true",
                      help="include the weight m g of impactor and hammer (off in the paper's "
                           "model); plan uses what the fit used")
+    cmp_.add_argument("--kz-population", choices=["shared", "per-law"], default="shared",
+                     help=KZ_POPULATION_HELP)
     cmp_.set_defaults(func=_cmd_compare)
 
     plan = sub.add_parser(
@@ -625,7 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "(default: a grid of drop height x impactor diameter x container "
                           "around the fitted set-ups)")
     des.add_argument("--target", default="K_v,K_z",
-                     choices=["K_v,K_z", "K_v/K_z", "K_v", "K_z", "lambda/D"])
+                     choices=["K_v,K_z", "K_v/K_z", "K_v", "K_z", "lambda/D", "K_z_janssen"])
     des.add_argument("--impacts", type=int, default=None,
                      help="blows per candidate of the default grid (default: the campaign's "
                           "median)")
@@ -655,6 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("--weight", action="store_true",
                      help="include the weight m g of impactor and hammer (off in the paper's "
                           "model); plan uses what the fit used")
+    hold.add_argument("--kz-population", choices=["shared", "per-law"], default="shared",
+                     help=KZ_POPULATION_HELP)
     hold.set_defaults(func=_cmd_holdout)
 
     dem = sub.add_parser(

@@ -63,7 +63,7 @@ from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
 TARGETS = {"K_v,K_z": (0, 1), "K_v/K_z": "ratio", "K_v": (0,), "K_z": (1,),
-           "lambda/D": (2,)}
+           "lambda/D": (2,), "K_z_janssen": (3,)}
 """Quantities a design can aim at (indices into theta, or the log ratio)."""
 
 IMPACTS_COLUMN = "impacts"
@@ -74,13 +74,22 @@ def _flat(posterior, name):
 
 
 def posterior_theta(posterior) -> tuple[np.ndarray, list[str]]:
-    """Draws of theta = (log K_v, log K_z[, log lambda/D]) and their names."""
+    """Draws of theta = (log K_v, log K_z[, log lambda/D[, log K_z_janssen]]) and their
+    names (``K_z_janssen``: the confined experiments' own population, a fit with
+    ``--kz-population per-law``)."""
     names = [sites.K_V, sites.K_Z]
     columns = [np.log(_flat(posterior, sites.K_V)), np.log(_flat(posterior, sites.K_Z))]
     if sites.LAMBDA_OVER_D in posterior:
         names.append(sites.LAMBDA_OVER_D)
         columns.append(np.log(_flat(posterior, sites.LAMBDA_OVER_D)))
+        if sites.K_Z_JANSSEN in posterior:
+            names.append(sites.K_Z_JANSSEN)
+            columns.append(np.log(_flat(posterior, sites.K_Z_JANSSEN)))
     return np.stack(columns, axis=1), names
+
+
+_JANSSEN_KZ = 3
+"""theta's column of log K_z_janssen, where it has one (:func:`posterior_theta`)."""
 
 
 def default_candidates(dataset, n_impacts: int | None = None, points: int = 10,
@@ -136,11 +145,15 @@ def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, h
                    n_impacts: int, method: str, include_weight: bool):
     """Population Fisher information (P x P) of one candidate series at one draw."""
     big_d = fields["container_diameter"]
+    p = theta.shape[0]
+    # the K_z column that this candidate's preparation draws from
+    kz_column = jnp.where((law == JANSSEN.index) & (p > _JANSSEN_KZ), _JANSSEN_KZ, 1)
 
     def mean_depths(t):
         lam = jnp.where(law == JANSSEN.index, jnp.exp(t[2]) * big_d, 1.0) if t.shape[0] > 2 \
             else jnp.ones(())
-        prefactors = Prefactors(jnp.exp(t[0])[None], jnp.exp(t[1])[None], jnp.atleast_1d(lam),
+        kz = jnp.exp(t[kz_column])
+        prefactors = Prefactors(jnp.exp(t[0])[None], kz[None], jnp.atleast_1d(lam),
                                 jnp.atleast_1d(tip), jnp.atleast_1d(exponent),
                                 jnp.atleast_1d(hardening))
         experiment = Experiment(**{k: jnp.atleast_1d(v) for k, v in fields.items()})
@@ -160,8 +173,8 @@ def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, h
     cov = jnp.where(valid[:, None] & valid[None, :], cov, jnp.eye(n_impacts))
     fisher_e = jac.T @ jnp.linalg.solve(cov, jac)
     # one new preparation: (F_e^-1 + T)^-1 = F_e (I + T F_e)^-1, defined for singular F_e
-    p = theta.shape[0]
-    t = jnp.diag(jnp.concatenate([tau, jnp.zeros(p - 2)]) ** 2)
+    spread = jnp.where(jnp.arange(p) == kz_column, tau[1], 0.0).at[0].set(tau[0])
+    t = jnp.diag(spread**2)
     return fisher_e @ jnp.linalg.inv(jnp.eye(p) + t @ fisher_e)
 
 
@@ -254,7 +267,9 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
             return 0.5 * np.log((a @ cov_post @ a) / np.einsum("i,nij,j->n", a, cov_new, a))
         sub = list(sub)
         if max(sub) >= p:
-            raise ValueError(f"target {targets!r} needs lambda/D in the posterior")
+            raise ValueError(f"target {targets!r} needs "
+                             f"{'K_z_janssen' if max(sub) > 2 else 'lambda/D'} in the "
+                             "posterior")
         before = np.linalg.slogdet(cov_post[np.ix_(sub, sub)])[1]
         after = np.linalg.slogdet(cov_new[:, sub][:, :, sub])[1]
         return 0.5 * (before - after)
@@ -309,11 +324,13 @@ def check_by_refit(dataset, settings, posterior, candidates: pd.DataFrame,
         setup = validate_experiments(pd.DataFrame([cells]), "candidate")
         for r in range(replications):
             s = int(rng.integers(theta.shape[0]))
+            confined = theta.shape[1] > 2 and candidate["impactor_diameter_m"] / candidate[
+                "container_diameter_m"] >= CONFINED_ABOVE
+            column = _JANSSEN_KZ if confined and theta.shape[1] > _JANSSEN_KZ else 1
             kv = math.exp(theta[s, 0] + tau[0][s] * rng.standard_normal())
-            kz = math.exp(theta[s, 1] + tau[1][s] * rng.standard_normal())
+            kz = math.exp(theta[s, column] + tau[1][s] * rng.standard_normal())
             lam = None
-            if theta.shape[1] > 2 and candidate["impactor_diameter_m"] / candidate[
-                    "container_diameter_m"] >= CONFINED_ABOVE:
+            if confined:
                 lam = math.exp(theta[s, 2]) * float(candidate["container_diameter_m"])
             new = simulate_dataset(setup, kv, kz, janssen_length=lam,
                                    n_impacts=int(candidate[IMPACTS_COLUMN]), noise_m=noise[s],

@@ -97,7 +97,9 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
     The confined law is used when ``d/D >= confinement_threshold`` (as ``--model
     auto``); it needs ``lambda_over_D`` in the posterior (a fit that had confined
     experiments with ``--lambda janssen``). Elsewhere ``law`` (default: the law the
-    fit used in open beds), with its K_p, n or beta from the posterior.
+    fit used in open beds), with its K_p, n or beta from the posterior. A confined
+    set-up's K_z is drawn around ``K_z_janssen`` where the fit has that population
+    (``--kz-population per-law``), around ``K_z`` otherwise.
     """
     law = law or posterior.attrs.get("open_law", "lateral")
     entry = LAWS[law_index(law)]
@@ -108,12 +110,15 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
 
     total = flat(sites.K_V).size
     pick = rng.choice(total, size=min(n_draws, total), replace=False)
-    log_kv, log_kz = np.log(flat(sites.K_V)[pick]), np.log(flat(sites.K_Z)[pick])
+    confined = setup.confinement >= confinement_threshold
+    # a fit with --kz-population per-law has the confined experiments' own population
+    population_kz = (sites.K_Z_JANSSEN if confined and sites.K_Z_JANSSEN in posterior
+                     else sites.K_Z)
+    log_kv, log_kz = np.log(flat(sites.K_V)[pick]), np.log(flat(population_kz)[pick])
     if sites.TAU_K_V in posterior:  # a new preparation scatters around the population
         log_kv = log_kv + flat(sites.TAU_K_V)[pick] * rng.standard_normal(pick.size)
         log_kz = log_kz + flat(sites.TAU_K_Z)[pick] * rng.standard_normal(pick.size)
     scatter = flat(sites.SCATTER)[pick] if sites.SCATTER in posterior else np.zeros(pick.size)
-    confined = setup.confinement >= confinement_threshold
     lam = np.ones(pick.size)
     if confined:
         if sites.LAMBDA_OVER_D not in posterior:

@@ -53,6 +53,9 @@ class InferenceSettings:
     # classic (K_z centred, K_v non-centred)
     hierarchy: Literal["auto", "data-centred", "classic"] = "auto"
     lambda_mode: Literal["janssen", "free"] = "janssen"
+    # shared: one population K_z for every experiment (the paper's premise); per-law:
+    # the Janssen-law experiments scatter around their own K_z_janssen (model.py)
+    friction_population: Literal["shared", "per-law"] = "shared"
     solver: str = "auto"  # auto (closed form where it exists, else quadrature), closed_form,
     # quadrature (the closed form's solution in integral form, every law), diffrax
     law: str = "lateral"  # friction law of the experiments without the Janssen-like law
@@ -80,7 +83,7 @@ def solver_for(settings: InferenceSettings, problem: Problem | None = None) -> s
 def _model_of(settings: InferenceSettings, priors: Priors, problem: Problem | None = None):
     return bound_model(priors, settings.hierarchical, settings.lambda_mode,
                        solver_for(settings, problem), settings.noise, True,
-                       settings.include_weight)
+                       settings.include_weight, settings.friction_population)
 
 
 def _shape_key(problem: Problem):
@@ -283,7 +286,8 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
 def _start_from_separate(pot: _Potential, problem: Problem, separate: dict):
     """A start for the hierarchy from the no-pooling fit's values ``separate``
     (unconstrained): its noise, scatter, lambda and the other shared sites as they
-    are, the population log K at the mean of the series' own, each experiment at its
+    are, the population log K at the mean of the series' own (per law where the
+    Janssen-law experiments have their own population), each experiment at its
     own (the data-centred ``eps_K`` at 0, the conditional posterior's centre for a
     series that its normal approximation describes; classic: its log K_z, eps_K_v
     0); the spreads at the prior's bulk."""
@@ -297,6 +301,10 @@ def _start_from_separate(pot: _Potential, problem: Problem, separate: dict):
     own_z = np.asarray(separate[sites.LOG_K_Z_EXPERIMENT])
     values[sites.LOG_K_V] = jnp.asarray(np.mean(own_v))
     values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z))
+    if sites.LOG_K_Z_JANSSEN in values:  # per-law: each population at its own series' mean
+        confined = np.asarray(problem.confined)
+        values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z[~confined]))
+        values[sites.LOG_K_Z_JANSSEN] = jnp.asarray(np.mean(own_z[confined]))
     if sites.EPS_K in values:
         values[sites.EPS_K] = jnp.zeros_like(values[sites.EPS_K])
     if sites.EPS_K_V in values:
@@ -423,7 +431,8 @@ def _no_pooling(problem: Problem, settings: InferenceSettings,
     return replace(problem, centre=centre, centre_precision=precision), values
 
 
-def choose_parameterisation(centred: Problem, hierarchy: str = "auto") -> tuple[str, str]:
+def choose_parameterisation(centred: Problem, hierarchy: str = "auto",
+                            groups: np.ndarray | None = None) -> tuple[str, str]:
     """Which parameterisation of the hierarchy to sample, and why (one line).
 
     ``auto``: the data-centred one wherever every series' no-pooling fit converged to
@@ -434,7 +443,8 @@ def choose_parameterisation(centred: Problem, hierarchy: str = "auto") -> tuple[
     115 s), the classic form 28.1 on the replica (282 draws, 196 s); on clean data
     the classic form's funnel at tau -> 0 ran into the tree-depth limit. The
     line gives the no-pooling spread of log K_z beyond the series' own errors (the
-    method of moments) against a series' own sd: how much the preparations differ.
+    method of moments) against a series' own sd: how much the preparations differ
+    (around each group's mean where ``groups`` labels the populations: the per-law K_z).
     """
     if hierarchy == "data-centred":
         return "data-centred", "requested"
@@ -447,7 +457,11 @@ def choose_parameterisation(centred: Problem, hierarchy: str = "auto") -> tuple[
                            f" of {usable.size} series")
     covariance = np.linalg.inv(precision)
     own = float(np.mean(covariance[:, 1, 1]))
-    between = float(np.var(centred.centre[:, 1], ddof=1)) if usable.size > 1 else 0.0
+    labels = np.zeros(usable.size, int) if groups is None else np.asarray(groups, int)
+    log_kz = np.asarray(centred.centre[:, 1])
+    residual = log_kz - np.array([log_kz[labels == g].mean() for g in labels])
+    dof = usable.size - np.unique(labels).size
+    between = float(np.sum(residual**2) / dof) if dof > 0 else 0.0
     spread = math.sqrt(max(between - own, 0.0))
     return "data-centred", (f"every series' no-pooling fit converged; log K_z spread beyond "
                             f"their own error {spread:.3g} against a per-series sd of "
@@ -500,7 +514,10 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
             use, why = "data-centred", "centring constants given"
         else:
             centred, separate = _no_pooling(problem, settings, priors)
-            use, why = choose_parameterisation(centred, settings.hierarchy)
+            split = (settings.friction_population == "per-law" and problem.any_confined
+                     and problem.any_open)
+            use, why = choose_parameterisation(centred, settings.hierarchy,
+                                               np.asarray(problem.confined) if split else None)
             if use == "data-centred":
                 problem = centred
         notes = (f"hierarchy: {use} parameterisation ({why})",)

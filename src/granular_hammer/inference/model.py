@@ -38,6 +38,7 @@ from granular_hammer.physics.laws import LATERAL_TIP, uses_exponent, uses_harden
 from granular_hammer.physics.ode import SolverOptions
 
 NOISE_MODELS = ("measurement", "process")
+FRICTION_POPULATIONS = ("shared", "per-law")
 
 
 @dataclass(frozen=True)
@@ -140,13 +141,18 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                    lambda_mode: Literal["janssen", "free"] = "janssen",
                    method: str = "closed_form", options: SolverOptions = SolverOptions(),
                    observed: bool = True, noise: Literal["measurement", "process"] = "measurement",
-                   include_weight: bool = False, likelihood: bool = True):
+                   include_weight: bool = False, likelihood: bool = True,
+                   friction_population: Literal["shared", "per-law"] = "shared"):
     """numpyro model of a campaign; see the module docstring. Laws with an extra
     parameter add one population-level site each: ``K_p`` (lateral+tip), ``n``
     (power, power+hardening) and ``beta`` (lateral+hardening, power+hardening), shared by
-    the experiments that use the law. ``likelihood=False``: the prior alone, every
-    latent site as with it (what a start point is read from, without tracing and
-    compiling the solver)."""
+    the experiments that use the law. ``friction_population="per-law"``: where the
+    campaign has experiments under the Janssen-like law and under an open-bed law, the
+    former scatter around their own population ``K_z_janssen`` (their K_z multiplies
+    ``lambda^2 exp(z/lambda)``, the open beds' ``z^2``: not the same quantity), with the
+    same spread ``tau_K_z``; otherwise the same as ``"shared"``. ``likelihood=False``:
+    the prior alone, every latent site as with it (what a start point is read from,
+    without tracing and compiling the solver)."""
     n_exp = problem.depth.shape[0]
     log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
@@ -157,6 +163,15 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     numpyro.deterministic(sites.A, a)
     numpyro.deterministic(sites.B, b)
     sigma = numpyro.sample(sites.NOISE, dist.LogNormal(*priors.log_noise))
+    if friction_population not in FRICTION_POPULATIONS:
+        raise ValueError(f"unknown friction_population {friction_population!r}; use "
+                         f"{' or '.join(FRICTION_POPULATIONS)}")
+    log_kz_mu = log_kz  # each experiment's population mean of log K_z
+    if (friction_population == "per-law" and hierarchical != "separate"
+            and problem.any_confined and problem.any_open):
+        log_kz_j = numpyro.sample(sites.LOG_K_Z_JANSSEN, dist.Normal(*priors.log_friction))
+        numpyro.deterministic(sites.K_Z_JANSSEN, jnp.exp(log_kz_j))
+        log_kz_mu = jnp.where(problem.confined, log_kz_j, log_kz)
     if hierarchical == "separate":
         # No pooling: each experiment's prefactors on their own, under the population
         # priors (used once per fit, for the centring constants of the hierarchy).
@@ -174,8 +189,8 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         tau_z = _signed_scale(sites.TAU_K_Z, sites.TAU_K_Z_SIGNED, priors.spread)
         centre, precision = _centring(problem, n_exp)
         with numpyro.plate("experiment", n_exp):
-            log_k_e = _data_centred(sites.EPS_K, jnp.stack([log_kv, log_kz]), (tau_v, tau_z),
-                                    centre, precision)
+            mu = jnp.stack(jnp.broadcast_arrays(log_kv, log_kz_mu), axis=-1)
+            log_k_e = _data_centred(sites.EPS_K, mu, (tau_v, tau_z), centre, precision)
         kv_e, kz_e = jnp.exp(log_k_e[:, 0]), jnp.exp(log_k_e[:, 1])
     elif hierarchical:
         # Classic: K_z centred (pinned by each series when the preparations differ),
@@ -186,11 +201,12 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         tau_z = numpyro.sample(sites.TAU_K_Z, dist.HalfNormal(priors.spread))
         with numpyro.plate("experiment", n_exp):
             eps_v = numpyro.sample(sites.EPS_K_V, dist.Normal(0.0, 1.0))
-            kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT, dist.Normal(log_kz, tau_z)))
+            kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT,
+                                          dist.Normal(log_kz_mu, tau_z)))
         kv_e = jnp.exp(log_kv + tau_v * eps_v)
     else:
         kv_e = jnp.full(n_exp, kv)
-        kz_e = jnp.full(n_exp, kz)
+        kz_e = jnp.broadcast_to(jnp.exp(log_kz_mu), (n_exp,))
     numpyro.deterministic(sites.K_V_EXPERIMENT, kv_e)
     numpyro.deterministic(sites.K_Z_EXPERIMENT, kz_e)
     lam_e = jnp.ones(n_exp)
@@ -260,7 +276,8 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
 @functools.lru_cache(maxsize=32)
 def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
                 lambda_mode: str = "janssen", method: str = "closed_form",
-                noise: str = "process", observed: bool = True, include_weight: bool = False):
+                noise: str = "process", observed: bool = True, include_weight: bool = False,
+                friction_population: str = "shared"):
     """:func:`campaign_model` with everything but the data bound: ``model(problem)``.
 
     Cached, so that one configuration is one function object: compiled samplers
@@ -268,7 +285,8 @@ def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
     """
     return functools.partial(campaign_model, priors=priors, hierarchical=hierarchical,
                              lambda_mode=lambda_mode, method=method, options=SolverOptions(),
-                             observed=observed, noise=noise, include_weight=include_weight)
+                             observed=observed, noise=noise, include_weight=include_weight,
+                             friction_population=friction_population)
 
 
-__all__ = ["NOISE_MODELS", "Priors", "bound_model", "campaign_model"]
+__all__ = ["FRICTION_POPULATIONS", "NOISE_MODELS", "Priors", "bound_model", "campaign_model"]

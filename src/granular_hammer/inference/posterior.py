@@ -82,6 +82,7 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
     idata.posterior.attrs.update({
         "model": problem.model, "noise": fit.noise, "chain_method": fit.chain_method,
         "include_weight": int(fit.include_weight), "open_law": problem.open_law,
+        "friction_population": ("per-law" if sites.K_Z_JANSSEN in fit.samples else "shared"),
         "confined_experiments": ",".join(np.asarray(problem.experiment_ids)[problem.confined]),
         "units": "K_v, K_z, A, B, N_c dimensionless; lambda_m, z_c_m, sigma_m in metres",
         "float64": 1,

@@ -83,6 +83,11 @@ class Problem:
         return self.law == JANSSEN.index
 
     @property
+    def any_open(self) -> bool:
+        """Whether some experiment uses an open-bed law (not the Janssen-like one)."""
+        return any(name != JANSSEN.name for name in self.laws_used)
+
+    @property
     def law_choice(self) -> LawChoice:
         """The law indices with the laws that occur (static): the likelihoods then
         evaluate only those laws (:class:`~granular_hammer.physics.laws.LawChoice`)."""

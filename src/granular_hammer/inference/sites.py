@@ -27,6 +27,10 @@ TIP_SIGNED = "K_p_signed"
 TIP = "K_p"
 EXPONENT = "n"
 HARDENING = "beta"  # the +hardening laws: blow N meets N^beta times the friction
+# --kz-population per-law: the Janssen-law experiments' own population K_z (it
+# multiplies lambda^2 exp(z/lambda), not z^2: another quantity than the open beds' K_z)
+LOG_K_Z_JANSSEN = "log_K_z_janssen"
+K_Z_JANSSEN = "K_z_janssen"
 
 # Per experiment
 EPS_K_V = "eps_K_v"
@@ -49,13 +53,13 @@ EXPERIMENT_SITES = frozenset({K_V_EXPERIMENT, K_Z_EXPERIMENT, EPS_K_V, EPS_K,
 """Variables with one value per experiment (dimension ``experiment``)."""
 
 SUMMARY_HEAD = [K_V, K_Z, RATIO, A, B, NOISE, SCATTER, TAU_K_V, TAU_K_Z, LAMBDA_OVER_D, LAMBDA,
-                TIP, EXPONENT, HARDENING]
+                K_Z_JANSSEN, TIP, EXPONENT, HARDENING]
 """Summary rows, in order, before the per-experiment ones."""
 
 DISPLAY_NAMES = {RATIO: "K_v/K_z", LAMBDA_OVER_D: "lambda/D"}
 """Summary rows use the physicist's names."""
 
 KEY_ROWS = [DISPLAY_NAMES.get(name, name) for name in (K_V, K_Z, RATIO, A, B, LAMBDA_OVER_D,
-                                                        TIP, EXPONENT, HARDENING, SCATTER,
+                                                        K_Z_JANSSEN, TIP, EXPONENT, HARDENING, SCATTER,
                                                         NOISE)]
 """The summary rows that the command line and the report show first."""

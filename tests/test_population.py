@@ -1,0 +1,127 @@
+"""``--kz-population per-law``: the experiments under the Janssen-like law scatter
+around their own population K_z (their K_z multiplies lambda^2 exp(z/lambda), the
+open beds' z^2). The model gives each experiment its population's mean, a campaign
+whose tubes have another K_z is recovered by it (and the shared population has to
+widen its spread instead), and plan and design draw a tube's new preparation from
+the tubes' population."""
+
+from dataclasses import replace
+
+import numpy as np
+import numpyro
+import pytest
+
+from granular_hammer.analysis import design
+from granular_hammer.analysis.plan import Setup, posterior_worlds
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference import sites
+from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.inference.model import bound_model
+from granular_hammer.inference.problem import prepare
+
+KV, KZ_OPEN, KZ_TUBE, LAMBDA_OVER_D = 6.0, 15.0, 3.0, 0.4
+OPEN = ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2b_d50"]
+TUBES = ["fig4_dD30", "fig4_dD40"]
+SETTINGS = InferenceSettings(chains=2, warmup=200, draws=300, chain_method="vectorized",
+                             progress_bar=False, seed=1)
+
+
+def _table():
+    table = replica_experiments()
+    return table[table["experiment_id"].isin(OPEN + TUBES)].reset_index(drop=True)
+
+
+def _campaign(seed=2):
+    table = _table()
+    tube = table["experiment_id"].isin(TUBES).to_numpy()
+    kz = np.where(tube, KZ_TUBE, KZ_OPEN)
+    lam = np.where(tube, LAMBDA_OVER_D * table["container_diameter_m"].to_numpy(), np.nan)
+    return simulate_dataset(table, KV, kz, janssen_length=lam, n_impacts=40, noise_m=2e-4,
+                            increment_scatter=0.03, seed=seed, solver="closed_form")
+
+
+def _experiment_kz(problem, population, values):
+    model = bound_model(hierarchical=False, friction_population=population)
+    with numpyro.handlers.seed(rng_seed=0), numpyro.handlers.substitute(data=values):
+        trace = numpyro.handlers.trace(model).get_trace(problem, likelihood=False)
+    return trace, np.asarray(trace[sites.K_Z_EXPERIMENT]["value"])
+
+
+def test_each_experiment_gets_its_population_s_mean():
+    data = _campaign()
+    problem = prepare(data, "auto")
+    tube = np.asarray(problem.confined)
+    assert tube.sum() == 2
+    values = {sites.LOG_K_Z: np.log(15.0), sites.LOG_K_Z_JANSSEN: np.log(3.0)}
+    trace, kz = _experiment_kz(problem, "per-law", values)
+    np.testing.assert_allclose(kz, np.where(tube, 3.0, 15.0), rtol=1e-12)
+    trace, kz = _experiment_kz(problem, "shared", values)
+    assert sites.LOG_K_Z_JANSSEN not in trace
+    np.testing.assert_allclose(kz, 15.0, rtol=1e-12)
+    # no Janssen-law experiment (the unbounded model): nothing to split, the same model
+    trace, _ = _experiment_kz(prepare(data, "unbounded"), "per-law", values)
+    assert sites.LOG_K_Z_JANSSEN not in trace
+    with pytest.raises(ValueError, match="friction_population"):
+        _experiment_kz(problem, "per-tube", values)
+
+
+@pytest.fixture(scope="module")
+def fits():
+    data = _campaign()
+    per_law = infer(data, replace(SETTINGS, friction_population="per-law"))
+    shared = infer(data, SETTINGS)
+    return data, per_law, shared
+
+
+def _spread_in_note(problem):
+    import re
+
+    note = next(n for n in problem.notes if n.startswith("hierarchy:"))
+    return float(re.search(r"own error ([0-9.e+-]+)", note).group(1))
+
+
+def _inside(table, name, value):
+    return table.loc[name, "hdi_3%"] <= value <= table.loc[name, "hdi_97%"]
+
+
+def test_tubes_with_their_own_friction_are_recovered_per_law(fits):
+    _, (idata, table, diagnostics, problem), (_, shared, _, shared_problem) = fits
+    assert idata.posterior.attrs["friction_population"] == "per-law"
+    assert _inside(table, "K_z", KZ_OPEN), table.loc[["K_z"]]
+    assert _inside(table, "K_z_janssen", KZ_TUBE), table.loc[["K_z_janssen"]]
+    assert _inside(table, "lambda/D", LAMBDA_OVER_D), table.loc[["lambda/D"]]
+    assert diagnostics.divergences == 0
+    # one population for both has to absorb the factor 5 in its spread
+    assert sites.K_Z_JANSSEN not in shared.index
+    # the parameterisation's note measures the spread around each population's mean
+    assert _spread_in_note(problem) < 0.05 < 0.5 < _spread_in_note(shared_problem)
+    assert shared.loc["tau_K_z", "mean"] > 3 * table.loc["tau_K_z", "mean"], (
+        shared.loc[["tau_K_z"]], table.loc[["tau_K_z"]])
+
+
+def test_plan_and_design_draw_a_tube_from_the_tubes_population(fits):
+    data, (idata, _, _, _), (shared_idata, _, _, _) = fits
+    row = data.experiments.set_index("experiment_id").loc["fig4_dD40"]
+    setup = Setup.from_row(row)
+    tube = posterior_worlds(idata.posterior, setup, 400)
+    assert tube.confined
+    assert 0.6 * KZ_TUBE < np.median(tube.friction) < 1.6 * KZ_TUBE
+    open_setup = replace(setup, container_diameter=float("inf"))
+    open_bed = posterior_worlds(idata.posterior, open_setup, 400)
+    assert 0.6 * KZ_OPEN < np.median(open_bed.friction) < 1.6 * KZ_OPEN
+    # design: a tube's series is what informs K_z_janssen
+    candidates = design.default_candidates(data, n_impacts=20, points=3)
+    ranked = design.expected_information(idata.posterior, candidates, "K_z_janssen",
+                                         n_draws=4)
+    confined = ranked["law"] == "janssen"
+    assert confined.any() and (~confined).any()
+    # an open bed informs K_z_janssen only through K_v (shared) and the posterior's
+    # correlations; a tube's series measures it (0.43 against 0.09 nats, measured)
+    top = ranked.sort_values("rank")
+    assert (top["law"].iloc[:3] == "janssen").all(), top
+    gain = ranked.groupby(confined)["eig_nats"].max()
+    assert gain[True] > 3 * gain[False], gain
+    with pytest.raises(ValueError, match="K_z_janssen"):
+        design.expected_information(shared_idata.posterior, candidates, "K_z_janssen",
+                                    n_draws=4)
