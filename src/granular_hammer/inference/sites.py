@@ -59,7 +59,7 @@ SUMMARY_HEAD = [K_V, K_Z, RATIO, A, B, NOISE, SCATTER, TAU_K_V, TAU_K_Z, LAMBDA_
 DISPLAY_NAMES = {RATIO: "K_v/K_z", LAMBDA_OVER_D: "lambda/D"}
 """Summary rows use the physicist's names."""
 
-KEY_ROWS = [DISPLAY_NAMES.get(name, name) for name in (K_V, K_Z, RATIO, A, B, LAMBDA_OVER_D,
-                                                        K_Z_JANSSEN, TIP, EXPONENT, HARDENING, SCATTER,
-                                                        NOISE)]
+KEY_ROWS = [DISPLAY_NAMES.get(name, name)
+            for name in (K_V, K_Z, RATIO, A, B, LAMBDA_OVER_D, K_Z_JANSSEN, TIP, EXPONENT,
+                         HARDENING, SCATTER, NOISE)]
 """The summary rows that the command line and the report show first."""
