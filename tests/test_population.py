@@ -125,3 +125,16 @@ def test_plan_and_design_draw_a_tube_from_the_tubes_population(fits):
     with pytest.raises(ValueError, match="K_z_janssen"):
         design.expected_information(shared_idata.posterior, candidates, "K_z_janssen",
                                     n_draws=4)
+
+
+def test_report_names_both_populations(fits, tmp_path):
+    from granular_hammer.cli import main
+    from granular_hammer.data import results
+
+    data, (idata, table, diagnostics, _), _ = fits
+    out = results.write_fit(tmp_path / "fit", data, idata, table, diagnostics.verdict())
+    assert main(["report", str(out), "--out", str(tmp_path / "report")]) == 0
+    text = (tmp_path / "report" / "report.md").read_text()
+    line = next(t for t in text.splitlines() if "own population" in t)
+    kz_j = table.loc["K_z_janssen", "mean"]
+    assert f"K_z_janssen = {kz_j:.3g}" in line, line

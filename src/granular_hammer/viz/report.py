@@ -575,6 +575,12 @@ def _page(dataset, table, scaling, posterior, written, inputs, spans) -> str:
                       f"is the friction of the first blow, and blow N meets N^beta times it, "
                       f"beta = {_fmt(beta['mean'], beta['sd'])}, so the ratio above is the "
                       "first blow's; the paper's law has beta = 0.", ""]
+        if sites.K_Z_JANSSEN in summary.index:
+            kz_j, kz = summary.loc[sites.K_Z_JANSSEN], summary.loc[sites.K_Z]
+            lines += [f"The experiments under the Janssen-like law have their own population "
+                      f"(--kz-population per-law): K_z_janssen = "
+                      f"{_fmt(kz_j['mean'], kz_j['sd'])}, against the open beds' K_z = "
+                      f"{_fmt(kz['mean'], kz['sd'])}; the ratio above is the open beds'.", ""]
         lines += _residual_lines(residuals)
     comparison = (results.read_comparison_markdown(inputs.posterior_dir)
                   if inputs.posterior_dir else None)
