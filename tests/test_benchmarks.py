@@ -59,3 +59,14 @@ def test_laws_benchmark_small_run(tmp_path, monkeypatch):
     assert list(table["solver"]) == ["closed_form", "diffrax", "closed_form", "closed_form",
                                      "quadrature", "diffrax"]
     assert (table["second_s"] > 0).all()
+
+
+@pytest.mark.slow
+def test_hardening_cost_benchmark_small_run(tmp_path, monkeypatch):
+    out = tmp_path / "hardening_cost.csv"
+    monkeypatch.setattr(sys, "argv", ["hardening_cost.py", "--impacts", "10", "--repeats", "1",
+                                      "--calls", "2", "--out", str(out)])
+    runpy.run_path(str(BENCHMARKS / "hardening_cost.py"), run_name="__main__")
+    table = pd.read_csv(out)
+    assert list(table["factor"]) == ["skipped", "computed"]
+    assert table["log_likelihood"].nunique() == 1
