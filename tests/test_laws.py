@@ -292,3 +292,21 @@ def test_power_hardening_at_n_2_is_lateral_hardening_and_the_model_infers_both(m
     assert open_[0] and tube[1]
     assert float(params.exponent[1]) == 2.0 and float(params.hardening[1]) == 0.0
     assert float(params.exponent[0]) != 2.0 and float(params.hardening[0]) != 0.0
+
+
+def test_law_parameters_give_each_law_its_own_and_the_rest_the_neutral_value():
+    """What the model, the predictive draws, compare and design give each experiment:
+    K_p only to lateral+tip, n only to the power laws, beta only to the +hardening
+    laws; elsewhere the values at which a law is the paper's (0, 2, 0)."""
+    index = np.array([entry.index for entry in laws.LAWS])
+    draws = jnp.array([[1.5], [3.0]])  # two draws, broadcast against the laws
+    tip, exponent, hardening = laws.law_parameters(index, 7.0 * draws, draws, -draws)
+    assert tip.shape == exponent.shape == hardening.shape == (2, index.size)
+    for k, entry in enumerate(laws.LAWS):
+        np.testing.assert_array_equal(tip[:, k], 7.0 * draws[:, 0] if entry.infers_tip else 0.0)
+        np.testing.assert_array_equal(exponent[:, k],
+                                      draws[:, 0] if entry.uses_exponent else 2.0)
+        np.testing.assert_array_equal(hardening[:, k],
+                                      -draws[:, 0] if entry.infers_hardening else 0.0)
+    assert [entry.name for entry in laws.LAWS if entry.infers_tip] == ["lateral+tip"]
+    assert laws.law_parameters(index, None, 2.5, None)[0::2] == (None, None)

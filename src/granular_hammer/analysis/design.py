@@ -58,7 +58,7 @@ from granular_hammer.data.schema import (
 )
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LATERAL_TIP, LAWS, law_index
+from granular_hammer.physics.laws import JANSSEN, LAWS, law_index, law_parameters
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
@@ -112,7 +112,8 @@ def default_candidates(dataset, n_impacts: int | None = None, points: int = 10,
         for h in heights:
             for r in ratios:
                 rows.append({
-                    "experiment_id": f"d{d * 1e3:.1f}_h{h * 1e2:.1f}" + (f"_dD{r:.2f}" if r else ""),
+                    "experiment_id": (f"d{d * 1e3:.1f}_h{h * 1e2:.1f}"
+                                      + (f"_dD{r:.2f}" if r else "")),
                     "impactor_diameter_m": d,
                     "impactor_mass_kg": float(e["impactor_mass_kg"].median()),
                     "hammer_mass_kg": float(e["hammer_mass_kg"].median()),
@@ -179,21 +180,18 @@ def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, h
 
 
 @functools.partial(jax.jit, static_argnames=("n_impacts", "method", "include_weight"))
-def _expected_fisher(draws, fields, law, n_valid, tip_on, power_on, hardening_on, n_impacts,
-                     method, include_weight):
+def _expected_fisher(draws, fields, law, n_valid, n_impacts, method, include_weight):
     """Fisher information per candidate (leading axis of ``fields`` ...), averaged over
     the posterior draws (leading axis of ``draws``): one compiled program per shape."""
-    def one(theta_s, noise_s, scatter_s, tau_s, tip_s, exponent_s, hardening_s, f, law_c, n_c,
-            tip_c, power_c, hardening_c):
-        return _series_fisher(theta_s, f, law_c, n_c, noise_s, scatter_s, tip_c * tip_s,
-                              jnp.where(power_c, exponent_s, 2.0),
-                              jnp.where(hardening_c, hardening_s, 0.0), tau_s, n_impacts,
-                              method, include_weight)
+    def one(theta_s, noise_s, scatter_s, tau_s, tip_s, exponent_s, hardening_s, f, law_c, n_c):
+        tip_c, exponent_c, hardening_c = law_parameters(law_c, tip_s, exponent_s, hardening_s)
+        return _series_fisher(theta_s, f, law_c, n_c, noise_s, scatter_s, tip_c, exponent_c,
+                              hardening_c, tau_s, n_impacts, method, include_weight)
 
-    over_draws = jax.vmap(one, in_axes=(0,) * 7 + (None,) * 6)
+    over_draws = jax.vmap(one, in_axes=(0,) * 7 + (None,) * 3)
     per_candidate = jax.vmap(lambda *a: over_draws(*a).mean(axis=0),
-                             in_axes=(None,) * 7 + (0,) * 6)
-    return per_candidate(*draws, fields, law, n_valid, tip_on, power_on, hardening_on)
+                             in_axes=(None,) * 7 + (0,) * 3)
+    return per_candidate(*draws, fields, law, n_valid)
 
 
 def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_v,K_z",
@@ -235,10 +233,6 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
                          "the confined law needs lambda/D, which this posterior lacks (fit "
                          "confined experiments, or leave confined candidates out)")
     law = np.where(confined, JANSSEN.index, law_index(open_law))
-    entry = LAWS[law_index(open_law)]
-    tip_c = np.where(law == LATERAL_TIP.index, 1.0, 0.0) if entry.infers_tip else np.zeros(len(law))
-    power_c = np.array([LAWS[k].uses_exponent for k in law])
-    hardening_c = np.array([LAWS[k].infers_hardening for k in law])
     method = "closed_form" if all(LAWS[k].closed_form for k in np.unique(law)) else "quadrature"
     n_valid = table[IMPACTS_COLUMN].to_numpy(int)
     n_impacts = int(n_valid.max())
@@ -250,9 +244,7 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
         index = np.minimum(np.arange(start, start + chunk), len(table) - 1)
         f = {k: jnp.asarray(v[index]) for k, v in fields.items()}
         out = _expected_fisher(draw_args, f, jnp.asarray(law[index]),
-                               jnp.asarray(n_valid[index]), jnp.asarray(tip_c[index]),
-                               jnp.asarray(power_c[index]), jnp.asarray(hardening_c[index]),
-                               n_impacts, method, include_weight)
+                               jnp.asarray(n_valid[index]), n_impacts, method, include_weight)
         m = min(start + chunk, len(table)) - start
         fisher[start:start + m] = np.asarray(out)[:m]
 

@@ -34,13 +34,7 @@ from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
 from granular_hammer.inference.problem import MODELS, Problem, prepare
-from granular_hammer.physics.laws import (
-    JANSSEN,
-    LATERAL_TIP,
-    LAW_NAMES,
-    uses_exponent,
-    uses_hardening,
-)
+from granular_hammer.physics.laws import JANSSEN, LAW_NAMES, law_parameters
 
 
 def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]]:
@@ -68,15 +62,10 @@ def series_parameter_draws(posterior, problem: Problem, thin: int = 1) -> Series
 
     noise = flat(sites.NOISE, False)
     scatter = flat(sites.SCATTER, False) if sites.SCATTER in posterior else np.zeros_like(noise)
-    tip = exponent = hardening = None
-    if sites.TIP in posterior:
-        tip = np.where(problem.law == LATERAL_TIP.index, flat(sites.TIP, False), 0.0)
-    if sites.EXPONENT in posterior:
-        exponent = np.where(np.asarray(uses_exponent(problem.law)), flat(sites.EXPONENT, False),
-                            2.0)
-    if sites.HARDENING in posterior:
-        hardening = np.where(np.asarray(uses_hardening(problem.law)),
-                             flat(sites.HARDENING, False), 0.0)
+    tip, exponent, hardening = (
+        None if value is None else np.asarray(value) for value in law_parameters(
+            problem.law, *(flat(name, False) if name in posterior else None
+                           for name in (sites.TIP, sites.EXPONENT, sites.HARDENING))))
     return SeriesParameters(flat(sites.K_V_EXPERIMENT, True), flat(sites.K_Z_EXPERIMENT, True),
                             flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter, tip, exponent,
                             hardening)

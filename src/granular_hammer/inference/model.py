@@ -34,7 +34,7 @@ from granular_hammer.inference.likelihood import (
 )
 from granular_hammer.inference.problem import Problem
 from granular_hammer.paper import scaling_amplitudes
-from granular_hammer.physics.laws import LATERAL_TIP, uses_exponent, uses_hardening
+from granular_hammer.physics.laws import law_parameters
 from granular_hammer.physics.ode import SolverOptions
 
 NOISE_MODELS = ("measurement", "process")
@@ -227,19 +227,16 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     numpyro.deterministic(sites.CROSSOVER_DEPTH, experiments.crossover_depth(kv_e, kz_e))
     numpyro.deterministic(sites.CROSSOVER_IMPACTS, experiments.crossover_impacts(kv_e, kz_e))
     numpyro.deterministic(sites.LAMBDA_EXPERIMENT, lam_e)
-    law = jnp.asarray(problem.law)
-    tip_e = exponent_e = hardening_e = None
+    kp = n = beta = None
     if problem.any_tip:
         # signed, like the spreads: K_p = |t| is smooth through 0 (the paper's law)
         kp = jnp.abs(_signed_scale(sites.TIP, sites.TIP_SIGNED, priors.tip))
-        tip_e = jnp.where(law == LATERAL_TIP.index, kp, 0.0)
     if problem.any_exponent:
         loc, scale, low, high = priors.exponent
         n = numpyro.sample(sites.EXPONENT, dist.TruncatedNormal(loc, scale, low=low, high=high))
-        exponent_e = jnp.where(uses_exponent(law), n, 2.0)
     if problem.any_hardening:
         beta = numpyro.sample(sites.HARDENING, dist.Normal(*priors.hardening))
-        hardening_e = jnp.where(uses_hardening(law), beta, 0.0)
+    tip_e, exponent_e, hardening_e = law_parameters(jnp.asarray(problem.law), kp, n, beta)
     if noise == "process":
         # Signed, like tau_K_v: the filter depends on scatter**2 only.
         scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,

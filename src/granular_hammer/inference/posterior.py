@@ -96,18 +96,14 @@ def _one_predictive_draw(problem: Problem, draw: dict, factors, errors,
     series per experiment with increment scatter and photo error, and the filter's
     one-step-ahead log density of each measured depth."""
     from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
-    from granular_hammer.physics.laws import LATERAL_TIP, uses_exponent, uses_hardening
+    from granular_hammer.physics.laws import law_parameters
     from granular_hammer.physics.ode import campaign_series
 
     n_exp = problem.depth.shape[0]
     law = jnp.asarray(problem.law)
     sigma, scatter = draw[sites.NOISE], draw[sites.SCATTER]
-    tip = (jnp.where(law == LATERAL_TIP.index, draw[sites.TIP], 0.0) if sites.TIP in draw
-           else None)
-    exponent = (jnp.where(uses_exponent(law), draw[sites.EXPONENT], 2.0)
-                if sites.EXPONENT in draw else None)
-    hardening = (jnp.where(uses_hardening(law), draw[sites.HARDENING], 0.0)
-                 if sites.HARDENING in draw else None)
+    tip, exponent, hardening = law_parameters(
+        law, *(draw.get(name) for name in (sites.TIP, sites.EXPONENT, sites.HARDENING)))
     params = SeriesParameters(draw[sites.K_V_EXPERIMENT], draw[sites.K_Z_EXPERIMENT],
                               draw[sites.LAMBDA_EXPERIMENT], jnp.full(n_exp, sigma),
                               jnp.full(n_exp, scatter), tip, exponent, hardening)

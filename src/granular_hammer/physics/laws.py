@@ -280,6 +280,24 @@ def uses_hardening(law):
     return select(law, [jnp.asarray(entry.infers_hardening) for entry in LAWS])
 
 
+NEUTRAL = {"tip": 0.0, "exponent": 2.0, "hardening": 0.0}
+"""The value of each law parameter at which a law reduces to the paper's lateral law."""
+
+
+def law_parameters(law, tip=None, exponent=None, hardening=None):
+    """Each experiment's K_p, n and beta from population values (``law`` broadcast
+    against them): the value where the experiment's law has that parameter, the
+    :data:`NEUTRAL` one elsewhere; ``None`` (a fit without it) stays ``None``."""
+    flags = {"tip": [entry.infers_tip for entry in LAWS],
+             "exponent": [entry.uses_exponent for entry in LAWS],
+             "hardening": [entry.infers_hardening for entry in LAWS]}
+    given = {"tip": tip, "exponent": exponent, "hardening": hardening}
+    return tuple(None if value is None else
+                 jnp.where(select(law, [jnp.asarray(f) for f in flags[name]]), value,
+                           NEUTRAL[name])
+                 for name, value in given.items())
+
+
 def may_harden(law) -> bool:
     """Whether any law that can occur has the history term (static: from a
     :class:`LawChoice`'s ``used``; a bare index array could be any law). Where none
