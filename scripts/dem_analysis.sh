@@ -18,7 +18,8 @@
 #                   preparation, each predicted from a fit that has the others
 #                   (holdout --leave series; the default leaves the whole set-up out)
 #   OUT/fit_per_law/, OUT/holdout_per_law/: lateral+hardening with the tubes' own
-#                   population K_z (--kz-population per-law), and the tubes held out
+#                   population K_z (--kz-population per-law), and the tubes held out;
+#   OUT/populations/ comparison.* of one K_z population against one per law
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
@@ -46,6 +47,8 @@ $gh holdout "$DATA" --out "$OUT/holdout_hardening" --law lateral+hardening
 # lambda^2 exp(z/lambda), the open beds' z^2), with the history term in the open beds:
 # the fit, and each tube predicted from a fit that has the other tube
 $gh infer "$DATA" --out "$OUT/fit_per_law" --law lateral+hardening --kz-population per-law
+$gh compare "$DATA" --laws lateral+hardening@shared,lateral+hardening@per-law --model confined \
+  --out "$OUT/populations"
 tubes=$(.venv/bin/python - "$DATA" <<'PY'
 import sys
 from granular_hammer.data.schema import load_dataset

@@ -29,6 +29,7 @@ copy report_hardening/residuals.csv residuals_hardening.csv
 for f in holdout.csv holdout_summary.csv holdout.png; do
   copy "holdout_hardening/$f" "${f/holdout/holdout_hardening}"
 done
+for f in comparison.csv comparison.md comparison_totals.csv; do copy "populations/$f" "populations_$f"; done
 copy fit_per_law/summary.csv summary_per_law.csv
 copy fit_per_law/diagnostics.txt diagnostics_per_law.txt
 for f in holdout.csv holdout_summary.csv; do copy "holdout_per_law/$f" "${f/holdout/holdout_per_law}"; done

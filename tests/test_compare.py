@@ -86,7 +86,9 @@ def test_compare_cli_writes_loo_and_lfo_tables(tmp_path, capsys):
 def test_compare_refuses_unknown_or_repeated_laws(tmp_path, capsys):
     for laws, message in (("lateral,cubic", "unknown model or law 'cubic'"),
                           ("lateral,lateral", "two or more different candidates"),
-                          ("power", "two or more different candidates")):
+                          ("power", "two or more different candidates"),
+                          ("lateral@shared,lateral@per-tube", "unknown K_z population"),
+                          ("lateral@shared,lateral@shared", "two or more different")):
         assert main(["compare", "--laws", laws, "--out", str(tmp_path / "x")]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
@@ -102,6 +104,12 @@ def test_candidates_are_models_or_laws():
     assert candidate_settings("janssen", base).model == "confined"
     with pytest.raises(ValueError, match="unknown model or law"):
         candidate_settings("cubic", base)
+    per_law = candidate_settings("lateral+hardening@per-law", base)
+    assert (per_law.law, per_law.friction_population) == ("lateral+hardening", "per-law")
+    assert candidate_settings("confined@shared", per_law).friction_population == "shared"
+    assert candidate_settings("power", per_law).friction_population == "per-law"
+    with pytest.raises(ValueError, match="K_z population"):
+        candidate_settings("lateral@pooled", base)
 
 
 def _totals(loo, dse, lfo):

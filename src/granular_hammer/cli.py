@@ -212,8 +212,12 @@ def _cmd_compare(args) -> int:
     models = [m.strip() for m in given.split(",") if m.strip()]
     known = MODEL_CHOICES + LAW_CHOICES + ("janssen",)
     for model in models:
-        if model not in known:
-            return _fail(f"{flag}: unknown model or law {model!r} ({', '.join(known)})")
+        name, at, population = model.partition("@")
+        if name not in known:
+            return _fail(f"{flag}: unknown model or law {name!r} ({', '.join(known)})")
+        if at and population not in ("shared", "per-law"):
+            return _fail(f"{flag}: unknown K_z population {population!r} in {model!r} "
+                         "(@shared or @per-law)")
     if len(models) < 2 or len(set(models)) < len(models):
         return _fail(f"{flag} needs two or more different candidates, e.g. unbounded,confined "
                      "or lateral,power,lateral+tip")
@@ -581,7 +585,10 @@ def build_parser() -> argparse.ArgumentParser:
                            "lateral+tip, power, janssen)")
     cmp_.add_argument("--laws", default=None,
                       help="friction laws to rank, e.g. lateral,power,lateral+tip (with "
-                           "--model's placement of the Janssen-like law); replaces --models")
+                           "--model's placement of the Janssen-like law); replaces --models. "
+                           "A candidate ending in @shared or @per-law sets its K_z "
+                           "population (--kz-population), e.g. "
+                           "lateral+hardening@shared,lateral+hardening@per-law")
     cmp_.add_argument("--model", choices=MODEL_CHOICES, default="auto",
                       help="with --laws: where the Janssen-like law applies")
     cmp_.add_argument("--chains", type=int, default=2)

@@ -113,7 +113,17 @@ def candidate_settings(name: str, settings: InferenceSettings) -> InferenceSetti
     law (``unbounded``, ``confined``, ``auto``: :data:`~granular_hammer.inference.problem.MODELS`)
     with ``settings.law`` elsewhere, or a friction law (``lateral``, ``lateral+tip``,
     ``power``: :data:`~granular_hammer.physics.laws.LAWS`) for the experiments that
-    ``settings.model`` leaves without walls (``janssen``: ``--model confined``)."""
+    ``settings.model`` leaves without walls (``janssen``: ``--model confined``), either
+    optionally ending in ``@shared`` or ``@per-law``: its K_z population
+    (``InferenceSettings.friction_population``), e.g. ``lateral+hardening@per-law``."""
+    from granular_hammer.inference.model import FRICTION_POPULATIONS
+
+    name, _, population = name.partition("@")
+    if population:
+        if population not in FRICTION_POPULATIONS:
+            raise ValueError(f"unknown K_z population {population!r} in a candidate; use "
+                             f"@{' or @'.join(FRICTION_POPULATIONS)}")
+        settings = replace(settings, friction_population=population)
     if name in MODELS:
         return replace(settings, model=name)
     if name == JANSSEN.name:
