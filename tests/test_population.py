@@ -5,6 +5,7 @@ whose tubes have another K_z is recovered by it (and the shared population has t
 widen its spread instead), and plan and design draw a tube's new preparation from
 the tubes' population."""
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -16,7 +17,12 @@ from granular_hammer.analysis.plan import Setup, posterior_worlds
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference import sites
-from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.inference.fit import (
+    InferenceSettings,
+    _no_pooling,
+    choose_parameterisation,
+    infer,
+)
 from granular_hammer.inference.model import bound_model
 from granular_hammer.inference.problem import prepare
 
@@ -69,16 +75,7 @@ def test_each_experiment_gets_its_population_s_mean():
 @pytest.fixture(scope="module")
 def fits():
     data = _campaign()
-    per_law = infer(data, replace(SETTINGS, friction_population="per-law"))
-    shared = infer(data, SETTINGS)
-    return data, per_law, shared
-
-
-def _spread_in_note(problem):
-    import re
-
-    note = next(n for n in problem.notes if n.startswith("hierarchy:"))
-    return float(re.search(r"own error ([0-9.e+-]+)", note).group(1))
+    return data, infer(data, replace(SETTINGS, friction_population="per-law"))
 
 
 def _inside(table, name, value):
@@ -86,22 +83,29 @@ def _inside(table, name, value):
 
 
 def test_tubes_with_their_own_friction_are_recovered_per_law(fits):
-    _, (idata, table, diagnostics, problem), (_, shared, _, shared_problem) = fits
+    data, (idata, table, diagnostics, problem) = fits
     assert idata.posterior.attrs["friction_population"] == "per-law"
     assert _inside(table, "K_z", KZ_OPEN), table.loc[["K_z"]]
     assert _inside(table, "K_z_janssen", KZ_TUBE), table.loc[["K_z_janssen"]]
     assert _inside(table, "lambda/D", LAMBDA_OVER_D), table.loc[["lambda/D"]]
     assert diagnostics.divergences == 0
-    # one population for both has to absorb the factor 5 in its spread
-    assert sites.K_Z_JANSSEN not in shared.index
-    # the parameterisation's note measures the spread around each population's mean
-    assert _spread_in_note(problem) < 0.05 < 0.5 < _spread_in_note(shared_problem)
-    assert shared.loc["tau_K_z", "mean"] > 3 * table.loc["tau_K_z", "mean"], (
-        shared.loc[["tau_K_z"]], table.loc[["tau_K_z"]])
+    # the preparations do not differ within a population: the spread is small
+    assert table.loc["tau_K_z", "mean"] < 0.05, table.loc[["tau_K_z"]]
+    # the parameterisation's note measures the spread around each population's mean;
+    # around one shared mean the no-pooling fits differ by the factor 5 (log 5 = 1.6
+    # between the groups: 0.8 as an sd over the six series)
+    note = next(n for n in problem.notes if n.startswith("hierarchy:"))
+    assert float(re.search(r"own error ([0-9.e+-]+)", note).group(1)) < 0.05, note
+    centred, _ = _no_pooling(prepare(data, "auto"), SETTINGS)
+    confined = np.asarray(centred.confined)
+    shared = choose_parameterisation(centred)[1]
+    assert float(re.search(r"own error ([0-9.e+-]+)", shared).group(1)) > 0.5, shared
+    per_law = choose_parameterisation(centred, groups=confined)[1]
+    assert float(re.search(r"own error ([0-9.e+-]+)", per_law).group(1)) < 0.05, per_law
 
 
 def test_plan_and_design_draw_a_tube_from_the_tubes_population(fits):
-    data, (idata, _, _, _), (shared_idata, _, _, _) = fits
+    data, (idata, _, _, _) = fits
     row = data.experiments.set_index("experiment_id").loc["fig4_dD40"]
     setup = Setup.from_row(row)
     tube = posterior_worlds(idata.posterior, setup, 400)
@@ -123,15 +127,15 @@ def test_plan_and_design_draw_a_tube_from_the_tubes_population(fits):
     gain = ranked.groupby(confined)["eig_nats"].max()
     assert gain[True] > 3 * gain[False], gain
     with pytest.raises(ValueError, match="K_z_janssen"):
-        design.expected_information(shared_idata.posterior, candidates, "K_z_janssen",
-                                    n_draws=4)
+        design.expected_information(idata.posterior.drop_vars(sites.K_Z_JANSSEN), candidates,
+                                    "K_z_janssen", n_draws=4)
 
 
 def test_report_names_both_populations(fits, tmp_path):
     from granular_hammer.cli import main
     from granular_hammer.data import results
 
-    data, (idata, table, diagnostics, _), _ = fits
+    data, (idata, table, diagnostics, _) = fits
     out = results.write_fit(tmp_path / "fit", data, idata, table, diagnostics.verdict())
     assert main(["report", str(out), "--out", str(tmp_path / "report")]) == 0
     text = (tmp_path / "report" / "report.md").read_text()
