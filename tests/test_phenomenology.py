@@ -141,9 +141,10 @@ def _open_bed_series(heights, n_impacts=30):
     return rows
 
 
-def _hardening_depths(exps, beta, n_impacts=30):
+def _hardening_depths(exps, beta, n_impacts=30, gamma=0.0):
     """Series blow by blow from the closed form with the friction K_z N^beta at blow
-    N: a bed that hardens with the blows (no law of the package has it)."""
+    N: a bed that hardens with the blows; with ``gamma``, times (h / h_mean)^gamma
+    (h_mean geometric): a friction that grows with the blow energy as well."""
     import jax
 
     from granular_hammer.data.schema import experiment_fields
@@ -151,11 +152,13 @@ def _hardening_depths(exps, beta, n_impacts=30):
     from granular_hammer.physics.parameters import Experiment, Prefactors
 
     rows = []
+    h_mean = np.exp(np.mean(np.log(exps["drop_height_m"].to_numpy(float))))
     for _, exp in exps.iterrows():
         experiment = Experiment(**experiment_fields(exp))
         z = float(exp["initial_depth_m"])
+        kz = KZ * (float(exp["drop_height_m"]) / h_mean) ** gamma
         for n in range(1, n_impacts + 1):
-            z, ok = closed_form_rest_depth(z, experiment, Prefactors(KV, KZ * n**beta))
+            z, ok = closed_form_rest_depth(z, experiment, Prefactors(KV, kz * n**beta))
             assert bool(ok)
             z = float(jax.device_get(z))
             rows.append({"experiment_id": exp["experiment_id"], "impact": n, "depth_m": z})
@@ -215,6 +218,20 @@ def test_resistance_scaling_recovers_the_law_the_depths_were_made_with():
     assert own.aic < resistance_scaling(mixed, weight=False).aic - 50
     with pytest.raises(ValueError, match="history"):
         resistance_scaling(mixed, history="energy")
+    # the blows and the blow energy together (E ~ h here): each exponent recovered,
+    # K at the mean energy; on a bed that hardens with the blows alone gamma = 0
+    both = resistance_scaling(_hardening_depths(exps, 0.5, gamma=0.7), weight=False,
+                              history="blows+energy")
+    assert both.beta == pytest.approx(0.5, abs=1e-3)
+    assert both.gamma == pytest.approx(0.7, abs=1e-3)
+    assert both.alpha == pytest.approx(2.0, abs=1e-3)
+    assert both.friction == pytest.approx(KZ, rel=1e-3)
+    plain = resistance_scaling(hardening, weight=False, history="blows+energy")
+    assert plain.gamma == pytest.approx(0.0, abs=1e-3)
+    assert plain.beta == pytest.approx(0.5, abs=1e-3)
+    assert np.isnan(fit.gamma) and np.isnan(per_series.gamma)
+    text = " ".join(_scaling_paragraph(fit, each, per_series, plain))
+    assert f"gamma = {plain.gamma:.2f} ± {plain.gamma_sd:.2f}" in text, text
     # with a scatter of 3 % per advance the truth is within 3 sd of the fit
     rng = np.random.default_rng(1)
     noisy = hardening.impacts.copy()

@@ -270,6 +270,8 @@ class ResistanceScaling(NamedTuple):
         at_bound: names of the parameters that ended on a search bound ("" if none).
         converged: whether the least-squares search met its tolerances.
         aic: ``n ln(RSS / n) + 2 p`` (lower is better), to compare ``history`` modes.
+        gamma, gamma_sd: ``history="blows+energy"``: the exponent of the blow energy
+            (NaN otherwise).
     """
 
     alpha: float
@@ -288,10 +290,13 @@ class ResistanceScaling(NamedTuple):
     at_bound: str
     converged: bool
     aic: float
+    gamma: float = math.nan
+    gamma_sd: float = math.nan
 
 
-_SCALING_BOUNDS = {"alpha": (0.0, 30.0), "beta": (-5.0, 5.0),
+_SCALING_BOUNDS = {"alpha": (0.0, 30.0), "beta": (-5.0, 5.0), "gamma": (-5.0, 5.0),
                    "inertial": (math.log(1e-3), math.log(1e3))}
+HISTORIES = ("blows", "series", "blows+energy")
 
 
 def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
@@ -316,11 +321,14 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
     which is what separates ``beta`` from ``alpha``: within one series ``ln z`` and
     ``ln N`` are nearly collinear (``correlation``).
 
-    The sd are Newey-West (Bartlett kernel, ``lags`` blows) within each series and
     ``history="series"`` fits the alternative: no ``N^beta`` (beta = 0, reported as
     NaN) but a prefactor of each series' own (``friction`` is then their geometric
     mean), i.e. a resistance set by the set-up (its blow energy, its bed) and not by
-    the blows taken; ``aic`` (``n ln(RSS/n) + 2 p``) compares the two on the same blows.
+    the blows taken; ``history="blows+energy"`` keeps ``N^beta`` and multiplies the
+    friction by ``(E / E_mean)^gamma`` as well (``E_mean`` the geometric mean over the
+    blows used: ``K`` is the friction at that energy), the set-up's energy and the
+    blows taken together; ``aic`` (``n ln(RSS/n) + 2 p``) compares them on the same
+    blows.
 
     The sd are Newey-West (Bartlett kernel, ``lags`` blows) within each series and
     independent between series: successive blows of one series share their errors
@@ -363,16 +371,20 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
     log_energy_in = np.log(energy[k])
     grav = GRAVITY * mass[k]
 
-    if history not in ("blows", "series"):
-        raise ValueError(f"history must be 'blows' or 'series', got {history!r}")
+    if history not in HISTORIES:
+        raise ValueError(f"history must be one of {', '.join(HISTORIES)}, got {history!r}")
     groups = np.unique(k)
     member = np.searchsorted(groups, k)
     per_series = history == "series"
+    with_energy = history == "blows+energy"
+    log_energy_ratio = log_energy_in - np.mean(log_energy_in)  # ln(E / E_mean)
 
     def unpack(theta):
         """(ln K per blow, alpha, beta, ln K_v) from the free parameters."""
         if per_series:
             return theta[2 + member], theta[0], 0.0, theta[1]
+        if with_energy:
+            return theta[4] + theta[3] * log_energy_ratio, theta[0], theta[1], theta[2]
         return theta[3], theta[0], theta[1], theta[2]
 
     def residual(theta):
@@ -391,11 +403,13 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
 
     # start: the lateral law without drag, K_z = F / (rho g d z^2)
     start_k = float(np.median(np.log(energy[k] / span / (scale[k] * za * zb))))
-    names = ["alpha", "inertial"] if per_series else ["alpha", "beta", "inertial"]
+    names = (["alpha", "inertial"] if per_series else
+             ["alpha", "beta", "inertial"] + (["gamma"] if with_energy else []))
     lower = [_SCALING_BOUNDS[name][0] for name in names]
     upper = [_SCALING_BOUNDS[name][1] for name in names]
-    start = [2.0, 0.0] if per_series else [2.0, 0.0, 0.0]
-    scales = [1.0, 1.0] if per_series else [1.0, 0.1, 1.0]
+    start = {"alpha": 2.0, "beta": 0.0, "gamma": 0.0, "inertial": 0.0}
+    scales = {"alpha": 1.0, "beta": 0.1, "gamma": 0.1, "inertial": 1.0}
+    start, scales = [start[name] for name in names], [scales[name] for name in names]
     n_k = len(groups) if per_series else 1
     fit = least_squares(residual, start + [start_k] * n_k,
                         bounds=(lower + [-np.inf] * n_k, upper + [np.inf] * n_k),
@@ -419,6 +433,8 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
     log_k = float(np.mean(theta[k_index]))
     log_k_sd = float(np.sqrt(max(np.mean(cov[np.ix_(k_index, k_index)]), 0.0)))
     beta, beta_sd = (math.nan, math.nan) if per_series else (float(theta[1]), float(sd[1]))
+    gamma, gamma_sd = ((float(theta[3]), float(sd[3])) if with_energy
+                       else (math.nan, math.nan))
     i_kv = names.index("inertial")
     friction, inertial = math.exp(log_k), math.exp(theta[i_kv])
     return ResistanceScaling(
@@ -429,7 +445,8 @@ def resistance_scaling(dataset: Dataset, first_blow: int = SCALING_FIRST_BLOW,
         correlation=float(np.corrcoef(np.log(np.sqrt(za * zb)), np.log(n))[0, 1]),
         n_blows=len(r), n_series=len(np.unique(k)), excluded=excluded,
         at_bound=",".join(at_bound), converged=bool(fit.success),
-        aic=float(len(r) * math.log(float(np.mean(r**2))) + 2 * n_par))
+        aic=float(len(r) * math.log(float(np.mean(r**2))) + 2 * n_par),
+        gamma=gamma, gamma_sd=gamma_sd)
 
 
 def resistance_scaling_without_each(dataset: Dataset, **options) -> dict:

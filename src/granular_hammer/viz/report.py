@@ -337,7 +337,8 @@ def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset, written) -
                          f"{np.median(values):.2f} ({values.size} series; {expected}).")
     return lines + [""] + _scaling_paragraph(
         resistance_scaling(dataset), resistance_scaling_without_each(dataset),
-        resistance_scaling(dataset, history="series"))
+        resistance_scaling(dataset, history="series"),
+        resistance_scaling(dataset, history="blows+energy"))
 
 
 SCALING_BETA_RESOLVED = 0.05
@@ -345,7 +346,8 @@ SCALING_BETA_RESOLVED = 0.05
 the resistance changes by 3.5 % per doubling of N."""
 
 
-def _scaling_paragraph(fit, without_each: dict | None = None, per_series=None) -> list[str]:
+def _scaling_paragraph(fit, without_each: dict | None = None, per_series=None,
+                       with_energy=None) -> list[str]:
     """Depth or blows: :func:`~granular_hammer.analysis.phenomenology.resistance_scaling`
     over the unbounded series."""
     head = ("**Depth or blows?** Each blow's energy balance, with the paper's drag "
@@ -371,6 +373,7 @@ def _scaling_paragraph(fit, without_each: dict | None = None, per_series=None) -
             f"the paper's laws have alpha = 2, beta = 0: {verdict}."
             + _without_each_text(without_each or {})
             + _per_series_text(fit, per_series)
+            + _with_energy_text(fit, with_energy)
             + " (Newey-West sd; on exact depths only: a photo error of the order of an "
             "advance biases it.)", ""]
 
@@ -383,6 +386,19 @@ def _per_series_text(fit, per_series) -> str:
             f"set-up, its blow energy, not the blows taken), fits {better}: AIC "
             f"{per_series.aic - fit.aic:+.1f} (alpha = {per_series.alpha:.2f} ± "
             f"{per_series.alpha_sd:.2f}).")
+
+
+def _with_energy_text(fit, with_energy) -> str:
+    if with_energy is None or not with_energy.converged:
+        return ""
+    return (f" With the blow energy E as well, a friction `K N^beta (E/E_mean)^gamma`: "
+            f"beta = {with_energy.beta:.2f} ± {with_energy.beta_sd:.2f}, gamma = "
+            f"{with_energy.gamma:.2f} ± {with_energy.gamma_sd:.2f}, alpha = "
+            f"{with_energy.alpha:.2f} ± {with_energy.alpha_sd:.2f}, AIC "
+            f"{with_energy.aic - fit.aic:+.1f} against N^beta alone (a friction set by the "
+            "work done, (N E)^beta, would have gamma = beta)"
+            + (f"; on a search bound: {with_energy.at_bound} (depth, blows and energy are "
+               "not separated by these series)" if with_energy.at_bound else "") + ".")
 
 
 def _without_each_text(without_each: dict) -> str:
