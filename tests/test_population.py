@@ -70,6 +70,11 @@ def test_each_experiment_gets_its_population_s_mean():
     assert sites.LOG_K_Z_JANSSEN not in trace
     with pytest.raises(ValueError, match="friction_population"):
         _experiment_kz(problem, "per-tube", values)
+    # the command line's choices (kept without importing JAX) are the model's
+    from granular_hammer.cli import KZ_POPULATIONS
+    from granular_hammer.inference.model import FRICTION_POPULATIONS
+
+    assert KZ_POPULATIONS == FRICTION_POPULATIONS
 
 
 @pytest.fixture(scope="module")

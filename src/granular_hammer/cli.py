@@ -159,6 +159,7 @@ def _draws_text(settings) -> str:
     return str(settings.draws)
 
 
+KZ_POPULATIONS = ("shared", "per-law")  # model.FRICTION_POPULATIONS, without importing JAX
 KZ_POPULATION_HELP = ("shared (default, the paper's premise): one population K_z for "
                       "every experiment; per-law: the experiments under the Janssen-like law "
                       "scatter around their own population K_z_janssen (their K_z multiplies "
@@ -215,7 +216,7 @@ def _cmd_compare(args) -> int:
         name, at, population = model.partition("@")
         if name not in known:
             return _fail(f"{flag}: unknown model or law {name!r} ({', '.join(known)})")
-        if at and population not in ("shared", "per-law"):
+        if at and population not in KZ_POPULATIONS:
             return _fail(f"{flag}: unknown K_z population {population!r} in {model!r} "
                          "(@shared or @per-law)")
     if len(models) < 2 or len(set(models)) < len(models):
@@ -563,7 +564,7 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--weight", action="store_true",
                      help="include the weight m g of impactor and hammer (off in the paper's "
                           "model); plan uses what the fit used")
-    inf.add_argument("--kz-population", choices=["shared", "per-law"], default="shared",
+    inf.add_argument("--kz-population", choices=KZ_POPULATIONS, default="shared",
                      help=KZ_POPULATION_HELP)
     inf.set_defaults(func=_cmd_infer)
 
@@ -606,7 +607,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--weight", action="store_true",
                      help="include the weight m g of impactor and hammer (off in the paper's "
                           "model); plan uses what the fit used")
-    cmp_.add_argument("--kz-population", choices=["shared", "per-law"], default="shared",
+    cmp_.add_argument("--kz-population", choices=KZ_POPULATIONS, default="shared",
                      help=KZ_POPULATION_HELP)
     cmp_.set_defaults(func=_cmd_compare)
 
@@ -675,7 +676,7 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("--weight", action="store_true",
                      help="include the weight m g of impactor and hammer (off in the paper's "
                           "model); plan uses what the fit used")
-    hold.add_argument("--kz-population", choices=["shared", "per-law"], default="shared",
+    hold.add_argument("--kz-population", choices=KZ_POPULATIONS, default="shared",
                      help=KZ_POPULATION_HELP)
     hold.set_defaults(func=_cmd_holdout)
 

@@ -33,6 +33,7 @@ from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
+from granular_hammer.inference.model import FRICTION_POPULATIONS
 from granular_hammer.inference.problem import MODELS, Problem, prepare
 from granular_hammer.physics.laws import JANSSEN, LAW_NAMES, law_parameters
 
@@ -116,8 +117,6 @@ def candidate_settings(name: str, settings: InferenceSettings) -> InferenceSetti
     ``settings.model`` leaves without walls (``janssen``: ``--model confined``), either
     optionally ending in ``@shared`` or ``@per-law``: its K_z population
     (``InferenceSettings.friction_population``), e.g. ``lateral+hardening@per-law``."""
-    from granular_hammer.inference.model import FRICTION_POPULATIONS
-
     name, _, population = name.partition("@")
     if population:
         if population not in FRICTION_POPULATIONS:

@@ -21,7 +21,7 @@ from numpyro.infer import init_to_median
 
 from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sampling, sites
-from granular_hammer.inference.model import Priors, bound_model, campaign_model
+from granular_hammer.inference.model import Priors, bound_model, campaign_model, splits_friction
 from granular_hammer.inference.problem import ModelName, Problem, prepare
 
 R_HAT_TARGET = 1.01
@@ -514,8 +514,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
             use, why = "data-centred", "centring constants given"
         else:
             centred, separate = _no_pooling(problem, settings, priors)
-            split = (settings.friction_population == "per-law" and problem.any_confined
-                     and problem.any_open)
+            split = splits_friction(problem, settings.friction_population)
             use, why = choose_parameterisation(centred, settings.hierarchy,
                                                np.asarray(problem.confined) if split else None)
             if use == "data-centred":

@@ -41,6 +41,13 @@ NOISE_MODELS = ("measurement", "process")
 FRICTION_POPULATIONS = ("shared", "per-law")
 
 
+def splits_friction(problem: Problem, friction_population: str) -> bool:
+    """Whether ``friction_population`` gives the Janssen-law experiments a population
+    K_z of their own on ``problem``: ``"per-law"`` where there are experiments under
+    both the Janssen-like law and an open-bed law (static)."""
+    return friction_population == "per-law" and problem.any_confined and problem.any_open
+
+
 @dataclass(frozen=True)
 class Priors:
     """Weakly informative priors, in log space, and why.
@@ -167,8 +174,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         raise ValueError(f"unknown friction_population {friction_population!r}; use "
                          f"{' or '.join(FRICTION_POPULATIONS)}")
     log_kz_mu = log_kz  # each experiment's population mean of log K_z
-    if (friction_population == "per-law" and hierarchical != "separate"
-            and problem.any_confined and problem.any_open):
+    if hierarchical != "separate" and splits_friction(problem, friction_population):
         log_kz_j = numpyro.sample(sites.LOG_K_Z_JANSSEN, dist.Normal(*priors.log_friction))
         numpyro.deterministic(sites.K_Z_JANSSEN, jnp.exp(log_kz_j))
         log_kz_mu = jnp.where(problem.confined, log_kz_j, log_kz)
@@ -286,4 +292,5 @@ def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
                              friction_population=friction_population)
 
 
-__all__ = ["FRICTION_POPULATIONS", "NOISE_MODELS", "Priors", "bound_model", "campaign_model"]
+__all__ = ["FRICTION_POPULATIONS", "NOISE_MODELS", "Priors", "bound_model", "campaign_model",
+           "splits_friction"]
