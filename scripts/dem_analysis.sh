@@ -20,11 +20,13 @@
 #   OUT/fit_per_law/, OUT/holdout_per_law/: lateral+hardening with the tubes' own
 #                   population K_z (--kz-population per-law), and the tubes held out;
 #   OUT/populations/ comparison.* of one K_z population against one per law
+#   OUT/digest.txt, OUT/friction_scaling.csv: scripts/dem_digest.py, the numbers in one
+#                   text and the open beds' K_z against h and d over the draws
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
-# Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (2-3 minutes with 3-4 series, one free core,
-# warm compilation cache, 2026-12-16; the law comparison adds about 5 minutes and the
-# hardening fit, report and hold-out about 2.5)
+# Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (14.6 minutes with 6 series on one core
+# beside the campaign, 2026-12-16; most of it is the law comparison's refits and the
+# hold-outs, one fit per set-up)
 # DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -103,3 +105,7 @@ PY
   $gh holdout "$DATA" --out "$OUT/holdout_preparation_hardening" --leave series \
     --only "$repeated" --law lateral+hardening
 fi
+# The numbers above in one text (OUT/digest.txt) and the scaling of the open beds'
+# K_z with h and d over the posterior draws (OUT/friction_scaling.csv)
+.venv/bin/python scripts/dem_digest.py "$OUT" > /dev/null
+echo "digest: $OUT/digest.txt"

@@ -34,6 +34,8 @@ copy fit_per_law/summary.csv summary_per_law.csv
 copy fit_per_law/diagnostics.txt diagnostics_per_law.txt
 for f in holdout.csv holdout_summary.csv; do copy "holdout_per_law/$f" "${f/holdout/holdout_per_law}"; done
 copy preparations.csv preparations.csv
+copy digest.txt digest.txt
+copy friction_scaling.csv friction_scaling.csv
 for d in holdout_preparation holdout_preparation_hardening; do
   copy "$d/holdout_summary.csv" "${d}_summary.csv"
   copy "$d/holdout.csv" "$d.csv"
