@@ -70,6 +70,14 @@ def test_each_experiment_gets_its_population_s_mean():
     assert sites.LOG_K_Z_JANSSEN not in trace
     with pytest.raises(ValueError, match="friction_population"):
         _experiment_kz(problem, "per-tube", values)
+    # the classic hierarchy (no data centring): each experiment's log K_z is drawn
+    # around its population's mean
+    assert problem.centre is None
+    model = bound_model(hierarchical=True, friction_population="per-law")
+    with numpyro.handlers.seed(rng_seed=0), numpyro.handlers.substitute(data=values):
+        trace = numpyro.handlers.trace(model).get_trace(problem, likelihood=False)
+    loc = np.asarray(trace[sites.LOG_K_Z_EXPERIMENT]["fn"].loc)
+    np.testing.assert_allclose(loc, np.log(np.where(tube, 3.0, 15.0)), rtol=1e-12)
     # the command line's choices (kept without importing JAX) are the model's
     from granular_hammer.cli import KZ_POPULATIONS
     from granular_hammer.inference.model import FRICTION_POPULATIONS
