@@ -143,9 +143,10 @@ def test_a_law_choice_evaluates_only_its_laws_and_selects_the_same(monkeypatch):
 
 
 @pytest.mark.parametrize("law, exponent, tip", [(laws.POWER, 1.5, 0.0), (laws.POWER, 2.7, 3.0),
+                                               (laws.POWER, 6.0, 0.0),  # the DEM's n
                                                (laws.JANSSEN, 2.0, 0.0),
                                                (laws.LATERAL_TIP, 2.0, 4.0)],
-                         ids=["power1.5", "power2.7+tip", "janssen", "lateral+tip"])
+                         ids=["power1.5", "power2.7+tip", "power6", "janssen", "lateral+tip"])
 @pytest.mark.parametrize("weight", [False, True])
 def test_quadrature_solver_matches_the_adaptive_ode(law, exponent, tip, weight):
     """The integral-form solution (32-point Gauss-Legendre, method="quadrature")

@@ -68,10 +68,15 @@ class Priors:
     # paper's law); scale 5 lets the tip carry the whole quasi-static resistance at the
     # depths of a campaign (tip/lateral = K_p d / (K_z z), z ~ 2-5 d, K_z ~ 10).
     tip: float = 5.0
-    # power: n of K_z rho g d^(3-n) z^n, normal around the paper's 2 (sd 0.5) on [1, 4]:
+    # power: n of K_z rho g d^(3-n) z^n, normal around the paper's 2 (sd 0.5) on [1, 8]:
     # 1 is a pressure-like linear law (Katsuragi & Durian's spheres), the slender-body
-    # literature finds 1-2.5 (Hill et al. 2005; Brzinski et al. 2013).
-    exponent: tuple[float, float, float, float] = (2.0, 0.5, 1.0, 4.0)
+    # literature finds 1-2.5 (Hill et al. 2005; Brzinski et al. 2013). The normal carries
+    # that knowledge; the upper bound is only there to keep n finite and must not bind:
+    # at 4 (until 2026-12-16) the DEM campaign's n piled against it (3.97 +- 0.03), the
+    # sampler stalled in the bound's logit tail (4181 divergences, R-hat 1.07 in one fit)
+    # and the law lost 65 nats of PSIS-LOO to the bound; free to 8 it gives n = 6.1 +- 0.3
+    # with a clean fit. Below 4 the two priors differ by a constant (mass 3e-5 beyond 4).
+    exponent: tuple[float, float, float, float] = (2.0, 0.5, 1.0, 8.0)
     # lateral+hardening: beta of N^beta K_z rho g d z^2, normal around the paper's 0
     # (depth alone) with sd 1: over 30 blows beta = 1 is a friction 30 times larger at
     # the same depth; a softening bed (beta < 0, one that dilates) is allowed as well.
