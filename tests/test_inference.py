@@ -332,6 +332,39 @@ def test_verdict_says_why_with_one_chain():
     assert Diagnostics(1.001, 500.0, 500.0, 0, 1000).ok
 
 
+def test_a_parameter_piled_against_its_prior_s_bound_is_not_ok():
+    """The DEM campaign's power-law n piled at 3.97 +- 0.03 against the first
+    prior's bound 4: that is flagged, in the verdict and in compare's "fits not to
+    trust"; the same posterior well inside a wider bound, and the prior's own draws,
+    are not."""
+    import xarray as xr
+    from scipy.stats import truncnorm
+
+    from granular_hammer.inference.posterior import at_prior_bounds
+    from granular_hammer.viz.report import _doubtful_fits
+
+    rng = np.random.default_rng(0)
+    piled = np.minimum(rng.normal(3.97, 0.03, (2, 500)), 4.0)
+    posterior = xr.Dataset({"n": (("chain", "draw"), piled)})
+    said = at_prior_bounds(posterior, {"n": (1.0, 4.0)})
+    assert len(said) == 1 and "upper bound 4" in said[0], said
+    assert at_prior_bounds(posterior, Priors().hard_bounds()) == ()  # [1, 8]
+    low = xr.Dataset({"n": (("chain", "draw"), np.maximum(rng.normal(1.03, 0.03, (2, 500)), 1.0))})
+    assert "lower bound 1" in at_prior_bounds(low, Priors().hard_bounds())[0]
+    loc, scale, a, b = Priors().exponent
+    prior = truncnorm((a - loc) / scale, (b - loc) / scale, loc, scale).rvs(
+        (2, 2000), random_state=1)
+    assert at_prior_bounds(xr.Dataset({"n": (("chain", "draw"), prior)}),
+                           Priors().hard_bounds()) == ()
+    diagnostics = Diagnostics(1.001, 500.0, 500.0, 0, 1000, at_bound=said)
+    assert not diagnostics.ok
+    assert "piles against its prior's upper bound 4" in diagnostics.verdict()
+    totals = pd.DataFrame([{"model": "power", "max_r_hat": 1.0, "divergences": 0,
+                            "at_prior_bound": said[0], "lfo_at_prior_bound": ""}])
+    doubts = _doubtful_fits(totals)
+    assert len(doubts) == 1 and "upper bound 4" in doubts[0], doubts
+
+
 def test_draws_that_are_not_numbers_fail_the_verdict():
     """A run whose draws are NaN (a sampler that never left an invalid point) is
     FAILED, not "R-hat undefined: run more chains" as its NaN R-hat once read."""

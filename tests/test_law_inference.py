@@ -40,6 +40,8 @@ def test_each_law_is_preferred_on_its_own_data_and_recovers_its_parameter(law, e
     lfo = totals.set_index("model")["elpd_lfo"]
     assert lfo[law] > lfo["lateral"] + 2.0, totals
     assert totals.set_index("model").loc[law, "lfo_rank"] == 1
+    # the law's parameter is inside its prior's bounds, and the fits say so
+    assert (totals["at_prior_bound"] == "").all() and (totals["lfo_at_prior_bound"] == "").all()
     import arviz as az
 
     table = az.summary(fits[law], var_names=[name, "K_z"], hdi_prob=0.94)

@@ -162,7 +162,8 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
         row = {"model": model, "elpd_loo": float(loo.elpd_loo), "se": float(loo.se),
                "p_loo": float(loo.p_loo),
                "pareto_k_over_0.7": int(np.sum(np.asarray(loo.pareto_k) > 0.7)),
-               "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences}
+               "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences,
+               "at_prior_bound": "; ".join(diagnostics.at_bound)}
         # the law's own parameter (n of the power law, K_p of the tip pressure, beta of
         # the history term)
         extra = next((name for name in (sites.EXPONENT, sites.TIP, sites.HARDENING)
@@ -181,6 +182,7 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
             row["elpd_lfo"] = float(lfo_e.sum())
             row["lfo_divergences"] = past_diag.divergences
             row["lfo_max_r_hat"] = past_diag.max_r_hat
+            row["lfo_at_prior_bound"] = "; ".join(past_diag.at_bound)
         totals.append(row)
     if len(models) == 2:
         a, b = models

@@ -647,7 +647,7 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
     problem = replace(problem, notes=tuple(problem.notes) + tuple(fit.notes))
     idata = to_inference_data(fit, problem, settings.seed)
     table = summarize(idata)
-    return idata, table, diagnose(idata, table), problem
+    return idata, table, diagnose(idata, table, priors.hard_bounds()), problem
 
 
 __all__ = ["ESS_TARGET", "R_HAT_TARGET", "Fit", "InferenceSettings", "LaplaceStart",

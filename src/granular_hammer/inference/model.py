@@ -82,6 +82,11 @@ class Priors:
     # the same depth; a softening bed (beta < 0, one that dilates) is allowed as well.
     hardening: tuple[float, float] = (0.0, 1.0)
 
+    def hard_bounds(self) -> dict:
+        """The sites whose prior has hard bounds, with ``(low, high)``: what
+        :func:`~granular_hammer.inference.posterior.diagnose` checks the draws against."""
+        return {sites.EXPONENT: tuple(self.exponent[2:])}
+
 
 def _signed_scale(name: str, signed_name: str, scale: float):
     """A half-normal scale sampled as ``|t|`` with ``t ~ Normal(0, scale)``: the same

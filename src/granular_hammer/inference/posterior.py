@@ -237,12 +237,14 @@ class Diagnostics:
     divergences: int
     n_samples: int
     non_finite: int = 0  # draws in which a judged parameter is NaN or infinite
+    # parameters piled against a hard bound of their prior (:func:`at_prior_bounds`)
+    at_bound: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
         return (self.max_r_hat <= R_HAT_TARGET and self.min_ess_bulk >= ESS_TARGET
                 and self.min_ess_tail >= ESS_TARGET and self.divergences == 0
-                and self.non_finite == 0)
+                and self.non_finite == 0 and not self.at_bound)
 
     @property
     def failed(self) -> bool:
@@ -277,10 +279,44 @@ class Diagnostics:
         if self.divergences:
             lines.append("  divergences: the sampler met curvature it could not follow; raise "
                          "--target-accept (e.g. 0.95) or try --no-hierarchical")
+        for said in self.at_bound:
+            lines.append(f"  {said}: the prior's bound, not the data, sets it (and a "
+                         "sampler pressed against a bound mixes badly); widen the bound "
+                         "(inference.model.Priors) or take another law")
         return "\n".join(lines)
 
 
-def diagnose(idata, table) -> Diagnostics:
+# A parameter is against a bound when more than this share of its draws lie within
+# BOUND_BAND of the prior's range from it (a posterior that the prior alone shapes,
+# normal(2, 0.5) on [1, 8] for n, puts 3 % within 1 % of the range of its lower bound)
+BOUND_SHARE = 0.10
+BOUND_BAND = 0.01
+
+
+def at_prior_bounds(posterior, bounds: dict) -> tuple[str, ...]:
+    """One sentence per parameter whose draws pile against a hard bound of its
+    prior: ``bounds`` maps a site to ``(low, high)``, as
+    :meth:`~granular_hammer.inference.model.Priors.hard_bounds` gives them."""
+    said = []
+    for name, (low, high) in bounds.items():
+        if name not in posterior:
+            continue
+        draws = np.asarray(posterior[name], dtype=float).ravel()
+        band = BOUND_BAND * (high - low)
+        for side, edge, near in (("lower", low, draws <= low + band),
+                                 ("upper", high, draws >= high - band)):
+            share = float(np.mean(near))
+            if share > BOUND_SHARE:
+                said.append(f"{sites.DISPLAY_NAMES.get(name, name)} = {draws.mean():.3g} +- "
+                            f"{draws.std():.2g} piles against its prior's {side} bound "
+                            f"{edge:g} ({share:.0%} of the draws within {band:.2g} of it)")
+    return tuple(said)
+
+
+def diagnose(idata, table, bounds: dict | None = None) -> Diagnostics:
+    """Convergence (R-hat, ESS, divergences), draws that are not numbers, and, with
+    ``bounds`` (site -> (low, high) of a truncated prior), parameters piled against a
+    bound."""
     key = table.loc[[n for n in table.index if not n.startswith(("z_c_m", "N_c"))]]
     divergences = int(np.asarray(idata.sample_stats["diverging"]).sum())
     n = int(np.prod(np.asarray(idata.sample_stats["diverging"]).shape))
@@ -290,8 +326,10 @@ def diagnose(idata, table) -> Diagnostics:
             values = np.asarray(idata.posterior[name])
             bad |= ~np.isfinite(values.reshape(values.shape[:2] + (-1,))).all(axis=2)
     return Diagnostics(float(key["r_hat"].max()), float(key["ess_bulk"].min()),
-                       float(key["ess_tail"].min()), divergences, n, int(bad.sum()))
+                       float(key["ess_tail"].min()), divergences, n, int(bad.sum()),
+                       at_prior_bounds(idata.posterior, bounds or {}))
 
 
-__all__ = ["PREDICTIVE_BAND", "Diagnostics", "diagnose", "predictive_residuals",
-           "residual_summary", "summarize", "to_inference_data"]
+__all__ = ["BOUND_BAND", "BOUND_SHARE", "PREDICTIVE_BAND", "Diagnostics", "at_prior_bounds",
+           "diagnose", "predictive_residuals", "residual_summary", "summarize",
+           "to_inference_data"]

@@ -647,8 +647,9 @@ def _ranking(totals: pd.DataFrame, method: str, score: str, dse: str | None = No
 
 def _doubtful_fits(totals: pd.DataFrame) -> list[str]:
     """One line per candidate whose fit or leave-future-out refit did not converge
-    (R-hat above its target or undefined, divergences) or whose future density is
-    not finite: a comparison of elpds is only as good as the fits behind them."""
+    (R-hat above its target or undefined, divergences), has a parameter piled against
+    its prior's bound, or whose future density is not finite: a comparison of elpds is
+    only as good as the fits behind them."""
     from granular_hammer.inference.fit import R_HAT_TARGET
 
     lines = []
@@ -664,6 +665,11 @@ def _doubtful_fits(totals: pd.DataFrame) -> list[str]:
                 said.append(f"{int(divergences)} divergence" + ("s" if divergences > 1 else ""))
             if said:
                 problems.append(f"its {label} has " + " and ".join(said))
+        for label, column in (("fit", "at_prior_bound"),
+                              ("leave-future-out refit", "lfo_at_prior_bound")):
+            said = row.get(column)
+            if isinstance(said, str) and said:
+                problems.append(f"in its {label}, {said} (the bound, not the data, sets it)")
         lfo = row.get("elpd_lfo")
         if lfo is not None and not np.isfinite(lfo):
             problems.append(f"its leave-future-out density is {lfo} (the refit's draws "
@@ -701,7 +707,9 @@ def comparison_markdown(per: pd.DataFrame, totals: pd.DataFrame, fraction: float
                          f"{row['law_parameter_hdi_97%']:.3g})")
     if lines[-1].startswith("- `"):
         lines.append("")
-    shown = totals.copy()
+    # the bound sentences are in "Fits not to trust" above, too long for a cell
+    shown = totals.drop(columns=[c for c in ("at_prior_bound", "lfo_at_prior_bound")
+                                 if c in totals])
     shown = shown.map(lambda v: f"{v:.2f}" if isinstance(v, float) else v)
     lines += [_markdown_table(shown), ""]
     table = per.reset_index().map(lambda v: f"{v:.2f}" if isinstance(v, float) else v)
