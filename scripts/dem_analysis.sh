@@ -20,6 +20,9 @@
 #   OUT/fit_per_law/, OUT/holdout_per_law/: lateral+hardening with the tubes' own
 #                   population K_z (--kz-population per-law), and the tubes held out;
 #   OUT/populations/ comparison.* of one K_z population against one per law
+#   OUT/holdout_diameter/: with two impactor diameters in the open beds, each series of
+#                   the rarer one predicted from a fit without its diameter (a new
+#                   impactor; lateral+hardening, per-law population)
 #   OUT/digest.txt, OUT/friction_scaling.csv: scripts/dem_digest.py, the numbers in one
 #                   text and the open beds' K_z against h and d over the draws
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
@@ -104,6 +107,26 @@ PY
   $gh holdout "$DATA" --out "$OUT/holdout_preparation" --leave series --only "$repeated"
   $gh holdout "$DATA" --out "$OUT/holdout_preparation_hardening" --leave series \
     --only "$repeated" --law lateral+hardening
+fi
+# A new impactor: each series of the campaign's rarer impactor diameters predicted
+# from a fit that has no series with its diameter (--leave diameter), with the history
+# term and the tubes' own population (needs two diameters in the open beds)
+new_impactor=$(.venv/bin/python - "$DATA" <<'PY'
+import sys
+from granular_hammer.data.schema import load_dataset
+from granular_hammer.paper import CONFINED_ABOVE
+data = load_dataset(sys.argv[1])
+t = data.experiments.assign(tube=data.confinement() >= CONFINED_ABOVE)
+d = t[~t["tube"]]["impactor_diameter_m"].round(6)
+counts = d.value_counts()
+if len(counts) > 1:
+    rare = counts.index[counts == counts.min()]
+    print(",".join(t[~t["tube"]]["experiment_id"][d.isin(rare)]))
+PY
+)
+if [ -n "$new_impactor" ]; then
+  $gh holdout "$DATA" --out "$OUT/holdout_diameter" --leave diameter --only "$new_impactor" \
+    --law lateral+hardening --kz-population per-law
 fi
 # The numbers above in one text (OUT/digest.txt) and the scaling of the open beds'
 # K_z with h and d over the posterior draws (OUT/friction_scaling.csv)

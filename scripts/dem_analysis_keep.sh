@@ -33,6 +33,9 @@ for f in comparison.csv comparison.md comparison_totals.csv; do copy "population
 copy fit_per_law/summary.csv summary_per_law.csv
 copy fit_per_law/diagnostics.txt diagnostics_per_law.txt
 for f in holdout.csv holdout_summary.csv; do copy "holdout_per_law/$f" "${f/holdout/holdout_per_law}"; done
+for f in holdout.csv holdout_summary.csv holdout.png; do
+  copy "holdout_diameter/$f" "${f/holdout/holdout_diameter}"
+done
 copy preparations.csv preparations.csv
 copy digest.txt digest.txt
 copy friction_scaling.csv friction_scaling.csv

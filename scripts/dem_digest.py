@@ -21,8 +21,8 @@ ROWS = ["K_v", "K_z", "K_v/K_z", "lambda/D", "K_z_janssen", "beta", "n",
         "increment_scatter", "tau_K_v", "tau_K_z", "sigma_m"]
 FITS = ["fit", "fit_weight", "fit_hardening", "fit_per_law"]
 COMPARISONS = ["fit", "laws", "populations"]
-HOLDOUTS = ["holdout", "holdout_hardening", "holdout_per_law", "holdout_preparation",
-            "holdout_preparation_hardening"]
+HOLDOUTS = ["holdout", "holdout_hardening", "holdout_per_law", "holdout_diameter",
+            "holdout_preparation", "holdout_preparation_hardening"]
 
 
 def _fits(out, lines):

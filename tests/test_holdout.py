@@ -76,3 +76,45 @@ def test_leaving_a_set_up_out_leaves_out_its_other_preparations(monkeypatch):
         assert trained[-1] == expected, leave
     with pytest.raises(ValueError, match="leave"):
         holdout.hold_out(data, settings, ["fig2a_h200"], leave="bed")
+
+
+def test_leaving_a_diameter_out_leaves_out_every_series_with_that_impactor(monkeypatch):
+    """--leave diameter: a new impactor is predicted from fits of the other diameters
+    only; a series whose diameter every series shares is not predicted."""
+    import pytest
+
+    import granular_hammer.analysis.holdout as holdout
+    from granular_hammer.cli import HOLDOUT_LEAVE
+
+    assert HOLDOUT_LEAVE == holdout.LEAVE
+    table = replica_experiments()
+    table = table[table["experiment_id"].isin(
+        ["fig2a_h100", "fig2a_h200", "fig2b_d16", "fig2b_d50"])].reset_index(drop=True)
+    data = simulate_dataset(table, 6.0, 15.0, n_impacts=5, seed=1)
+    d = data.experiments.set_index("experiment_id")["impactor_diameter_m"]
+    assert d["fig2a_h100"] == d["fig2a_h200"] and d.nunique() == 3  # two impactors alike
+    assert holdout.left_out_with(data, "fig2a_h100", "diameter") == ("fig2a_h100",
+                                                                     "fig2a_h200")
+    assert holdout.left_out_with(data, "fig2b_d16", "diameter") == ("fig2b_d16",)
+    trained = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_infer(train, settings):
+        trained.append(tuple(train.experiment_ids))
+        raise Stop
+
+    monkeypatch.setattr(holdout, "infer", fake_infer)
+    with pytest.raises(Stop):
+        holdout.hold_out(data, InferenceSettings(progress_bar=False), ["fig2a_h200"],
+                         leave="diameter", say=lambda _: None)
+    assert trained[-1] == ("fig2b_d16", "fig2b_d50")
+    one = data.experiments[data.experiments["experiment_id"].isin(["fig2a_h100", "fig2a_h200"])]
+    alike = Dataset(one.reset_index(drop=True),
+                    data.impacts[data.impacts["experiment_id"].isin(one["experiment_id"])]
+                    .reset_index(drop=True))
+    said = []
+    per_blow, summary = holdout.hold_out(alike, InferenceSettings(progress_bar=False),
+                                         leave="diameter", say=said.append)
+    assert summary.empty and "every series shares its impactor diameter" in said[0], said

@@ -31,6 +31,7 @@ LAW_CHOICES = ("lateral", "lateral+tip", "power", "lateral+hardening", "power+ha
 law, which ``--model`` places; a test keeps the two lists equal without importing JAX
 here)."""
 MODEL_CHOICES = ("unbounded", "confined", "auto")
+HOLDOUT_LEAVE = ("setup", "series", "diameter")  # analysis.holdout.LEAVE, without JAX
 MAX_HARDENING = 10.0
 """The largest |beta| that ``simulate --hardening`` accepts (the prior's sd is 1)."""
 
@@ -393,7 +394,7 @@ def _cmd_holdout(args) -> int:
     from granular_hammer.analysis.holdout import hold_out, holdout_plot
 
     settings = _settings(args)
-    what = "set-up" if args.leave == "setup" else "series"
+    what = {"setup": "set-up", "series": "series", "diameter": "impactor diameter"}[args.leave]
     print(f"leave one {what} out: {len(only or dataset.experiment_ids)} series predicted, "
           f"each fit of "
           f"{settings.chains} x ({settings.warmup} + {settings.draws}) "
@@ -404,7 +405,7 @@ def _cmd_holdout(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     per_blow.to_csv(out / "holdout.csv", index=False, float_format="%.6g")
     summary.to_csv(out / "holdout_summary.csv", index=False, float_format="%.6g")
-    holdout_plot(per_blow, out / "holdout.png")
+    holdout_plot(per_blow, out / "holdout.png", args.leave)
     print(f"wrote {out / 'holdout.csv'}, holdout_summary.csv, holdout.png")
     return 0
 
@@ -660,10 +661,12 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("data_dir", nargs="?", default=None)
     hold.add_argument("--out", required=True)
     hold.add_argument("--only", default=None, help="comma-separated experiment ids to hold out")
-    hold.add_argument("--leave", choices=["setup", "series"], default="setup",
+    hold.add_argument("--leave", choices=HOLDOUT_LEAVE, default="setup",
                       help="setup (default): leave out every series of the held-out set-up "
                            "(same impactor, hammer, drop, container and z0; its other bed "
-                           "preparations too); series: only the held-out series")
+                           "preparations too); series: only the held-out series; "
+                           "diameter: every series with its impactor diameter (a new "
+                           "impactor)")
     hold.add_argument("--model", choices=MODEL_CHOICES, default="auto")
     hold.add_argument("--law", choices=LAW_CHOICES, default="lateral")
     hold.add_argument("--noise", choices=["process", "measurement"], default="process")

@@ -28,7 +28,11 @@ SETUP_COLUMNS = ("impactor_diameter_m", "impactor_mass_kg", "hammer_mass_kg", "d
 """What an experimenter chooses: series that agree in all of these are one set-up, each
 series a preparation of its bed (the bulk density is the preparation's, not the
 set-up's)."""
-LEAVE = ("setup", "series")
+LEAVE = ("setup", "series", "diameter")
+"""What a hold-out fit leaves out with the held-out series: its set-up (every
+preparation of it), the series alone, or every series with its impactor diameter (a
+new impactor, predicted from fits of the others: the model's d-scaling put to the
+test)."""
 
 
 def setup_of(dataset: Dataset, experiment_id: str) -> Setup:
@@ -54,6 +58,25 @@ def same_setup(dataset: Dataset, experiment_id: str) -> list[str]:
     return [exp_id for exp_id, row in zip(table.index, equal, strict=True) if row.all()]
 
 
+def same_diameter(dataset: Dataset, experiment_id: str) -> list[str]:
+    """The experiments (itself included, in table order) whose impactor diameter is
+    ``experiment_id``'s, to 1e-6 relative."""
+    d = dataset.experiments.set_index("experiment_id")["impactor_diameter_m"]
+    return [exp_id for exp_id, di in d.items()
+            if np.isclose(di, d.loc[experiment_id], rtol=1e-6, atol=0.0)]
+
+
+def left_out_with(dataset: Dataset, experiment_id: str, leave: str = "setup") -> tuple:
+    """The series a hold-out fit for ``experiment_id`` leaves out (see :data:`LEAVE`)."""
+    if leave not in LEAVE:
+        raise ValueError(f"unknown leave {leave!r}; use {', '.join(LEAVE)}")
+    if leave == "setup":
+        return tuple(same_setup(dataset, experiment_id))
+    if leave == "diameter":
+        return tuple(same_diameter(dataset, experiment_id))
+    return (experiment_id,)
+
+
 def predict_series(posterior, setup: Setup, n_impacts: int, draws: int = 1000,
                    seed: int = 0) -> np.ndarray:
     """``(draws, n_impacts)`` predicted measured depths for a new experiment."""
@@ -73,21 +96,23 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
     ``leave="setup"`` (the default) leaves out every series of the experiment's
     set-up (:func:`same_setup`: another preparation of the same bed is not in the
     fit either), ``"series"`` only the experiment itself (a repeated set-up's other
-    preparations stay in: the test of a new preparation of a known set-up). One fit
-    per set-up left out, shared by its series.
+    preparations stay in: the test of a new preparation of a known set-up),
+    ``"diameter"`` every series with its impactor diameter (:func:`same_diameter`: a
+    new impactor). One fit per group left out, shared by its series.
 
     Returns ``(per_blow, per_experiment)``: per blow the measured depth, the
     predictive median and 94 % band and whether the measurement lies inside; per
     experiment the fraction inside, the first blow outside, the fit's verdict and
     the series left out of that fit."""
     if leave not in LEAVE:
-        raise ValueError(f"unknown leave {leave!r}; use {' or '.join(LEAVE)}")
+        raise ValueError(f"unknown leave {leave!r}; use {', '.join(LEAVE)}")
     ids = list(experiment_ids or dataset.experiment_ids)
     rows, summary, fits = [], [], {}
     for exp_id in ids:
-        left_out = tuple(same_setup(dataset, exp_id) if leave == "setup" else [exp_id])
+        left_out = left_out_with(dataset, exp_id, leave)
         if len(left_out) == len(dataset.experiment_ids):
-            say(f"{exp_id}: not predicted (every series shares its set-up: nothing left "
+            what = "set-up" if leave == "setup" else "impactor diameter"
+            say(f"{exp_id}: not predicted (every series shares its {what}: nothing left "
                 "to fit)")
             continue
         train = dataset
@@ -130,11 +155,16 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
     return pd.DataFrame(rows), pd.DataFrame(summary)
 
 
-def holdout_plot(per_blow: pd.DataFrame, path):
+TITLES = {"setup": "Each set-up predicted from a fit of the others",
+          "series": "Each series predicted from a fit of the others",
+          "diameter": "Each series predicted from a fit without its impactor diameter"}
+
+
+def holdout_plot(per_blow: pd.DataFrame, path, leave: str = "setup"):
     from granular_hammer.viz.plots import _grid, _pyplot
 
     ids = list(dict.fromkeys(per_blow["experiment_id"]))
-    fig, axes = _grid(len(ids))
+    fig, axes = _grid(len(ids), width=max(3.2, 6.4 / len(ids)))  # room for the title
     for ax, exp_id in zip(axes, ids, strict=False):
         t = per_blow[per_blow["experiment_id"] == exp_id]
         ax.fill_between(t["impact"], to_mm(t["lo_m"]), to_mm(t["hi_m"]), color="C1", alpha=0.3,
@@ -148,12 +178,12 @@ def holdout_plot(per_blow: pd.DataFrame, path):
         ax.set_xlabel("impact number N")
         ax.set_ylabel("depth $z_N$ [mm]")
     axes[0].legend(fontsize=7, loc="lower right")
-    fig.suptitle("Each set-up predicted from a fit of the others")
+    fig.suptitle(TITLES[leave], fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     _pyplot().close(fig)
     return path
 
 
-__all__ = ["LEAVE", "SETUP_COLUMNS", "hold_out", "holdout_plot", "predict_series", "same_setup",
-           "setup_of", "without"]
+__all__ = ["LEAVE", "SETUP_COLUMNS", "hold_out", "holdout_plot", "left_out_with",
+           "predict_series", "same_diameter", "same_setup", "setup_of", "without"]
