@@ -3,6 +3,7 @@ predictive band; one from a bed with twice the friction does not."""
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from granular_hammer.analysis.holdout import hold_out
 from granular_hammer.data.replica import replica_experiments
@@ -52,21 +53,28 @@ def test_a_set_up_is_what_the_experimenter_chooses_not_the_preparation():
     assert same_setup(data, "fig4_dD40") == ["fig4_dD40"]  # a container: not the open beds
 
 
-def test_leaving_a_set_up_out_leaves_out_its_other_preparations(monkeypatch):
-    import pytest
+class Stop(Exception):
+    """Raised by the fake fit once it has recorded what it was given."""
 
+
+@pytest.fixture
+def trained(monkeypatch):
+    """The experiment ids of every hold-out fit (each stops with :class:`Stop`)."""
     import granular_hammer.analysis.holdout as holdout
 
-    trained = []
-
-    class Stop(Exception):
-        pass
+    seen = []
 
     def fake_infer(train, settings):
-        trained.append(tuple(train.experiment_ids))
+        seen.append(tuple(train.experiment_ids))
         raise Stop
 
     monkeypatch.setattr(holdout, "infer", fake_infer)
+    return seen
+
+
+def test_leaving_a_set_up_out_leaves_out_its_other_preparations(trained):
+    import granular_hammer.analysis.holdout as holdout
+
     data = _two_preparations()
     settings = InferenceSettings(progress_bar=False)
     for leave, expected in (("setup", ("fig2a_h100", "fig4_dD40")),
@@ -78,11 +86,9 @@ def test_leaving_a_set_up_out_leaves_out_its_other_preparations(monkeypatch):
         holdout.hold_out(data, settings, ["fig2a_h200"], leave="bed")
 
 
-def test_leaving_a_diameter_out_leaves_out_every_series_with_that_impactor(monkeypatch):
+def test_leaving_a_diameter_out_leaves_out_every_series_with_that_impactor(trained):
     """--leave diameter: a new impactor is predicted from fits of the other diameters
     only; a series whose diameter every series shares is not predicted."""
-    import pytest
-
     import granular_hammer.analysis.holdout as holdout
     from granular_hammer.cli import HOLDOUT_LEAVE
 
@@ -96,16 +102,6 @@ def test_leaving_a_diameter_out_leaves_out_every_series_with_that_impactor(monke
     assert holdout.left_out_with(data, "fig2a_h100", "diameter") == ("fig2a_h100",
                                                                      "fig2a_h200")
     assert holdout.left_out_with(data, "fig2b_d16", "diameter") == ("fig2b_d16",)
-    trained = []
-
-    class Stop(Exception):
-        pass
-
-    def fake_infer(train, settings):
-        trained.append(tuple(train.experiment_ids))
-        raise Stop
-
-    monkeypatch.setattr(holdout, "infer", fake_infer)
     with pytest.raises(Stop):
         holdout.hold_out(data, InferenceSettings(progress_bar=False), ["fig2a_h200"],
                          leave="diameter", say=lambda _: None)
