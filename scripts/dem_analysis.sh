@@ -27,7 +27,7 @@
 #                   text and the open beds' K_z against h and d over the draws
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
-# Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (14.6 minutes with 6 series on one core
+# Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (14.6-18 minutes with 6-7 series on one core
 # beside the campaign, 2026-12-16; most of it is the law comparison's refits and the
 # hold-outs, one fit per set-up)
 # DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
