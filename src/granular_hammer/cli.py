@@ -391,12 +391,11 @@ def _cmd_holdout(args) -> int:
         return _fail(f"--only: no experiment {sorted(unknown)} in the data set")
     if len(dataset.experiment_ids) < 2:
         return _fail("leave-one-out needs at least two experiments")
-    from granular_hammer.analysis.holdout import hold_out, holdout_plot
+    from granular_hammer.analysis.holdout import LEAVE_NAMES, hold_out, holdout_plot
 
     settings = _settings(args)
-    what = {"setup": "set-up", "series": "series", "diameter": "impactor diameter"}[args.leave]
-    print(f"leave one {what} out: {len(only or dataset.experiment_ids)} series predicted, "
-          f"each fit of "
+    print(f"leave one {LEAVE_NAMES[args.leave]} out: "
+          f"{len(only or dataset.experiment_ids)} series predicted, each fit of "
           f"{settings.chains} x ({settings.warmup} + {settings.draws}) "
           f"{_chains_used(settings)}", flush=True)
     per_blow, summary = hold_out(dataset, settings, only,

@@ -33,6 +33,8 @@ LEAVE = ("setup", "series", "diameter")
 preparation of it), the series alone, or every series with its impactor diameter (a
 new impactor, predicted from fits of the others: the model's d-scaling put to the
 test)."""
+LEAVE_NAMES = {"setup": "set-up", "series": "series", "diameter": "impactor diameter"}
+"""What each :data:`LEAVE` mode leaves out, in words."""
 
 
 def setup_of(dataset: Dataset, experiment_id: str) -> Setup:
@@ -104,16 +106,13 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
     predictive median and 94 % band and whether the measurement lies inside; per
     experiment the fraction inside, the first blow outside, the fit's verdict and
     the series left out of that fit."""
-    if leave not in LEAVE:
-        raise ValueError(f"unknown leave {leave!r}; use {', '.join(LEAVE)}")
     ids = list(experiment_ids or dataset.experiment_ids)
     rows, summary, fits = [], [], {}
     for exp_id in ids:
         left_out = left_out_with(dataset, exp_id, leave)
         if len(left_out) == len(dataset.experiment_ids):
-            what = "set-up" if leave == "setup" else "impactor diameter"
-            say(f"{exp_id}: not predicted (every series shares its {what}: nothing left "
-                "to fit)")
+            say(f"{exp_id}: not predicted (every series shares its {LEAVE_NAMES[leave]}: "
+                "nothing left to fit)")
             continue
         train = dataset
         for other in left_out:
@@ -185,5 +184,5 @@ def holdout_plot(per_blow: pd.DataFrame, path, leave: str = "setup"):
     return path
 
 
-__all__ = ["LEAVE", "SETUP_COLUMNS", "hold_out", "holdout_plot", "left_out_with",
-           "predict_series", "same_diameter", "same_setup", "setup_of", "without"]
+__all__ = ["LEAVE", "LEAVE_NAMES", "SETUP_COLUMNS", "hold_out", "holdout_plot",
+           "left_out_with", "predict_series", "same_diameter", "same_setup", "setup_of", "without"]
