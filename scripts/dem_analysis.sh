@@ -116,12 +116,11 @@ import sys
 from granular_hammer.data.schema import load_dataset
 from granular_hammer.paper import CONFINED_ABOVE
 data = load_dataset(sys.argv[1])
-t = data.experiments.assign(tube=data.confinement() >= CONFINED_ABOVE)
-d = t[~t["tube"]]["impactor_diameter_m"].round(6)
+beds = data.experiments[data.confinement() < CONFINED_ABOVE]
+d = beds["impactor_diameter_m"].round(6)
 counts = d.value_counts()
 if len(counts) > 1:
-    rare = counts.index[counts == counts.min()]
-    print(",".join(t[~t["tube"]]["experiment_id"][d.isin(rare)]))
+    print(",".join(beds["experiment_id"][d.isin(counts.index[counts == counts.min()])]))
 PY
 )
 if [ -n "$new_impactor" ]; then
