@@ -29,7 +29,10 @@ from granular_hammer.inference.problem import prepare
 KV, KZ_OPEN, KZ_TUBE, LAMBDA_OVER_D = 6.0, 15.0, 3.0, 0.4
 OPEN = ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2b_d50"]
 TUBES = ["fig4_dD30", "fig4_dD40"]
-SETTINGS = InferenceSettings(chains=2, warmup=200, draws=300, chain_method="vectorized",
+# warmup 400: after 200 the per-law fit's tau_K_z (near its funnel at 0) had R-hat
+# 1.08, ESS 23 and a divergence on an AVX2 machine (AMD EPYC) while it was clean on
+# an AVX-512 one: the last bits of BLAS differ between them; after 400, R-hat 1.01
+SETTINGS = InferenceSettings(chains=2, warmup=400, draws=300, chain_method="vectorized",
                              progress_bar=False, seed=1)
 
 

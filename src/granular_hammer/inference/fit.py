@@ -330,8 +330,11 @@ def _saddle_free(hessian, floor: float = 1.0, power: float = 1.0):
     definite, the curvature's scale in every direction, and the right sign where H
     has none; ``power=-1`` gives its inverse (exactly symmetric)."""
     eigenvalues, vectors = np.linalg.eigh(hessian)
-    scaled = vectors * np.maximum(np.abs(eigenvalues), floor) ** power
-    return 0.5 * (scaled @ vectors.T + vectors @ scaled.T)
+    product = (vectors * np.maximum(np.abs(eigenvalues), floor) ** power) @ vectors.T
+    # A + A.T is symmetric to the bit; the two products V S V^T and (V S V^T)^T
+    # computed apart are not (BLAS sums them in other orders), and SciPy's BFGS
+    # refuses a hess_inv0 that is not exactly symmetric (scipy.linalg.issymmetric).
+    return 0.5 * (product + product.T)
 
 
 def _mode_and_hessian(pot: _Potential, problem: Problem, start=None, newton_steps: int = 30):
