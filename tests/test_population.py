@@ -31,7 +31,7 @@ OPEN = ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2b_d50"]
 TUBES = ["fig4_dD30", "fig4_dD40"]
 # warmup 400: after 200 the per-law fit's tau_K_z (near its funnel at 0) had R-hat
 # 1.08, ESS 23 and a divergence on an AVX2 machine (AMD EPYC) while it was clean on
-# an AVX-512 one: the last bits of BLAS differ between them; after 400, R-hat 1.01
+# the earlier sessions' machine: their BLAS differ in the last bits; after 400, R-hat 1.01
 SETTINGS = InferenceSettings(chains=2, warmup=400, draws=300, chain_method="vectorized",
                              progress_bar=False, seed=1)
 

@@ -108,8 +108,8 @@ CHAINS = TINY_PROBLEM + textwrap.dedent("""
     assert draws["parallel"].shape == (4, 40)
     # The same chains: batched (vmap) and per-device (pmap) programs sum the whitening's
     # matrix-vector products in different orders; NUTS amplifies those last-bit
-    # differences over 80 iterations, to ~1e-5 on an AVX-512 machine and to 4e-3 on
-    # an AVX2 one (AMD EPYC). Independent chains differ by the posterior's width.
+    # differences over 80 iterations, to ~1e-5 on the earlier sessions' machine and to
+    # 4e-3 on an AVX2 one (AMD EPYC). Independent chains differ by the posterior's width.
     np.testing.assert_allclose(draws["parallel"], draws["vectorized"], rtol=2e-2)
     for other in (1, 2, 3):  # which the tolerance tells apart from the same chain
         assert np.max(np.abs(draws["vectorized"][other] / draws["vectorized"][0] - 1)) > 0.1
