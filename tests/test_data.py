@@ -20,8 +20,9 @@ from granular_hammer.data.schema import (
 )
 from granular_hammer.data.shipped import shipped_data_dir
 
-EXPERIMENTS = """experiment_id,impactor_diameter_m,impactor_mass_kg,hammer_mass_kg,drop_height_m,bulk_density_kg_m3,container_diameter_m,initial_depth_m,grain_material,note
-a,0.05,0.46,0.209,0.255,1550,,0.05,glass,first
+EXPERIMENTS = ("experiment_id,impactor_diameter_m,impactor_mass_kg,hammer_mass_kg,"
+               "drop_height_m,bulk_density_kg_m3,container_diameter_m,initial_depth_m,"
+               "grain_material,note\n") + """a,0.05,0.46,0.209,0.255,1550,,0.05,glass,first
 b,0.033,0.21,0.209,0.255,1550,0.1,0.05,glass,narrow
 """
 IMPACTS = """experiment_id,impact,depth_m,photo

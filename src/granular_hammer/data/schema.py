@@ -185,8 +185,9 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
     impact = _numeric(frame, path, "impact")
     for i, value in enumerate(impact):
         if value != round(value) or value < 1:
+            got = frame["impact"].iloc[i]
             raise DataError(path, _line(i), "impact",
-                            f"impact number must be an integer >= 1, got {frame['impact'].iloc[i]!r}")
+                            f"impact number must be an integer >= 1, got {got!r}")
         if value > MAX_IMPACT:
             raise DataError(path, _line(i), "impact",
                             f"impact number {frame['impact'].iloc[i]} is beyond the largest "
@@ -396,8 +397,8 @@ def summarize_dataset(dataset: Dataset) -> str:
         f"{to_mm(e['impactor_diameter_m'].max()):.0f} mm   "
         f"impactor mass m0: {to_g(e['impactor_mass_kg'].min()):.0f}-"
         f"{to_g(e['impactor_mass_kg'].max()):.0f} g",
-        f"  bulk density rho: {', '.join(f'{r:g}' for r in sorted(e['bulk_density_kg_m3'].unique()))}"
-        " kg/m3",
+        "  bulk density rho: "
+        f"{', '.join(f'{r:g}' for r in sorted(e['bulk_density_kg_m3'].unique()))} kg/m3",
         f"  impact energy E = m_i g h: {energy.min():.3g}-{energy.max():.3g} J",
         f"  confinement d/D: unbounded {int((confinement == 0).sum())}, "
         f"d/D < {walls}: {int(((confinement > 0) & (confinement < walls)).sum())}, "
@@ -410,7 +411,8 @@ def summarize_dataset(dataset: Dataset) -> str:
     for exp_id, n in counts.items():
         row = e.set_index("experiment_id").loc[exp_id]
         dd = "unbounded" if ratio[exp_id] == 0 else f"d/D={ratio[exp_id]:.2f}"
-        lines.append(f"    {exp_id:<{width}}  {n:4d} depths  d={to_mm(row['impactor_diameter_m']):.0f} mm"
+        lines.append(f"    {exp_id:<{width}}  {n:4d} depths"
+                     f"  d={to_mm(row['impactor_diameter_m']):.0f} mm"
                      f"  rho={row['bulk_density_kg_m3']:g}  h={to_mm(row['drop_height_m']):.0f} mm"
                      f"  {dd}")
     return "\n".join(lines)

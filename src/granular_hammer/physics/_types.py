@@ -8,4 +8,5 @@ Depths = Float[Array, " impacts"]
 BatchDepths = Float[Array, "experiments impacts"]
 Flag = Bool[Array, ""]
 
-__all__ = ["Array", "ArrayLike", "BatchDepths", "Bool", "Depths", "Flag", "Float", "Scalar", "ScalarLike"]
+__all__ = ["Array", "ArrayLike", "BatchDepths", "Bool", "Depths", "Flag", "Float", "Scalar",
+           "ScalarLike"]

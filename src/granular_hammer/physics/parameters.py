@@ -90,12 +90,14 @@ class Experiment(eqx.Module):
         return self.total_mass / (2.0 * inertial_prefactor * self.bulk_density
                                   * self.impactor_diameter**2)
 
-    def friction_time(self, inertial_prefactor: ScalarLike, friction_prefactor: ScalarLike) -> Array:
+    def friction_time(self, inertial_prefactor: ScalarLike,
+                      friction_prefactor: ScalarLike) -> Array:
         """T0 = sqrt(K_v d / (K_z g)) [s]."""
         return jnp.sqrt(inertial_prefactor * self.impactor_diameter
                         / (friction_prefactor * GRAVITY))
 
-    def crossover_depth(self, inertial_prefactor: ScalarLike, friction_prefactor: ScalarLike) -> Array:
+    def crossover_depth(self, inertial_prefactor: ScalarLike,
+                        friction_prefactor: ScalarLike) -> Array:
         """z_c = sqrt(3) v_i T0, depth scale of the linear-to-N^(1/3) crossover [m]."""
         return math.sqrt(3.0) * self.impact_velocity * self.friction_time(
             inertial_prefactor, friction_prefactor)
@@ -169,4 +171,5 @@ def stack_experiments(experiments: list[Experiment]) -> Experiment:
     return jax.tree.map(_stack, *experiments)
 
 
-__all__ = ["CONFINED_ABOVE", "GRAVITY", "Experiment", "ImpactorCannotStopError", "Prefactors", "stack_experiments"]
+__all__ = ["CONFINED_ABOVE", "GRAVITY", "Experiment", "ImpactorCannotStopError", "Prefactors",
+           "stack_experiments"]
