@@ -156,6 +156,30 @@ def test_mode_search_converges_on_many_clean_series():
     assert np.all(np.abs(z) < 4), z
 
 
+def test_saddle_free_inverse_is_what_scipy_s_bfgs_accepts():
+    """SciPy's BFGS refuses a hess_inv0 that is not symmetric to the bit
+    (scipy.linalg.issymmetric, then a Cholesky factor). On an AVX2 machine (AMD EPYC,
+    2026-12-17) V S V^T + (V S V^T)^T with the two products computed apart was not,
+    for 55 of these 140 matrices (and for the tiny campaign's 15 x 15 Hessian, which
+    failed every hierarchical fit there)."""
+    from scipy.linalg import cholesky, issymmetric
+
+    from granular_hammer.inference.fit import _saddle_free
+
+    rng = np.random.default_rng(0)
+    for n in range(2, 30):
+        for _ in range(5):
+            q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+            curvature = np.exp(rng.uniform(-3, 14, n)) * rng.choice([-1, 1], n)
+            hessian = (q * curvature) @ q.T
+            inverse = _saddle_free(0.5 * (hessian + hessian.T), power=-1.0)
+            assert issymmetric(inverse), n
+            cholesky(inverse)
+            # |H|^-1 with the eigenvalues floored at 1
+            expected = (q / np.maximum(np.abs(curvature), 1.0)) @ q.T
+            np.testing.assert_allclose(inverse, expected, atol=1e-9)
+
+
 def test_laplace_start_of_the_hierarchy_converges_on_clean_data():
     from granular_hammer.inference.fit import choose_parameterisation, laplace_start
 
