@@ -36,20 +36,36 @@ if [ "${1:-}" = --commit-restarts ]; then
 fi
 
 export OMP_NUM_THREADS=1
-.venv/bin/granular-hammer dem data/dem/spec.toml --out data/dem --threads 1 "$@" &
-dem=$!
+# A Python traceback on stderr if the process dies of a signal (where it crashed)
+export PYTHONFAULTHANDLER=1
+# A process killed by SIGSEGV or SIGABRT is started again (at most MAX_CRASHES times):
+# it resumes from the states and restarts on disk. Once, on 2026-12-17, the process
+# segfaulted right after finishing one series, before the next one's first blow; a
+# fresh process ran that series.
+MAX_CRASHES=${MAX_CRASHES:-3}
+crashes=0
 last_restarts=$SECONDS
-while kill -0 "$dem" 2>/dev/null; do
-    for _ in $(seq "$COMMIT_EVERY"); do kill -0 "$dem" 2>/dev/null || break; sleep 1; done
-    if [ $((SECONDS - last_restarts)) -ge "$RESTART_EVERY" ]; then
-        commit restarts
-        last_restarts=$SECONDS
-    else
-        commit
+while :; do
+    .venv/bin/granular-hammer dem data/dem/spec.toml --out data/dem --threads 1 "$@" &
+    dem=$!
+    while kill -0 "$dem" 2>/dev/null; do
+        for _ in $(seq "$COMMIT_EVERY"); do kill -0 "$dem" 2>/dev/null || break; sleep 1; done
+        if [ $((SECONDS - last_restarts)) -ge "$RESTART_EVERY" ]; then
+            commit restarts
+            last_restarts=$SECONDS
+        else
+            commit
+        fi
+    done
+    wait "$dem"; rc=$?
+    dem=
+    echo "campaign process ended with exit status $rc"
+    if { [ "$rc" -eq 139 ] || [ "$rc" -eq 134 ]; } && [ "$crashes" -lt "$MAX_CRASHES" ]; then
+        crashes=$((crashes + 1))
+        commit  # the small files; the restarts stay on disk for the new process
+        echo "started again after a crash ($crashes of at most $MAX_CRASHES)"
+        continue
     fi
+    commit restarts
+    exit $rc
 done
-wait "$dem"; rc=$?
-dem=
-commit restarts
-echo "campaign process ended with exit status $rc"
-exit $rc
