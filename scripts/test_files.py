@@ -4,8 +4,9 @@ Used by ``scripts/test.sh`` (the README's test command) and ``.ci/run``. One pro
 per file: a single process compiling the whole suite's programs has crashed inside
 XLA's compiler (2026-12-15: SIGSEGV or SIGABRT after a few hundred compilations);
 every file alone passes. Files run side by side because most of a file's time is
-tracing and compiling, which uses one core: on two cores two files at a time take
-little more than half the time of one after another. Each file's output is printed
+tracing and compiling, which uses one core: on a 2-core machine (2026-12-17) the
+default suite took 767 s two files at a time against 1048 s one after another (the
+sampling tests use both cores, so not half). Each file's output is printed
 whole when it ends, the longest files are started first, and the exit status is
 non-zero when any file failed (exit 5, nothing collected, counts as passed).
 
@@ -37,12 +38,7 @@ NOTHING_COLLECTED = 5
 
 
 def default_jobs() -> int:
-    env = os.environ.get("TEST_JOBS", "").strip()
-    if env:
-        jobs = int(env)
-        if jobs < 1:
-            raise SystemExit(f"TEST_JOBS must be a positive integer, got {env!r}")
-        return jobs
+    """The cores this process may use, at most 4."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -58,12 +54,15 @@ def ordered(files: list[Path]) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("files", nargs="*", type=Path)
-    parser.add_argument("--jobs", type=int, default=None)
+    parser.add_argument("--jobs", default=os.environ.get("TEST_JOBS", "").strip() or None)
     parser.add_argument("--marker", default="not slow", help="pytest -m expression")
     args = parser.parse_args(argv)
-    jobs = args.jobs if args.jobs is not None else default_jobs()
+    try:
+        jobs = default_jobs() if args.jobs is None else int(args.jobs)
+    except ValueError:
+        jobs = 0
     if jobs < 1:
-        parser.error("--jobs must be at least 1")
+        parser.error(f"--jobs (or TEST_JOBS) must be a positive integer, got {args.jobs!r}")
     files = args.files or sorted((ROOT / "tests").glob("test_*.py"))
     files = ordered(files)
     lock = threading.Lock()
