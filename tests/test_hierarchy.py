@@ -143,7 +143,7 @@ def test_mode_search_converges_on_many_clean_series():
 
     settings = InferenceSettings()
     problem = prepare(_regime_campaign())
-    model = bound_model(Priors(), "separate", settings.lambda_mode,
+    model = bound_model(Priors(), "none", settings.lambda_mode,
                         solver_for(settings, problem), settings.noise, True, False)
     pot = _potential(model, problem, 0)
     x, hessian, converged = _mode_and_hessian(pot, problem)
@@ -215,6 +215,29 @@ def test_hierarchy_s_mode_search_starts_from_the_no_pooling_fit_for_any_seed():
     np.testing.assert_allclose(energies, energies[0], rtol=0, atol=1e-6)
 
 
+def test_pooling_decides_which_prefactors_are_latent():
+    """Complete pooling: population K only; none: each experiment's own K and no
+    spread; partial: spreads and per-experiment sites. Anything else (the boolean of
+    old) is refused by name."""
+    from granular_hammer.inference.model import bound_model
+
+    problem = prepare(_clean_campaign(n_experiments=3, n_impacts=15))
+    latent = {}
+    for pooling in ("partial", "complete", "none"):
+        with handlers.seed(rng_seed=0):
+            trace = handlers.trace(bound_model(pooling=pooling)).get_trace(
+                problem, likelihood=False)
+        latent[pooling] = {name for name, site in trace.items()
+                           if site["type"] == "sample" and not site["is_observed"]}
+    assert sites.LOG_K_V_EXPERIMENT in latent["none"] and sites.TAU_K_V_SIGNED not in latent["none"]
+    assert not any(name in latent["complete"] for name in (
+        sites.LOG_K_V_EXPERIMENT, sites.LOG_K_Z_EXPERIMENT, sites.EPS_K_V, sites.TAU_K_V_SIGNED))
+    assert {sites.TAU_K_V_SIGNED, sites.TAU_K_Z} <= latent["partial"]
+    for bad in (True, "separate"):
+        with pytest.raises(ValueError, match="unknown pooling"):
+            handlers.trace(handlers.seed(bound_model(pooling=bad), 0)).get_trace(problem)
+
+
 def test_unconstrained_start_is_initialize_models():
     """The compiled start equals numpyro's eager ``initialize_model`` (pooled, both
     hierarchies, no pooling)."""
@@ -226,9 +249,9 @@ def test_unconstrained_start_is_initialize_models():
 
     problem = prepare(_clean_campaign(n_experiments=3, n_impacts=15))
     centred = series_centres(problem, InferenceSettings())
-    for hierarchical, data in ((True, problem), (True, centred), (False, problem),
-                               ("separate", problem)):
-        model = bound_model(Priors(), hierarchical, "janssen", "closed_form", "process")
+    for pooling, data in (("partial", problem), ("partial", centred), ("complete", problem),
+                          ("none", problem)):
+        model = bound_model(Priors(), pooling, "janssen", "closed_form", "process")
         ref = initialize_model(jax.random.PRNGKey(0), model, model_args=(data,),
                                init_strategy=init_to_prior_bulk()).param_info.z
         new = unconstrained_start(model, data, 0)

@@ -123,7 +123,8 @@ def test_log_density_and_gradient_finite_over_prior_draws(tiny, hierarchical, no
     flat, unravel = ravel_pytree(info.param_info.z)
     potential = jax.jit(lambda x: info.potential_fn(unravel(x)))
     grad = jax.jit(jax.grad(lambda x: info.potential_fn(unravel(x))))
-    prior_model = bound_model(Priors(), hierarchical, noise=noise, observed=False)
+    prior_model = bound_model(Priors(), "partial" if hierarchical else "complete",
+                              noise=noise, observed=False)
     prior = Predictive(prior_model, num_samples=20)(jax.random.PRNGKey(1), problem)
     from numpyro.infer.util import unconstrain_fn
 

@@ -51,7 +51,7 @@ def _campaign(seed=2):
 
 
 def _experiment_kz(problem, population, values):
-    model = bound_model(hierarchical=False, friction_population=population)
+    model = bound_model(pooling="complete", friction_population=population)
     with numpyro.handlers.seed(rng_seed=0), numpyro.handlers.substitute(data=values):
         trace = numpyro.handlers.trace(model).get_trace(problem, likelihood=False)
     return trace, np.asarray(trace[sites.K_Z_EXPERIMENT]["value"])
@@ -76,7 +76,7 @@ def test_each_experiment_gets_its_population_s_mean():
     # the classic hierarchy (no data centring): each experiment's log K_z is drawn
     # around its population's mean
     assert problem.centre is None
-    model = bound_model(hierarchical=True, friction_population="per-law")
+    model = bound_model(pooling="partial", friction_population="per-law")
     with numpyro.handlers.seed(rng_seed=0), numpyro.handlers.substitute(data=values):
         trace = numpyro.handlers.trace(model).get_trace(problem, likelihood=False)
     loc = np.asarray(trace[sites.LOG_K_Z_EXPERIMENT]["fn"].loc)

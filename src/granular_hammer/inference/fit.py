@@ -81,7 +81,8 @@ def solver_for(settings: InferenceSettings, problem: Problem | None = None) -> s
 
 
 def _model_of(settings: InferenceSettings, priors: Priors, problem: Problem | None = None):
-    return bound_model(priors, settings.hierarchical, settings.lambda_mode,
+    return bound_model(priors, "partial" if settings.hierarchical else "complete",
+                       settings.lambda_mode,
                        solver_for(settings, problem), settings.noise, True,
                        settings.include_weight, settings.friction_population)
 
@@ -412,7 +413,7 @@ def _no_pooling(problem: Problem, settings: InferenceSettings,
     unconstrained values (the hierarchy's mode search starts from them)."""
     n_exp = problem.depth.shape[0]
     plain = replace(problem, centre=None, centre_precision=None)
-    model = bound_model(priors, "separate", settings.lambda_mode,
+    model = bound_model(priors, "none", settings.lambda_mode,
                         solver_for(settings, plain), settings.noise, True,
                         settings.include_weight)
     pot = _potential(model, plain, settings.seed)

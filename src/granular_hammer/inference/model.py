@@ -1,6 +1,6 @@
 """Priors and the numpyro model of a campaign.
 
-Hierarchical by default: population prefactors ``K_v``, ``K_z`` with log-normal
+Partially pooled (hierarchical) by default: population prefactors ``K_v``, ``K_z`` with log-normal
 priors; each experiment (a separate bed preparation) has its own
 ``log K ~ Normal(log K_pop, tau)`` with an inferred spread ``tau``, in one of two
 parameterisations of the same model: classic (K_z centred, K_v non-centred), or,
@@ -38,6 +38,11 @@ from granular_hammer.physics.laws import law_parameters
 from granular_hammer.physics.ode import SolverOptions
 
 NOISE_MODELS = ("measurement", "process")
+# How the experiments' prefactors are tied: "partial" (the hierarchy: each bed
+# preparation's log K drawn around the population's with an inferred spread),
+# "complete" (one K_v and one K_z for all) or "none" (each experiment's own under the
+# population priors: what the hierarchy's centring constants are estimated from).
+POOLINGS = ("partial", "complete", "none")
 FRICTION_POPULATIONS = ("shared", "per-law")
 
 
@@ -156,7 +161,8 @@ def _data_centred(name: str, mu, tau, centre, precision):
     return mu + d * offset + d * jnp.einsum("eij,ej->ei", lower, u)
 
 
-def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bool = True,
+def campaign_model(problem: Problem, priors: Priors = Priors(),
+                   pooling: Literal["partial", "complete", "none"] = "partial",
                    lambda_mode: Literal["janssen", "free"] = "janssen",
                    method: str = "closed_form", options: SolverOptions = SolverOptions(),
                    observed: bool = True, noise: Literal["measurement", "process"] = "measurement",
@@ -171,7 +177,9 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
     ``lambda^2 exp(z/lambda)``, the open beds' ``z^2``: not the same quantity), with the
     same spread ``tau_K_z``; otherwise the same as ``"shared"``. ``likelihood=False``:
     the prior alone, every latent site as with it (what a start point is read from,
-    without tracing and compiling the solver)."""
+    without tracing and compiling the solver). ``pooling``: see :data:`POOLINGS`."""
+    if pooling not in POOLINGS:
+        raise ValueError(f"unknown pooling {pooling!r}; use {', '.join(POOLINGS)}")
     n_exp = problem.depth.shape[0]
     log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
     log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
@@ -186,11 +194,11 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
         raise ValueError(f"unknown friction_population {friction_population!r}; use "
                          f"{' or '.join(FRICTION_POPULATIONS)}")
     log_kz_mu = log_kz  # each experiment's population mean of log K_z
-    if hierarchical != "separate" and splits_friction(problem, friction_population):
+    if pooling != "none" and splits_friction(problem, friction_population):
         log_kz_j = numpyro.sample(sites.LOG_K_Z_JANSSEN, dist.Normal(*priors.log_friction))
         numpyro.deterministic(sites.K_Z_JANSSEN, jnp.exp(log_kz_j))
         log_kz_mu = jnp.where(problem.confined, log_kz_j, log_kz)
-    if hierarchical == "separate":
+    if pooling == "none":
         # No pooling: each experiment's prefactors on their own, under the population
         # priors (used once per fit, for the centring constants of the hierarchy).
         with numpyro.plate("experiment", n_exp):
@@ -198,7 +206,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
                                           dist.Normal(*priors.log_inertial)))
             kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT,
                                           dist.Normal(*priors.log_friction)))
-    elif hierarchical and problem.centre is not None:
+    elif pooling == "partial" and problem.centre is not None:
         # Data-centred: both spreads signed (smooth through 0, where clean data put
         # them) and each experiment's log K parameterised relative to its conditional
         # posterior (see :func:`_data_centred`): non-centred where the spread is small
@@ -210,7 +218,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
             mu = jnp.stack(jnp.broadcast_arrays(log_kv, log_kz_mu), axis=-1)
             log_k_e = _data_centred(sites.EPS_K, mu, (tau_v, tau_z), centre, precision)
         kv_e, kz_e = jnp.exp(log_k_e[:, 0]), jnp.exp(log_k_e[:, 1])
-    elif hierarchical:
+    elif pooling == "partial":
         # Classic: K_z centred (pinned by each series when the preparations differ),
         # K_v non-centred with a signed spread (weakly identified per series: a
         # centred K_v with a vanishing spread is a funnel; on the replica (1 chain,
@@ -289,7 +297,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(), hierarchical: bo
 
 
 @functools.lru_cache(maxsize=32)
-def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
+def bound_model(priors: Priors = Priors(), pooling: str = "partial",
                 lambda_mode: str = "janssen", method: str = "closed_form",
                 noise: str = "process", observed: bool = True, include_weight: bool = False,
                 friction_population: str = "shared"):
@@ -298,11 +306,11 @@ def bound_model(priors: Priors = Priors(), hierarchical: bool = True,
     Cached, so that one configuration is one function object: compiled samplers
     and potentials (keyed on the function and the data's shapes) are reused.
     """
-    return functools.partial(campaign_model, priors=priors, hierarchical=hierarchical,
+    return functools.partial(campaign_model, priors=priors, pooling=pooling,
                              lambda_mode=lambda_mode, method=method, options=SolverOptions(),
                              observed=observed, noise=noise, include_weight=include_weight,
                              friction_population=friction_population)
 
 
-__all__ = ["FRICTION_POPULATIONS", "NOISE_MODELS", "Priors", "bound_model", "campaign_model",
-           "splits_friction"]
+__all__ = ["FRICTION_POPULATIONS", "NOISE_MODELS", "POOLINGS", "Priors", "bound_model",
+           "campaign_model", "splits_friction"]
