@@ -420,3 +420,44 @@ def test_command_line_sampler_defaults_are_the_settings_defaults():
     settings = cli._settings(args)
     for name in ("chains", "warmup", "draws", "seed", "hierarchy", "chain_method"):
         assert getattr(settings, name) == getattr(InferenceSettings(), name), name
+
+
+def test_a_divergent_fit_is_sampled_again_at_the_retry_target(tiny, monkeypatch):
+    """Divergences at ``target_accept`` (here one, marked on the real first run's
+    draws) send the fit through NUTS once more at ``retry_target_accept``; its draws
+    are the fit's, and a note says so. A clean run, or no retry target, samples once."""
+    from granular_hammer.inference import sampling
+
+    real, targets = sampling.run_nuts, []
+
+    def first_run_diverges(*args, **kwargs):
+        config = args[4]
+        targets.append(config.target_accept)
+        draws = real(*args, **kwargs)
+        if len(targets) == 1:
+            diverging = np.array(draws.diverging, copy=True)
+            diverging[0, 0] = True
+            draws = draws._replace(diverging=diverging)
+        return draws
+
+    monkeypatch.setattr(sampling, "run_nuts", first_run_diverges)
+    problem = prepare(tiny)
+    settings = InferenceSettings(chains=1, warmup=60, draws=60, hierarchical=False,
+                                 progress_bar=False)
+    fit = run_mcmc(problem, settings)
+    assert targets == [0.9, 0.95]
+    assert not fit.stats["diverging"].any()  # the second run's draws
+    assert ("1 of 60 draws divergent at target_accept 0.9: sampled again from the same start "
+            "at target_accept 0.95, 0 of 60 divergent; the fit is the second run") in fit.notes
+    targets.clear()
+    fit = run_mcmc(problem, InferenceSettings(chains=1, warmup=60, draws=60, hierarchical=False,
+                                              progress_bar=False, retry_target_accept=None))
+    assert targets == [0.9] and fit.stats["diverging"].sum() == 1
+    assert not any("sampled again" in note for note in fit.notes)
+
+
+def test_command_line_acceptance_defaults_are_the_settings():
+    from granular_hammer.cli import RETRY_TARGET_ACCEPT, TARGET_ACCEPT
+
+    assert TARGET_ACCEPT == InferenceSettings().target_accept
+    assert RETRY_TARGET_ACCEPT == InferenceSettings().retry_target_accept

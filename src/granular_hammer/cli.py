@@ -32,6 +32,9 @@ law, which ``--model`` places; a test keeps the two lists equal without importin
 here)."""
 MODEL_CHOICES = ("unbounded", "confined", "auto")
 HOLDOUT_LEAVE = ("setup", "series", "diameter")  # analysis.holdout.LEAVE, without JAX
+TARGET_ACCEPT, RETRY_TARGET_ACCEPT = 0.9, 0.95
+"""Defaults of ``--target-accept`` and ``--retry-target-accept``: those of
+``inference.fit.InferenceSettings``, without JAX (a test keeps them equal)."""
 MAX_HARDENING = 10.0
 """The largest |beta| that ``simulate --hardening`` accepts (the prior's sd is 1)."""
 
@@ -104,7 +107,7 @@ def _cmd_infer(args) -> int:
     from granular_hammer.viz.plots import pair_plot, posterior_predictive_plot
 
     settings = _settings(args, lambda_mode=args.lambda_mode, solver=args.solver,
-                         target_accept=args.target_accept, max_draws=args.max_draws)
+                         max_draws=args.max_draws)
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
           f"{settings.chains} chains x ({settings.warmup} warm-up + "
           f"{_draws_text(settings)} draws) "
@@ -126,7 +129,10 @@ def _cmd_infer(args) -> int:
           "compilation cache, mode search, sampling, summary)")
     from granular_hammer.data import results
 
-    out = results.write_fit(args.out, dataset, idata, table, diagnostics.verdict(), data_dir)
+    # the notes (the parameterisation chosen, a second run after divergences) stay
+    # with the verdict they explain
+    out = results.write_fit(args.out, dataset, idata, table,
+                            "\n".join((diagnostics.verdict(), *problem.notes)), data_dir)
     posterior_predictive_plot(idata, out / "posterior_predictive.png")
     pair_plot(idata, out / "pair.png")
     from granular_hammer.inference import sites
@@ -175,11 +181,41 @@ def _settings(args, **more):
                   hierarchical=getattr(args, "hierarchical", True), noise=args.noise,
                   hierarchy=getattr(args, "hierarchy", "auto"),
                   chain_method=args.chain_method, include_weight=args.weight,
-                  friction_population=getattr(args, "kz_population", "shared"))
+                  friction_population=getattr(args, "kz_population", "shared"),
+                  target_accept=args.target_accept, retry_target_accept=args.retry_target_accept)
     for name in ("model", "law"):
         if getattr(args, name, None) is not None and name not in more:
             common[name] = getattr(args, name)
     return InferenceSettings(**common, **more)
+
+
+def _acceptance(value: str) -> float:
+    """``--target-accept``: a number strictly between 0 and 1."""
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1, got {value!r}"
+                                         ) from None
+    if not 0.0 < number < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number between 0 and 1, got {value!r}")
+    return number
+
+
+def _retry_acceptance(value: str):
+    """``--retry-target-accept``: as ``--target-accept``, or ``none``."""
+    return None if value == "none" else _acceptance(value)
+
+
+def _add_acceptance_arguments(parser) -> None:
+    """``--target-accept`` and ``--retry-target-accept`` of a sampling command."""
+    parser.add_argument("--target-accept", type=_acceptance, default=TARGET_ACCEPT,
+                        help="NUTS's target acceptance probability (the step size's "
+                             f"adaptation; default {TARGET_ACCEPT:g})")
+    parser.add_argument("--retry-target-accept", type=_retry_acceptance,
+                        default=RETRY_TARGET_ACCEPT,
+                        help="a fit with divergences is sampled once more, from the same "
+                             "start, at this target (smaller steps) and keeps those draws "
+                             f"(default {RETRY_TARGET_ACCEPT:g}; none: never)")
 
 
 def _chains_used(settings) -> str:
@@ -555,7 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "filter); it contains the measurement-only model at scatter 0, so "
                           "the data decide how much scatter there is. measurement: "
                           "independent photo error only")
-    inf.add_argument("--target-accept", type=float, default=0.9)
+    _add_acceptance_arguments(inf)
     inf.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
                      default="parallel",
                      help="parallel (default): one CPU device per chain, run on threads "
@@ -602,6 +638,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="PSIS-LOO only (half the fits)")
     cmp_.add_argument("--no-hierarchical", dest="hierarchical", action="store_false")
     cmp_.add_argument("--noise", choices=["process", "measurement"], default="process")
+    _add_acceptance_arguments(cmp_)
     cmp_.add_argument("--chain-method", choices=["vectorized", "parallel", "sequential"],
                       default="parallel", help="as for infer")
     cmp_.add_argument("--weight", action="store_true",
@@ -669,6 +706,7 @@ def build_parser() -> argparse.ArgumentParser:
     hold.add_argument("--model", choices=MODEL_CHOICES, default="auto")
     hold.add_argument("--law", choices=LAW_CHOICES, default="lateral")
     hold.add_argument("--noise", choices=["process", "measurement"], default="process")
+    _add_acceptance_arguments(hold)
     hold.add_argument("--chains", type=int, default=4)
     hold.add_argument("--warmup", type=int, default=500)
     hold.add_argument("--draws", type=int, default=500)

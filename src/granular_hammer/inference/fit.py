@@ -62,6 +62,13 @@ class InferenceSettings:
     dense_mass: bool = True
     adapt_mass: bool = True  # in coordinates whitened by the Laplace covariance
     target_accept: float = 0.9
+    # A fit with divergences at target_accept is sampled once more, from the same start,
+    # at this target (smaller steps), and keeps those draws; the notes say so. None, or
+    # not above target_accept: never. Measured 2026-12-17 on the DEM campaign's
+    # leave-future-out refit (lateral+hardening, 7 series, first half): 101 divergences
+    # of 4800 at 0.9 (26.6 leapfrog steps per iteration), 2 of 3336 at 0.95 (46.7), 3
+    # of 4192 at 0.99 (94.7, the rest in the far tail of tau_K_z)
+    retry_target_accept: float | None = 0.95
     progress_bar: bool = True
     chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
     noise: Literal["measurement", "process"] = "process"
@@ -533,19 +540,37 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     chain_method = effective_chain_method(settings)
     auto = settings.draws == "auto"
     first = _first_auto_draws(settings) if auto else int(settings.draws)
-    config = SamplerConfig(settings.warmup, first, settings.target_accept,
-                           dense_mass=settings.dense_mass, adapt_mass=settings.adapt_mass)
     chol = sampling.whitening_factor(start.covariance, jnp.linalg.cholesky)
-    more = _until_converged(pot, problem, settings) if auto else None
-    draws = run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
-                     settings.seed, chain_method, progress=settings.progress_bar, more=more,
-                     max_draws=settings.max_draws, value_and_grad=pot.value_and_grad)
+
+    def sample(target_accept):
+        config = SamplerConfig(settings.warmup, first, target_accept,
+                               dense_mass=settings.dense_mass, adapt_mass=settings.adapt_mass)
+        more = _until_converged(pot, problem, settings) if auto else None
+        return run_nuts(pot.energy, problem, start.x, chol, config, settings.chains,
+                        settings.seed, chain_method, progress=settings.progress_bar, more=more,
+                        max_draws=settings.max_draws, value_and_grad=pot.value_and_grad)
+
+    draws = sample(settings.target_accept)
+    seconds = draws.seconds
+    retry = settings.retry_target_accept
+    divergent = int(np.sum(draws.diverging))
+    if divergent and retry is not None and retry > settings.target_accept:
+        if settings.progress_bar:
+            print(f"  {divergent} divergences at target_accept {settings.target_accept:g}: "
+                  f"sampling again at {retry:g}", file=sys.stderr, flush=True)
+        first_try = (f"{divergent} of {draws.diverging.size} draws divergent at "
+                     f"target_accept {settings.target_accept:g}")
+        draws = sample(retry)
+        seconds += draws.seconds
+        notes += (f"{first_try}: sampled again from the same start at target_accept "
+                  f"{retry:g}, {int(np.sum(draws.diverging))} of {draws.diverging.size} "
+                  "divergent; the fit is the second run",)
     values = constrained(pot, problem, draws.x.reshape((-1, draws.x.shape[-1])))
     samples = {k: np.asarray(v).reshape(draws.x.shape[:2] + np.shape(v)[1:])
                for k, v in values.items()}
     stats = {"diverging": draws.diverging, "num_steps": draws.num_steps,
              "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
-    return Fit(samples, stats, settings.noise, chain_method, draws.seconds,
+    return Fit(samples, stats, settings.noise, chain_method, seconds,
                draws.warmup_num_steps, settings.include_weight, notes)
 
 

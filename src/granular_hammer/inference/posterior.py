@@ -278,7 +278,8 @@ class Diagnostics:
                          "raise --draws or --chains")
         if self.divergences:
             lines.append("  divergences: the sampler met curvature it could not follow; raise "
-                         "--target-accept (e.g. 0.95) or try --no-hierarchical")
+                         "--target-accept and --retry-target-accept (e.g. 0.95 and 0.99) "
+                         "or try --no-hierarchical")
         for said in self.at_bound:
             lines.append(f"  {said}: the prior's bound, not the data, sets it (and a "
                          "sampler pressed against a bound mixes badly); widen the bound "
