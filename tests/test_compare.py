@@ -67,10 +67,13 @@ def test_compare_cli_writes_loo_and_lfo_tables(tmp_path, capsys):
     data = write_dataset(_data(), tmp_path / "data")
     out = tmp_path / "cmp"
     assert main(["compare", str(data), "--out", str(out), "--chains", "1", "--warmup", "80",
-                 "--draws", "80", "--no-hierarchical"]) == 0
+                 "--draws", "80", "--no-hierarchical", "--target-accept", "0.85",
+                 "--retry-target-accept", "none"]) == 0
     per = pd.read_csv(out / "comparison.csv", index_col=0)
     totals = pd.read_csv(out / "comparison_totals.csv")
     assert list(totals["model"]) == ["unbounded", "confined"]
+    # the command's sampler settings reach every fit and refit (no retry asked for)
+    assert totals["target_accept"].tolist() == totals["lfo_target_accept"].tolist() == [0.85] * 2
     for column in ("elpd_loo", "se", "p_loo", "elpd_lfo", "elpd_diff", "dse"):
         assert totals[column].notna().all(), column
     for column in ("loo_unbounded", "loo_confined", "lfo_unbounded", "lfo_confined",

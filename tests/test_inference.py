@@ -447,12 +447,15 @@ def test_a_divergent_fit_is_sampled_again_at_the_retry_target(tiny, monkeypatch)
     fit = run_mcmc(problem, settings)
     assert targets == [0.9, 0.95]
     assert not fit.stats["diverging"].any()  # the second run's draws
+    stats = to_inference_data(fit, problem).sample_stats
+    assert (stats.attrs["target_accept"], stats.attrs["divergences_before_retry"]) == (0.95, 1)
     assert ("1 of 60 draws divergent at target_accept 0.9: sampled again from the same start "
             "at target_accept 0.95, 0 of 60 divergent; the fit is the second run") in fit.notes
     targets.clear()
     fit = run_mcmc(problem, InferenceSettings(chains=1, warmup=60, draws=60, hierarchical=False,
                                               progress_bar=False, retry_target_accept=None))
     assert targets == [0.9] and fit.stats["diverging"].sum() == 1
+    assert (fit.target_accept, fit.divergences_before_retry) == (0.9, 0)
     assert not any("sampled again" in note for note in fit.notes)
 
 

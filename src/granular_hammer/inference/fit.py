@@ -504,6 +504,8 @@ class Fit(NamedTuple):
     warmup_num_steps: np.ndarray
     include_weight: bool = False
     notes: tuple = ()  # what the run chose on the data's behalf (printed by infer)
+    target_accept: float = 0.9  # of the run whose draws these are
+    divergences_before_retry: int = 0  # of a first run that diverged (0: one run)
 
 
 def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> Fit:
@@ -551,7 +553,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
                         max_draws=settings.max_draws, value_and_grad=pot.value_and_grad)
 
     draws = sample(settings.target_accept)
-    seconds = draws.seconds
+    seconds, target_accept, before = draws.seconds, settings.target_accept, 0
     retry = settings.retry_target_accept
     divergent = int(np.sum(draws.diverging))
     if divergent and retry is not None and retry > settings.target_accept:
@@ -561,7 +563,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
         first_try = (f"{divergent} of {draws.diverging.size} draws divergent at "
                      f"target_accept {settings.target_accept:g}")
         draws = sample(retry)
-        seconds += draws.seconds
+        seconds, target_accept, before = seconds + draws.seconds, retry, divergent
         notes += (f"{first_try}: sampled again from the same start at target_accept "
                   f"{retry:g}, {int(np.sum(draws.diverging))} of {draws.diverging.size} "
                   "divergent; the fit is the second run",)
@@ -571,7 +573,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     stats = {"diverging": draws.diverging, "num_steps": draws.num_steps,
              "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
     return Fit(samples, stats, settings.noise, chain_method, seconds,
-               draws.warmup_num_steps, settings.include_weight, notes)
+               draws.warmup_num_steps, settings.include_weight, notes, target_accept, before)
 
 
 def _first_auto_draws(settings: InferenceSettings) -> int:

@@ -74,6 +74,9 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
         coords=coords,
         dims={**dims, "depth": ["observation"]},
     )
+    # the sampler's settings that these draws came from (ArviZ keeps them with the stats)
+    idata.sample_stats.attrs.update({"target_accept": fit.target_accept,
+                                     "divergences_before_retry": fit.divergences_before_retry})
     experiment_of_obs = np.asarray(problem.experiment_ids)[rows]
     for group in ("posterior_predictive", "log_likelihood", "observed_data"):
         ds = idata[group].assign_coords(experiment_id=("observation", experiment_of_obs),
