@@ -67,7 +67,9 @@ class InferenceSettings:
     # not above target_accept: never. Measured 2026-12-17 on the DEM campaign's
     # leave-future-out refit (lateral+hardening, 7 series, first half): 101 divergences
     # of 4800 at 0.9 (26.6 leapfrog steps per iteration), 2 of 3336 at 0.95 (46.7), 3
-    # of 4192 at 0.99 (94.7, the rest in the far tail of tau_K_z)
+    # of 4192 at 0.99 (94.7, the rest in the far tail of tau_K_z). It is no cure for a
+    # funnel: the paper's law's refit, divergent at small tau_K_z, went from 6 of 1000
+    # to 14 (2 chains x 500; README)
     retry_target_accept: float | None = 0.95
     progress_bar: bool = True
     chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
