@@ -64,7 +64,9 @@ def _holdouts(out, lines):
                 f"{r.first_outside}  last {1e3 * r.last_depth_m:.1f} mm, predicted "
                 f"{1e3 * r.last_median_m:.1f} [{1e3 * r.last_lo_m:.1f}, {1e3 * r.last_hi_m:.1f}]"
                 f" ({off:+.0f} %)  fit ok {r.fit_ok}, r_hat {r.fit_max_r_hat:.3f}, "
-                f"divergences {r.fit_divergences}")
+                f"divergences {r.fit_divergences}"
+                + (f" at target_accept {r.fit_target_accept:g}"
+                   if "fit_target_accept" in r else ""))
 
 
 def _residuals(out, lines):

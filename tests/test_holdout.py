@@ -27,6 +27,8 @@ def test_held_out_series_inside_its_band_and_a_wrong_bed_outside():
     per_blow, summary = hold_out(same, settings, [held], draws=400, say=lambda _: None)
     assert summary.loc[0, "inside_fraction"] >= 0.8, summary
     assert len(per_blow) == 25 and np.all(per_blow["lo_m"] <= per_blow["hi_m"])
+    # the target acceptance the fit's draws were taken at (0.95 after a retry)
+    assert summary.loc[0, "fit_target_accept"] in (0.9, 0.95)
     _, summary = hold_out(wrong, settings, [held], draws=400, say=lambda _: None)
     assert summary.loc[0, "inside_fraction"] < 0.5, summary
     assert summary.loc[0, "last_depth_m"] < summary.loc[0, "last_lo_m"]  # it sank less
