@@ -20,9 +20,6 @@ import argparse
 import time
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
-
 import granular_hammer as gh  # noqa: F401  (float64)
 from granular_hammer.analysis import design
 from granular_hammer.data.replica import replica_experiments

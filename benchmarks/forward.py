@@ -171,11 +171,14 @@ def main():
                        reverse_mode=not big)
         d, c = rows["diffrax"], rows["closed_form"]
         line = (f"{n_exp:5d} exp x {n_imp:5d} impacts | per impact: diffrax fwd "
-                f"{d['forward_s'] / work * 1e6:8.3f} us, grad {d['gradient_s'] / work * 1e6:8.3f} us"
+                f"{d['forward_s'] / work * 1e6:8.3f} us, "
+                f"grad {d['gradient_s'] / work * 1e6:8.3f} us"
                 f" | closed form fwd {c['forward_s'] / work * 1e6:8.3f} us, grad "
                 f"{c['gradient_s'] / work * 1e6:8.3f} us | ratio diffrax/closed: fwd "
-                f"{d['forward_s'] / c['forward_s']:5.2f}, grad {d['gradient_s'] / c['gradient_s']:5.2f}"
-                f" | plain reverse-mode grad: diffrax {d['reverse_gradient_s'] / work * 1e6:.3f} us,"
+                f"{d['forward_s'] / c['forward_s']:5.2f}, "
+                f"grad {d['gradient_s'] / c['gradient_s']:5.2f}"
+                f" | plain reverse-mode grad: "
+                f"diffrax {d['reverse_gradient_s'] / work * 1e6:.3f} us,"
                 f" closed {c['reverse_gradient_s'] / work * 1e6:.3f} us")
         if "diffrax_stage_loop" in rows:
             loop = rows["diffrax_stage_loop"]

@@ -198,11 +198,12 @@ def main():
         print(f"scipy least_squares point fit: {point['seconds']:.1f} s "
               f"({point['evaluations']} model evaluations); K_v/K_z {point['K_v/K_z']:.4f} "
               f"± {point['K_v/K_z_sd']:.4f} (least-squares sd)", flush=True)
+        running = bayes['seconds_first_run'] - bayes['compile_seconds_first_run']
         print(f"ratio posterior / point fit: {bayes['seconds_first_run'] / point['seconds']:.2f}"
               f" with compilation (target <= 1); second run "
               f"{bayes['seconds_second_run'] / point['seconds']:.2f}; new process "
               f"{bayes['seconds_new_process_run'] / point['seconds']:.2f}; without any compiling "
-              f"{(bayes['seconds_first_run'] - bayes['compile_seconds_first_run']) / point['seconds']:.2f}")
+              f"{running / point['seconds']:.2f}")
         rows.append({"method": "scipy least_squares", **point})
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,8 @@ error, 3 % increment scatter) on unbounded replica set-ups. Each row is one
 chains, warm-up and draws), timed from the call to the summary: ``lateral`` with the
 closed form (the reference), ``lateral`` with diffrax (the same law through the
 integrator: what the integrator itself costs), ``lateral+tip`` and
-``lateral+hardening`` (closed form, one more parameter each) and ``power`` (no closed form: by quadrature of the solution's
+``lateral+hardening`` (closed form, one more parameter each) and ``power`` (no closed
+form: by quadrature of the solution's
 integral form, the default, and with diffrax; the Kalman filter's slope comes from
 the equation, so the solver is differentiated once, by the Jacobian).
 Every fit is run twice and the second (compiled) time is reported with the first;
