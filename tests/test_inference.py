@@ -418,7 +418,8 @@ def test_command_line_sampler_defaults_are_the_settings_defaults():
 
     args = cli.build_parser().parse_args(["infer", "data/replica", "--out", "unused"])
     settings = cli._settings(args)
-    for name in ("chains", "warmup", "draws", "seed", "hierarchy", "chain_method"):
+    for name in ("chains", "warmup", "draws", "seed", "hierarchy", "chain_method",
+                 "target_accept", "retry_target_accept"):
         assert getattr(settings, name) == getattr(InferenceSettings(), name), name
 
 
@@ -457,10 +458,3 @@ def test_a_divergent_fit_is_sampled_again_at_the_retry_target(tiny, monkeypatch)
     assert targets == [0.9] and fit.stats["diverging"].sum() == 1
     assert (fit.target_accept, fit.divergences_before_retry) == (0.9, 0)
     assert not any("sampled again" in note for note in fit.notes)
-
-
-def test_command_line_acceptance_defaults_are_the_settings():
-    from granular_hammer.cli import RETRY_TARGET_ACCEPT, TARGET_ACCEPT
-
-    assert TARGET_ACCEPT == InferenceSettings().target_accept
-    assert RETRY_TARGET_ACCEPT == InferenceSettings().retry_target_accept
