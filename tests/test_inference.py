@@ -18,7 +18,7 @@ from granular_hammer.data.schema import Dataset, write_dataset
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, _model_of, infer, run_mcmc
 from granular_hammer.inference.model import Priors, bound_model
-from granular_hammer.inference.posterior import Diagnostics, summarize, to_inference_data
+from granular_hammer.inference.posterior import Diagnostics, diagnose, summarize, to_inference_data
 from granular_hammer.inference.problem import prepare
 
 TRUE_KV, TRUE_KZ, TRUE_RATIO = 6.0, 15.0, 0.25  # lambda = 0.25 D where confined
@@ -448,8 +448,9 @@ def test_a_divergent_fit_is_sampled_again_at_the_retry_target(tiny, monkeypatch)
     fit = run_mcmc(problem, settings)
     assert targets == [0.9, 0.95]
     assert not fit.stats["diverging"].any()  # the second run's draws
-    stats = to_inference_data(fit, problem).sample_stats
-    assert (stats.attrs["target_accept"], stats.attrs["divergences_before_retry"]) == (0.95, 1)
+    idata = to_inference_data(fit, problem)  # the diagnostics read what the draws record
+    diagnostics = diagnose(idata, summarize(idata))
+    assert (diagnostics.target_accept, diagnostics.divergences_before_retry) == (0.95, 1)
     assert ("1 of 60 draws divergent at target_accept 0.9: sampled again from the same start "
             "at target_accept 0.95, 0 of 60 divergent; the fit is the second run") in fit.notes
     targets.clear()

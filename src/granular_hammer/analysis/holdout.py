@@ -147,8 +147,7 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
                         "confined_law": bool(confined), "fit_ok": diagnostics.ok,
                         "fit_max_r_hat": diagnostics.max_r_hat,
                         "fit_divergences": diagnostics.divergences,
-                        "fit_target_accept": idata.sample_stats.attrs.get("target_accept",
-                                                                          float("nan")),
+                        "fit_target_accept": diagnostics.target_accept,
                         "left_out": ",".join(left_out)})
         say(f"{exp_id}: {inside.mean():.0%} of {len(z)} blows inside the 94% band "
             f"(last blow: {to_mm(z[-1]):.1f} mm, predicted {to_mm(mid[k[-1]]):.1f} "

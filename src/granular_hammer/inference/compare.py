@@ -164,7 +164,7 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
                "pareto_k_over_0.7": int(np.sum(np.asarray(loo.pareto_k) > 0.7)),
                "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences,
                "at_prior_bound": "; ".join(diagnostics.at_bound),
-               "target_accept": idata.sample_stats.attrs.get("target_accept", float("nan"))}
+               "target_accept": diagnostics.target_accept}
         # the law's own parameter (n of the power law, K_p of the tip pressure, beta of
         # the history term)
         extra = next((name for name in (sites.EXPONENT, sites.TIP, sites.HARDENING)
@@ -184,8 +184,7 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
             row["lfo_divergences"] = past_diag.divergences
             row["lfo_max_r_hat"] = past_diag.max_r_hat
             row["lfo_at_prior_bound"] = "; ".join(past_diag.at_bound)
-            row["lfo_target_accept"] = past_idata.sample_stats.attrs.get("target_accept",
-                                                                         float("nan"))
+            row["lfo_target_accept"] = past_diag.target_accept
         totals.append(row)
     if len(models) == 2:
         a, b = models

@@ -504,10 +504,10 @@ class Fit(NamedTuple):
     chain_method: str
     seconds: float
     warmup_num_steps: np.ndarray
-    include_weight: bool = False
-    notes: tuple = ()  # what the run chose on the data's behalf (printed by infer)
-    target_accept: float = 0.9  # of the run whose draws these are
-    divergences_before_retry: int = 0  # of a first run that diverged (0: one run)
+    include_weight: bool
+    notes: tuple  # what the run chose on the data's behalf (printed by infer)
+    target_accept: float  # of the run whose draws these are
+    divergences_before_retry: int  # of a first run that diverged (0: one run)
 
 
 def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> Fit:

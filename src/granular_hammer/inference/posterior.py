@@ -242,6 +242,11 @@ class Diagnostics:
     non_finite: int = 0  # draws in which a judged parameter is NaN or infinite
     # parameters piled against a hard bound of their prior (:func:`at_prior_bounds`)
     at_bound: tuple[str, ...] = ()
+    # the sampler's target acceptance of the run whose draws these are (NaN where the
+    # InferenceData does not record it), and the divergences of a first run that was
+    # sampled again at a higher target (0: one run)
+    target_accept: float = float("nan")
+    divergences_before_retry: int = 0
 
     @property
     def ok(self) -> bool:
@@ -329,9 +334,12 @@ def diagnose(idata, table, bounds: dict | None = None) -> Diagnostics:
         if name in idata.posterior:
             values = np.asarray(idata.posterior[name])
             bad |= ~np.isfinite(values.reshape(values.shape[:2] + (-1,))).all(axis=2)
+    attrs = idata.sample_stats.attrs
     return Diagnostics(float(key["r_hat"].max()), float(key["ess_bulk"].min()),
                        float(key["ess_tail"].min()), divergences, n, int(bad.sum()),
-                       at_prior_bounds(idata.posterior, bounds or {}))
+                       at_prior_bounds(idata.posterior, bounds or {}),
+                       float(attrs.get("target_accept", float("nan"))),
+                       int(attrs.get("divergences_before_retry", 0)))
 
 
 __all__ = ["BOUND_BAND", "BOUND_SHARE", "PREDICTIVE_BAND", "Diagnostics", "at_prior_bounds",
