@@ -23,8 +23,9 @@
 #   OUT/holdout_diameter/: with two impactor diameters in the open beds, each series of
 #                   the rarer one predicted from a fit without its diameter (a new
 #                   impactor; lateral+hardening, per-law population)
-#   OUT/digest.txt, OUT/friction_scaling.csv: scripts/dem_digest.py, the numbers in one
-#                   text and the open beds' K_z against h and d over the draws
+#   OUT/digest.txt, OUT/series_table.md, OUT/friction_scaling.csv: scripts/dem_digest.py,
+#                   the numbers in one text, one row per series, and the open beds' K_z
+#                   against h and d over the draws
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (14.6-18 minutes with 6-7 series on one core

@@ -38,6 +38,7 @@ for f in holdout.csv holdout_summary.csv holdout.png; do
 done
 copy preparations.csv preparations.csv
 copy digest.txt digest.txt
+copy series_table.md series_table.md
 copy friction_scaling.csv friction_scaling.csv
 for d in holdout_preparation holdout_preparation_hardening; do
   copy "$d/holdout_summary.csv" "${d}_summary.csv"

@@ -6,9 +6,15 @@ how the open beds' K_z scales with the drop height (and with the impactor's diam
 once the campaign has two).
 
 Usage: .venv/bin/python scripts/dem_digest.py OUT
-Prints the digest and writes OUT/digest.txt and OUT/friction_scaling.csv (the
-regression of log K_z per experiment on log h and log d over the posterior draws,
-from the posteriors, which the kept record in data/dem/analysis does not hold).
+       .venv/bin/python scripts/dem_digest.py --table RECORD DATA
+Prints the digest and writes OUT/digest.txt, OUT/series_table.md (one row per series:
+its set-up, last depth, K_z under the paper's law and under lateral+hardening, the
+posterior predictive residuals and the hold-out under both) and
+OUT/friction_scaling.csv (the regression of log K_z per experiment on log h and log d
+over the posterior draws, from the posteriors, which the kept record in
+data/dem/analysis does not hold). With --table, only the series table, from a kept
+record (data/dem/analysis, whose files dem_analysis_keep.sh renames) and the data
+set it was computed on.
 """
 
 import sys
@@ -97,6 +103,79 @@ def _preparations(out, lines):
                      f"{d.iloc[-1]:+.2f}; bulk density ratio {g['bulk_density_ratio'].iloc[0]:.4f}")
 
 
+# each table's file in a dem_analysis.sh run folder and in the kept record
+SOURCES = {"fit": ("fit/summary.csv", "summary.csv"),
+           "hardening": ("fit_hardening/summary.csv", "summary_hardening.csv"),
+           "residuals": ("report/residuals.csv", "residuals.csv"),
+           "residuals_hardening": ("report_hardening/residuals.csv", "residuals_hardening.csv"),
+           "holdout": ("holdout/holdout_summary.csv", "holdout_summary.csv"),
+           "holdout_hardening": ("holdout_hardening/holdout_summary.csv",
+                                 "holdout_hardening_summary.csv")}
+
+
+def _read(folder, key, **kwargs):
+    for name in SOURCES[key]:
+        if (folder / name).exists():
+            return pd.read_csv(folder / name, **kwargs)
+    return None
+
+
+def series_table(folder, experiments):
+    """One markdown row per series of the analysis in ``folder`` (a run folder or the
+    kept record); ``experiments`` is the data set's experiments.csv as a frame."""
+    exps = experiments.set_index("experiment_id")
+    fits = {k: _read(folder, k, index_col=0) for k in ("fit", "hardening")}
+    residuals = {k: _read(folder, k) for k in ("residuals", "residuals_hardening")}
+    holdouts = {k: _read(folder, k) for k in ("holdout", "holdout_hardening")}
+    holdouts = {k: (v.set_index("experiment_id") if v is not None else None)
+                for k, v in holdouts.items()}
+
+    def kz(fit, exp_id):
+        row = f"K_z_experiment[{exp_id}]"
+        if fit is None or row not in fit.index:
+            return "-"
+        return f"{fit.loc[row, 'mean']:.3g} ± {fit.loc[row, 'sd']:.2g}"
+
+    def residual(table, exp_id):
+        if table is None:
+            return "-"
+        g = table[table["experiment_id"] == exp_id]
+        half = g[g["impact"] <= g["impact"].max() / 2]
+        return f"{1e3 * half['residual_m'].mean():+.1f}"
+
+    def held_out(table, exp_id):
+        if table is None or exp_id not in table.index:
+            return "-"
+        r = table.loc[exp_id]
+        return (f"{r.inside_fraction:.0%}, {100 * (r.last_median_m / r.last_depth_m - 1):+.0f} %"
+                + ("" if r.fit_ok else " (fit flagged)"))
+
+    head = ("| series | container | d (mm) | h (cm) | blows | z_N (mm) | K_z, paper's law | "
+            "K_z, lateral+hardening | residual, first half (mm): paper / hardening | "
+            "hold-out inside band, median off at the last blow: paper / hardening |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
+    source = residuals["residuals"]
+    if source is None:
+        return f"{folder}: no posterior predictive residuals (report/residuals.csv) to tabulate\n"
+    for exp_id in exps.index:
+        e = exps.loc[exp_id]
+        depths = source[source["experiment_id"] == exp_id]["depth_m"]
+        if not len(depths):  # a series that this analysis did not have
+            continue
+        D = e["container_diameter_m"]
+        container = f"tube D = {1e3 * D:.1f} mm" if np.isfinite(D) else "periodic"
+        last = f"{1e3 * depths.iloc[-1]:.2f}"
+        lines.append(
+            f"| `{exp_id}` | {container} | {1e3 * e['impactor_diameter_m']:.0f} | "
+            f"{1e2 * e['drop_height_m']:.0f} | {len(depths)} | {last} | "
+            f"{kz(fits['fit'], exp_id)} | {kz(fits['hardening'], exp_id)} | "
+            f"{residual(residuals['residuals'], exp_id)} / "
+            f"{residual(residuals['residuals_hardening'], exp_id)} | "
+            f"{held_out(holdouts['holdout'], exp_id)} / "
+            f"{held_out(holdouts['holdout_hardening'], exp_id)} |")
+    return "\n".join(lines) + "\n"
+
+
 def friction_scaling(out):
     """Least squares of log K_z_e on log h (and log d where it varies) over the open
     beds, once per posterior draw: the exponents' mean, sd and 94 % interval."""
@@ -145,10 +224,17 @@ def main(out):
                          f"[{r['hdi_3%']:.3f}, {r['hdi_97%']:.3f}]")
     text = "\n".join(lines) + "\n"
     (out / "digest.txt").write_text(text)
+    experiments = out / "fit" / "data" / "experiments.csv"
+    if experiments.exists():
+        (out / "series_table.md").write_text(series_table(out, pd.read_csv(experiments)))
     print(text, end="")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
+    if len(sys.argv) == 4 and sys.argv[1] == "--table":
+        print(series_table(Path(sys.argv[2]), pd.read_csv(Path(sys.argv[3]) / "experiments.csv")),
+              end="")
+    elif len(sys.argv) == 2:
+        main(sys.argv[1])
+    else:
         sys.exit(__doc__)
-    main(sys.argv[1])

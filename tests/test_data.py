@@ -275,3 +275,26 @@ def test_simulate_cli_reports_impactor_that_cannot_stop(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "never comes to rest" in err and "['a']" in err
     assert not out.exists()
+
+
+def test_the_dem_record_is_of_the_shipped_dem_data_and_its_series_table_rebuilds():
+    """data/dem/analysis (the kept record of scripts/dem_analysis.sh) was computed on
+    the depths data/dem ships: every series it holds has the data set's depths, blow
+    for blow, and its series table is what scripts/dem_digest.py makes of it."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent
+    record, data = root / "data" / "dem" / "analysis", root / "data" / "dem"
+    residuals = pd.read_csv(record / "residuals.csv")
+    impacts = pd.read_csv(data / "impacts.csv")
+    merged = residuals.merge(impacts, on=["experiment_id", "impact"], how="left",
+                             suffixes=("_record", "_data"))
+    assert merged["depth_m_data"].notna().all()
+    np.testing.assert_allclose(merged["depth_m_record"], merged["depth_m_data"], rtol=1e-5)
+    spec = importlib.util.spec_from_file_location("dem_digest", root / "scripts" / "dem_digest.py")
+    digest = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(digest)
+    table = digest.series_table(record, pd.read_csv(data / "experiments.csv"))
+    assert table == (record / "series_table.md").read_text()
+    assert table.count("\n| `dem_") == residuals["experiment_id"].nunique()
