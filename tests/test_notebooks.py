@@ -10,7 +10,7 @@ NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("[0-9][0-9]
 
 def test_notebooks_exist():
     assert [p.name for p in NOTEBOOKS] == ["01_quick_start.py", "02_paper_figures.py",
-                                          "03_confinement.py"]
+                                          "03_confinement.py", "04_virtual_experiments.py"]
 
 
 @pytest.mark.parametrize("notebook", NOTEBOOKS, ids=lambda p: p.stem)
