@@ -9,8 +9,8 @@
 # that hardens with the blows (`lateral+hardening`) to compare them. Plain-text
 # notebook (jupytext percent format); the test suite runs it with `NOTEBOOK_FAST=1`
 # (three series, twelve blows, tiny sampling), which shows the mechanics but not the
-# numbers: those come from the full run (`NOTEBOOK_FAST=0`, several minutes) or from
-# the kept record, `data/dem/analysis/`.
+# numbers: those come from the full run (`NOTEBOOK_FAST=0`, every series: 71 s on one
+# core on 2026-12-21) or from the kept record, `data/dem/analysis/`.
 
 # %%
 import json
