@@ -22,9 +22,10 @@ import numpy as np
 
 from granular_hammer.analysis.phenomenology import resistance_scaling
 from granular_hammer.data.schema import Dataset, load_dataset
-from granular_hammer.inference.compare import pointwise_loo
+from granular_hammer.inference.compare import pointwise_loo, truncate
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.posterior import predictive_residuals, residual_summary
+from granular_hammer.paper import CONFINED_ABOVE
 from granular_hammer.viz.plots import _pyplot, posterior_predictive_plot
 
 FAST = os.environ.get("NOTEBOOK_FAST", "0") == "1"
@@ -55,7 +56,7 @@ for exp_id, series in provenance["series"].items():
 # %%
 plt = _pyplot()
 fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
-confined = dict(zip(dem.experiment_ids, dem.confinement() >= 0.3, strict=True))
+confined = dict(zip(dem.experiment_ids, dem.confinement() >= CONFINED_ABOVE, strict=True))
 z0 = dem.experiments.set_index("experiment_id")["initial_depth_m"]
 for exp_id, g in dem.impacts.groupby("experiment_id", sort=False):
     n, advance = g["impact"].to_numpy(), 1e3 * (g["depth_m"].to_numpy() - z0[exp_id])
@@ -100,9 +101,11 @@ print(f"AIC: N^beta {blows.aic:.1f}, a prefactor per series {per_series.aic:.1f}
 # %%
 if FAST:
     keep = ["dem_d16_dD40_h06", "dem_d16_h03", "dem_d16_h12"]
-    impacts = dem.impacts[dem.impacts["experiment_id"].isin(keep) & (dem.impacts["impact"] <= 12)]
-    data = Dataset(dem.experiments[dem.experiments["experiment_id"].isin(keep)]
-                   .reset_index(drop=True), impacts.reset_index(drop=True), str(DEM))
+    three = Dataset(dem.experiments[dem.experiments["experiment_id"].isin(keep)]
+                    .reset_index(drop=True),
+                    dem.impacts[dem.impacts["experiment_id"].isin(keep)].reset_index(drop=True),
+                    str(DEM))
+    data, _ = truncate(three, 0.4)  # the first 12 of 30 blows
     options = dict(chains=2, warmup=60, draws=60, hierarchical=False, progress_bar=False)
 else:
     data, options = dem, dict(progress_bar=True)

@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from granular_hammer.inference.posterior import residual_summary
+
 ROWS = ["K_v", "K_z", "K_v/K_z", "lambda/D", "K_z_janssen", "beta", "n",
         "increment_scatter", "tau_K_v", "tau_K_z", "sigma_m"]
 FITS = ["fit", "fit_weight", "fit_hardening", "fit_per_law"]
@@ -57,6 +59,11 @@ def _comparisons(out, lines):
             lines.append(pd.read_csv(path).to_string(float_format=lambda x: f"{x:.2f}"))
 
 
+def _median_off(r):
+    """A hold-out summary row's median error after the last blow, in per cent."""
+    return 100 * (r.last_median_m / r.last_depth_m - 1)
+
+
 def _holdouts(out, lines):
     for folder in HOLDOUTS:
         path = out / folder / "holdout_summary.csv"
@@ -64,12 +71,11 @@ def _holdouts(out, lines):
             continue
         lines.append(f"--- {folder}")
         for _, r in pd.read_csv(path).iterrows():
-            off = 100 * (r.last_median_m / r.last_depth_m - 1)
             lines.append(
                 f"  {r.experiment_id:22s} inside {r.inside_fraction:.2f}  first outside "
                 f"{r.first_outside}  last {1e3 * r.last_depth_m:.1f} mm, predicted "
                 f"{1e3 * r.last_median_m:.1f} [{1e3 * r.last_lo_m:.1f}, {1e3 * r.last_hi_m:.1f}]"
-                f" ({off:+.0f} %)  fit ok {r.fit_ok}, r_hat {r.fit_max_r_hat:.3f}, "
+                f" ({_median_off(r):+.0f} %)  fit ok {r.fit_ok}, r_hat {r.fit_max_r_hat:.3f}, "
                 f"divergences {r.fit_divergences}"
                 + (f" at target_accept {r.fit_target_accept:g}"
                    if "fit_target_accept" in r else ""))
@@ -83,12 +89,10 @@ def _residuals(out, lines):
         table = pd.read_csv(path)
         lines.append(f"--- {folder}/residuals.csv (inside the 94 % band: "
                      f"{table['inside'].mean():.2f} of all depths)")
-        for exp_id, g in table.groupby("experiment_id", sort=False):
-            half = g[g["impact"] <= g["impact"].max() / 2]
-            lines.append(f"  {exp_id:22s} mean residual over the first half "
-                         f"{1e3 * half['residual_m'].mean():+.2f} mm, largest "
-                         f"{1e3 * g['residual_m'].abs().max():.2f} mm, inside "
-                         f"{g['inside'].mean():.2f}")
+        for _, r in residual_summary(table).iterrows():
+            lines.append(f"  {r.experiment_id:22s} mean residual over the first half "
+                         f"{1e3 * r.first_half_mean_m:+.2f} mm, largest "
+                         f"{1e3 * r.largest_abs_m:.2f} mm, inside {r.inside_fraction:.2f}")
 
 
 def _preparations(out, lines):
@@ -126,6 +130,11 @@ def series_table(folder, experiments):
     exps = experiments.set_index("experiment_id")
     fits = {k: _read(folder, k, index_col=0) for k in ("fit", "hardening")}
     residuals = {k: _read(folder, k) for k in ("residuals", "residuals_hardening")}
+    source = residuals["residuals"]
+    if source is None:
+        return f"{folder}: no posterior predictive residuals (report/residuals.csv) to tabulate\n"
+    first_half = {k: (residual_summary(v).set_index("experiment_id")["first_half_mean_m"]
+                      if v is not None else None) for k, v in residuals.items()}
     holdouts = {k: _read(folder, k) for k in ("holdout", "holdout_hardening")}
     holdouts = {k: (v.set_index("experiment_id") if v is not None else None)
                 for k, v in holdouts.items()}
@@ -136,27 +145,20 @@ def series_table(folder, experiments):
             return "-"
         return f"{fit.loc[row, 'mean']:.3g} ± {fit.loc[row, 'sd']:.2g}"
 
-    def residual(table, exp_id):
-        if table is None:
-            return "-"
-        g = table[table["experiment_id"] == exp_id]
-        half = g[g["impact"] <= g["impact"].max() / 2]
-        return f"{1e3 * half['residual_m'].mean():+.1f}"
+    def residual(means, exp_id):
+        return "-" if means is None else f"{1e3 * means[exp_id]:+.1f}"
 
     def held_out(table, exp_id):
         if table is None or exp_id not in table.index:
             return "-"
         r = table.loc[exp_id]
-        return (f"{r.inside_fraction:.0%}, {100 * (r.last_median_m / r.last_depth_m - 1):+.0f} %"
+        return (f"{r.inside_fraction:.0%}, {_median_off(r):+.0f} %"
                 + ("" if r.fit_ok else " (fit flagged)"))
 
     head = ("| series | container | d (mm) | h (cm) | blows | z_N (mm) | K_z, paper's law | "
             "K_z, lateral+hardening | residual, first half (mm): paper / hardening | "
             "hold-out inside band, median off at the last blow: paper / hardening |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
-    source = residuals["residuals"]
-    if source is None:
-        return f"{folder}: no posterior predictive residuals (report/residuals.csv) to tabulate\n"
     for exp_id in exps.index:
         e = exps.loc[exp_id]
         depths = source[source["experiment_id"] == exp_id]["depth_m"]
@@ -169,8 +171,8 @@ def series_table(folder, experiments):
             f"| `{exp_id}` | {container} | {1e3 * e['impactor_diameter_m']:.0f} | "
             f"{1e2 * e['drop_height_m']:.0f} | {len(depths)} | {last} | "
             f"{kz(fits['fit'], exp_id)} | {kz(fits['hardening'], exp_id)} | "
-            f"{residual(residuals['residuals'], exp_id)} / "
-            f"{residual(residuals['residuals_hardening'], exp_id)} | "
+            f"{residual(first_half['residuals'], exp_id)} / "
+            f"{residual(first_half['residuals_hardening'], exp_id)} | "
             f"{held_out(holdouts['holdout'], exp_id)} / "
             f"{held_out(holdouts['holdout_hardening'], exp_id)} |")
     return "\n".join(lines) + "\n"

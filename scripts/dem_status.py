@@ -25,8 +25,7 @@ SERIES_HEADER = "| series | bed | blows | status | z0 -> z_N (mm) | s per blow |
 BEDS_HEADER = "| bed | grains | packing fraction | pour and settling (s of one core) |"
 
 
-def series_table(data: Path) -> list[str]:
-    provenance = json.loads((data / "provenance.json").read_text())
+def series_table(data: Path, provenance: dict) -> list[str]:
     experiments = pd.read_csv(data / "experiments.csv").set_index("experiment_id")
     impacts = pd.read_csv(data / "impacts.csv")
     spec = data / "spec.toml"
@@ -46,8 +45,7 @@ def series_table(data: Path) -> list[str]:
     return lines
 
 
-def beds_table(data: Path) -> list[str]:
-    provenance = json.loads((data / "provenance.json").read_text())
+def beds_table(provenance: dict) -> list[str]:
     lines = [BEDS_HEADER, "|---|---|---|---|"]
     for name, bed in provenance["beds"].items():
         measured = bed.get("measured") or {}
@@ -59,8 +57,7 @@ def beds_table(data: Path) -> list[str]:
     return lines
 
 
-def cost_line(data: Path) -> str:
-    provenance = json.loads((data / "provenance.json").read_text())
+def cost_line(provenance: dict) -> str:
     cost = provenance["cost"]
     beds = sum((b.get("measured") or {}).get("wall_clock_s", 0.0)
                for b in provenance["beds"].values())
@@ -87,7 +84,8 @@ def main(argv=None) -> None:
     parser.add_argument("--write", action="store_true",
                         help="replace the two tables in DATA/README.md")
     args = parser.parse_args(argv)
-    series, beds = series_table(args.data), beds_table(args.data)
+    provenance = json.loads((args.data / "provenance.json").read_text())
+    series, beds = series_table(args.data, provenance), beds_table(provenance)
     if args.write:
         readme = args.data / "README.md"
         text = replace_table(readme.read_text(), SERIES_HEADER, series, readme)
@@ -95,7 +93,7 @@ def main(argv=None) -> None:
         readme.write_text(text)
         print(f"wrote the status tables in {readme}")
     print("\n".join(series + [""] + beds + [""]))
-    print(cost_line(args.data))
+    print(cost_line(provenance))
 
 
 if __name__ == "__main__":
