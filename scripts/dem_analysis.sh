@@ -29,11 +29,11 @@
 #   OUT/fit_weight/ infer with the impactor's weight m g (the DEM has gravity on every
 #                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: ./scripts/dem_analysis.sh [OUT [DATA]]   (14.6-18 minutes with 6-7 series on one core
-# beside the campaign, 2026-12-16; 31.5 minutes with eight series, 2026-12-21; on session 22's
-# machine, where a DEM blow was 25 % slower, the steps up to the first hold-out alone took
-# 40 minutes at one core beside the campaign; most of it is the law comparison's refits
-# and the hold-outs, one fit per set-up). Each command is echoed with the UTC time it
-# started (PS4), so the log says what each step cost.
+# beside the campaign, 2026-12-16; 31.5 minutes with eight series (the eighth at 13 blows),
+# 2026-12-21; on session 22's machine, where a DEM step took 1.25-1.9 times as long, the
+# steps up to the first hold-out took 40 minutes at one core beside the campaign; most of
+# it is the law comparison's refits and the hold-outs, one fit per set-up). Each command
+# is echoed with the UTC time it started (PS4), so the log says what each step cost.
 # DATA (default data/dem): e.g. a copy of the folder taken while the campaign runs.
 set -euo pipefail
 PS4='+ $(date -u +%H:%M:%S) '
