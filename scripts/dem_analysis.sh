@@ -30,9 +30,12 @@
 #                   body; the paper's model leaves it out): how much the posterior moves
 # Usage: [LANES=1|2] ./scripts/dem_analysis.sh [OUT [DATA]]
 # LANES=2 (the default) runs the steps in two lanes of independent steps side by side,
-# one process each (a fit uses about one core), with each lane's log in
-# OUT/lane_{1,2}.log; LANES=1 runs them one after another (beside a DEM campaign on the
-# other core). Timings: 14.6-18 minutes with 6-7 series on one core beside the
+# one process each, with each lane's log in OUT/lane_{1,2}.log (a failed lane's tail
+# is printed at the end, once the other lane is done); LANES=1 runs them one after
+# another (beside a DEM campaign on the other core). On 2026-12-22, eight series of 30
+# blows, LANES=2 on both cores of session 23's machine: 44 minutes of wall clock and
+# 83 of CPU (lane 2 done after 34; the test suite ran beside it at lower priority for
+# its first 17 minutes). Earlier: 14.6-18 minutes with 6-7 series on one core beside the
 # campaign, 2026-12-16; 31.5 minutes with eight series (the eighth at 13 blows),
 # 2026-12-21; on session 22's machine, where a DEM step took 1.25-1.9 times as long, the
 # steps up to the first hold-out took 40 minutes at one core beside the campaign; most of
