@@ -155,12 +155,12 @@ else
   first=$!
   lane2 > "$OUT/lane_2.log" 2>&1 &
   second=$!
-  failed=""
-  wait "$first" || failed="$failed $OUT/lane_1.log"
-  wait "$second" || failed="$failed $OUT/lane_2.log"
-  if [ -n "$failed" ]; then
+  failed=()
+  wait "$first" || failed+=("$OUT/lane_1.log")
+  wait "$second" || failed+=("$OUT/lane_2.log")
+  if [ "${#failed[@]}" -gt 0 ]; then
     { set +x; } 2>/dev/null
-    for log in $failed; do echo "failed: $log"; tail -n 20 "$log"; done
+    for log in "${failed[@]}"; do echo "failed: $log"; tail -n 20 "$log"; done
     exit 1
   fi
 fi
