@@ -280,8 +280,8 @@ def test_simulate_cli_reports_impactor_that_cannot_stop(tmp_path, capsys):
 def test_the_dem_record_is_of_the_shipped_dem_data_and_its_series_table_rebuilds():
     """data/dem/analysis (the kept record of scripts/dem_analysis.sh) was computed on
     the depths data/dem ships: every series it holds has the data set's depths, blow
-    for blow, and its series table, shown in the README, is what scripts/dem_digest.py
-    makes of it."""
+    for blow, and its series table is what scripts/dem_digest.py makes of it (the
+    README no longer shows it: that campaign is not shown converged, issue 37)."""
     import importlib.util
     from pathlib import Path
 
@@ -298,5 +298,4 @@ def test_the_dem_record_is_of_the_shipped_dem_data_and_its_series_table_rebuilds
     spec.loader.exec_module(digest)
     table = digest.series_table(record, pd.read_csv(data / "experiments.csv"))
     assert table == (record / "series_table.md").read_text()
-    assert table in (root / "README.md").read_text()  # the README shows this record's table
     assert table.count("\n| `dem_") == residuals["experiment_id"].nunique()

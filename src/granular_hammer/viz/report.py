@@ -28,6 +28,7 @@ from granular_hammer.analysis.phenomenology import (
 )
 from granular_hammer.data import results
 from granular_hammer.data.schema import DataError, Dataset, load_dataset
+from granular_hammer.dem import measures
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE, ESTIMATES, scaling_amplitudes
 from granular_hammer.units import to_mm
@@ -236,6 +237,7 @@ def _virtual_experiments(dataset: Dataset, posterior) -> list[str]:
                                for k, v in series.items()])
         lines += ["Campaign status (series not `finished` are still being computed; their "
                   "depths so far are fitted):", "", _markdown_table(status), ""]
+    lines += _rebound_lines(dataset, provenance)
     geometry = _dem_geometry(dataset, provenance)
     if geometry is not None:
         lines += ["Geometry: how far each series stayed from the bed's floor and how wide its "
@@ -262,6 +264,58 @@ def _virtual_experiments(dataset: Dataset, posterior) -> list[str]:
     lines += ["The first blow, measured and from the model (closed form, no weight):", "",
               _markdown_table(_first_blows(dataset, None if posterior is None
                                            else posterior.summary)), ""]
+    return lines
+
+
+def _rebound_summary(dataset: Dataset, provenance: dict | None) -> pd.DataFrame | None:
+    """:func:`measures.rebound_summary` of a DEM data set from its provenance, or None
+    where the provenance lacks what it needs (deepest points, starting depths)."""
+    if provenance is None or not str(provenance.get("what", "")).startswith("virtual"):
+        return None
+    depths = {e: g.sort_values("impact")["depth_m"].to_numpy()
+              for e, g in dataset.impacts.groupby("experiment_id")}
+    try:
+        summary = measures.rebound_summary(measures.blow_table(provenance.get("series", {}),
+                                                               depths))
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return None
+    return None if summary.empty else summary
+
+
+def _elastic_series(dataset: Dataset) -> list[str]:
+    summary = _rebound_summary(dataset, _side_file(dataset, results.PROVENANCE))
+    if summary is None:
+        return []
+    return [f"`{e}`" for e in summary.loc[summary["elastic_dominated"], "experiment_id"]]
+
+
+def _rebound_lines(dataset: Dataset, provenance: dict) -> list[str]:
+    """Whether the blows were plastic: each series' late-blow rebound against its set
+    (:mod:`granular_hammer.dem.measures`), and what follows when they were not; then
+    whether the campaign was shown converged (a ``convergence`` record in its
+    provenance)."""
+    summary = _rebound_summary(dataset, provenance)
+    if summary is None:
+        lines = ["Rebound against set: not recorded (the provenance has no deepest "
+                 "points or starting depths).", ""]
+    else:
+        lines = ["Rebound against set over the last third of each series (the rebound: "
+                 "deepest point of a blow minus its rest depth; the set: what the blow added "
+                 "to the rest depth):", "", measures.rebound_markdown(summary), ""]
+        elastic = int(summary["elastic_dominated"].sum())
+        if elastic:
+            lines += [f"**{elastic} of {len(summary)} series are dominated by elastic "
+                      f"rebound** (median rebound/set above {measures.ELASTIC_ABOVE:g}): "
+                      "their late blows mostly bounce. An energy balance on their depths "
+                      "(section 4) books each blow's whole energy as plastic work, which "
+                      "such a bounce denies, and their rest depths depend on how each "
+                      "bounce is brought to rest.", ""]
+    if not provenance.get("convergence"):
+        lines += ["**This campaign is not shown converged** in its numerical parameters "
+                  "(contact stiffness, the damping that ends a blow, the box): its "
+                  "`provenance.json` names no convergence study. What the fits below say "
+                  "about the resistance (a hardening with the blows) and about which law "
+                  "wins is open, not a finding, until one exists.", ""]
     return lines
 
 
@@ -327,6 +381,12 @@ def _resistance_section(spans: pd.DataFrame | None, dataset: Dataset, written) -
                      "n per span": " -> ".join(_fmt(v, digits=2) for v in exponents[1:])})
     lines += [_markdown_table(pd.DataFrame(rows)), "",
               f"![resistance]({written['resistance_figure'].name})", ""]
+    elastic = _elastic_series(dataset)
+    if elastic:
+        lines += [f"**Not a resistance for {', '.join(elastic)}**: their late blows are "
+                  "dominated by elastic rebound (the virtual-experiment section's table), so "
+                  "the energy of a blow is not spent on its set, and this balance, with the "
+                  "depth-or-blows fit below, does not measure what resists them.", ""]
     for label, keep, expected in (
             ("unbounded", lambda r: r < CONFINED_ABOVE, "the lateral law: 2"),
             ("confined", lambda r: r >= CONFINED_ABOVE,

@@ -1,0 +1,147 @@
+"""What a DEM blow measured, and whether it was plastic: rebound against set.
+
+A blow's *set* is what it adds to the rest depth, ``z_N - z_(N-1)``; its *rebound*
+is how far the tip came back up from the deepest point it reached during the blow
+(``deepest_m`` in a series' state) to where it finally rests (``depths_m``). Where
+the rebound is large against the set, most of the blow's energy was stored and
+given back (or dissipated) elastically, not spent on moving grains out of the way:
+the energy balance ``E = F Delta z`` that reads a resistance off the sets is then
+wrong, and the rest depth depends on how the bounce is brought to rest (the
+protocol's damping). :func:`blow_table` and :func:`rebound_summary` compute both from
+a campaign's own records (``provenance.json`` beside the data set, or the states),
+so that nothing quoted about it is copied by hand.
+
+Where a blow also recorded the force of the grains on the impactor
+(:mod:`granular_hammer.dem.blow`), the table carries it: peak force, the force at the
+deepest point, the impulse and the work of the loading phase, the work given back
+on unloading, and the free surface near the impactor after the blow (heave).
+
+Nothing here imports JAX or the DEM engine.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+LATE_FRACTION = 1.0 / 3.0
+"""The late blows of a series: its last third (blows ``N - N // 3 + 1`` to ``N``)."""
+ELASTIC_ABOVE = 1.0
+"""A series whose late blows have a median rebound/set above this is elastic-dominated."""
+
+FORCE_FIELDS = ("peak_force_n", "force_at_deepest_n", "impulse_loading_n_s", "work_loading_j",
+                "work_returned_j", "surface_near_m", "surface_far_m")
+"""Per-blow records of the force measurement, where the campaign's blows have them."""
+
+
+def blow_table(states: dict[str, dict], depths: dict[str, np.ndarray] | None = None
+               ) -> pd.DataFrame:
+    """One row per blow of every series: rest depth, set, deepest point, rebound,
+    rebound/set, penetration time and, where recorded, the force measurement.
+
+    ``states`` maps a series id to its state (``state/<id>/state.json``) or to its
+    entry in ``provenance.json`` (which leaves out ``depths_m``; give the depths
+    then as ``depths``, e.g. from ``impacts.csv``). Depths in metres below the free
+    surface before the impactor went in; the set of blow 1 is taken from the
+    starting depth ``surface_m - tip0_z_m``."""
+    rows = []
+    for series, state in states.items():
+        z = np.asarray(state["depths_m"] if depths is None or series not in depths
+                       else depths[series], float)
+        deepest = np.asarray(state.get("deepest_m", []), float)
+        n = min(len(z), len(deepest)) if len(deepest) else len(z)
+        if n == 0:
+            continue
+        z0 = float(state["surface_m"]) - float(state["tip0_z_m"])
+        previous = np.r_[z0, z[: n - 1]]
+        penetration = state.get("penetration_seconds", [])
+        for k in range(n):
+            row = {"experiment_id": series, "blow": k + 1, "depth_m": z[k],
+                   "set_m": z[k] - previous[k],
+                   "deepest_m": deepest[k] if len(deepest) else math.nan,
+                   "penetration_s": penetration[k] if k < len(penetration) else math.nan}
+            row["rebound_m"] = row["deepest_m"] - z[k]
+            row["rebound_over_set"] = (row["rebound_m"] / row["set_m"] if row["set_m"] > 0
+                                       else math.inf)
+            for name in FORCE_FIELDS:
+                values = state.get(name, [])
+                row[name] = values[k] if k < len(values) and values[k] is not None else math.nan
+            if math.isfinite(row["surface_near_m"]):
+                row["heave_m"] = row["surface_near_m"] - float(state["surface_m"])
+            else:
+                row["heave_m"] = math.nan
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def late_blows(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
+    """The rows of each series' last ``fraction`` of blows (at least one)."""
+    keep = []
+    for _, group in table.groupby("experiment_id", sort=False):
+        n = len(group)
+        keep.append(group.iloc[n - max(1, int(n * fraction)):])
+    return pd.concat(keep) if keep else table.iloc[:0]
+
+
+def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
+    """Per series, over its late blows (:func:`late_blows`): how many, the median
+    set and rebound [m], the median rebound/set, the share of blows whose rebound
+    exceeds the set, the median penetration time, and whether the series is
+    elastic-dominated (median rebound/set above :data:`ELASTIC_ABOVE`)."""
+    rows = []
+    for series, group in late_blows(table, fraction).groupby("experiment_id", sort=False):
+        ratio = group["rebound_over_set"].to_numpy(float)
+        rows.append({"experiment_id": series, "blows": f"{int(group['blow'].min())}-"
+                                                       f"{int(group['blow'].max())}",
+                     "median_set_m": float(np.median(group["set_m"])),
+                     "median_rebound_m": float(np.median(group["rebound_m"])),
+                     "median_rebound_over_set": float(np.median(ratio)),
+                     "share_rebound_above_set": float(np.mean(ratio > 1.0)),
+                     "median_penetration_s": float(np.nanmedian(group["penetration_s"]))
+                     if np.isfinite(group["penetration_s"]).any() else math.nan,
+                     "elastic_dominated": bool(np.median(ratio) > ELASTIC_ABOVE)})
+    return pd.DataFrame(rows)
+
+
+def rebound_markdown(summary: pd.DataFrame) -> str:
+    """:func:`rebound_summary` as the markdown table the README and the report show."""
+    lines = ["| series | late blows | median set (mm) | median rebound (mm) | "
+             "median rebound/set | blows with rebound > set | penetration (ms) |",
+             "|---|---|---|---|---|---|---|"]
+    for row in summary.itertuples(index=False):
+        lines.append(f"| `{row.experiment_id}` | {row.blows} | {1e3 * row.median_set_m:.3f} | "
+                     f"{1e3 * row.median_rebound_m:.2f} | {row.median_rebound_over_set:.1f} | "
+                     f"{100 * row.share_rebound_above_set:.0f} % | "
+                     f"{1e3 * row.median_penetration_s:.1f} |")
+    return "\n".join(lines)
+
+
+def read_states(folder) -> dict[str, dict]:
+    """The series states of a campaign folder (``state/<series>/state.json``), or,
+    where there are none, the series of its ``provenance.json`` with the depths
+    from its ``impacts.csv``."""
+    folder = Path(folder)
+    found = {p.parent.name: json.loads(p.read_text())
+             for p in sorted((folder / "state").glob("*/state.json"))}
+    if found:
+        return found
+    provenance = json.loads((folder / "provenance.json").read_text())
+    impacts = pd.read_csv(folder / "impacts.csv")
+    series = {}
+    for name, entry in provenance.get("series", {}).items():
+        rows = impacts[impacts["experiment_id"] == name].sort_values("impact")
+        series[name] = {**entry, "depths_m": rows["depth_m"].to_list()}
+    return series
+
+
+def folder_summary(folder, fraction: float = LATE_FRACTION) -> pd.DataFrame:
+    """:func:`rebound_summary` of a campaign folder (:func:`read_states`)."""
+    return rebound_summary(blow_table(read_states(folder)), fraction)
+
+
+__all__ = ["ELASTIC_ABOVE", "FORCE_FIELDS", "LATE_FRACTION", "blow_table", "folder_summary",
+           "late_blows", "read_states", "rebound_markdown", "rebound_summary"]

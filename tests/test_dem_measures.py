@@ -1,0 +1,72 @@
+"""Rebound against set, computed from a DEM campaign's own records."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granular_hammer.cli import main
+from granular_hammer.dem import measures
+
+ROOT = Path(__file__).parent.parent
+
+
+def _state(depths, deepest, z0=0.02, surface=0.1):
+    return {"depths_m": depths, "deepest_m": deepest, "surface_m": surface,
+            "tip0_z_m": surface - z0, "penetration_seconds": [0.01] * len(depths)}
+
+
+def test_blow_table_sets_and_rebounds_by_hand():
+    """Blow 1's set counts from the starting depth; rebound = deepest - rest."""
+    state = _state([0.025, 0.027, 0.0275], [0.026, 0.0285, 0.0285])
+    table = measures.blow_table({"s": state})
+    np.testing.assert_allclose(table["set_m"], [0.005, 0.002, 0.0005], atol=1e-15)
+    np.testing.assert_allclose(table["rebound_m"], [0.001, 0.0015, 0.001], atol=1e-15)
+    np.testing.assert_allclose(table["rebound_over_set"], [0.2, 0.75, 2.0], rtol=1e-9)
+    assert table["peak_force_n"].isna().all()  # not recorded by this state
+    summary = measures.rebound_summary(table)  # the last third of three blows: blow 3
+    row = summary.iloc[0]
+    assert row.blows == "3-3" and row.median_rebound_over_set == pytest.approx(2.0)
+    assert row.elastic_dominated and row.share_rebound_above_set == 1.0
+
+
+def test_a_blow_that_sets_nothing_has_an_infinite_ratio_and_a_plastic_series_is_not_flagged():
+    table = measures.blow_table({"s": _state([0.03, 0.03], [0.031, 0.0301])})
+    assert math.isinf(table["rebound_over_set"].iloc[1])
+    plastic = measures.blow_table({"p": _state([0.03, 0.035, 0.038], [0.0301, 0.0351, 0.0381])})
+    assert not measures.rebound_summary(plastic)["elastic_dominated"].iloc[0]
+
+
+def test_provenance_and_states_give_the_same_summary_and_the_readme_shows_it():
+    """The shipped campaign's rebound table, as the README prints it, is what the
+    package computes from the campaign's states; provenance.json + impacts.csv (what
+    `report` reads) give the same numbers."""
+    folder = ROOT / "data" / "dem"
+    from_states = measures.folder_summary(folder)
+    provenance = json.loads((folder / "provenance.json").read_text())
+    import pandas as pd
+
+    impacts = pd.read_csv(folder / "impacts.csv")
+    depths = {e: g.sort_values("impact")["depth_m"].to_numpy()
+              for e, g in impacts.groupby("experiment_id")}
+    from_provenance = measures.rebound_summary(measures.blow_table(provenance["series"],
+                                                                   depths))
+    merged = from_states.merge(from_provenance, on="experiment_id")
+    assert len(merged) == len(from_states) == 8
+    np.testing.assert_allclose(merged["median_rebound_over_set_x"],
+                               merged["median_rebound_over_set_y"], rtol=1e-6)
+    assert measures.rebound_markdown(from_states) in (ROOT / "README.md").read_text()
+    assert measures.rebound_markdown(from_states) in (folder / "README.md").read_text()
+    assert from_states["elastic_dominated"].all()
+
+
+def test_report_on_the_shipped_campaign_says_it_bounces_and_is_not_converged(tmp_path):
+    out = tmp_path / "report"
+    assert main(["report", str(ROOT / "data" / "dem"), "--out", str(out)]) == 0
+    page = (out / "report.md").read_text()
+    assert "8 of 8 series are dominated by elastic rebound" in page
+    assert "This campaign is not shown converged" in page
+    assert "Not a resistance for" in page
+    assert measures.rebound_markdown(measures.folder_summary(ROOT / "data" / "dem")) in page
