@@ -70,3 +70,29 @@ def test_report_on_the_shipped_campaign_says_it_bounces_and_is_not_converged(tmp
     assert "This campaign is not shown converged" in page
     assert "Not a resistance for" in page
     assert measures.rebound_markdown(measures.folder_summary(ROOT / "data" / "dem")) in page
+
+
+def test_the_blow_measurement_reads_a_constant_force_as_mechanics_says():
+    """A constant grain force F on a mass m thrown down at v_i stops it after
+    t = v_i / a (a = F/m - g), over v_i^2 / (2 a): impulse F t, work F v_i^2 / (2 a),
+    and the work equals the loss of kinetic plus potential energy (energy_check 1).
+    Then it rests on the grains (F = m g); the drag the protocol adds is removed."""
+    from granular_hammer.dem.blow import measure
+
+    m, g, v_i, force = 0.03, 9.81, 0.5, 3.0
+    a = force / m - g
+    stop = v_i / a
+    t = np.linspace(0.0, 3 * stop, 30001)
+    loading = t <= stop
+    v = np.where(loading, -v_i + a * t, 0.0)
+    z = np.where(loading, 0.05 - v_i * t + 0.5 * a * t**2, 0.05 - v_i**2 / (2 * a))
+    grains = np.where(loading, force, m * g)
+    drag = 0.7  # kg/s, on after the stop: the total force then holds -drag * v
+    total = grains - m * g - np.where(t > stop, drag * v, 0.0)
+    record = measure(np.column_stack([t, z, v, total]), m, g, drag, stop, v_i, t[-1])
+    assert record["z_deepest"] == pytest.approx(0.05 - v_i**2 / (2 * a), abs=1e-9)
+    assert record["impulse_loading_n_s"] == pytest.approx(force * stop, rel=1e-3)
+    assert record["work_loading_j"] == pytest.approx(force * v_i**2 / (2 * a), rel=1e-3)
+    assert record["energy_check"] == pytest.approx(1.0, abs=2e-3)
+    assert record["peak_force_n"] == pytest.approx(force)
+    assert record["work_returned_j"] == pytest.approx(0.0, abs=1e-9)

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from granular_hammer.dem import blow as blows
 from granular_hammer.dem import engine
 from granular_hammer.dem.spec import Campaign, Series, load_campaign
 
@@ -83,10 +84,14 @@ def material_settings(campaign: Campaign) -> dict:
 
 def run_settings(campaign: Campaign) -> dict:
     """What a series' blows depend on: the bed's settings and the end-of-blow rule."""
-    return {"material": material_settings(campaign),
-            "max_blow_time_s": campaign.max_blow_time_s,
-            "rest_speed_m_s": campaign.rest_speed_m_s,
-            "relaxation_time_s": campaign.relaxation_time_s}
+    settings = {"material": material_settings(campaign),
+                "max_blow_time_s": campaign.max_blow_time_s,
+                "rest_speed_m_s": campaign.rest_speed_m_s,
+                "relaxation_time_s": campaign.relaxation_time_s}
+    if campaign.rest_check_s > 0:  # recorded only when on: older states lack the keys
+        settings.update(rest_check_s=campaign.rest_check_s,
+                        rest_check_every=campaign.rest_check_every)
+    return settings
 
 
 def _check_settings(recorded: dict | None, wanted: dict, what: Path) -> None:
@@ -111,6 +116,35 @@ def _differences(recorded, wanted, prefix=""):
     return []
 
 
+def bed_geometry(bed) -> dict:
+    """What a prepared bed's shape and preparation depend on (``resettle_from`` only
+    where it is set: beds recorded before it existed have no such key)."""
+    geometry = asdict(bed)
+    if not geometry["resettle_from"]:
+        del geometry["resettle_from"]
+    return geometry
+
+
+def _resettle_source(campaign: Campaign, bed, scratch: Path) -> tuple[Path, dict]:
+    """The prepared bed that ``bed.resettle_from`` names (relative to the spec), as a
+    restart to settle again, and the progress that makes :func:`engine.prepare_bed`
+    do only that: the settling under this spec's contacts."""
+    source = Path(bed.resettle_from)
+    if not source.is_absolute():
+        source = Path(campaign.source).parent / source
+    info_path = source.with_name(source.name.removesuffix(".restart.gz") + ".json")
+    if not source.exists() or not info_path.exists():
+        raise FileNotFoundError(f"bed {bed.name!r}: resettle_from {bed.resettle_from!r} needs "
+                                f"{source} and {info_path}")
+    info = json.loads(info_path.read_text())
+    return _gunzip(source, scratch), {"phase": "settle", "poured_s": info["simulated_s"],
+                                      "settled_s": 0.0, "wall_clock_s": 0.0,
+                                      "box_top_m": info["box_top_m"],
+                                      "resettled_from": {"bed": str(bed.resettle_from),
+                                                         "settings": info.get("settings"),
+                                                         "surface_m": info["surface_m"]}}
+
+
 def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> dict:
     """The bed's measurements, preparing (pouring, settling) it first if needed.
     A bed prepared with other grains or contacts than the spec's is refused."""
@@ -122,7 +156,7 @@ def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> di
         if info_path.exists():
             info = json.loads(info_path.read_text())
             _check_settings(info.get("settings"), material_settings(campaign), info_path)
-            _check_settings(info.get("geometry"), asdict(campaign.beds[name]), info_path)
+            _check_settings(info.get("geometry"), bed_geometry(campaign.beds[name]), info_path)
             if restart.exists():
                 return info
         try:
@@ -164,7 +198,7 @@ def _prepare(campaign, name, info_path, restart, threads, say,
     bed = campaign.beds[name]
     folder = restart.parent
     settings = material_settings(campaign)
-    geometry = asdict(bed)
+    geometry = bed_geometry(bed)
     saves = _saved_pours(folder, name)
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
@@ -178,6 +212,10 @@ def _prepare(campaign, name, info_path, restart, threads, say,
             say(f"bed {name}: pour resumed from save {number} ({progress['phase']}, "
                 f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated, "
                 f"{progress['wall_clock_s']:.0f} s so far)")
+        elif bed.resettle_from:
+            number = 0
+            resume = _resettle_source(campaign, bed, scratch)
+            say(f"bed {name}: settling {bed.resettle_from} again under this spec's contacts")
         else:
             number = 0
             say(f"bed {name}: pouring and settling ({bed.shape}, {bed.width_m * 1e3:.0f} mm "
@@ -294,8 +332,8 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
                 if deadline is not None and time.time() > deadline:
                     break
                 try:
-                    depth = engine.blow(lmp, campaign, series, state)
-                except engine.BlowFailed as err:
+                    depth = blows.blow(lmp, campaign, series, state)
+                except blows.BlowFailed as err:
                     state["status"] = f"failed: {err}"
                     break
                 done_here += 1
@@ -391,12 +429,7 @@ def provenance(campaign: Campaign, states: dict) -> dict:
         "depth": "tip (lowest point of the body) below the bed's free surface measured "
                  "before the impactor went in, once impactor and grains are at rest",
         "rest": {"speed_m_s": campaign.rest_speed_m_s, "max_blow_s": campaign.max_blow_time_s,
-                 "relaxation": "after the impactor first stops going down, a viscous drag "
-                               f"on every body (damping time {campaign.relaxation_time_s} s) "
-                               "until the impactor moved less than "
-                               f"{engine.STILL_DISPLACEMENT} m in each of two consecutive "
-                               f"{engine.STILL_WINDOW} s windows with its speed below "
-                               "speed_m_s"},
+                 "relaxation": _rest_rule(campaign)},
         "beds": beds,
         "series": {sid: {k: v for k, v in s.items() if k not in ("depths_m", "bed_info")}
                    for sid, s in states.items()},
@@ -404,6 +437,16 @@ def provenance(campaign: Campaign, states: dict) -> dict:
                  + sum(b.get("measured", {}).get("wall_clock_s", 0.0) for b in beds.values()),
                  "blows": sum(s["blows_done"] for s in states.values())},
     }
+
+
+def _rest_rule(campaign: Campaign) -> str:
+    still = (f"until the impactor's height spanned less than {blows.STILL_DISPLACEMENT} m "
+             f"over each of two consecutive {blows.STILL_WINDOW} s windows with its speed "
+             "below speed_m_s")
+    if campaign.relaxation_time_s > 0:
+        return ("after the impactor first stops going down, a viscous drag on every body "
+                f"(damping time {campaign.relaxation_time_s} s) {still}")
+    return f"no drag: the grains' own dissipation (restitution, friction) {still}"
 
 
 def run_campaign(spec_path, out, only=None, threads: int = 1, max_blows: int | None = None,

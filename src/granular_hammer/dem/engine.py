@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granular_hammer.dem.blow import impact_velocity
 from granular_hammer.dem.spec import Bed, Campaign, Material, Series
 
 GRAVITY = 9.81
@@ -310,7 +311,9 @@ def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = 
                 "simulated_s": progress["poured_s"] + progress["settled_s"],
                 "wall_clock_s": spent_before + time.perf_counter() - started,
                 "box_top_m": top, "time_step_s": c["time_step"], "seed": bed.seed}
-        if resume is not None:
+        if "resettled_from" in progress:
+            info["resettled_from"] = progress["resettled_from"]
+        elif resume is not None:
             info["resumed_pour"] = True
         return info
     finally:
@@ -431,6 +434,10 @@ def _open_restart(restart: Path, bed: Bed, material: Material, top: float, log, 
     lmp.command("thermo 100000")
     lmp.command("variable vz equal vcm(imp,z)")
     lmp.command("variable zc equal xcm(imp,z)")
+    lmp.command("variable fz equal fcm(imp,z)")
+    # the shell's own spheres overlap: their forces on each other cancel in the rigid
+    # body's sum, so they are not computed
+    lmp.command(f"neigh_modify exclude type {IMPACTOR} {IMPACTOR}")
     return lmp
 
 
@@ -490,108 +497,6 @@ def resume_series(campaign: Campaign, series: Series, restart: Path, state: Seri
     """Open a series' restart file written after its last blow."""
     bed = campaign.beds[series.bed]
     return _open_restart(restart, bed, campaign.material, state["box_top_m"], log, threads)
-
-
-def impact_velocity(series: Series) -> float:
-    """``v_i = sqrt(2 g h) m_i / (m_0 + m_i)``: the hammer's momentum shared."""
-    m = series.impactor_mass_kg + series.hammer_mass_kg
-    return math.sqrt(2 * GRAVITY * series.drop_height_m) * series.hammer_mass_kg / m
-
-
-class BlowFailed(RuntimeError):
-    """The impactor did not come to rest within the allowed time."""
-
-
-RELAXATION_TIME = 0.01
-"""Default damping time [s] of the viscous drag on every body while the system comes to
-rest after a blow (the spec's ``relaxation_time_s``; see :func:`blow`)."""
-STILL_WINDOW = 5e-3
-"""[s]: the impactor is at rest when its position changed by less than
-:data:`STILL_DISPLACEMENT` over each of two consecutive windows this long."""
-STILL_DISPLACEMENT = 1e-6
-"""[m] (a mean speed of 0.2 mm/s over the window)."""
-
-
-def blow(lmp, campaign: Campaign, series: Series, state: SeriesState) -> float:
-    """One blow: the impactor (with the hammer's mass) leaves at ``v_i`` downwards
-    and penetrates, undamped, until it first stops going down; then the system comes
-    to rest under a viscous drag on every body (damping time ``relaxation_time_s`` of
-    the spec, :data:`RELAXATION_TIME` by default), until the impactor's position is
-    stable (less than :data:`STILL_DISPLACEMENT` over each of two windows of
-    :data:`STILL_WINDOW`) and
-    its speed below the spec's rest speed; the new tip depth below the initial free
-    surface is recorded in ``state`` with the blow's cost.
-
-    Why this rule: with soft contacts the bed is springy. The impactor rebounds from
-    its deepest point (0.5-0.8 mm in the 40 mm tube), and in a periodic bed the
-    column rings (a 25 ms oscillation of 0.1 mm and 3 cm/s that had not died out
-    after 0.4 s undamped). The lab waits 10-100 s between blows, so the depth it
-    measures is the static one. A strong drag (1 ms) froze the impactor near its
-    deepest point instead, in a state still pushed up by the bed: in the tube, one
-    blow after blow 14 ended 0.90 mm deeper under it, 0.62 mm under a 10 ms drag
-    judged by speed alone, and -0.15 mm (the previous, frozen state relaxed) after
-    0.8 s undamped, where the impactor had been still to 4 nm for 0.7 s. A weak drag
-    leaves the static equilibrium where it is; judging rest by the position, not the
-    speed, keeps an overdamped creep from passing for rest."""
-    material = campaign.material
-    dt = material.contact()["time_step"]
-    chunk = max(1, int(5e-4 / dt))
-    started = time.perf_counter()
-    lmp.command(f"velocity imp set 0 0 {-impact_velocity(series):.10g} units box")
-    lmp.command("fix body imp rigid single force * off off on torque * off off off")
-    steps = 0
-
-    def fail(speed):
-        lmp.command("unfix body")
-        raise BlowFailed(f"series {series.id!r}, blow {state['blows_done'] + 1}: the impactor "
-                         f"still moves at {speed:.3g} m/s after {campaign.max_blow_time_s} s")
-
-    deepest = float(lmp.extract_variable("zc"))
-    while True:  # penetration: until the impactor first stops going down
-        lmp.command(f"run {chunk} post no")
-        steps += chunk
-        vz = float(lmp.extract_variable("vz"))
-        deepest = min(deepest, float(lmp.extract_variable("zc")))
-        if vz >= 0.0 and steps * dt > 1e-3:
-            break
-        if steps * dt > campaign.max_blow_time_s:
-            fail(abs(vz))
-    penetration = steps * dt
-    grain_mass = material.grain_density_kg_m3 * math.pi / 6 * material.grain_diameter_m**3
-    gamma = grain_mass / campaign.relaxation_time_s
-    atom_mass = (series.impactor_mass_kg + series.hammer_mass_kg) / state["impactor_spheres"]
-    lmp.command(f"fix relax all viscous {gamma:.8g} scale {IMPACTOR} {atom_mass / grain_mass:.8g}")
-    window = max(1, int(STILL_WINDOW / dt))
-    still = 0
-    last = float(lmp.extract_variable("zc"))
-    while True:  # relaxation to rest
-        lmp.command(f"run {window} post no")
-        steps += window
-        z = float(lmp.extract_variable("zc"))
-        speed = abs(float(lmp.extract_variable("vz")))
-        still = still + 1 if (abs(z - last) < STILL_DISPLACEMENT
-                              and speed < campaign.rest_speed_m_s) else 0
-        last = z
-        if still >= 2:
-            break
-        if steps * dt > campaign.max_blow_time_s:
-            lmp.command("unfix relax")
-            fail(speed)
-    lmp.command("unfix relax")
-    lmp.command("unfix body")
-    xcm = float(lmp.extract_variable("zc"))
-    tip = state["tip0_z_m"] + (xcm - state["xcm0_z_m"])
-    depth = state["surface_m"] - tip
-    state["blows_done"] += 1
-    state["depths_m"].append(depth)
-    state["blow_seconds"].append(steps * dt)
-    state.setdefault("penetration_seconds", []).append(penetration)
-    # the deepest tip depth of the blow (sampled every 0.5 ms), before any rebound
-    state.setdefault("deepest_m", []).append(
-        state["surface_m"] - (state["tip0_z_m"] + (deepest - state["xcm0_z_m"])))
-    state["steps"].append(steps)
-    state["wall_clock_s"].append(time.perf_counter() - started)
-    return depth
 
 
 def tip_height(state: SeriesState) -> float:
@@ -718,7 +623,7 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
         lmp.close()
 
 
-__all__ = ["BlowFailed", "DemUnavailable", "POUR_S", "SETTLE_S", "SeriesState", "blow",
-           "drop_ball", "engine_version", "impact_velocity", "impactor_shell", "load_lammps",
+__all__ = ["DemUnavailable", "POUR_S", "SETTLE_S", "SeriesState",
+           "drop_ball", "engine_version", "impactor_shell", "load_lammps",
            "packing_fraction", "packing_near_impactor", "prepare_bed", "read_bodies",
            "repose_angle", "resume_series", "start_series", "surface_height", "tip_height"]

@@ -91,7 +91,8 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
     """Per series, over its late blows (:func:`late_blows`): how many, the median
     set and rebound [m], the median rebound/set, the share of blows whose rebound
     exceeds the set, the median penetration time, and whether the series is
-    elastic-dominated (median rebound/set above :data:`ELASTIC_ABOVE`)."""
+    elastic-dominated (median rebound/set above :data:`ELASTIC_ABOVE`). Rows in
+    the order of the series ids."""
     rows = []
     for series, group in late_blows(table, fraction).groupby("experiment_id", sort=False):
         ratio = group["rebound_over_set"].to_numpy(float)
@@ -104,7 +105,8 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
                      "median_penetration_s": float(np.nanmedian(group["penetration_s"]))
                      if np.isfinite(group["penetration_s"]).any() else math.nan,
                      "elastic_dominated": bool(np.median(ratio) > ELASTIC_ABOVE)})
-    return pd.DataFrame(rows)
+    frame = pd.DataFrame(rows)
+    return frame.sort_values("experiment_id", ignore_index=True) if rows else frame
 
 
 def rebound_markdown(summary: pd.DataFrame) -> str:

@@ -67,6 +67,10 @@ class Bed:
     width_m: float  # periodic box side, or the container's inner diameter D
     height_m: float  # fill height (grains poured for this height at phi ~ 0.6)
     seed: int = 1
+    resettle_from: str = ""
+    """A prepared bed to start from instead of pouring (``<bed>.restart.gz`` with its
+    ``<bed>.json`` beside it, the path relative to the spec): settled again under
+    this spec's contacts, so that several contact models share one preparation."""
 
     @property
     def container_diameter_m(self) -> float:
@@ -97,7 +101,9 @@ class Campaign:
     floor_margin_grains: float = 5.0  # a series stops when its tip is this close to the floor
     max_blow_time_s: float = 0.4  # a blow that has not come to rest by then is a failure
     rest_speed_m_s: float = 2e-3  # with a stable position (engine.blow): at rest
-    relaxation_time_s: float = 0.01  # damping time of the drag while coming to rest
+    relaxation_time_s: float = 0.01  # damping time of the drag to rest; 0: no drag
+    rest_check_s: float = 0.0  # > 0: every rest_check_every-th blow runs this much longer
+    rest_check_every: int = 5
 
 
 def _build(cls, table: dict, where: str):
@@ -171,6 +177,13 @@ def load_campaign(path) -> Campaign:
         raise SpecError(f"{path}: no [[series]] to run")
     run = raw.get("run", {})
     extra = _build(_RunOptions, run, f"{path} [run]")
+    for name in ("max_blow_time_s", "rest_speed_m_s", "rest_check_every"):
+        _positive(getattr(extra, name), f"{path} [run]", name)
+    for name in ("relaxation_time_s", "rest_check_s"):
+        value = getattr(extra, name)
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise SpecError(f"{path} [run]: {name} must be a number >= 0 (0: off), "
+                            f"got {value!r}")
     return Campaign(material, beds, tuple(series), str(path), **extra.__dict__)
 
 
@@ -180,6 +193,8 @@ class _RunOptions:
     max_blow_time_s: float = 0.4
     rest_speed_m_s: float = 2e-3
     relaxation_time_s: float = 0.01
+    rest_check_s: float = 0.0
+    rest_check_every: int = 5
 
 
 __all__ = ["Bed", "Campaign", "Material", "Series", "SpecError", "load_campaign"]
