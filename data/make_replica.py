@@ -8,7 +8,7 @@ from pathlib import Path
 
 import granular_hammer
 from granular_hammer.data import write_dataset, write_json
-from granular_hammer.replica import TRUTH, make_replica
+from granular_hammer.data.replica import TRUTH, make_replica
 
 
 def main() -> None:

@@ -2,7 +2,10 @@
 names file, row and column; round trip; the replica generator."""
 
 import shutil
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -217,6 +220,21 @@ def test_replica_generator_is_deterministic_and_matches_shipped_data():
                                atol=1e-12)
     shipped_truth = pd.read_csv(shipped_data_dir() / "truth_per_experiment.csv")
     np.testing.assert_allclose(truth["K_v"], shipped_truth["K_v"], rtol=1e-15)
+
+
+def test_make_replica_script_regenerates_the_shipped_files(tmp_path):
+    """``python data/make_replica.py`` (the command data/README.md gives) runs and
+    writes the shipped files again (depths to 1e-12 m, the rest unchanged)."""
+    script = Path(__file__).resolve().parents[1] / "data" / "make_replica.py"
+    subprocess.run([sys.executable, str(script), "--out", str(tmp_path)], check=True,
+                   capture_output=True, text=True)
+    shipped = shipped_data_dir()
+    for name in ("experiments.csv", "truth_per_experiment.csv", "truth.json"):
+        assert (tmp_path / name).read_text() == (shipped / name).read_text(), name
+    ours, theirs = pd.read_csv(tmp_path / "impacts.csv"), pd.read_csv(shipped / "impacts.csv")
+    pd.testing.assert_frame_equal(ours[["experiment_id", "impact"]],
+                                  theirs[["experiment_id", "impact"]])
+    np.testing.assert_allclose(ours["depth_m"], theirs["depth_m"], rtol=0, atol=1e-12)
 
 
 def test_noise_free_replica_equals_the_model():
