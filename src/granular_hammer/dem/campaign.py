@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from granular_hammer.dem import blow as blows
+from granular_hammer.dem import checkpoint as compacts
 from granular_hammer.dem import engine
 from granular_hammer.dem.spec import Campaign, Series, load_campaign
 
@@ -253,31 +254,38 @@ def _prepare(campaign, name, info_path, restart, threads, say,
 
 
 def _rewind_to_restart(state: dict, folder: Path, say) -> None:
-    """Make a running series' state match a restart file that exists.
+    """Make a running series' state match a file it can resume from.
 
-    The campaign script commits the large restart files less often than the small
-    state and data (a restart per blow in git would make the repository grow by
-    its size at every commit), so a checkout can hold a ``state.json`` that is some
-    blows ahead of the newest restart beside it. The state is then cut back to
-    the blow of that restart (every per-blow list truncated): the later blows are
-    recomputed from it, and nothing is resumed from a state it does not match."""
+    The campaign script commits the small state and data often, and a compact
+    checkpoint (:mod:`granular_hammer.dem.checkpoint`) at most once a session; the
+    full restart files stay out of git. A checkout can then hold a ``state.json``
+    that is some blows ahead of the newest file beside it that a series can resume
+    from (a restart ``blow_NNN.restart.gz`` or a checkpoint ``blow_NNN.compact.npz``).
+    The state is then cut back to that blow (every per-blow list truncated) and
+    names it: the later blows are recomputed from it, and nothing is resumed from a
+    state it does not match. A restart is preferred to a checkpoint of the same blow."""
     if state.get("restart") and (folder / state["restart"]).exists():
         return
-    found = sorted(int(p.name[5:8]) for p in folder.glob("blow_[0-9][0-9][0-9].restart.gz"))
-    found = [k for k in found if k <= state["blows_done"]]
+    done = state["blows_done"]
+    found = sorted((compacts.blow_of(p), p.name.endswith(".restart.gz"), p.name)
+                   for pattern in ("blow_[0-9][0-9][0-9].restart.gz",
+                                   f"blow_[0-9][0-9][0-9]{compacts.SUFFIX}")
+                   for p in folder.glob(pattern))
+    found = [f for f in found if f[0] <= done]
     if not found:
         raise CannotResume(
             f"{folder}: state.json names {state.get('restart')!r} after blow "
-            f"{state['blows_done']}, and no restart file of an earlier blow is there: "
-            "the series cannot be resumed (delete its folder to start it again)")
-    keep, done = found[-1], state["blows_done"]
+            f"{done}, and no restart file or compact checkpoint of an earlier blow is "
+            "there: the series cannot be resumed (delete its folder to start it again)")
+    keep, _, name = found[-1]
     for key, value in list(state.items()):
         if isinstance(value, list) and len(value) == done:
             state[key] = value[:keep]
     state["blows_done"] = keep
-    state["restart"] = f"blow_{keep:03d}.restart.gz"
-    say(f"{folder.name}: state after blow {done} but the newest restart is after blow "
-        f"{keep}: resuming from blow {keep} (blows {keep + 1}-{done} are recomputed)")
+    state["restart"] = name
+    if keep < done:
+        say(f"{folder.name}: state after blow {done} but the newest file to resume from is "
+            f"{name}: resuming from blow {keep} (blows {keep + 1}-{done} are recomputed)")
 
 
 def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
@@ -293,17 +301,22 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
         if state["status"] != "running":
             return state
         _rewind_to_restart(state, folder, say)
-    bed_info = bed_ready(campaign, series.bed, out, threads, say)
+    # a series under way resumes from its own files: its bed is needed only to start it
+    bed_info = bed_ready(campaign, series.bed, out, threads, say) if state is None else None
 
     def checkpoint(lmp, scratch):
         # restart first, then the state that names it, then the older restarts: a
         # stop at any point leaves a state whose restart file exists and matches it
+        # (and a compact checkpoint of the same blow, the one a later checkout of a
+        # commit resumes from)
         name = f"blow_{state['blows_done']:03d}.restart.gz"
+        compact = compacts.name(state["blows_done"])
         _write_restart(lmp, folder / name, scratch)
+        compacts.save(lmp, folder / compact)
         state["restart"] = name
         _write_json(state_path, state)
-        for old in folder.glob("blow_*.restart.gz"):
-            if old.name != name:
+        for old in [*folder.glob("blow_*.restart.gz"), *folder.glob(f"blow_*{compacts.SUFFIX}")]:
+            if old.name not in (name, compact):
                 old.unlink()
 
     with tempfile.TemporaryDirectory() as scratch:
@@ -318,6 +331,11 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
             say(f"{series.id}: impactor in at z0 = {series.initial_depth_m * 1e3:.1f} mm "
                 f"({state['impactor_spheres']} shell spheres, {state['grains_removed']} "
                 f"grains removed), v_i = {state['impact_velocity_m_s']:.3f} m/s")
+        elif state["restart"].endswith(compacts.SUFFIX):
+            lmp = engine.open_compact(campaign, series, folder / state["restart"], state,
+                                      threads=threads)
+            say(f"{series.id}: resumed after blow {state['blows_done']} from the compact "
+                f"checkpoint {state['restart']}")
         else:
             lmp = engine.resume_series(campaign, series,
                                        _gunzip(folder / state["restart"], scratch), state,
@@ -351,7 +369,7 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
             lmp.close()
     if state["status"] != "running":
         state["restart"] = None
-        for old in folder.glob("blow_*.restart.gz"):
+        for old in [*folder.glob("blow_*.restart.gz"), *folder.glob(f"blow_*{compacts.SUFFIX}")]:
             old.unlink()
     _write_json(state_path, state)
     write_dataset_from_states(campaign, out)

@@ -426,6 +426,12 @@ def _centre(bed: Bed) -> tuple[float, float]:
 
 def _open_restart(restart: Path, bed: Bed, material: Material, top: float, log, threads):
     lmp = _read_restart(restart, log, threads)
+    _series_setup(lmp, bed, material, top)
+    return lmp
+
+
+def _series_setup(lmp, bed: Bed, material: Material, top: float) -> None:
+    """Contacts, walls, gravity, groups and the impactor's variables of a series."""
     _common(lmp, bed, material, material.friction, top)
     lmp.command(f"group grains type {GRAIN}")
     lmp.command(f"group imp type {IMPACTOR}")
@@ -438,7 +444,6 @@ def _open_restart(restart: Path, bed: Bed, material: Material, top: float, log, 
     # the shell's own spheres overlap: their forces on each other cancel in the rigid
     # body's sum, so they are not computed
     lmp.command(f"neigh_modify exclude type {IMPACTOR} {IMPACTOR}")
-    return lmp
 
 
 class SeriesState(dict):
@@ -497,6 +502,35 @@ def resume_series(campaign: Campaign, series: Series, restart: Path, state: Seri
     """Open a series' restart file written after its last blow."""
     bed = campaign.beds[series.bed]
     return _open_restart(restart, bed, campaign.material, state["box_top_m"], log, threads)
+
+
+def open_compact(campaign: Campaign, series: Series, path: Path, state: SeriesState,
+                 log: Path | None = None, threads: int = 1):
+    """Open a series from a compact checkpoint (:mod:`granular_hammer.dem.checkpoint`)
+    written after a blow: the box, the spheres with their masses, and the series'
+    settings, as :func:`resume_series` opens a restart file."""
+    from granular_hammer.dem import checkpoint
+
+    material, bed = campaign.material, campaign.beds[series.bed]
+    arrays = checkpoint.load(path)
+    lmp = _new(log, threads)
+    try:
+        lmp.command("units si")
+        lmp.command("atom_style sphere")
+        lmp.command("atom_modify map array")
+        lmp.command("newton off")
+        lmp.command("comm_modify vel yes")
+        boundary, box = _box(bed, material, state["box_top_m"])
+        lmp.command(boundary)
+        lmp.command(box)
+        lmp.command("create_box 2 box")
+        shell_mass = (series.impactor_mass_kg + series.hammer_mass_kg) / state["impactor_spheres"]
+        checkpoint.create(lmp, arrays, material.grain_density_kg_m3, shell_mass, GRAIN, IMPACTOR)
+        _series_setup(lmp, bed, material, state["box_top_m"])
+    except BaseException:
+        lmp.close()
+        raise
+    return lmp
 
 
 def tip_height(state: SeriesState) -> float:
@@ -623,7 +657,7 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
         lmp.close()
 
 
-__all__ = ["DemUnavailable", "POUR_S", "SETTLE_S", "SeriesState",
+__all__ = ["DemUnavailable", "open_compact", "POUR_S", "SETTLE_S", "SeriesState",
            "drop_ball", "engine_version", "impactor_shell", "load_lammps",
            "packing_fraction", "packing_near_impactor", "prepare_bed", "read_bodies",
            "repose_angle", "resume_series", "start_series", "surface_height", "tip_height"]

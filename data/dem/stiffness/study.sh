@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# The stiffness convergence study (issue 37.3): the 40 mm tube (d/D = 0.40, h = 6 cm) at
+# k_n = 12000, 48000 and 192000 N/m (16x), the same pour settled again at each, no drag.
+# Two lanes, one core each: the stiffest alone (the longest), and 48000 then 12000; the
+# second lane runs under `nice`, so that work in the foreground takes its core first.
+# Resumable like any campaign (restart files here, compact checkpoints in git).
+#
+#   nohup data/dem/stiffness/study.sh [COMMIT_CHECKPOINTS_AT] > study.log 2>&1 &
+#
+# Every 10 minutes the small files (states, data sets, provenance, the beds' JSON) are
+# committed; the compact checkpoints (about 1 MB a series) once, at the time
+# COMMIT_CHECKPOINTS_AT (anything `date -d` reads; default: 2 h 30 min from now), so
+# that a later session resumes each series from there.
+set -uo pipefail
+cd "$(dirname "$0")/../../.."
+export OMP_NUM_THREADS=1
+here=data/dem/stiffness
+checkpoints_at=$(date -d "${1:-now + 150 minutes}" +%s)
+gh=.venv/bin/granular-hammer
+
+lane() {  # spec stems, one after the other
+  for stem in "$@"; do
+    "$gh" dem "$here/$stem.toml" --out "$here/$stem" || echo "lane: $stem exited with $?"
+  done
+}
+
+small_files() {
+  git ls-files --others --modified --exclude-standard -- "$here" \
+    | grep -E '(state\.json|experiments\.csv|impacts\.csv|provenance\.json|beds/[^/]*\.json)$'
+}
+
+commit() {  # message, paths...
+  local message=$1; shift
+  [ "$#" -gt 0 ] || return 0
+  for try in 1 2 3 4 5; do
+    if git add -- "$@" && git commit -q -m "$message" -- "$@"; then return 0; fi
+    sleep 7  # another commit held the index
+  done
+  echo "commit failed: $message"
+}
+
+lane tube40_k192000 > "$here/lane_k192000.log" 2>&1 &
+a=$!
+nice -n 10 bash -c "$(declare -f lane); gh=$gh here=$here; lane tube40_k048000 tube40_k012000" \
+  > "$here/lane_k048000_k012000.log" 2>&1 &
+b=$!
+committed_checkpoints=0
+while kill -0 "$a" 2>/dev/null || kill -0 "$b" 2>/dev/null; do
+  sleep 600
+  mapfile -t files < <(small_files)
+  commit "DEM stiffness study (issue 37): progress $(date -u +%H:%M) UTC" "${files[@]}"
+  if [ "$committed_checkpoints" = 0 ] && [ "$(date +%s)" -ge "$checkpoints_at" ]; then
+    mapfile -t files < <(git ls-files --others --deleted --modified --exclude-standard \
+                         -- "$here" | grep -E '\.compact\.npz$')
+    commit "DEM stiffness study (issue 37): compact checkpoints to resume from" "${files[@]}"
+    committed_checkpoints=1
+  fi
+done
+mapfile -t files < <(small_files)
+commit "DEM stiffness study (issue 37): lanes ended $(date -u +%H:%M) UTC" "${files[@]}"
+echo "study: both lanes ended"
