@@ -128,20 +128,94 @@ def test_a_state_ahead_of_its_restart_resumes_from_the_restart(spec, tmp_path, c
     assert main(["dem", str(longer), "--out", str(out), "--max-blows", "1"]) == 0
     ahead = json.loads((folder / "state.json").read_text())
     assert ahead["blows_done"] == 2 and ahead["restart"] == "blow_002.restart.gz"
-    (folder / "blow_002.restart.gz").unlink()  # what a checkout of a progress commit holds
+    assert sorted(p.name for p in folder.glob("blow_*")) == ["blow_002.compact.npz",
+                                                             "blow_002.restart.gz"]
+    # what a checkout of a progress commit holds
+    (folder / "blow_002.restart.gz").unlink()
+    (folder / "blow_002.compact.npz").unlink()
     shutil.copy(kept, folder / "blow_001.restart.gz")
     capsys.readouterr()
     assert main(["dem", str(longer), "--out", str(out), "--max-blows", "1"]) == 0
     text = capsys.readouterr().out
-    assert "state after blow 2 but the newest restart is after blow 1" in text
+    assert ("state after blow 2 but the newest file to resume from is blow_001.restart.gz"
+            in text)
     state = json.loads((folder / "state.json").read_text())
     assert state["blows_done"] == 2 and len(state["wall_clock_s"]) == 2
     assert state["depths_m"] == pytest.approx(ahead["depths_m"], rel=0, abs=1e-9)
-    # no restart at all: refused with the reason, nothing changed
+    # no restart and no checkpoint at all: refused with the reason, nothing changed
     (folder / "blow_002.restart.gz").unlink()
+    (folder / "blow_002.compact.npz").unlink()
     assert main(["dem", str(longer), "--out", str(out)]) == 2
     assert "cannot be resumed" in capsys.readouterr().err
     assert json.loads((folder / "state.json").read_text()) == state
+
+
+def _spheres(lmp):
+    n = lmp.extract_setting("nlocal")
+    order = np.argsort(np.array(lmp.numpy.extract_atom("id"))[:n])
+    return {k: np.array(lmp.numpy.extract_atom(k))[:n][order]
+            for k in ("x", "radius", "rmass", "type")}
+
+
+def test_a_compact_checkpoint_resumes_a_series_as_its_restart_does(spec, tmp_path, capsys):
+    """Issue 37.7. A compact checkpoint (centres, diameters, masses, types, velocities; no
+    contact history) holds the same spheres as the restart of the same blow; held
+    still for 2000 steps, its grains move a median < 1 um from where the restart's
+    grains go (the slip of the contacts whose tangential spring was lost; a rattler
+    may move far more, so the median); and a checkout without restarts or bed resumes
+    from it, reaching rest depths within 0.25 mm of the restart's.
+
+    Why 0.25 mm and not the issue's 0.05: the engine's rest depth is chaotic. Resumed
+    from the same restart with every grain displaced by 1e-12 m, this bed's next three
+    rest depths moved by 0.004-0.14 mm (seeds 7 and 8, 2026-12-22); the checkpoint
+    moved them by 0.03-0.11 mm. No checkpoint short of a bit-exact one can do better
+    than that floor, and the convergence study compares stiffnesses against it."""
+    from granular_hammer.dem import campaign as runner
+    from granular_hammer.dem import engine
+
+    longer = tmp_path / "three.toml"
+    longer.write_text(spec.read_text().replace("blows = 2", "blows = 3"))
+    full, compact = tmp_path / "full", tmp_path / "compact"
+    assert main(["dem", str(longer), "--out", str(full), "--max-blows", "1"]) == 0
+    folder = full / "state" / "smoke"
+    state = json.loads((folder / "state.json").read_text())
+    spheres = state["bed_info"]["grains"] - state["grains_removed"] + state["impactor_spheres"]
+    assert (folder / "blow_001.compact.npz").stat().st_size < 70 * spheres
+    campaign = load_campaign(longer)
+    series = campaign.series[0]
+    by_restart = engine.resume_series(campaign, series,
+                                      runner._gunzip(folder / "blow_001.restart.gz", tmp_path),
+                                      engine.SeriesState(state))
+    by_checkpoint = engine.open_compact(campaign, series, folder / "blow_001.compact.npz",
+                                        engine.SeriesState(state))
+    try:
+        a, b = _spheres(by_restart), _spheres(by_checkpoint)
+        for key in ("x", "radius", "type"):
+            np.testing.assert_array_equal(a[key], b[key])
+        np.testing.assert_array_equal(a["rmass"], b["rmass"])
+        by_restart.command("run 2000")
+        by_checkpoint.command("run 2000")
+        a, b = _spheres(by_restart), _spheres(by_checkpoint)
+        grains = a["type"] == engine.GRAIN
+        shift = np.linalg.norm(a["x"][grains] - b["x"][grains], axis=1)
+        assert 0 < np.median(shift) < 1e-6
+    finally:
+        by_restart.close()
+        by_checkpoint.close()
+    shutil.copytree(full, compact)
+    (compact / "state" / "smoke" / "blow_001.restart.gz").unlink()
+    shutil.rmtree(compact / "state" / "beds")  # a checkout: the bed's restart is not in git
+    assert main(["dem", str(longer), "--out", str(full)]) == 0
+    capsys.readouterr()
+    assert main(["dem", str(longer), "--out", str(compact)]) == 0
+    text = capsys.readouterr().out
+    assert "resumed after blow 1 from the compact checkpoint blow_001.compact.npz" in text
+    assert "pouring" not in text
+    depths = [json.loads((out / "state" / "smoke" / "state.json").read_text())["depths_m"]
+              for out in (full, compact)]
+    assert depths[1][0] == depths[0][0]
+    np.testing.assert_allclose(depths[1][1:], depths[0][1:], rtol=0, atol=2.5e-4)
+    assert not list((compact / "state" / "smoke").glob("blow_*"))  # finished: dropped
 
 
 def test_bad_specs_are_refused_naming_the_entry(tmp_path, capsys):

@@ -8,18 +8,19 @@ are at rest, and a series resumes from
 
 - the sphere centres (float64: a contact's overlap under the bed's weight is
   ~1e-8 m at the stiffest contacts studied, which float32 at 0.1 m would not keep),
-- their diameters (float64), types (grain or impactor shell, int8), and
+- their diameters and masses (float64), types (grain or impactor shell, int8), and
 - their velocities (float32: at rest they are below the rest speed).
 
 Not kept: the tangential history of the contacts (LAMMPS does not expose it), the
 angular velocities and the image flags. Resuming without the tangential history
 lets contacts slip that were held by static friction; whether that moves the next
-blow's rest depth is measured (``tests/test_dem.py`` on the smoke bed, the issue's
-note on the tube), not assumed. The masses are set again from the spec: the grains'
-from their diameter and density, the shell's from the impactor and hammer masses.
+blow's rest depth is measured (``tests/test_dem.py`` on the smoke bed), not assumed:
+the grains then move a median 0.1 um from where the restart's go, and the next rest
+depths by as much as a displacement of every grain by 1e-12 m moves them (the
+engine's rest depth is chaotic at the 0.1 mm level; see that test).
 
 A checkpoint is ``blow_NNN.compact.npz`` (``numpy.savez_compressed``) beside the
-series' ``state.json``: about 45 bytes per sphere, 1 MB for the tube.
+series' ``state.json``: about 53 bytes per sphere, 1.1 MB for the tube.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ def save(lmp, path: Path) -> None:
         "x": np.array(lmp.numpy.extract_atom("x"), copy=True)[:n][order].astype(np.float64),
         "v": np.array(lmp.numpy.extract_atom("v"), copy=True)[:n][order].astype(np.float32),
         "diameter": 2.0 * np.array(lmp.numpy.extract_atom("radius"), copy=True)[:n][order],
+        "mass": np.array(lmp.numpy.extract_atom("rmass"), copy=True)[:n][order],
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     scratch = path.with_name(path.name + ".tmp.npz")
@@ -70,8 +72,7 @@ def load(path: Path) -> dict:
     return arrays
 
 
-def create(lmp, arrays: dict, grain_density: float, shell_sphere_mass: float,
-           grain_type: int, shell_type: int) -> None:
+def create(lmp, arrays: dict) -> None:
     """Put a checkpoint's spheres into a LAMMPS instance whose box exists (``create_box``
     done, ``atom_style sphere``), with their diameters, masses and velocities."""
     n = len(arrays["id"])
@@ -85,8 +86,7 @@ def create(lmp, arrays: dict, grain_density: float, shell_sphere_mass: float,
     where = np.searchsorted(arrays["id"], ids)
     radius = lmp.numpy.extract_atom("radius")
     radius[:local] = 0.5 * arrays["diameter"][where]
-    lmp.command(f"set type {grain_type} density {grain_density:.10g}")
-    lmp.command(f"set type {shell_type} mass {shell_sphere_mass:.10g}")
+    lmp.numpy.extract_atom("rmass")[:local] = arrays["mass"][where]
 
 
 __all__ = ["FORMAT", "SUFFIX", "blow_of", "create", "load", "name", "save"]

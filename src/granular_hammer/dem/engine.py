@@ -524,8 +524,7 @@ def open_compact(campaign: Campaign, series: Series, path: Path, state: SeriesSt
         lmp.command(boundary)
         lmp.command(box)
         lmp.command("create_box 2 box")
-        shell_mass = (series.impactor_mass_kg + series.hammer_mass_kg) / state["impactor_spheres"]
-        checkpoint.create(lmp, arrays, material.grain_density_kg_m3, shell_mass, GRAIN, IMPACTOR)
+        checkpoint.create(lmp, arrays)
         _series_setup(lmp, bed, material, state["box_top_m"])
     except BaseException:
         lmp.close()
