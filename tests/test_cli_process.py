@@ -23,7 +23,7 @@ def test_a_warning_during_a_command_is_shown_once_and_the_process_exits():
         from granular_hammer import cli
         from granular_hammer.data.schema import DataWarning
 
-        original = cli._cmd_validate
+        original = cli.data_commands.validate
 
         def noisy(args):
             warnings.warn("a library complains", UserWarning)

@@ -92,9 +92,6 @@ def test_leaving_a_diameter_out_leaves_out_every_series_with_that_impactor(train
     """--leave diameter: a new impactor is predicted from fits of the other diameters
     only; a series whose diameter every series shares is not predicted."""
     import granular_hammer.analysis.holdout as holdout
-    from granular_hammer.cli import HOLDOUT_LEAVE
-
-    assert HOLDOUT_LEAVE == holdout.LEAVE
     table = replica_experiments()
     table = table[table["experiment_id"].isin(
         ["fig2a_h100", "fig2a_h200", "fig2b_d16", "fig2b_d50"])].reset_index(drop=True)

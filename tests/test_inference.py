@@ -417,7 +417,7 @@ def test_command_line_sampler_defaults_are_the_settings_defaults():
     from granular_hammer import cli
 
     args = cli.build_parser().parse_args(["infer", "data/replica", "--out", "unused"])
-    settings = cli._settings(args)
+    settings = cli.common.settings(args)
     for name in ("chains", "warmup", "draws", "seed", "hierarchy", "chain_method",
                  "target_accept", "retry_target_accept"):
         assert getattr(settings, name) == getattr(InferenceSettings(), name), name

@@ -36,9 +36,9 @@ def test_friction_only_depth_absorbs_the_work(law):
 
 
 def test_the_table_s_open_bed_laws_are_the_command_line_s():
-    from granular_hammer.cli import LAW_CHOICES
+    from granular_hammer.choices import OPEN_LAWS
 
-    assert set(LAW_CHOICES) == {law.name for law in laws.LAWS if law is not laws.JANSSEN}
+    assert set(OPEN_LAWS) == {law.name for law in laws.LAWS if law is not laws.JANSSEN}
 
 
 def test_power_law_at_n_2_is_the_lateral_law():

@@ -81,11 +81,6 @@ def test_each_experiment_gets_its_population_s_mean():
         trace = numpyro.handlers.trace(model).get_trace(problem, likelihood=False)
     loc = np.asarray(trace[sites.LOG_K_Z_EXPERIMENT]["fn"].loc)
     np.testing.assert_allclose(loc, np.log(np.where(tube, 3.0, 15.0)), rtol=1e-12)
-    # the command line's choices (kept without importing JAX) are the model's
-    from granular_hammer.cli import KZ_POPULATIONS
-    from granular_hammer.inference.model import FRICTION_POPULATIONS
-
-    assert KZ_POPULATIONS == FRICTION_POPULATIONS
 
 
 @pytest.fixture(scope="module")

@@ -16,6 +16,7 @@ import jax
 import numpy as np
 import pandas as pd
 
+from granular_hammer import choices
 from granular_hammer.analysis.plan import Setup, _depth_paths, posterior_worlds
 from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sites
@@ -28,7 +29,7 @@ SETUP_COLUMNS = ("impactor_diameter_m", "impactor_mass_kg", "hammer_mass_kg", "d
 """What an experimenter chooses: series that agree in all of these are one set-up, each
 series a preparation of its bed (the bulk density is the preparation's, not the
 set-up's)."""
-LEAVE = ("setup", "series", "diameter")
+LEAVE = choices.HOLDOUT_LEAVE
 """What a hold-out fit leaves out with the held-out series: its set-up (every
 preparation of it), the series alone, or every series with its impactor diameter (a
 new impactor, predicted from fits of the others: the model's d-scaling put to the

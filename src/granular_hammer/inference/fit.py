@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from numpyro.infer import init_to_median
 
+from granular_hammer import choices
 from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sampling, sites
 from granular_hammer.inference.model import Priors, bound_model, campaign_model, splits_friction
@@ -36,16 +37,17 @@ ESS_TARGET = 400
 class InferenceSettings:
     """Sampler settings (see ``granular-hammer infer --help``)."""
 
-    chains: int = 4
+    chains: int = choices.SAMPLING["infer"].chains
     # 150 warm-up iterations in phases of 30, 50 and 70 (sampling.PHASE_FRACTIONS):
     # measured 2026-12-16 on 10 fits (three regimes, DEM data, replica; seeds 0, 1),
     # 15 % fewer leapfrog steps to converged than 3 x 67 and no divergence (3 x 67
     # had 4 on the DEM data, 3 x 50 5); 300 took 20-40 % more than 200
-    warmup: int = 150
-    draws: int | Literal["auto"] = "auto"  # per chain; "auto": until the targets below hold
-    max_draws: int = 5000  # per chain, the cap of draws="auto"
+    warmup: int = choices.SAMPLING["infer"].warmup
+    # per chain; "auto": until the targets below hold
+    draws: int | Literal["auto"] = choices.SAMPLING["infer"].draws
+    max_draws: int = choices.MAX_DRAWS  # per chain, the cap of draws="auto"
     ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every judged variable
-    seed: int = 0
+    seed: int = choices.SAMPLING["infer"].seed
     model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
     hierarchical: bool = True
     # parameterisation of the hierarchy (the same model): auto (data-centred where the
@@ -61,7 +63,7 @@ class InferenceSettings:
     law: str = "lateral"  # friction law of the experiments without the Janssen-like law
     dense_mass: bool = True
     adapt_mass: bool = True  # in coordinates whitened by the Laplace covariance
-    target_accept: float = 0.9
+    target_accept: float = choices.TARGET_ACCEPT
     # A fit with divergences at target_accept is sampled once more, from the same start,
     # at this target (smaller steps), and keeps those draws; the notes say so. None, or
     # not above target_accept: never. Measured 2026-12-17 on the DEM campaign's
@@ -70,7 +72,7 @@ class InferenceSettings:
     # of 4192 at 0.99 (94.7, the rest in the far tail of tau_K_z). It is no cure for a
     # funnel: the paper's law's refit, divergent at small tau_K_z, went from 6 of 1000
     # to 14 (2 chains x 500; README)
-    retry_target_accept: float | None = 0.95
+    retry_target_accept: float | None = choices.RETRY_TARGET_ACCEPT
     progress_bar: bool = True
     chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
     noise: Literal["measurement", "process"] = "process"

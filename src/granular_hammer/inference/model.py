@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpyro
 import numpyro.distributions as dist
 
+from granular_hammer.choices import FRICTION_POPULATIONS, NOISE_MODELS
 from granular_hammer.inference import sites
 from granular_hammer.inference.likelihood import (
     SeriesParameters,
@@ -37,13 +38,11 @@ from granular_hammer.paper import scaling_amplitudes
 from granular_hammer.physics.laws import law_parameters
 from granular_hammer.physics.ode import SolverOptions
 
-NOISE_MODELS = ("measurement", "process")
 # How the experiments' prefactors are tied: "partial" (the hierarchy: each bed
 # preparation's log K drawn around the population's with an inferred spread),
 # "complete" (one K_v and one K_z for all) or "none" (each experiment's own under the
 # population priors: what the hierarchy's centring constants are estimated from).
 POOLINGS = ("partial", "complete", "none")
-FRICTION_POPULATIONS = ("shared", "per-law")
 
 
 def splits_friction(problem: Problem, friction_population: str) -> bool:

@@ -18,12 +18,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from granular_hammer import choices
 from granular_hammer.data.schema import Dataset
 from granular_hammer.paper import CONFINED_ABOVE
 from granular_hammer.physics.laws import JANSSEN, LATERAL, LAWS, LawChoice, law_choice, law_index
 
 ModelName = Literal["unbounded", "confined", "auto"]
-MODELS = ("unbounded", "confined", "auto")
+MODELS = choices.MODELS
 """How the friction law is chosen per experiment: ``unbounded`` the lateral z^2 law
 everywhere; ``confined`` the Janssen-like law for every experiment in a finite
 container (unbounded beds keep z^2); ``auto`` the Janssen-like law where

@@ -1,0 +1,58 @@
+"""Names and defaults that the command line and the library share, without JAX.
+
+The command line offers these choices and defaults without importing JAX (``validate``
+and ``report`` never do); the library's settings and checks take them from here, so
+there is one list of each, not a copy kept in step by tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+MODELS = ("unbounded", "confined", "auto")
+"""Where the Janssen-like law applies: nowhere, everywhere, or where d/D >= 0.3."""
+OPEN_LAWS = ("lateral", "lateral+tip", "power", "lateral+hardening", "power+hardening")
+"""Friction laws of open beds: ``physics.laws.LAWS`` less the Janssen-like law, which
+:data:`MODELS` places (``tests/test_laws.py`` checks the table against this list)."""
+NOISE_MODELS = ("measurement", "process")
+FRICTION_POPULATIONS = ("shared", "per-law")
+"""One population K_z for every experiment, or one per law (the Janssen-law
+experiments around their own K_z_janssen)."""
+HOLDOUT_LEAVE = ("setup", "series", "diameter")
+"""What a hold-out fit leaves out with the held-out series."""
+CHAIN_METHODS = ("parallel", "vectorized", "sequential")
+HIERARCHIES = ("auto", "data-centred", "classic")
+SOLVERS = ("auto", "closed_form", "quadrature", "diffrax")
+TARGET_ACCEPT = 0.9
+"""NUTS's target acceptance probability."""
+RETRY_TARGET_ACCEPT = 0.95
+"""A fit with divergences is sampled once more at this target (None: never)."""
+MAX_HARDENING = 10.0
+"""The largest |beta| that ``simulate --hardening`` accepts (the prior's sd is 1)."""
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """Default chain counts and lengths of a command that samples."""
+
+    chains: int
+    warmup: int
+    draws: int | Literal["auto"]
+    seed: int = 0
+
+
+SAMPLING = {
+    # 150 warm-up iterations in phases of 30, 50 and 70 (inference.sampling); draws
+    # "auto": until every judged variable has R-hat <= 1.01 and ESS >= 400
+    "infer": Sampling(chains=4, warmup=150, draws="auto"),
+    "compare": Sampling(chains=2, warmup=500, draws=500),
+    "holdout": Sampling(chains=4, warmup=500, draws=500),
+}
+"""Per command; ``inference.fit.InferenceSettings`` defaults to ``SAMPLING["infer"]``."""
+MAX_DRAWS = 5000
+"""With ``draws="auto"``: the most draws per chain."""
+
+__all__ = ["CHAIN_METHODS", "FRICTION_POPULATIONS", "HIERARCHIES", "HOLDOUT_LEAVE",
+           "MAX_DRAWS", "MAX_HARDENING", "MODELS", "NOISE_MODELS", "OPEN_LAWS",
+           "RETRY_TARGET_ACCEPT", "SAMPLING", "SOLVERS", "Sampling", "TARGET_ACCEPT"]
