@@ -1,0 +1,179 @@
+"""Is a DEM set-up converged in its contact stiffness? (issue 37.3)
+
+A study is one set-up (bed preparation, impactor, drop) run at several contact
+stiffnesses, each a campaign folder of one series. Per folder :func:`study_table`
+reports what a reviewer asks of each stiffness:
+
+- the depth against blow (``depths_m``, and ``gain_m``: the depth gained over the
+  blows that every folder of the study has run, the *common* blows);
+- the late-blow median rebound/set (:mod:`granular_hammer.dem.measures`);
+- the force-based resistance: at the deepest point of a blow the impactor is still,
+  so the inertial drag ``K_v rho d^2 v^2`` vanishes and the grains' force there is the
+  quasi-static friction, read as ``K_z = F / (rho g d z^2)`` (``F`` =
+  ``force_at_deepest_n``, ``z`` the deepest tip depth, ``rho`` the bed's bulk
+  density, ``d`` the impactor's diameter); its late-blow median;
+- the energy check of the force trace, the rest rule's check (``rest_shift_m``), and
+  the cost: wall-clock and simulated seconds per blow.
+
+:func:`verdict` then applies the issue's rule: converged when the gains of the two
+stiffest folders differ by at most :data:`TOLERANCE` of their mean; and, since the
+rest depth of this engine is chaotic (a 1e-12 m displacement of every grain moves the
+next rest depths by ~0.1 mm, ``tests/test_dem.py``), it sets that difference against
+the spread of a *control*: a folder at the same stiffness as another, differing only
+by the settling again that every stiffer bed got. Where the stiffest pair has not
+converged, the gain is extrapolated to the rigid limit as ``g(k) = g_inf + a k^-1/2``
+(least squares over all stiffnesses), its uncertainty the fit's standard error with
+the control's spread added.
+
+Nothing here imports JAX or the DEM engine.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from granular_hammer.dem.measures import blow_table, late_blows, read_states
+
+TOLERANCE = 0.05
+"""Converged: the two stiffest folders' gains over the common blows differ by at most
+this fraction of their mean."""
+GRAVITY = 9.81
+
+
+def _one_series(folder: Path) -> tuple[str, dict]:
+    states = read_states(folder)
+    if len(states) != 1:
+        raise ValueError(f"{folder}: a stiffness study's folder holds one series, found "
+                         f"{sorted(states)}")
+    return next(iter(states.items()))
+
+
+def read_folder(folder) -> dict:
+    """One folder of a study: its series' state (with the settings it ran under) and
+    its row of ``experiments.csv``."""
+    folder = Path(folder)
+    series, state = _one_series(folder)
+    experiments = pd.read_csv(folder / "experiments.csv").set_index("experiment_id")
+    return {"folder": folder, "series": series, "state": state,
+            "experiment": experiments.loc[series]}
+
+
+def common_blows(folders) -> int:
+    """The number of blows every folder has run."""
+    return min(len(read_folder(f)["state"]["depths_m"]) for f in folders)
+
+
+def study_table(folders, blows: int | None = None) -> pd.DataFrame:
+    """One row per folder (see the module docstring); ``blows`` sets the common blows
+    over which the gains are compared (default: all that every folder has)."""
+    read = [read_folder(f) for f in folders]
+    if not read:
+        return pd.DataFrame()
+    n = blows if blows is not None else min(len(r["state"]["depths_m"]) for r in read)
+    rows = []
+    for r in read:
+        state, row = r["state"], r["experiment"]
+        table = blow_table({r["series"]: state})
+        late = late_blows(table)
+        z0 = float(state["surface_m"]) - float(state["tip0_z_m"])
+        depths = np.asarray(state["depths_m"], float)
+        deepest = late["deepest_m"].to_numpy(float)
+        force = late["force_at_deepest_n"].to_numpy(float)
+        k_z = force / (row["bulk_density_kg_m3"] * GRAVITY * row["impactor_diameter_m"]
+                       * deepest**2)
+        shifts = [abs(s) for s in state.get("rest_shift_m", []) if s is not None]
+        rows.append({
+            "folder": r["folder"].name,
+            "normal_stiffness_n_m": float(state["settings"]["material"]["normal_stiffness_n_m"]),
+            "relaxation_time_s": float(state["settings"]["relaxation_time_s"]),
+            "resettled": "resettled_from" in state.get("bed_info", {}),
+            "blows": len(depths),
+            "common_blows": n,
+            "gain_m": float(depths[n - 1] - z0) if len(depths) >= n else math.nan,
+            "late_blows": f"{int(late['blow'].min())}-{int(late['blow'].max())}",
+            "median_set_m": float(np.median(late["set_m"])),
+            "median_rebound_m": float(np.median(late["rebound_m"])),
+            "median_rebound_over_set": float(np.median(late["rebound_over_set"])),
+            "median_k_z_force": float(np.nanmedian(k_z)) if np.isfinite(k_z).any()
+            else math.nan,
+            "energy_check_min": float(np.nanmin(state["energy_check"]))
+            if state.get("energy_check") else math.nan,
+            "max_rest_shift_m": max(shifts) if shifts else math.nan,
+            "wall_s_per_blow": float(np.median(state["wall_clock_s"])),
+            "simulated_s_per_blow": float(np.median(state["blow_seconds"])),
+        })
+    return pd.DataFrame(rows).sort_values(["normal_stiffness_n_m", "resettled"],
+                                          ignore_index=True)
+
+
+def depth_table(folders) -> pd.DataFrame:
+    """Depth [m] against blow, one column per folder (for the figure and the README)."""
+    columns = {}
+    for f in folders:
+        r = read_folder(f)
+        columns[r["folder"].name] = pd.Series(r["state"]["depths_m"],
+                                              index=range(1, len(r["state"]["depths_m"]) + 1))
+    return pd.DataFrame(columns).rename_axis("blow")
+
+
+def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict:
+    """The issue's rule on a :func:`study_table`: the relative difference of the gains
+    at the two largest stiffnesses (``stiffest_pair_difference``) against
+    :data:`TOLERANCE`; the ``control`` pair of folder names (same stiffness) gives
+    the spread that chaos and settling again alone produce; and the extrapolation of
+    the gain to the rigid limit in k^-1/2 (``gain_rigid_m`` and its
+    ``gain_rigid_sd_m``) where there are three or more stiffnesses."""
+    main = table[~table["folder"].isin(control[1:] if control else ())]
+    by_k = main.groupby("normal_stiffness_n_m")["gain_m"].mean().sort_index()
+    out = {"tolerance": TOLERANCE, "stiffnesses_n_m": [float(k) for k in by_k.index],
+           "gains_m": [float(g) for g in by_k.to_numpy()],
+           "common_blows": int(table["common_blows"].iloc[0])}
+    spread = 0.0
+    if control is not None:
+        gains = table.set_index("folder").loc[list(control), "gain_m"].to_numpy(float)
+        spread = float(abs(gains[0] - gains[1]))
+        out["control_difference_m"] = spread
+        out["control_relative_difference"] = float(spread / np.mean(gains))
+    if len(by_k) >= 2:
+        a, b = by_k.iloc[-2], by_k.iloc[-1]
+        out["stiffest_pair_n_m"] = [float(by_k.index[-2]), float(by_k.index[-1])]
+        out["stiffest_pair_difference"] = float(abs(b - a) / (0.5 * (a + b)))
+        out["converged"] = bool(out["stiffest_pair_difference"] <= TOLERANCE)
+        out["above_control"] = bool(abs(b - a) > spread) if control is not None else None
+    if len(by_k) >= 3:
+        x = by_k.index.to_numpy(float) ** -0.5
+        design = np.column_stack([np.ones_like(x), x])
+        coef, residual, *_ = np.linalg.lstsq(design, by_k.to_numpy(float), rcond=None)
+        dof = len(x) - 2
+        sigma2 = float(residual[0]) / dof if dof > 0 and len(residual) else 0.0
+        sigma2 = max(sigma2, spread**2)  # no better than the control's spread
+        cov = sigma2 * np.linalg.inv(design.T @ design)
+        out["gain_rigid_m"] = float(coef[0])
+        out["gain_rigid_sd_m"] = float(math.sqrt(cov[0, 0]))
+        out["slope_m_sqrt_n_per_m"] = float(coef[1])
+    return out
+
+
+def study_markdown(table: pd.DataFrame) -> str:
+    """:func:`study_table` as the markdown table of the docs and the issue."""
+    lines = ["| folder | k_n (N/m) | blows | gain over blows 1-{n} (mm) | late blows | "
+             "median set (mm) | median rebound (mm) | median rebound/set | "
+             "force-based K_z | energy check | max rest shift (um) | wall s / blow | "
+             "simulated ms / blow |".format(n=int(table["common_blows"].iloc[0])),
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in table.itertuples(index=False):
+        lines.append(
+            f"| `{r.folder}` | {r.normal_stiffness_n_m:.0f} | {r.blows} | {1e3 * r.gain_m:.2f} | "
+            f"{r.late_blows} | {1e3 * r.median_set_m:.3f} | {1e3 * r.median_rebound_m:.3f} | "
+            f"{r.median_rebound_over_set:.2f} | {r.median_k_z_force:.2f} | "
+            f"{r.energy_check_min:.4f} | {1e6 * r.max_rest_shift_m:.1f} | "
+            f"{r.wall_s_per_blow:.0f} | {1e3 * r.simulated_s_per_blow:.1f} |")
+    return "\n".join(lines)
+
+
+__all__ = ["TOLERANCE", "common_blows", "depth_table", "read_folder", "study_markdown",
+           "study_table", "verdict"]

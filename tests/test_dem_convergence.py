@@ -1,0 +1,100 @@
+"""The stiffness study's measures (dem.convergence) on folders made by hand: gains over
+the common blows, rebound, the force-based K_z, the verdict and the rigid-limit
+extrapolation, each against a value computed here independently."""
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from granular_hammer.dem import convergence
+
+RHO, D = 1500.0, 0.016
+
+
+def _folder(root, name, k_n, depths, deepest, force, resettled=True):
+    """A campaign folder of one series, as the runner writes it (only what is read)."""
+    folder = root / name
+    state_dir = folder / "state" / "s"
+    state_dir.mkdir(parents=True)
+    n = len(depths)
+    state = {"series": "s", "surface_m": 0.1, "tip0_z_m": 0.1 - 0.024, "depths_m": depths,
+             "deepest_m": deepest, "force_at_deepest_n": force, "energy_check": [1.0] * n,
+             "penetration_seconds": [0.004] * n, "rest_shift_m": [None, 3e-6] * (n // 2),
+             "wall_clock_s": [10.0 * k_n / 12000] * n, "blow_seconds": [0.05] * n,
+             "settings": {"material": {"normal_stiffness_n_m": k_n}, "relaxation_time_s": 0.0},
+             "bed_info": {"resettled_from": {"bed": "x"}} if resettled else {}}
+    (state_dir / "state.json").write_text(json.dumps(state))
+    pd.DataFrame([{"experiment_id": "s", "impactor_diameter_m": D,
+                   "bulk_density_kg_m3": RHO}]).to_csv(folder / "experiments.csv", index=False)
+    return folder
+
+
+def _series(gain, n=6, rebound=2e-4):
+    z = 0.024 + gain * np.sqrt(np.arange(1, n + 1) / n)
+    return list(z), list(z + rebound)
+
+
+def test_table_reads_gains_rebound_and_force_based_kz_as_computed_by_hand(tmp_path):
+    z, deep = _series(0.010)
+    force = [0.5] * 6
+    soft = _folder(tmp_path, "soft", 12000.0, z, deep, force, resettled=False)
+    z2, deep2 = _series(0.011, n=8)
+    stiff = _folder(tmp_path, "stiff", 48000.0, z2, deep2, [0.6] * 8)
+    table = convergence.study_table([stiff, soft])
+    assert list(table["folder"]) == ["soft", "stiff"]  # by stiffness
+    row = table.set_index("folder")
+    assert (row["common_blows"] == 6).all()
+    assert row.loc["soft", "gain_m"] == pytest.approx(0.010, abs=1e-15)
+    assert row.loc["stiff", "gain_m"] == pytest.approx(z2[5] - 0.024, abs=1e-15)
+    # late blows: the last third (blows 5-6 of 6): rebound 0.2 mm, set from the depths
+    sets = np.diff(z)[-2:]
+    assert row.loc["soft", "median_set_m"] == pytest.approx(np.median(sets), rel=1e-12)
+    assert row.loc["soft", "median_rebound_m"] == pytest.approx(2e-4, rel=1e-9)
+    assert row.loc["soft", "median_rebound_over_set"] == pytest.approx(
+        np.median(2e-4 / sets), rel=1e-9)
+    k_z = 0.5 / (RHO * 9.81 * D * np.asarray(deep[-2:]) ** 2)
+    assert row.loc["soft", "median_k_z_force"] == pytest.approx(np.median(k_z), rel=1e-12)
+    assert row.loc["soft", "max_rest_shift_m"] == pytest.approx(3e-6)
+    assert not row.loc["soft", "resettled"] and row.loc["stiff", "resettled"]
+    assert row.loc["stiff", "wall_s_per_blow"] == pytest.approx(40.0)
+    assert "| `soft` | 12000 | 6 | 10.00 |" in convergence.study_markdown(table)
+
+
+def test_verdict_applies_the_five_percent_rule_against_the_control(tmp_path):
+    folders = []
+    for name, k, gain in (("k1", 12000.0, 0.0100), ("k1b", 12000.0, 0.0102),
+                          ("k4", 48000.0, 0.0110), ("k16", 192000.0, 0.0113)):
+        z, deep = _series(gain)
+        folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * 6, resettled=name != "k1"))
+    table = convergence.study_table(folders)
+    result = convergence.verdict(table, control=("k1", "k1b"))
+    assert result["stiffnesses_n_m"] == [12000.0, 48000.0, 192000.0]
+    assert result["gains_m"][0] == pytest.approx(0.0100)  # the control left out of the mean
+    assert result["control_difference_m"] == pytest.approx(0.0002, rel=1e-9)
+    assert result["stiffest_pair_difference"] == pytest.approx(0.0003 / 0.01115, rel=1e-9)
+    assert result["converged"] and result["above_control"]
+    # 7 % apart: not converged
+    z, deep = _series(0.0120)
+    folders[-1] = _folder(tmp_path, "k16_far", 192000.0, z, deep, [0.5] * 6)
+    assert not convergence.verdict(convergence.study_table(folders), ("k1", "k1b"))["converged"]
+
+
+def test_rigid_limit_extrapolation_recovers_an_exact_inverse_square_root_law(tmp_path):
+    g_inf, a = 0.0120, -0.20  # gain = g_inf + a k^-1/2
+    folders = []
+    for k in (3000.0, 12000.0, 48000.0, 192000.0):
+        z, deep = _series(g_inf + a / math.sqrt(k))
+        folders.append(_folder(tmp_path, f"k{k:.0f}", k, z, deep, [0.5] * 6))
+    result = convergence.verdict(convergence.study_table(folders))
+    assert result["gain_rigid_m"] == pytest.approx(g_inf, abs=1e-12)
+    assert result["slope_m_sqrt_n_per_m"] == pytest.approx(a, rel=1e-9)
+    assert result["gain_rigid_sd_m"] < 1e-12
+    # a control spread of 0.2 mm is the floor of the uncertainty
+    z, deep = _series(g_inf + a / math.sqrt(12000.0) + 2e-4)
+    folders.append(_folder(tmp_path, "k12000b", 12000.0, z, deep, [0.5] * 6))
+    noisy = convergence.verdict(convergence.study_table(folders), ("k12000", "k12000b"))
+    assert noisy["gain_rigid_m"] == pytest.approx(g_inf, abs=1e-12)
+    assert noisy["gain_rigid_sd_m"] > 1e-4
