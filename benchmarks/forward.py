@@ -27,6 +27,9 @@ import numpy as np
 
 import granular_hammer as gh
 from granular_hammer.inference.likelihood import campaign_depths
+from granular_hammer.precision import enable_float64
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 
 def campaign(n_experiments: int, seed: int = 0):

@@ -25,12 +25,14 @@ import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
-import granular_hammer as gh  # noqa: F401  (float64)
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.kalman import SeriesParameters
 from granular_hammer.inference.likelihood import campaign_log_likelihood
 from granular_hammer.physics.laws import LATERAL, LATERAL_HARDENING, law_choice
+from granular_hammer.precision import enable_float64
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 
 def main() -> None:

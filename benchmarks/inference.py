@@ -32,10 +32,12 @@ import jax
 import numpy as np
 import pandas as pd
 
-import granular_hammer as gh  # noqa: F401  (float64)
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.precision import enable_float64
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 GRAVITY = 9.81
 _COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",

@@ -27,10 +27,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-import granular_hammer as gh  # noqa: F401  (float64)
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.precision import enable_float64
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 CANDIDATES = [("lateral", "closed_form"), ("lateral", "diffrax"),
               ("lateral+tip", "closed_form"), ("lateral+hardening", "closed_form"),

@@ -30,12 +30,14 @@ import jax
 import numpy as np
 import pandas as pd
 
-import granular_hammer as gh  # noqa: F401  (float64)
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.schema import Dataset
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.precision import enable_float64
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 REGIMES = {"zero": (0.0, 0.0), "small": (0.03, 0.03), "large": (0.15, 0.15)}
 

@@ -41,6 +41,9 @@ from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.model import Priors
 from granular_hammer.physics.parameters import ImpactorCannotStopError
+from granular_hammer.precision import enable_float64
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 EXPERIMENTS = ["fig2a_h100", "fig2a_h400", "fig2b_d16", "fig2c_steel"]
 PARAMETERS = ["K_v", "K_z", "K_v_over_K_z"]

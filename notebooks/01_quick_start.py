@@ -12,11 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-import granular_hammer as gh  # importing the package enables float64 in JAX
+import granular_hammer as gh
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.precision import enable_float64
 from granular_hammer.viz.plots import pair_plot, posterior_predictive_plot
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 FAST = os.environ.get("NOTEBOOK_FAST", "0") == "1"
 OUT = Path(os.environ.get("NOTEBOOK_OUT", "notebook_output")) / "quick_start"

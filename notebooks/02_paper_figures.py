@@ -18,7 +18,10 @@ import granular_hammer as gh
 from granular_hammer.analysis.phenomenology import fit_dataset, scaling_prefactors
 from granular_hammer.data.schema import load_dataset
 from granular_hammer.data.shipped import shipped_data_dir
+from granular_hammer.precision import enable_float64
 from granular_hammer.viz import paper_figures as figures
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 DATA_DIR = Path(os.environ.get("DATA_DIR", shipped_data_dir()))
 OUT = Path(os.environ.get("NOTEBOOK_OUT", "notebook_output")) / "paper_figures"

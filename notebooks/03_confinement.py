@@ -20,7 +20,10 @@ from granular_hammer.analysis.phenomenology import fit_dataset
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.physics.closed_form import friction_only_depths
+from granular_hammer.precision import enable_float64
 from granular_hammer.viz.plots import _pyplot
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 FAST = os.environ.get("NOTEBOOK_FAST", "0") == "1"
 OUT = Path(os.environ.get("NOTEBOOK_OUT", "notebook_output")) / "confinement"

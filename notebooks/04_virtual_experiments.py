@@ -26,7 +26,10 @@ from granular_hammer.inference.compare import pointwise_loo, truncate
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.posterior import predictive_residuals, residual_summary
 from granular_hammer.paper import CONFINED_ABOVE
+from granular_hammer.precision import enable_float64
 from granular_hammer.viz.plots import _pyplot, posterior_predictive_plot
+
+enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
 FAST = os.environ.get("NOTEBOOK_FAST", "0") == "1"
 OUT = Path(os.environ.get("NOTEBOOK_OUT", "notebook_output")) / "virtual_experiments"

@@ -94,3 +94,36 @@ def test_validate_does_not_import_jax():
                           text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "heavy: []" in done.stdout, done.stdout
+
+
+def test_float64_is_switched_on_by_the_call_not_by_importing():
+    """Issue 39.3: importing the physics and the inference leaves JAX in float32; the
+    physics then refuses to run (Float64Required, naming the call to make), and after
+    granular_hammer.enable_float64() it computes in float64 (the closed form against
+    the diffrax integrator to 1e-9 m, which float32 could not reach)."""
+    script = """
+        import jax
+        import numpy as np
+        import granular_hammer as gh
+        import granular_hammer.inference.fit  # noqa: F401
+        assert not jax.config.jax_enable_x64, "an import switched float64 on"
+        experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
+        prefactors = gh.Prefactors(6.0, 15.0)
+        try:
+            gh.closed_form_series(experiment, prefactors, 5)
+        except gh.Float64Required as err:
+            print("refused:", err)
+        gh.enable_float64()
+        exact = gh.closed_form_series(gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0),
+                                      gh.Prefactors(6.0, 15.0), 5).depth
+        solved = gh.impact_series(gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0),
+                                  gh.Prefactors(6.0, 15.0), 5).depth
+        assert exact.dtype == np.float64, exact.dtype
+        np.testing.assert_allclose(solved, exact, rtol=0, atol=1e-9)
+        print("float64 ok")
+    """
+    done = _run(script)
+    assert done.returncode == 0, done.stderr
+    assert "refused: the impact chain computes in float64" in done.stdout
+    assert "granular_hammer.enable_float64()" in done.stdout
+    assert "float64 ok" in done.stdout

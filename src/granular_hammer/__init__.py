@@ -13,10 +13,13 @@ Layers (each imports only the ones above it):
 * :mod:`granular_hammer.viz`: figures and the report.
 * :mod:`granular_hammer.cli`: the command line (parses, calls, prints).
 
-Importing :mod:`granular_hammer.physics` (or any name below, which comes from it)
-switches JAX to float64 (``jax_enable_x64``): the closed-form oracles are checked to
-1e-9 m and NUTS needs accurate gradients, neither of which float32 delivers. The
-top-level package itself imports nothing heavy, so that reading data stays fast.
+The package computes in float64: the closed-form oracles are checked to 1e-9 m and
+NUTS needs accurate gradients, neither of which float32 delivers. Nothing switches
+it on by being imported: :func:`enable_float64` does (``granular_hammer.precision``),
+and the command line and the entry points that fit or simulate (``infer``,
+``simulate_dataset``, ...) call it; the physics functions refuse float32
+(``Float64Required``). The top-level package itself imports nothing heavy, so that
+reading data stays fast.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ _PUBLIC = {
     "GRAVITY": "granular_hammer.physics",
     "Experiment": "granular_hammer.physics",
     "ImpactSeries": "granular_hammer.physics",
+    "Float64Required": "granular_hammer.precision",
     "ImpactorCannotStopError": "granular_hammer.physics",
     "LAWS": "granular_hammer.physics",
     "Prefactors": "granular_hammer.physics",
@@ -36,6 +40,7 @@ _PUBLIC = {
     "campaign_series": "granular_hammer.physics",
     "closed_form_rest_depth": "granular_hammer.physics",
     "closed_form_series": "granular_hammer.physics",
+    "enable_float64": "granular_hammer.precision",
     "impact_series": "granular_hammer.physics",
     "law_index": "granular_hammer.physics",
     "rest_depth": "granular_hammer.physics",
@@ -46,8 +51,8 @@ _PUBLIC = {
 __all__ = sorted(_PUBLIC)
 
 
-_SUBPACKAGES = {"analysis", "cli", "data", "dem", "devices", "inference", "paper", "physics",
-                "units", "viz"}
+_SUBPACKAGES = {"analysis", "choices", "cli", "data", "dem", "devices", "inference", "paper",
+                "physics", "precision", "units", "viz"}
 
 
 def __getattr__(name):

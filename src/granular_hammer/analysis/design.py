@@ -61,6 +61,7 @@ from granular_hammer.paper import CONFINED_ABOVE
 from granular_hammer.physics.laws import JANSSEN, LAWS, law_index, law_parameters
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
+from granular_hammer.precision import enable_float64
 
 TARGETS = {"K_v,K_z": (0, 1), "K_v/K_z": "ratio", "K_v": (0,), "K_z": (1,),
            "lambda/D": (2,), "K_z_janssen": (3,)}
@@ -203,6 +204,7 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     (about all of theta), the predicted posterior sd of K_v, K_z and K_v/K_z after
     the series (``sd_after_*``, delta method from the log scale) and ``rank``.
     """
+    enable_float64()  # the package computes in float64 (granular_hammer.precision)
     if targets not in TARGETS:
         raise ValueError(f"unknown target {targets!r}; use one of {', '.join(TARGETS)}")
     rng = np.random.default_rng(seed)
@@ -294,6 +296,7 @@ def check_by_refit(dataset, settings, posterior, candidates: pd.DataFrame,
     ``dataset``, refit with ``settings`` and record the posterior sd of K_v/K_z.
     Returns one row per candidate and replication with ``predicted_sd`` and
     ``realised_sd`` of K_v/K_z."""
+    enable_float64()  # the package computes in float64 (granular_hammer.precision)
     from dataclasses import replace
 
     from granular_hammer.data.schema import Dataset

@@ -21,6 +21,7 @@ from granular_hammer.analysis.plan import Setup, _depth_paths, posterior_worlds
 from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
+from granular_hammer.precision import enable_float64
 from granular_hammer.units import to_mm
 
 BAND = (0.03, 0.97)
@@ -107,6 +108,7 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
     predictive median and 94 % band and whether the measurement lies inside; per
     experiment the fraction inside, the first blow outside, the fit's verdict and
     the series left out of that fit."""
+    enable_float64()  # the package computes in float64 (granular_hammer.precision)
     ids = list(experiment_ids or dataset.experiment_ids)
     rows, summary, fits = [], [], {}
     for exp_id in ids:

@@ -31,6 +31,7 @@ from granular_hammer.paper import CONFINED_ABOVE
 from granular_hammer.physics.laws import JANSSEN, LAWS, law_index
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
+from granular_hammer.precision import enable_float64
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,7 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
     set-up's K_z is drawn around ``K_z_janssen`` where the fit has that population
     (``--kz-population per-law``), around ``K_z`` otherwise.
     """
+    enable_float64()  # the package computes in float64 (granular_hammer.precision)
     law = law or posterior.attrs.get("open_law", "lateral")
     entry = LAWS[law_index(law)]
     rng = np.random.default_rng(seed)

@@ -31,6 +31,9 @@ def main(argv=None) -> int:
     set_up_devices(args)
     if args.command not in ("validate", "report", "dem"):
         enable_compilation_cache()  # before anything compiles; GRANULAR_HAMMER_JAX_CACHE=off
+        from granular_hammer.precision import enable_float64
+
+        enable_float64()  # before any array is made: every JAX command computes in float64
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DataWarning)
         try:

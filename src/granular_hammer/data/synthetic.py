@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from granular_hammer.data.schema import Dataset, experiment_fields, validate_impacts
+from granular_hammer.precision import enable_float64
 
 
 def _per_experiment(value, n, name):
@@ -57,6 +58,7 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     Raises:
         ImpactorCannotStopError: an experiment whose impactor would never stop.
     """
+    enable_float64()  # the package computes in float64 (granular_hammer.precision)
     from granular_hammer.physics.laws import JANSSEN, has_closed_form, law_index
     from granular_hammer.physics.ode import SolverOptions, campaign_series
     from granular_hammer.physics.parameters import (

@@ -36,6 +36,7 @@ from granular_hammer.inference.kalman import SeriesParameters, innovation_log_de
 from granular_hammer.inference.model import FRICTION_POPULATIONS
 from granular_hammer.inference.problem import MODELS, Problem, prepare
 from granular_hammer.physics.laws import JANSSEN, LAW_NAMES, law_parameters
+from granular_hammer.precision import enable_float64
 
 
 def truncate(dataset: Dataset, fraction: float) -> tuple[Dataset, dict[str, int]]:
@@ -144,6 +145,7 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
     per candidate (elpd, se, p_loo, Pareto k > 0.7 count, LFO elpd and rank); the
     fitted InferenceData per candidate.
     """
+    enable_float64()  # the package computes in float64 (granular_hammer.precision)
     import warnings
 
     ratio = pd.Series(dataset.confinement(), index=dataset.experiment_ids)

@@ -1,6 +1,6 @@
 """Fitting a campaign: settings, the Laplace start, NUTS, and ``infer``.
 
-Float64 throughout (importing :mod:`granular_hammer.physics` enables ``jax_enable_x64``).
+Float64 throughout: :func:`infer` calls :func:`granular_hammer.enable_float64`.
 The model is :mod:`granular_hammer.inference.model`; the sampler
 :mod:`granular_hammer.inference.sampling`; the conversion of its draws to ArviZ,
 the summary and the verdict :mod:`granular_hammer.inference.posterior`.
@@ -24,6 +24,7 @@ from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sampling, sites
 from granular_hammer.inference.model import Priors, bound_model, campaign_model, splits_friction
 from granular_hammer.inference.problem import ModelName, Problem, prepare
+from granular_hammer.precision import enable_float64
 
 R_HAT_TARGET = 1.01
 """A converged run has R-hat at most this for every judged variable ..."""
@@ -675,6 +676,7 @@ def constrained(pot: _Potential, problem: Problem, xs) -> dict:
 def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
           priors: Priors = Priors()):
     """Fit a data set: returns ``(idata, summary_table, diagnostics, problem)``."""
+    enable_float64()  # the package computes in float64 (granular_hammer.precision)
     from granular_hammer.inference.posterior import diagnose, summarize, to_inference_data
 
     problem = prepare(dataset, settings.model, settings.law)

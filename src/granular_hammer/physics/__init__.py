@@ -12,28 +12,25 @@
 * :mod:`~granular_hammer.physics.solvers`: :class:`UnrolledERK`.
 * :mod:`~granular_hammer.physics.sharding`: a campaign spread over devices.
 
-Importing this package switches JAX to float64.
+Everything here computes in float64 and refuses float32
+(:func:`granular_hammer.enable_float64`; importing does not switch it).
 """
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-from granular_hammer.physics.closed_form import (  # noqa: E402
+from granular_hammer.physics.closed_form import (
     closed_form_campaign,
     closed_form_rest_depth,
     closed_form_series,
 )
-from granular_hammer.physics.impacts import ImpactSeries  # noqa: E402
-from granular_hammer.physics.laws import LAWS, law_index  # noqa: E402
-from granular_hammer.physics.ode import (  # noqa: E402
+from granular_hammer.physics.impacts import ImpactSeries
+from granular_hammer.physics.laws import LAWS, law_index
+from granular_hammer.physics.ode import (
     SolverOptions,
     campaign_series,
     impact_series,
     rest_depth,
     time_domain_rest_depth,
 )
-from granular_hammer.physics.parameters import (  # noqa: E402
+from granular_hammer.physics.parameters import (
     GRAVITY,
     Experiment,
     ImpactorCannotStopError,

@@ -36,6 +36,7 @@ from granular_hammer.physics import laws
 from granular_hammer.physics._types import Array
 from granular_hammer.physics.impacts import ImpactSeries, check_series, run_campaign, run_series
 from granular_hammer.physics.parameters import GRAVITY, Experiment, Prefactors
+from granular_hammer.precision import require_float64
 
 _NEWTON_ITERATIONS = 20
 _FLOOR_ULPS = 64.0
@@ -277,6 +278,7 @@ def closed_form_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     second item is False if Newton's last step was not negligible). Call it with
     prefactors that can stop the impactor (see :func:`granular_hammer.physics.laws.can_stop`).
     """
+    require_float64("closed_form_rest_depth")
     c = impact_coefficients(experiment, prefactors, law, weight_factor)
     depth, _, converged = rest_depth_and_slope(jnp.asarray(start_depth, dtype=float), c)
     return depth, jax.lax.stop_gradient(converged) > 0.5

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 from granular_hammer.physics._types import Array
 from granular_hammer.physics.laws import as_law, at_blow, can_stop
 from granular_hammer.physics.parameters import Experiment, ImpactorCannotStopError, Prefactors
+from granular_hammer.precision import require_float64
 
 OneImpact = Callable[[Array, Experiment, Prefactors, Array, Array], tuple[Array, Array]]
 
@@ -76,6 +77,7 @@ def run_series(one_impact: OneImpact, experiment: Experiment, prefactors: Prefac
     ``one_impact`` must be a stable function object (module level or cached): it is
     part of the compilation key.
     """
+    require_float64("the impact chain")
     return _jit_series(one_impact, as_arrays(experiment), as_arrays(prefactors), n_impacts,
                        law, include_weight, increment_factors)
 
@@ -115,6 +117,7 @@ def run_campaign(one_impact: OneImpact, experiments: Experiment, prefactors: Pre
     ``(n_experiments, n_impacts)``. Series shorter than ``n_impacts`` are
     handled by the caller with a mask.
     """
+    require_float64("the impact chain")
     n = jnp.shape(experiments.impactor_diameter)[0]
     experiments = _broadcast_leading(experiments, n)
     prefactors = _broadcast_leading(prefactors, n)

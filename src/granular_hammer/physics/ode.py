@@ -44,6 +44,7 @@ from granular_hammer.physics.laws import (
 )
 from granular_hammer.physics.parameters import Experiment, Prefactors
 from granular_hammer.physics.solvers import UnrolledERK
+from granular_hammer.precision import require_float64
 
 
 class SolverOptions(eqx.Module):
@@ -220,6 +221,7 @@ def rest_depth(start_depth, experiment: Experiment, prefactors: Prefactors, law=
     Returns ``(depth, solver_succeeded)``. Does not check that the impactor can stop;
     :func:`impact_series` does.
     """
+    require_float64("rest_depth")
     weight_factor = 1.0 if include_weight else 0.0
     return _jit_call(_diffrax_rest_depth(options), jnp.asarray(start_depth, dtype=float),
                      as_arrays(experiment), as_arrays(prefactors),
@@ -280,6 +282,7 @@ def time_domain_rest_depth(start_depth, experiment: Experiment, prefactors: Pref
     An independent cross-check of the energy-domain solve (Dopri8, adaptive), not
     meant for speed. Returns ``(depth, stop_time)``.
     """
+    require_float64("time_domain_rest_depth")
     return _time_domain(jnp.asarray(start_depth, dtype=float), as_arrays(experiment),
                         as_arrays(prefactors), jnp.asarray(law, dtype=int),
                         include_weight, rtol, atol, max_steps)
