@@ -155,9 +155,9 @@ def coverage_table(frame: pd.DataFrame, bins: int = 10) -> pd.DataFrame:
 
 
 def rank_plot(frame: pd.DataFrame, path: Path, bins: int = 10) -> None:
-    from granular_hammer.viz.plots import _pyplot
+    from granular_hammer.viz.plots import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     models = sorted(frame.model.unique())
     names = [name for name in PARAMETERS + ["beta"] if name in set(frame.parameter)]
     fig, axes = plt.subplots(len(models), len(names), figsize=(3.4 * len(names),

@@ -21,7 +21,7 @@ from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.physics.closed_form import friction_only_depths
 from granular_hammer.precision import enable_float64
-from granular_hammer.viz.plots import _pyplot
+from granular_hammer.viz.plots import pyplot
 
 enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
@@ -37,7 +37,7 @@ JANSSEN_RATIO = 0.25  # lambda = 0.25 D, as in the shipped replica
 d = 0.033
 ratios = [0.1, 0.2, 0.3, 0.35, 0.4]
 n = 200
-plt = _pyplot()
+plt = pyplot()
 fig, ax = plt.subplots(figsize=(5.5, 3.8))
 for r in ratios:
     e = gh.Experiment(d, 0.21, 0.209, 0.255, 1550.0, container_diameter=d / r,

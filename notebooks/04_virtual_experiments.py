@@ -27,7 +27,7 @@ from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.posterior import predictive_residuals, residual_summary
 from granular_hammer.paper import CONFINED_ABOVE
 from granular_hammer.precision import enable_float64
-from granular_hammer.viz.plots import _pyplot, posterior_predictive_plot
+from granular_hammer.viz.plots import posterior_predictive_plot, pyplot
 
 enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
@@ -57,7 +57,7 @@ for exp_id, series in provenance["series"].items():
 # ln N.
 
 # %%
-plt = _pyplot()
+plt = pyplot()
 fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
 confined = dict(zip(dem.experiment_ids, dem.confinement() >= CONFINED_ABOVE, strict=True))
 z0 = dem.experiments.set_index("experiment_id")["initial_depth_m"]

@@ -66,12 +66,12 @@ def test_analytic_slope_matches_the_ode_differentiated():
     """dz_N/dz_{N-1} from the equation (slope_at_rest) against jax.jvp of the diffrax
     blow, for the power law (no closed form) and the weight included."""
     from granular_hammer.physics.closed_form import slope_at_rest
-    from granular_hammer.physics.ode import _one_impact_solver, forward_mode_options
+    from granular_hammer.physics.ode import forward_mode_options, one_impact_solver
 
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
     prefactors = gh.Prefactors(6.0, 15.0, tip=2.0, exponent=1.7)
     options = forward_mode_options(gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
-    one = _one_impact_solver("diffrax", options)
+    one = one_impact_solver("diffrax", options)
     for start, weight in ((0.05, 0.0), (0.09, 1.0)):
         (rest, _), (slope, _) = jax.jvp(
             lambda z, w=weight: one(z, experiment, prefactors, laws.POWER.index, w), (start,),
@@ -161,10 +161,10 @@ def test_quadrature_solver_matches_the_adaptive_ode(law, exponent, tip, weight):
                                   include_weight=weight)
     np.testing.assert_allclose(quad_series.depth, ode_series.depth, rtol=0, atol=1e-10)
 
-    from granular_hammer.physics.ode import _one_impact_solver, forward_mode_options
+    from granular_hammer.physics.ode import forward_mode_options, one_impact_solver
 
     def depth(kv, kz, method, options=gh.SolverOptions()):
-        one = _one_impact_solver(method, options)
+        one = one_impact_solver(method, options)
         p = gh.Prefactors(kv, kz, 0.03, tip=tip, exponent=exponent)
         return one(0.06, experiment, p, law.index, 1.0 if weight else 0.0)[0]
 

@@ -128,14 +128,14 @@ def default_candidates(dataset, n_impacts: int | None = None, points: int = 10,
 
 def load_candidates(path) -> pd.DataFrame:
     """A candidate table: the ``experiments.csv`` columns plus ``impacts`` (blows)."""
-    from granular_hammer.data.schema import _line, _numeric, _read_csv
+    from granular_hammer.data.schema import file_line, numeric_column, read_csv_file
 
     path = Path(path)
-    frame = _read_csv(path, EXPERIMENT_COLUMNS + [IMPACTS_COLUMN])
-    impacts = _numeric(frame, path, IMPACTS_COLUMN)
+    frame = read_csv_file(path, EXPERIMENT_COLUMNS + [IMPACTS_COLUMN])
+    impacts = numeric_column(frame, path, IMPACTS_COLUMN)
     for i, value in enumerate(impacts):
         if value != int(value) or not 1 <= value <= MAX_IMPACT:
-            raise DataError(path, _line(i), IMPACTS_COLUMN,
+            raise DataError(path, file_line(i), IMPACTS_COLUMN,
                             f"must be a whole number of blows from 1 to {MAX_IMPACT}, "
                             f"got {frame[IMPACTS_COLUMN].iloc[i]!r}")
     table = validate_experiments(frame.drop(columns=[IMPACTS_COLUMN]), path)
@@ -363,36 +363,5 @@ def recommendation(table: pd.DataFrame, targets: str) -> str:
                    f"{worst['eig_nats']:.3f} nats")
 
 
-def design_plot(table: pd.DataFrame, path) -> Path:
-    """Expected gain over drop height and impactor diameter (unbounded candidates)."""
-    from granular_hammer.viz.plots import _pyplot
-
-    plt = _pyplot()
-    open_beds = table[~np.isfinite(table["container_diameter_m"])]
-    fig, ax = plt.subplots(figsize=(5.4, 4.0))
-    if len(open_beds):
-        grid = open_beds.pivot_table(index="impactor_diameter_m", columns="drop_height_m",
-                                     values="eig_nats", aggfunc="max")
-        mesh = ax.pcolormesh(grid.columns * 100, grid.index * 1e3, grid.to_numpy(),
-                             shading="nearest", cmap="viridis")
-        fig.colorbar(mesh, ax=ax, label="expected information gain [nats]")
-        ax.set_xscale("log")
-        from matplotlib.ticker import NullFormatter, ScalarFormatter
-
-        ax.xaxis.set_major_formatter(ScalarFormatter())
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        lo, hi = grid.columns.min() * 100, grid.columns.max() * 100
-        ax.set_xticks([x for x in (1, 2, 5, 10, 20, 50, 100, 200) if lo <= x <= hi])
-        best = open_beds.iloc[0]
-        ax.plot(best["drop_height_m"] * 100, best["impactor_diameter_m"] * 1e3, "r*", ms=12)
-    ax.set_xlabel("drop height h [cm]")
-    ax.set_ylabel("impactor diameter d [mm]")
-    ax.set_title("one more series, unbounded bed", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
-__all__ = ["IMPACTS_COLUMN", "TARGETS", "check_by_refit", "default_candidates", "design_plot",
+__all__ = ["IMPACTS_COLUMN", "TARGETS", "check_by_refit", "default_candidates",
            "expected_information", "load_candidates", "posterior_theta", "recommendation"]

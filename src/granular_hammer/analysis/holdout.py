@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from granular_hammer import choices
-from granular_hammer.analysis.plan import Setup, _depth_paths, posterior_worlds
+from granular_hammer.analysis.plan import Setup, depth_paths, posterior_worlds
 from granular_hammer.data.schema import Dataset
 from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer
@@ -87,7 +87,7 @@ def predict_series(posterior, setup: Setup, n_impacts: int, draws: int = 1000,
     worlds = posterior_worlds(posterior, setup, draws, seed)
     rng = np.random.default_rng(seed + 1)
     noise = jax.random.normal(jax.random.PRNGKey(seed), (worlds.n, n_impacts))
-    depth = np.asarray(_depth_paths(setup, worlds, n_impacts, noise))
+    depth = np.asarray(depth_paths(setup, worlds, n_impacts, noise))
     sigma = np.asarray(posterior[sites.NOISE]).reshape(-1)
     pick = rng.choice(sigma.size, size=worlds.n, replace=sigma.size < worlds.n)
     return depth + sigma[pick][:, None] * rng.standard_normal(depth.shape)
@@ -158,35 +158,5 @@ def hold_out(dataset: Dataset, settings: InferenceSettings, experiment_ids=None,
     return pd.DataFrame(rows), pd.DataFrame(summary)
 
 
-TITLES = {"setup": "Each set-up predicted from a fit of the others",
-          "series": "Each series predicted from a fit of the others",
-          "diameter": "Each series predicted from a fit without its impactor diameter"}
-
-
-def holdout_plot(per_blow: pd.DataFrame, path, leave: str = "setup"):
-    from granular_hammer.viz.plots import _grid, _pyplot
-
-    ids = list(dict.fromkeys(per_blow["experiment_id"]))
-    fig, axes = _grid(len(ids), width=max(3.2, 6.4 / len(ids)))  # room for the title
-    for ax, exp_id in zip(axes, ids, strict=False):
-        t = per_blow[per_blow["experiment_id"] == exp_id]
-        ax.fill_between(t["impact"], to_mm(t["lo_m"]), to_mm(t["hi_m"]), color="C1", alpha=0.3,
-                        lw=0, label="94% predicted (held out)")
-        ax.plot(t["impact"], to_mm(t["median_m"]), color="C1", lw=1.2, label="median")
-        ok = t["inside"].to_numpy()
-        ax.plot(t["impact"][ok], to_mm(t["depth_m"][ok]), "k.", ms=3, label="data")
-        ax.plot(t["impact"][~ok], to_mm(t["depth_m"][~ok]), ".", color="C3", ms=4,
-                label="outside")
-        ax.set_title(f"{exp_id}: {ok.mean():.0%} inside", fontsize=9)
-        ax.set_xlabel("impact number N")
-        ax.set_ylabel("depth $z_N$ [mm]")
-    axes[0].legend(fontsize=7, loc="lower right")
-    fig.suptitle(TITLES[leave], fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
-    return path
-
-
-__all__ = ["LEAVE", "LEAVE_NAMES", "SETUP_COLUMNS", "hold_out", "holdout_plot",
+__all__ = ["LEAVE", "LEAVE_NAMES", "SETUP_COLUMNS", "hold_out",
            "left_out_with", "predict_series", "same_diameter", "same_setup", "setup_of", "without"]

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -143,7 +142,7 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
                   law, **extra)
 
 
-def _depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_height=None):
+def depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_height=None):
     factors = jnp.exp(jnp.asarray(worlds.scatter)[:, None] * noise)
     closed = LAWS[worlds.law].closed_form
     series = campaign_series(setup.experiment(worlds.n, drop_height),
@@ -167,7 +166,7 @@ def impacts_to_reach(setup: Setup, worlds: Worlds, target_depth: float,
     """Blows needed to reach ``target_depth`` [m] in each world (``inf`` if more than
     ``max_impacts``)."""
     noise = jax.random.normal(jax.random.PRNGKey(seed), (worlds.n, max_impacts))
-    depth = np.asarray(_depth_paths(setup, worlds, max_impacts, noise))
+    depth = np.asarray(depth_paths(setup, worlds, max_impacts, noise))
     reached = depth >= target_depth
     first = np.argmax(reached, axis=1) + 1.0
     return np.where(reached.any(axis=1), first, np.inf)
@@ -181,7 +180,7 @@ def drop_height_for(setup: Setup, worlds: Worlds, target_depth: float, n_impacts
 
     @jax.jit
     def final_depth(h):
-        return _depth_paths(setup, worlds, n_impacts, noise, h)[:, -1]
+        return depth_paths(setup, worlds, n_impacts, noise, h)[:, -1]
 
     lo = np.full(worlds.n, math.log(bounds[0]))
     hi = np.full(worlds.n, math.log(bounds[1]))
@@ -200,31 +199,5 @@ def interval(values: np.ndarray, prob: float = 0.94) -> tuple[float, float, floa
     return float(mid), float(lo), float(hi)
 
 
-def plan_plot(values: np.ndarray, path, xlabel: str, title: str) -> Path:
-    from granular_hammer.viz.plots import _pyplot
-
-    plt = _pyplot()
-    finite = values[np.isfinite(values)]
-    fig, ax = plt.subplots(figsize=(5.2, 3.4))
-    if finite.size:
-        discrete = np.allclose(finite, np.round(finite))
-        bins = (np.arange(finite.min() - 0.5, finite.max() + 1.5) if discrete
-                and finite.max() - finite.min() < 80 else 40)
-        ax.hist(finite, bins=bins, color="C0", alpha=0.8, density=True)
-        mid, lo, hi = interval(values)
-        for x, style in ((lo, ":"), (mid, "-"), (hi, ":")):
-            if np.isfinite(x):
-                ax.axvline(x, color="k", ls=style, lw=1)
-    beyond = 1.0 - finite.size / max(values.size, 1)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("predictive density")
-    ax.set_title(title + (f" ({100 * beyond:.0f}% of draws beyond range)" if beyond else ""),
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
-__all__ = ["Setup", "Worlds", "drop_height_for", "impacts_to_reach", "interval", "plan_plot",
+__all__ = ["Setup", "Worlds", "drop_height_for", "impacts_to_reach", "interval",
            "posterior_worlds"]

@@ -122,7 +122,8 @@ def holdout(args) -> int:
         return fail(f"--only: no experiment {sorted(unknown)} in the data set")
     if len(dataset.experiment_ids) < 2:
         return fail("leave-one-out needs at least two experiments")
-    from granular_hammer.analysis.holdout import LEAVE_NAMES, hold_out, holdout_plot
+    from granular_hammer.analysis.holdout import LEAVE_NAMES, hold_out
+    from granular_hammer.viz.analysis_plots import holdout_plot
 
     settings = make_settings(args)
     print(f"leave one {LEAVE_NAMES[args.leave]} out: "

@@ -42,9 +42,9 @@ def plan(args) -> int:
         drop_height_for,
         impacts_to_reach,
         interval,
-        plan_plot,
         posterior_worlds,
     )
+    from granular_hammer.viz.analysis_plots import plan_plot
 
     setup = Setup(args.impactor_diameter_m, args.impactor_mass_kg, args.hammer_mass_kg,
                   args.drop_height_m or 0.0, args.bulk_density_kg_m3,
@@ -120,7 +120,9 @@ def design(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ranked.to_csv(out / "design.csv", index=False, float_format="%.6g")
-    figure = design.design_plot(ranked, out / "design.png")
+    from granular_hammer.viz.analysis_plots import design_plot
+
+    figure = design_plot(ranked, out / "design.png")
     line = design.recommendation(ranked, args.target)
     (out / "design.txt").write_text(line + "\n")
     print(f"{len(ranked)} candidates ({source}) ranked by the expected information about "

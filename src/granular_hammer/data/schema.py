@@ -69,12 +69,15 @@ class DataWarning(UserWarning):
     """Suspicious but admissible input (e.g. a series that goes up beyond noise)."""
 
 
-def _line(index: int) -> int:
-    # pandas row 0 is line 2 of the file (line 1 is the header)
+def file_line(index: int) -> int:
+    """The file's line number of a pandas row index (row 0 is line 2: line 1 is the
+    header), for error messages that name the row."""
     return int(index) + 2
 
 
-def _read_csv(path: Path, required: list[str]) -> pd.DataFrame:
+def read_csv_file(path: Path, required: list[str]) -> pd.DataFrame:
+    """A CSV file as strings, with the ``required`` columns present; any problem is a
+    :class:`DataError` naming the file (and the row and column where there is one)."""
     if path.is_dir():
         raise DataError(path, None, None, "is a folder, not a CSV file")
     if not path.is_file():
@@ -109,7 +112,9 @@ def _read_csv(path: Path, required: list[str]) -> pd.DataFrame:
     return frame.map(lambda s: s.strip() if isinstance(s, str) else s)
 
 
-def _numeric(frame: pd.DataFrame, path: Path, column: str, allow_empty: bool = False):
+def numeric_column(frame: pd.DataFrame, path: Path, column: str, allow_empty: bool = False):
+    """A column of ``frame`` as floats; a cell that is not a finite number (or empty,
+    unless ``allow_empty``) is a :class:`DataError` naming file, row and column."""
     raw = frame[column]
     values = pd.to_numeric(raw.where(raw != "", None), errors="coerce").astype(float)
     for i in np.flatnonzero(values.isna().to_numpy() | ~np.isfinite(values.to_numpy())):
@@ -117,7 +122,7 @@ def _numeric(frame: pd.DataFrame, path: Path, column: str, allow_empty: bool = F
         if text == "" and allow_empty:
             continue
         what = "empty" if text == "" else f"not a finite number: {text!r}"
-        raise DataError(path, _line(i), column, f"value is {what}")
+        raise DataError(path, file_line(i), column, f"value is {what}")
     return values
 
 
@@ -129,11 +134,12 @@ def _check_range(values: pd.Series, path: Path, column: str, *, minimum: float,
         bad = value <= minimum if strict else value < minimum
         if bad:
             sign = ">" if strict else ">="
-            raise DataError(path, _line(i), column, f"must be {sign} {minimum:g}, got {value:g}")
+            raise DataError(path, file_line(i), column,
+                            f"must be {sign} {minimum:g}, got {value:g}")
     _, largest, unit = _PHYSICAL.get(column, (None, math.inf, ""))
     for i, value in enumerate(values):
         if value is not None and not math.isnan(value) and value > largest:
-            raise DataError(path, _line(i), column,
+            raise DataError(path, file_line(i), column,
                             f"{value:g} is implausibly large for SI units; it looks like "
                             f"{unit} (this column is in SI units)")
 
@@ -143,16 +149,16 @@ def validate_experiments(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
     ids = frame["experiment_id"]
     for i, value in enumerate(ids):
         if value == "":
-            raise DataError(path, _line(i), "experiment_id", "empty experiment id")
+            raise DataError(path, file_line(i), "experiment_id", "empty experiment id")
     duplicated = ids.duplicated()
     if duplicated.any():
         i = int(np.flatnonzero(duplicated.to_numpy())[0])
-        raise DataError(path, _line(i), "experiment_id",
+        raise DataError(path, file_line(i), "experiment_id",
                         f"duplicate experiment id {ids.iloc[i]!r}")
     out = frame.copy()
     for column in EXPERIMENT_COLUMNS[1:]:
         allow_empty = column == "container_diameter_m"
-        values = _numeric(frame, path, column, allow_empty=allow_empty)
+        values = numeric_column(frame, path, column, allow_empty=allow_empty)
         if column == "initial_depth_m":
             _check_range(values, path, column, minimum=0.0, strict=False)
         else:
@@ -160,16 +166,16 @@ def validate_experiments(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
         out[column] = values
     for i, rho in enumerate(out["bulk_density_kg_m3"]):
         if rho < _SMALLEST_DENSITY:
-            raise DataError(path, _line(i), "bulk_density_kg_m3",
+            raise DataError(path, file_line(i), "bulk_density_kg_m3",
                             f"{rho:g} kg/m3 is implausibly small; it looks like g/cm3")
     if "grain_diameter_m" in frame.columns:
-        values = _numeric(frame, path, "grain_diameter_m", allow_empty=True)
+        values = numeric_column(frame, path, "grain_diameter_m", allow_empty=True)
         _check_range(values, path, "grain_diameter_m", minimum=0.0)
         out["grain_diameter_m"] = values
     narrow = out["container_diameter_m"] <= out["impactor_diameter_m"]
     if narrow.any():
         i = int(np.flatnonzero(narrow.to_numpy())[0])
-        raise DataError(path, _line(i), "container_diameter_m",
+        raise DataError(path, file_line(i), "container_diameter_m",
                         f"container ({out['container_diameter_m'].iloc[i]:g} m) is not wider "
                         f"than the impactor ({out['impactor_diameter_m'].iloc[i]:g} m)")
     return out
@@ -180,24 +186,24 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
     known = set(experiments["experiment_id"])
     for i, value in enumerate(frame["experiment_id"]):
         if value not in known:
-            raise DataError(path, _line(i), "experiment_id",
+            raise DataError(path, file_line(i), "experiment_id",
                             f"unknown experiment id {value!r} (not in {EXPERIMENTS_FILE})")
-    impact = _numeric(frame, path, "impact")
+    impact = numeric_column(frame, path, "impact")
     for i, value in enumerate(impact):
         if value != round(value) or value < 1:
             got = frame["impact"].iloc[i]
-            raise DataError(path, _line(i), "impact",
+            raise DataError(path, file_line(i), "impact",
                             f"impact number must be an integer >= 1, got {got!r}")
         if value > MAX_IMPACT:
-            raise DataError(path, _line(i), "impact",
+            raise DataError(path, file_line(i), "impact",
                             f"impact number {frame['impact'].iloc[i]} is beyond the largest "
                             f"accepted, {MAX_IMPACT:,}: the model simulates every blow up to "
                             "the last one, so a series this long is refused (split it, or "
                             "check for a typo)")
-    depth = _numeric(frame, path, "depth_m")
+    depth = numeric_column(frame, path, "depth_m")
     for i, value in enumerate(depth):
         if value > _LARGEST_DEPTH:
-            raise DataError(path, _line(i), "depth_m",
+            raise DataError(path, file_line(i), "depth_m",
                             f"{value:g} is implausibly large for metres; it looks like "
                             "millimetres (this column is in SI units)")
     out = frame.copy()
@@ -206,14 +212,14 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
     duplicated = out.duplicated(["experiment_id", "impact"])
     if duplicated.any():
         i = int(np.flatnonzero(duplicated.to_numpy())[0])
-        raise DataError(path, _line(i), "impact",
+        raise DataError(path, file_line(i), "impact",
                         f"duplicate measurement for experiment {out['experiment_id'].iloc[i]!r}, "
                         f"impact {out['impact'].iloc[i]}")
     z0 = out["experiment_id"].map(experiments.set_index("experiment_id")["initial_depth_m"])
     above = out["depth_m"] < z0
     if above.any():
         i = int(np.flatnonzero(above.to_numpy())[0])
-        raise DataError(path, _line(i), "depth_m",
+        raise DataError(path, file_line(i), "depth_m",
                         f"depth {out['depth_m'].iloc[i]:g} m is above the initial depth "
                         f"{z0.iloc[i]:g} m of experiment {out['experiment_id'].iloc[i]!r}")
     for exp_id, series in out.sort_values("impact").groupby("experiment_id", sort=False):
@@ -221,13 +227,13 @@ def validate_impacts(frame: pd.DataFrame, path: Path, experiments: pd.DataFrame)
         if (drop > MONOTONIC_TOLERANCE).any():
             j = series.index[int(np.argmax(drop.to_numpy() > MONOTONIC_TOLERANCE))]
             warnings.warn(
-                f"{path}, row {_line(j)}, column depth_m: experiment {exp_id!r} rises by "
+                f"{path}, row {file_line(j)}, column depth_m: experiment {exp_id!r} rises by "
                 f"{to_mm(drop.max()):.1f} mm, more than measurement noise "
                 f"({to_mm(MONOTONIC_TOLERANCE):.1f} mm)", DataWarning, stacklevel=3)
     cells = len(known) * int(out["impact"].max())
     if cells > MAX_SIMULATED_BLOWS:
         i = int(np.argmax(out["impact"].to_numpy()))
-        raise DataError(path, _line(i), "impact",
+        raise DataError(path, file_line(i), "impact",
                         f"{len(known)} experiments x {int(out['impact'].max()):,} blows = "
                         f"{cells:,} blows to simulate, more than the {MAX_SIMULATED_BLOWS:,} "
                         "accepted in one data set: split the campaign")
@@ -310,9 +316,9 @@ def load_dataset(folder) -> Dataset:
     if not folder.is_dir():
         raise DataError(folder, None, None, "data-set folder not found")
     exp_path = folder / EXPERIMENTS_FILE
-    experiments = validate_experiments(_read_csv(exp_path, EXPERIMENT_COLUMNS), exp_path)
+    experiments = validate_experiments(read_csv_file(exp_path, EXPERIMENT_COLUMNS), exp_path)
     imp_path = folder / IMPACTS_FILE
-    impacts = validate_impacts(_read_csv(imp_path, IMPACT_COLUMNS), imp_path, experiments)
+    impacts = validate_impacts(read_csv_file(imp_path, IMPACT_COLUMNS), imp_path, experiments)
     return Dataset(experiments, impacts, str(folder))
 
 
@@ -321,7 +327,7 @@ def load_experiments(path) -> pd.DataFrame:
     path = Path(path)
     if path.is_dir():
         path = path / EXPERIMENTS_FILE
-    return validate_experiments(_read_csv(path, EXPERIMENT_COLUMNS), path)
+    return validate_experiments(read_csv_file(path, EXPERIMENT_COLUMNS), path)
 
 
 def _json_ready(value):

@@ -245,14 +245,14 @@ def surface_near_and_far(lmp, campaign: Campaign, series: Series, state: dict):
     it (beyond d/2 + 5 d_g; in a cylinder, less the two grains at the wall). Each is
     the median, over lateral cells of two grain diameters, of the top of the highest
     grain in the cell (as the bed's surface is measured)."""
-    from granular_hammer.dem.engine import GRAIN, _centre, _grains
+    from granular_hammer.dem.engine import GRAIN, bed_centre, sphere_arrays
 
     bed = campaign.beds[series.bed]
     d_g = campaign.material.grain_diameter_m
-    x, r, kind = _grains(lmp)
+    x, r, kind = sphere_arrays(lmp)
     grain = kind == GRAIN
     x, r = x[grain], r[grain]
-    cx, cy = _centre(bed)
+    cx, cy = bed_centre(bed)
     dx, dy = x[:, 0] - cx, x[:, 1] - cy
     if bed.shape == "periodic":
         w = bed.width_m

@@ -113,7 +113,8 @@ def _common(lmp, bed: Bed, material: Material, friction: float, top: float) -> N
     lmp.command(f"fix grav all gravity {GRAVITY} vector 0 0 -1")
 
 
-def _grains(lmp):
+def sphere_arrays(lmp):
+    """Centres, radii and types of the spheres this process holds: ``(x, r, type)``."""
     x = np.array(lmp.numpy.extract_atom("x"), copy=True)
     r = np.array(lmp.numpy.extract_atom("radius"), copy=True)
     kind = np.array(lmp.numpy.extract_atom("type"), copy=True)
@@ -124,7 +125,7 @@ def _grains(lmp):
 def surface_height(lmp, bed: Bed, material: Material) -> float:
     """The free surface: over lateral cells of two grain diameters, the top of the
     highest grain, then the median over the cells (cells cut by the wall left out)."""
-    x, r, kind = _grains(lmp)
+    x, r, kind = sphere_arrays(lmp)
     sel = kind == GRAIN
     x, r = x[sel], r[sel]
     cell = 2.0 * material.grain_diameter_m
@@ -145,7 +146,7 @@ def surface_height(lmp, bed: Bed, material: Material) -> float:
 def packing_fraction(lmp, bed: Bed, surface: float) -> float:
     """Solid fraction of the grains whose centres lie between 20 % and 80 % of the
     bed's height (away from the floor's and the surface's layering)."""
-    x, r, kind = _grains(lmp)
+    x, r, kind = sphere_arrays(lmp)
     lo, hi = 0.2 * surface, 0.8 * surface
     sel = (kind == GRAIN) & (x[:, 2] > lo) & (x[:, 2] < hi)
     area = bed.width_m**2 if bed.shape == "periodic" else math.pi / 4 * bed.width_m**2
@@ -168,7 +169,7 @@ def read_bodies(restart: Path):
     grains (type 1) and the impactor's shell (type 2)."""
     lmp = _read_restart(restart)
     try:
-        return _grains(lmp)
+        return sphere_arrays(lmp)
     finally:
         lmp.close()
 
@@ -193,7 +194,7 @@ def packing_near_impactor(x, r, kind, bed: Bed, surface: float, tip_depth: float
     (``far`` in a narrow tube)."""
     grain = kind == GRAIN
     x, r = x[grain], r[grain]
-    cx, cy = _centre(bed)
+    cx, cy = bed_centre(bed)
     dx, dy = x[:, 0] - cx, x[:, 1] - cy
     if bed.shape == "periodic":
         w = bed.width_m
@@ -420,7 +421,8 @@ def impactor_shell(series: Series, material: Material, tip_z: float, length: flo
     return np.asarray(points), 2 * a
 
 
-def _centre(bed: Bed) -> tuple[float, float]:
+def bed_centre(bed: Bed) -> tuple[float, float]:
+    """The lateral position of the impactor's axis: the box's middle."""
     return (0.5 * bed.width_m, 0.5 * bed.width_m) if bed.shape == "periodic" else (0.0, 0.0)
 
 
@@ -462,7 +464,7 @@ def start_series(campaign: Campaign, series: Series, bed_restart: Path, bed_info
     tip = surface - series.initial_depth_m
     length = surface - tip + 0.5 * (top - surface)
     points, diameter = impactor_shell(series, material, tip, length)
-    cx, cy = _centre(bed)
+    cx, cy = bed_centre(bed)
     points[:, 0] += cx
     points[:, 1] += cy
     before = lmp.get_natoms()
@@ -552,7 +554,7 @@ def drop_ball(material: Material, bed: Bed, bed_restart: Path, bed_info: dict,
         lmp.command("comm_modify mode multi vel yes")
         surface = bed_info["surface_m"]
         radius = 0.5 * ball_diameter_m
-        cx, cy = _centre(bed)
+        cx, cy = bed_centre(bed)
         z = surface + radius + 0.5 * material.grain_diameter_m
         lmp.create_atoms(1, None, [IMPACTOR], [cx, cy, z])
         lmp.command(f"group imp type {IMPACTOR}")
@@ -573,7 +575,7 @@ def drop_ball(material: Material, bed: Bed, bed_restart: Path, bed_info: dict,
                 steps * dt > 3e-3 else 0
             if calm >= 2:
                 break
-        x, r, kind = _grains(lmp)
+        x, r, kind = sphere_arrays(lmp)
         ball = kind == IMPACTOR
         bottom = float(x[ball, 2][0] - r[ball][0])
         depth = surface - bottom
@@ -630,7 +632,7 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
         mass = material.grain_density_kg_m3 * math.pi / 6 * material.grain_diameter_m**3
         threshold = 1e-6 * mass * GRAVITY * material.grain_diameter_m
         simulated = _settle(lmp, material, 0.02, 2.0, threshold)
-        x, r, kind = _grains(lmp)
+        x, r, kind = sphere_arrays(lmp)
         sel = kind == GRAIN
         x, r = x[sel], r[sel]
         bins = np.arange(0.0, length, 2 * material.grain_diameter_m)

@@ -46,7 +46,7 @@ from granular_hammer.physics.closed_form import (
 )
 from granular_hammer.physics.impacts import safeguard
 from granular_hammer.physics.laws import at_blow, hardening_factor, may_harden
-from granular_hammer.physics.ode import SolverOptions, _one_impact_solver, forward_mode_options
+from granular_hammer.physics.ode import SolverOptions, forward_mode_options, one_impact_solver
 from granular_hammer.physics.parameters import Experiment, Prefactors
 
 
@@ -132,7 +132,7 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
         # The rest depth from the ODE; its slope from the equation itself (linear in
         # v^2 for every law, closed_form.slope_at_rest): the solver is differentiated
         # once, by the likelihood's Jacobian, not a second time for f'(z).
-        one_impact = _one_impact_solver(method, forward_mode_options(options))
+        one_impact = one_impact_solver(method, forward_mode_options(options))
 
         def rest_and_slope(z, blow):
             now = at_blow(safe, blow, law)

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from granular_hammer.physics import laws
-from granular_hammer.physics._types import Array
+from granular_hammer.physics.array_types import Array
 from granular_hammer.physics.impacts import ImpactSeries, check_series, run_campaign, run_series
 from granular_hammer.physics.parameters import GRAVITY, Experiment, Prefactors
 from granular_hammer.precision import require_float64

@@ -16,7 +16,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from granular_hammer.physics._types import Array
+from granular_hammer.physics.array_types import Array
 from granular_hammer.physics.laws import as_law, at_blow, can_stop
 from granular_hammer.physics.parameters import Experiment, ImpactorCannotStopError, Prefactors
 from granular_hammer.precision import require_float64

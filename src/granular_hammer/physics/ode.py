@@ -204,7 +204,11 @@ closed form (laws with a particular solution), the same solution in integral for
 with Gauss-Legendre quadrature (every law)."""
 
 
-def _one_impact_solver(method: Method, options: SolverOptions):
+def one_impact_solver(method: Method, options: SolverOptions):
+    """The one-blow function of a solver (``diffrax``, ``closed_form`` or ``quadrature``):
+    ``(start_depth, experiment, prefactors, law, weight_factor) -> (depth, ok)``, a
+    stable object (cached), as :func:`~granular_hammer.physics.impacts.run_series`
+    needs for its compilation key."""
     if method == "diffrax":
         return _diffrax_rest_depth(options)
     if method == "closed_form":
@@ -254,7 +258,7 @@ def impact_series(experiment: Experiment, prefactors: Prefactors, n_impacts: int
     Returns:
         :class:`ImpactSeries` with depths [m] and validity flags.
     """
-    series = run_series(_one_impact_solver(method, options), experiment, prefactors, n_impacts,
+    series = run_series(one_impact_solver(method, options), experiment, prefactors, n_impacts,
                         law, include_weight)
     return check_series(series) if check else series
 
@@ -270,7 +274,7 @@ def campaign_series(experiments: Experiment, prefactors: Prefactors, n_impacts: 
     multiplies each blow's increment (impact-to-impact scatter). Never raises:
     inspect ``ImpactSeries.valid``.
     """
-    return run_campaign(_one_impact_solver(method, options), experiments, prefactors,
+    return run_campaign(one_impact_solver(method, options), experiments, prefactors,
                         n_impacts, law, include_weight, increment_factors)
 
 

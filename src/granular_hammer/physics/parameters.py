@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from granular_hammer.paper import CONFINED_ABOVE, GRAVITY
-from granular_hammer.physics._types import Array, ScalarLike
+from granular_hammer.physics.array_types import Array, ScalarLike
 
 
 class ImpactorCannotStopError(RuntimeError):

@@ -23,7 +23,7 @@ from granular_hammer.analysis.phenomenology import (
 from granular_hammer.data.schema import Dataset
 from granular_hammer.paper import CONFINED_ABOVE, GRAVITY, RATIO
 from granular_hammer.units import to_g, to_mm
-from granular_hammer.viz.plots import _pyplot
+from granular_hammer.viz.plots import pyplot
 
 
 def _series(dataset: Dataset, exp_id: str):
@@ -45,7 +45,7 @@ def _unbounded_ids(dataset: Dataset) -> list[str]:
 def _save(fig, path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return Path(path)
 
 
@@ -65,7 +65,7 @@ def figure_single_series(dataset: Dataset, path, exp_id: str | None = None) -> P
 
     Default series: the longest unbounded one.
     """
-    plt = _pyplot()
+    plt = pyplot()
     ids = _unbounded_ids(dataset) or dataset.experiment_ids
     if exp_id is None:
         exp_id = max(ids, key=lambda i: len(_series(dataset, i)[0]))
@@ -96,7 +96,7 @@ def figure_single_series(dataset: Dataset, path, exp_id: str | None = None) -> P
 
 def figure_energy(dataset: Dataset, path) -> Path:
     """Fig. 2a: z_N versus cumulative energy N E m_i/m for experiments of different energy."""
-    plt = _pyplot()
+    plt = pyplot()
     ids = _energy_group(dataset)
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     if len(ids) < 2:
@@ -139,7 +139,7 @@ def _group(e: pd.DataFrame, varies: str, fixed: list[str]) -> list[str]:
 
 
 def _parameter_figure(dataset: Dataset, path, column: str, label, fmt, title: str) -> Path:
-    plt = _pyplot()
+    plt = pyplot()
     ids = _unbounded_ids(dataset)
     e = dataset.experiments.set_index("experiment_id").loc[ids].reset_index() if ids else None
     fixed = [c for c in ("impactor_diameter_m", "bulk_density_kg_m3", "drop_height_m",
@@ -175,7 +175,7 @@ def figure_density(dataset: Dataset, path) -> Path:
 
 def figure_master_curve(dataset: Dataset, table: pd.DataFrame, path) -> Path:
     """Fig. 3a: (z_N - z_0)/z_c versus N/N_c for the unbounded series, with the master curve."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 3.8))
     fits = table.set_index("experiment_id")
     ids = [i for i in _unbounded_ids(dataset) if np.isfinite(fits.loc[i, "z_c_m"])]
@@ -208,7 +208,7 @@ def _scaling_axes(ax, x, y, y_err, fit, xlabel, ylabel, name):
 def figure_crossover_scaling(table: pd.DataFrame, fits: ScalingPrefactors, path,
                              threshold: float = CONFINED_ABOVE) -> Path:
     """Fig. 3b and 3c: z_c/d versus v_i/sqrt(g d), and N_c versus rho v_i d^(5/2)/(m sqrt g)."""
-    plt = _pyplot()
+    plt = pyplot()
     t = table[table["d_over_D"] < threshold]
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.8))
     _scaling_axes(axes[0], t["froude"], t["z_c_m"] / t["impactor_diameter_m"],
@@ -221,7 +221,7 @@ def figure_crossover_scaling(table: pd.DataFrame, fits: ScalingPrefactors, path,
 
 def figure_confinement(dataset: Dataset, table: pd.DataFrame, path) -> Path:
     """Fig. 4: z_N/z_c versus N/N_c by d/D with the unbounded and ln N limits; alpha inset."""
-    plt = _pyplot()
+    plt = pyplot()
     fits = table.set_index("experiment_id")
     ratio = dict(zip(dataset.experiment_ids, dataset.confinement(), strict=True))
     ids = sorted((i for i in dataset.experiment_ids if ratio[i] > 0
@@ -269,7 +269,7 @@ def figure_resistance(dataset: Dataset, path, spans: int = RESISTANCE_FIGURE_SPA
     series, fewer where a series has fewer depths) against depth, log-log. The
     paper's lateral law is a horizontal line (a constant K_z), its Janssen-like law
     rises as ``exp(z/lambda)/z^2``."""
-    plt = _pyplot()
+    plt = pyplot()
     table = resistance_per_blow(dataset, windows=spans, short="fewer")
     fig, ax = plt.subplots(figsize=(7.6, 3.9))
     table = table[np.isfinite(table["K_z_eff"]) & (table["K_z_eff"] > 0)]
@@ -294,7 +294,7 @@ def figure_resistance(dataset: Dataset, path, spans: int = RESISTANCE_FIGURE_SPA
 def figure_ratio(posterior_ratio, scaling: ScalingPrefactors | None, path,
                  reference=RATIO) -> Path:
     """K_v/K_z: the ODE posterior against the paper's 0.4 ± 0.2 (and this scaling fit)."""
-    plt = _pyplot()
+    plt = pyplot()
     ratio = np.asarray(posterior_ratio, float).ravel()
     fig, ax = plt.subplots(figsize=(5.2, 3.4))
     ax.hist(ratio, bins=50, density=True, color="C1", alpha=0.75,

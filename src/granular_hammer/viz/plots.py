@@ -10,7 +10,8 @@ from granular_hammer.paper import RATIO
 from granular_hammer.units import to_mm
 
 
-def _pyplot():
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend (no screen needed) unless one is set."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -19,8 +20,9 @@ def _pyplot():
     return plt
 
 
-def _grid(n: int, width: float = 3.2, height: float = 2.6):
-    plt = _pyplot()
+def figure_grid(n: int, width: float = 3.2, height: float = 2.6):
+    """A figure with ``n`` panels, at most four a row: ``(figure, axes.flat)``."""
+    plt = pyplot()
     cols = min(n, 4)
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
@@ -35,7 +37,7 @@ def posterior_predictive_plot(idata, path, hdi=None):
     the predictive median, with the 94% predictive band of the residual."""
     from granular_hammer.inference.posterior import PREDICTIVE_BAND, predictive_residuals
 
-    plt = _pyplot()
+    plt = pyplot()
     table = predictive_residuals(idata, PREDICTIVE_BAND if hdi is None else hdi)
     obs, experiment = table["depth_m"].to_numpy(), table["experiment_id"].to_numpy()
     impact = table["impact"].to_numpy()
@@ -82,7 +84,7 @@ def posterior_predictive_plot(idata, path, hdi=None):
 
 def pair_plot(idata, path, reference=RATIO):
     """Joint posterior of K_v and K_z, and the marginal of K_v/K_z against the paper."""
-    plt = _pyplot()
+    plt = pyplot()
     kv = idata.posterior[sites.K_V].values.ravel()
     kz = idata.posterior[sites.K_Z].values.ravel()
     ratio = idata.posterior[sites.RATIO].values.ravel()
