@@ -62,8 +62,8 @@ def test_compare_runs_parallel_chains_on_one_device_per_chain():
             return pd.DataFrame({{"x": [0.0]}}), pd.DataFrame({{"model": list(models)}}), {{}}
 
         compare.compare_models = stub
-        import granular_hammer.viz.report as report
-        report.comparison_markdown = lambda per, totals, fraction: "stub"
+        import granular_hammer.viz.comparison as comparison
+        comparison.comparison_markdown = lambda per, totals, fraction: "stub"
         code = cli.main(["compare", {str(shipped_data_dir())!r}, "--out", sys.argv[1],
                          "--chains", "3"])
         print("method used:", seen["method"])

@@ -130,7 +130,7 @@ def test_comparison_headline_separates_only_beyond_the_noise():
     candidates (0 nats apart) are called a tie, not "preferred by 0.0 nats"."""
     import pandas as pd
 
-    from granular_hammer.viz.report import comparison_markdown
+    from granular_hammer.viz.comparison import comparison_markdown
 
     per = pd.DataFrame({"experiment": ["a"], "elpd": [0.0]}).set_index("experiment")
     clear = comparison_markdown(per, _totals([548.1, 629.6], [16.3, 0.0], [280.6, 320.1]), 0.5)
@@ -150,7 +150,7 @@ def test_comparison_names_the_fits_not_to_trust():
     divergences and -inf, and the headline gave their numbers as they were)."""
     import pandas as pd
 
-    from granular_hammer.viz.report import comparison_markdown
+    from granular_hammer.viz.comparison import comparison_markdown
 
     per = pd.DataFrame({"experiment": ["a"], "elpd": [0.0]}).set_index("experiment")
     totals = _totals([700.0, 740.0], [6.0, 0.0], [-np.inf, 380.0])

@@ -342,7 +342,7 @@ def test_a_parameter_piled_against_its_prior_s_bound_is_not_ok():
     from scipy.stats import truncnorm
 
     from granular_hammer.inference.posterior import at_prior_bounds
-    from granular_hammer.viz.report import _doubtful_fits
+    from granular_hammer.viz.comparison import doubtful_fits as _doubtful_fits
 
     rng = np.random.default_rng(0)
     piled = np.minimum(rng.normal(3.97, 0.03, (2, 500)), 4.0)

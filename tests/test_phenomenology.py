@@ -194,7 +194,7 @@ def test_resistance_scaling_recovers_the_law_the_depths_were_made_with():
     fit = resistance_scaling(hardening, weight=False)
     assert fit.beta == pytest.approx(0.5, abs=1e-3) and fit.alpha == pytest.approx(2.0, abs=1e-3)
     assert fit.inertial == pytest.approx(KV, rel=1e-3)
-    from granular_hammer.viz.report import _scaling_paragraph
+    from granular_hammer.viz.report.scaling_text import scaling_paragraph as _scaling_paragraph
 
     each = resistance_scaling_without_each(hardening, weight=False)
     assert sorted(each) == sorted(exps["experiment_id"])

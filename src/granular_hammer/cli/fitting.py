@@ -101,7 +101,7 @@ def compare(args) -> int:
           f"{chains_used(settings)}")
     per, totals, _ = compare_models(dataset, settings, tuple(models), args.fraction, args.lfo)
     from granular_hammer.data import results
-    from granular_hammer.viz.report import comparison_markdown
+    from granular_hammer.viz.comparison import comparison_markdown
 
     out = results.write_comparison(args.out, per, totals,
                                    comparison_markdown(per, totals, args.fraction))
