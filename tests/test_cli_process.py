@@ -127,3 +127,39 @@ def test_float64_is_switched_on_by_the_call_not_by_importing():
     assert "refused: the impact chain computes in float64" in done.stdout
     assert "granular_hammer.enable_float64()" in done.stdout
     assert "float64 ok" in done.stdout
+
+
+def test_one_clear_caches_empties_every_registered_cache():
+    """Issue 39.3: every cache of compiled programs is registered with
+    granular_hammer.caches, and one clear_caches empties them all: a second fit of the
+    same shape after it compiles again (its potential is a new object)."""
+    script = """
+        import granular_hammer as gh
+        from granular_hammer import caches
+        from granular_hammer.data.replica import make_replica
+        from granular_hammer.inference import likelihood, model, posterior, sampling  # noqa
+        from granular_hammer.inference.fit import InferenceSettings
+        from granular_hammer.inference.potential import potential
+        from granular_hammer.inference.problem import prepare
+        from granular_hammer.inference.settings import model_of
+        from granular_hammer.physics import ode  # noqa: F401
+
+        gh.enable_float64()
+        print("registered", caches.registered())
+        dataset, _ = make_replica(seed=0, noise=False)
+        problem = prepare(dataset, "auto", "lateral")
+        settings = InferenceSettings(hierarchical=False)
+        bound = model_of(settings, model.Priors(), problem)
+        first = potential(bound, problem, 0)
+        assert potential(bound, problem, 0) is first
+        assert model_of(settings, model.Priors(), problem) is bound
+        gh.clear_caches()
+        assert model_of(settings, model.Priors(), problem) is not bound
+        assert potential(bound, problem, 0) is not first
+        print("cleared")
+    """
+    done = _run(script, timeout=300)
+    assert done.returncode == 0, done.stderr
+    registered = int(done.stdout.split("registered ")[1].split()[0])
+    assert registered >= 8  # solvers, likelihoods, models, potentials, samplers, predictive
+    assert "cleared" in done.stdout

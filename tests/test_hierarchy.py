@@ -15,8 +15,13 @@ from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference import sites
 from granular_hammer.inference.fit import InferenceSettings, infer, series_centres
-from granular_hammer.inference.model import _data_centred
+from granular_hammer.inference.hierarchy import no_pooling
+from granular_hammer.inference.mode import laplace_start
+from granular_hammer.inference.model import Priors, _data_centred
+from granular_hammer.inference.potential import CONSTRAIN_BLOCK, constrained, potential
 from granular_hammer.inference.problem import prepare
+from granular_hammer.inference.settings import model_of
+from granular_hammer.inference.start import init_to_prior_bulk
 
 
 def _forward(u, mu, tau, centre, precision):
@@ -138,8 +143,10 @@ def test_mode_search_converges_on_many_clean_series():
     """The no-pooling mode of 12 clean series x 100 blows: converged (L-BFGS-B stopped
     at a gradient of 1e3 here, and 7 of 12 series got no usable block), every
     series' centre within 4 of its own sds of the truth."""
-    from granular_hammer.inference.fit import _mode_and_hessian, _potential, solver_for
+    from granular_hammer.inference.mode import mode_and_hessian as _mode_and_hessian
     from granular_hammer.inference.model import Priors, bound_model
+    from granular_hammer.inference.potential import potential as _potential
+    from granular_hammer.inference.settings import solver_for
 
     settings = InferenceSettings()
     problem = prepare(_regime_campaign())
@@ -164,7 +171,7 @@ def test_saddle_free_inverse_is_what_scipy_s_bfgs_accepts():
     failed every hierarchical fit there)."""
     from scipy.linalg import cholesky, issymmetric
 
-    from granular_hammer.inference.fit import _saddle_free
+    from granular_hammer.inference.mode import saddle_free as _saddle_free
 
     rng = np.random.default_rng(0)
     for n in range(2, 30):
@@ -199,16 +206,15 @@ def test_hierarchy_s_mode_search_starts_from_the_no_pooling_fit_for_any_seed():
     to 29, and sampling never left that point (R-hat 23)."""
     import jax.numpy as jnp
 
-    from granular_hammer.inference import fit
 
     problem = prepare(_regime_campaign())
     energies = []
     for seed in (0, 1, 2):
         settings = InferenceSettings(seed=seed)
-        centred, separate = fit._no_pooling(problem, settings)
-        start = fit.laplace_start(centred, settings, separate=separate)
+        centred, separate = no_pooling(problem, settings)
+        start = laplace_start(centred, settings, separate=separate)
         assert start.converged, seed
-        pot = fit._potential(fit._model_of(settings, fit.Priors(), centred), centred, seed)
+        pot = potential(model_of(settings, Priors(), centred), centred, seed)
         energies.append(float(pot.energy(centred, start.x)))
         kv = np.asarray(pot.constrain_all(centred, jnp.stack([start.x]))[sites.K_V_EXPERIMENT])
         np.testing.assert_allclose(kv, 4.5, rtol=0.05)
@@ -270,19 +276,18 @@ def test_a_cached_potential_starts_each_data_set_from_its_own_start():
     from jax.flatten_util import ravel_pytree
     from numpyro.infer.util import initialize_model
 
-    from granular_hammer.inference import fit
 
     settings = InferenceSettings()
     first = series_centres(prepare(_clean_campaign(n_experiments=3, n_impacts=15)), settings)
     second = series_centres(prepare(_clean_campaign(n_experiments=3, n_impacts=15, seed=5)),
                             settings)
     second = replace(second, centre=second.centre + 0.3)
-    model = fit._model_of(settings, fit.Priors(), first)
-    pot = fit._potential(model, first, 0)
-    assert fit._potential(model, second, 0) is pot  # one compilation for both
+    model = model_of(settings, Priors(), first)
+    pot = potential(model, first, 0)
+    assert potential(model, second, 0) is pot  # one compilation for both
     for data in (first, second):
         ref = initialize_model(jax.random.PRNGKey(0), model, model_args=(data,),
-                               init_strategy=fit.init_to_prior_bulk()).param_info.z
+                               init_strategy=init_to_prior_bulk()).param_info.z
         np.testing.assert_allclose(np.asarray(pot.start(data)), ravel_pytree(ref)[0],
                                    rtol=1e-12, atol=1e-12)  # compiled against eager
     assert not np.allclose(pot.start(first), pot.start(second))
@@ -360,14 +365,13 @@ def test_jittered_starts_are_pulled_in_where_the_potential_explodes():
 
 
 def test_constrained_draws_in_blocks_equal_one_call():
-    from granular_hammer.inference import fit
 
     problem = prepare(_clean_campaign(n_experiments=2, n_impacts=10))
-    model = fit._model_of(InferenceSettings(hierarchical=False), fit.Priors(), problem)
-    pot = fit._potential(model, problem, 0)
+    model = model_of(InferenceSettings(hierarchical=False), Priors(), problem)
+    pot = potential(model, problem, 0)
     start = np.asarray(pot.start(problem))
-    xs = start + 0.1 * np.random.default_rng(0).normal(size=(fit.CONSTRAIN_BLOCK + 5, start.size))
-    blocks = fit.constrained(pot, problem, xs)
+    xs = start + 0.1 * np.random.default_rng(0).normal(size=(CONSTRAIN_BLOCK + 5, start.size))
+    blocks = constrained(pot, problem, xs)
     one = pot.constrain_all(problem, xs)
     for name, value in one.items():
         np.testing.assert_allclose(blocks[name], np.asarray(value), rtol=1e-12, atol=0)
@@ -379,13 +383,12 @@ def test_constrained_draws_from_the_prior_alone_equal_the_full_models():
     import jax
     from numpyro.infer.util import constrain_fn
 
-    from granular_hammer.inference import fit
 
     settings = InferenceSettings()
     data = series_centres(prepare(_clean_campaign(n_experiments=3, n_impacts=15)), settings)
-    model = fit._model_of(settings, fit.Priors(), data)
+    model = model_of(settings, Priors(), data)
     assert model.keywords["noise"] == "process"
-    pot = fit._potential(model, data, 0)
+    pot = potential(model, data, 0)
     xs = pot.start(data) + 0.1 * jax.random.normal(jax.random.PRNGKey(2), (3, 12))
     fast = pot.constrain_all(data, xs)
     for k, x in enumerate(xs):

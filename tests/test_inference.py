@@ -16,10 +16,11 @@ from granular_hammer.cli import main
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.schema import Dataset, write_dataset
 from granular_hammer.data.synthetic import simulate_dataset
-from granular_hammer.inference.fit import InferenceSettings, _model_of, infer, run_mcmc
+from granular_hammer.inference.fit import InferenceSettings, infer, run_mcmc
 from granular_hammer.inference.model import Priors, bound_model
 from granular_hammer.inference.posterior import Diagnostics, diagnose, summarize, to_inference_data
 from granular_hammer.inference.problem import prepare
+from granular_hammer.inference.settings import model_of as _model_of
 
 TRUE_KV, TRUE_KZ, TRUE_RATIO = 6.0, 15.0, 0.25  # lambda = 0.25 D where confined
 

@@ -17,12 +17,8 @@ from granular_hammer.analysis.plan import Setup, posterior_worlds
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
 from granular_hammer.inference import sites
-from granular_hammer.inference.fit import (
-    InferenceSettings,
-    _no_pooling,
-    choose_parameterisation,
-    infer,
-)
+from granular_hammer.inference.fit import InferenceSettings, choose_parameterisation, infer
+from granular_hammer.inference.hierarchy import no_pooling as _no_pooling
 from granular_hammer.inference.model import bound_model
 from granular_hammer.inference.problem import prepare
 

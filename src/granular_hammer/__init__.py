@@ -38,6 +38,7 @@ _PUBLIC = {
     "Prefactors": "granular_hammer.physics",
     "SolverOptions": "granular_hammer.physics",
     "campaign_series": "granular_hammer.physics",
+    "clear_caches": "granular_hammer.caches",
     "closed_form_rest_depth": "granular_hammer.physics",
     "closed_form_series": "granular_hammer.physics",
     "enable_float64": "granular_hammer.precision",
@@ -51,8 +52,8 @@ _PUBLIC = {
 __all__ = sorted(_PUBLIC)
 
 
-_SUBPACKAGES = {"analysis", "choices", "cli", "data", "dem", "devices", "inference", "paper",
-                "physics", "precision", "units", "viz"}
+_SUBPACKAGES = {"analysis", "caches", "choices", "cli", "data", "dem", "devices", "inference",
+                "paper", "physics", "precision", "units", "viz"}
 
 
 def __getattr__(name):

@@ -52,7 +52,7 @@ def settings(args, **more):
 
 
 def draws_text(settings) -> str:
-    from granular_hammer.inference.fit import R_HAT_TARGET
+    from granular_hammer.inference.settings import R_HAT_TARGET
 
     if settings.draws == "auto":
         return (f"auto (until R-hat <= {R_HAT_TARGET} and ESS >= {settings.ess_target}, at most "
@@ -64,7 +64,7 @@ def chains_used(settings) -> str:
     """E.g. "parallel on 4 cpu device(s)": the chain method a fit will really use."""
     import jax
 
-    from granular_hammer.inference.fit import effective_chain_method
+    from granular_hammer.inference.settings import effective_chain_method
 
     return (f"{effective_chain_method(settings)} on {jax.local_device_count()} "
             f"{jax.default_backend()} device(s)")

@@ -19,13 +19,12 @@ with the cotangent. Both likelihoods use it; it is written once, here.
 
 from __future__ import annotations
 
-import functools
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from granular_hammer.caches import cached
 from granular_hammer.inference.kalman import SeriesParameters, series_log_likelihood
 from granular_hammer.physics.laws import as_law
 from granular_hammer.physics.ode import SolverOptions, forward_mode_options, impact_series
@@ -87,7 +86,7 @@ def _per_experiment(params, n: int):
 
 # Measurement noise ----------------------------------------------------------------
 
-@functools.lru_cache(maxsize=32)
+@cached(maxsize=32)
 def _depths(n_impacts: int, method: str, options: SolverOptions, include_weight: bool):
     forward = forward_mode_options(options)
 
@@ -132,7 +131,7 @@ def _jit_depths(params, experiments, law, n_impacts, method, options, include_we
 
 # Process noise (Kalman filter) -----------------------------------------------------
 
-@functools.lru_cache(maxsize=32)
+@cached(maxsize=32)
 def _filter(method: str, options: SolverOptions, include_weight: bool):
     forward = forward_mode_options(options)
 

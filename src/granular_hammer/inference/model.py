@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpyro
 import numpyro.distributions as dist
 
+from granular_hammer.caches import cached
 from granular_hammer.choices import FRICTION_POPULATIONS, NOISE_MODELS
 from granular_hammer.inference import sites
 from granular_hammer.inference.likelihood import (
@@ -295,7 +296,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
                        obs=problem.depth if observed else None)
 
 
-@functools.lru_cache(maxsize=32)
+@cached(maxsize=32)
 def bound_model(priors: Priors = Priors(), pooling: str = "partial",
                 lambda_mode: str = "janssen", method: str = "closed_form",
                 noise: str = "process", observed: bool = True, include_weight: bool = False,

@@ -17,10 +17,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from granular_hammer.caches import cached
 from granular_hammer.devices import AXIS, batch_mesh
 from granular_hammer.inference import sites
-from granular_hammer.inference.fit import ESS_TARGET, R_HAT_TARGET, Fit
+from granular_hammer.inference.mcmc import Fit
 from granular_hammer.inference.problem import Problem
+from granular_hammer.inference.settings import ESS_TARGET, R_HAT_TARGET
 from granular_hammer.units import to_mm
 
 
@@ -130,7 +132,7 @@ def _draw_names(problem: Problem) -> tuple[str, ...]:
         (sites.HARDENING,) if problem.any_hardening else ())
 
 
-@functools.lru_cache(maxsize=8)
+@cached(maxsize=8)
 def _predictive_chunk(mesh, include_weight: bool):
     """Draws in chunks, the data an argument: compiled once per data shape. Each
     chunk is split along the draws over ``mesh`` (the local devices: one per chain

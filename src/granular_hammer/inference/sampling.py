@@ -28,7 +28,6 @@ lines per run instead of escape codes.
 
 from __future__ import annotations
 
-import functools
 import math
 import sys
 import time
@@ -39,6 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 from numpyro.infer.hmc import hmc
 from numpyro.infer.util import ParamInfo
+
+from granular_hammer.caches import cached
 
 SEGMENTS = 10
 """Progress is reported about this many times per run (one compiled loop, called
@@ -96,7 +97,7 @@ def _phase_lengths(warmup: int) -> tuple[int, ...]:
     return (first, second, warmup - first - second)
 
 
-@functools.lru_cache(maxsize=16)
+@cached(maxsize=16)
 def _compiled(potential, config: SamplerConfig, buffer: int, chain_method: str):
     """``(init, advance)`` compiled for a potential ``potential(data, x)`` and a
     configuration, batched over chains with ``pmap`` (parallel) or ``vmap``.
@@ -146,7 +147,7 @@ def _compiled(potential, config: SamplerConfig, buffer: int, chain_method: str):
             jax.jit(jax.vmap(advance, in_axes=(0, None, None, None, None))))
 
 
-@functools.lru_cache(maxsize=16)
+@cached(maxsize=16)
 def _value_and_grad(potential):
     return jax.jit(lambda data, x: jax.value_and_grad(lambda y: potential(data, y))(x))
 
@@ -364,12 +365,6 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
     return draws_so_far()
 
 
-def clear_caches() -> None:
-    """Forget the compiled samplers."""
-    _compiled.cache_clear()
-    _value_and_grad.cache_clear()
-
-
 __all__ = ["Draws", "PHASES", "PHASE_FRACTIONS", "SEGMENTS", "START_EXCESS_NATS",
-           "SamplerConfig", "SamplerStartError", "clear_caches", "rewhiten", "run_nuts",
+           "SamplerConfig", "SamplerStartError", "rewhiten", "run_nuts",
            "whitening_factor"]

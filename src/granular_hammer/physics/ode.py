@@ -19,7 +19,6 @@ as an independent cross-check (:func:`time_domain_rest_depth`).
 
 from __future__ import annotations
 
-import functools
 from typing import Literal
 
 import diffrax
@@ -28,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
+from granular_hammer.caches import cached
 from granular_hammer.physics.closed_form import closed_form_rest_depth, quadrature_rest_depth
 from granular_hammer.physics.impacts import (
     ImpactSeries,
@@ -173,7 +173,7 @@ def _stepped_rest_depth(options: SolverOptions):
     return one_impact
 
 
-@functools.lru_cache(maxsize=64)
+@cached(maxsize=64)
 def _diffrax_rest_depth(options: SolverOptions):
     """One-impact solver for ``options`` (cached: the function is a compilation key)."""
     if options.loop == "scan" and not options.adaptive:

@@ -36,7 +36,7 @@ def doubtful_fits(totals: pd.DataFrame) -> list[str]:
     (R-hat above its target or undefined, divergences), has a parameter piled against
     its prior's bound, or whose future density is not finite: a comparison of elpds is
     only as good as the fits behind them."""
-    from granular_hammer.inference.fit import R_HAT_TARGET
+    from granular_hammer.inference.settings import R_HAT_TARGET
 
     lines = []
     for _, row in totals.iterrows():

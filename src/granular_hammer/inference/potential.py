@@ -1,0 +1,103 @@
+"""The compiled pieces of one model on data of one shape (start, potential and its
+gradient, the constraining maps), cached, and the constrained draws.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from granular_hammer.caches import register
+from granular_hammer.inference.problem import Problem
+from granular_hammer.inference.start import prior_only, start_function
+
+
+def shape_key(problem: Problem):
+    """Tree structure (with the static fields) and leaf shapes: what a compilation sees."""
+    leaves, treedef = jax.tree.flatten(problem)
+    return treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+
+
+class Potential(NamedTuple):
+    """Compiled pieces of one model on data of one shape (see :func:`potential`)."""
+
+    start: object  # problem -> flat unconstrained start (init_to_prior_bulk)
+    unravel: object
+    energy: object  # (problem, x) -> potential energy (traced by the sampler)
+    value_and_grad: object  # (problem, x) -> (potential, gradient)
+    constrain: object  # (problem, x) -> constrained sample-site values
+    constrain_all: object  # (problem, xs) -> sample sites and deterministics, per draw
+
+
+_POTENTIALS: dict = {}
+register(_POTENTIALS.clear)
+
+
+def potential(model, problem: Problem, seed: int) -> Potential:
+    from jax.flatten_util import ravel_pytree
+    from numpyro.infer.util import constrain_fn, potential_energy
+
+    key = (model, seed, shape_key(problem))
+    if key in _POTENTIALS:
+        return _POTENTIALS[key]
+    start_values = start_function(model, seed)
+    values = start_values(problem)
+    _, unravel = ravel_pytree(values)
+    names = tuple(values)
+
+    def start(data):
+        return ravel_pytree(start_values(data))[0]
+
+    def energy(data, x):
+        return potential_energy(model, (data,), {}, unravel(x))
+
+    @jax.jit
+    def value_and_grad(data, x):
+        return jax.value_and_grad(lambda y: energy(data, y))(x)
+
+    @jax.jit
+    def constrain(data, x):
+        values = constrain_fn(model, (data,), {}, unravel(x))
+        return {k: v for k, v in values.items() if k in names}
+
+    # With process noise every deterministic comes before the likelihood: the prior
+    # alone gives them without tracing the filter (measurement noise needs the depths).
+    prior = prior_only(model)
+    deterministic_model = (prior if prior is not None
+                           and model.keywords.get("noise") == "process" else model)
+
+    @jax.jit
+    def constrain_all(data, xs):
+        return jax.lax.map(lambda x: constrain_fn(deterministic_model, (data,), {},
+                                                  unravel(x), return_deterministic=True),
+                           xs, batch_size=256)
+
+    if len(_POTENTIALS) > 16:
+        _POTENTIALS.clear()
+    _POTENTIALS[key] = Potential(start, unravel, energy, value_and_grad, constrain,
+                                  constrain_all)
+    return _POTENTIALS[key]
+
+
+CONSTRAIN_BLOCK = 2048
+"""Rows per call of the compiled constraining map (padded): one compilation for every
+number of draws (``draws="auto"`` otherwise recompiled it at every round)."""
+
+
+def constrained(pot: Potential, problem: Problem, xs) -> dict:
+    """Sample sites and deterministics of unconstrained draws ``xs`` (rows)."""
+    xs = np.asarray(xs, dtype=float)
+    pieces = []
+    for begin in range(0, xs.shape[0], CONSTRAIN_BLOCK):
+        block = xs[begin:begin + CONSTRAIN_BLOCK]
+        rows = block.shape[0]
+        padded = np.concatenate([block, np.repeat(block[-1:], CONSTRAIN_BLOCK - rows, axis=0)])
+        out = pot.constrain_all(problem, jnp.asarray(padded))
+        pieces.append({k: np.asarray(v)[:rows] for k, v in out.items()})
+    return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+
+
+__all__ = ["CONSTRAIN_BLOCK", "Potential", "constrained", "potential", "shape_key"]

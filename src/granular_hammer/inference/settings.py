@@ -1,0 +1,100 @@
+"""Sampler settings and what follows from them: the targets of the verdict and of
+``draws="auto"``, the one-blow solver, the model a fit samples, the chain method.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import jax
+
+from granular_hammer import choices
+from granular_hammer.inference.model import Priors, bound_model
+from granular_hammer.inference.problem import ModelName, Problem
+
+R_HAT_TARGET = 1.01
+"""A converged run has R-hat at most this for every judged variable ..."""
+ESS_TARGET = 400
+"""... and bulk and tail ESS at least this: the verdict's rule
+(:meth:`~granular_hammer.inference.posterior.Diagnostics.ok`), and the rule that
+``draws="auto"`` draws until."""
+
+
+@dataclass
+class InferenceSettings:
+    """Sampler settings (see ``granular-hammer infer --help``)."""
+
+    chains: int = choices.SAMPLING["infer"].chains
+    # 150 warm-up iterations in phases of 30, 50 and 70 (sampling.PHASE_FRACTIONS):
+    # measured 2026-12-16 on 10 fits (three regimes, DEM data, replica; seeds 0, 1),
+    # 15 % fewer leapfrog steps to converged than 3 x 67 and no divergence (3 x 67
+    # had 4 on the DEM data, 3 x 50 5); 300 took 20-40 % more than 200
+    warmup: int = choices.SAMPLING["infer"].warmup
+    # per chain; "auto": until the targets below hold
+    draws: int | Literal["auto"] = choices.SAMPLING["infer"].draws
+    max_draws: int = choices.MAX_DRAWS  # per chain, the cap of draws="auto"
+    ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every judged variable
+    seed: int = choices.SAMPLING["infer"].seed
+    model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)
+    hierarchical: bool = True
+    # parameterisation of the hierarchy (the same model): auto (data-centred where the
+    # series agree within their precision, see choose_parameterisation), data-centred,
+    # classic (K_z centred, K_v non-centred)
+    hierarchy: Literal["auto", "data-centred", "classic"] = "auto"
+    lambda_mode: Literal["janssen", "free"] = "janssen"
+    # shared: one population K_z for every experiment (the paper's premise); per-law:
+    # the Janssen-law experiments scatter around their own K_z_janssen (model.py)
+    friction_population: Literal["shared", "per-law"] = "shared"
+    solver: str = "auto"  # auto (closed form where it exists, else quadrature), closed_form,
+    # quadrature (the closed form's solution in integral form, every law), diffrax
+    law: str = "lateral"  # friction law of the experiments without the Janssen-like law
+    dense_mass: bool = True
+    adapt_mass: bool = True  # in coordinates whitened by the Laplace covariance
+    target_accept: float = choices.TARGET_ACCEPT
+    # A fit with divergences at target_accept is sampled once more, from the same start,
+    # at this target (smaller steps), and keeps those draws; the notes say so. None, or
+    # not above target_accept: never. Measured 2026-12-17 on the DEM campaign's
+    # leave-future-out refit (lateral+hardening, 7 series, first half): 101 divergences
+    # of 4800 at 0.9 (26.6 leapfrog steps per iteration), 2 of 3336 at 0.95 (46.7), 3
+    # of 4192 at 0.99 (94.7, the rest in the far tail of tau_K_z). It is no cure for a
+    # funnel: the paper's law's refit, divergent at small tau_K_z, went from 6 of 1000
+    # to 14 (2 chains x 500; README)
+    retry_target_accept: float | None = choices.RETRY_TARGET_ACCEPT
+    progress_bar: bool = True
+    chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
+    noise: Literal["measurement", "process"] = "process"
+    include_weight: bool = False  # add the weight m g of impactor and hammer (physics)
+
+
+def solver_for(settings: InferenceSettings, problem: Problem | None = None) -> str:
+    """The one-blow solver of a fit: ``settings.solver``, where ``auto`` is the closed
+    form unless some experiment's law has none (the power law: its solution in
+    integral form, by quadrature)."""
+    if settings.solver != "auto":
+        if settings.solver == "closed_form" and problem is not None and not problem.closed_form:
+            raise ValueError(f"the {problem.open_law} law has no closed form: use --solver "
+                             "quadrature, diffrax or auto")
+        return settings.solver
+    return "closed_form" if problem is None else problem.solver
+
+
+def model_of(settings: InferenceSettings, priors: Priors, problem: Problem | None = None):
+    return bound_model(priors, "partial" if settings.hierarchical else "complete",
+                       settings.lambda_mode,
+                       solver_for(settings, problem), settings.noise, True,
+                       settings.include_weight, settings.friction_population)
+
+
+def effective_chain_method(settings: InferenceSettings) -> str:
+    """``settings.chain_method``, except that "parallel" needs a device per chain and
+    becomes "vectorized" without them (on CPU, ``numpyro.set_host_device_count(n)``
+    before JAX starts gives n; :func:`granular_hammer.devices.use_host_devices` does
+    it for the command line)."""
+    if settings.chain_method == "parallel" and jax.local_device_count() < settings.chains:
+        return "vectorized"
+    return settings.chain_method
+
+
+__all__ = ["ESS_TARGET", "R_HAT_TARGET", "InferenceSettings", "effective_chain_method", "model_of",
+           "solver_for"]
