@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granular_hammer.analysis.phenomenology import resistance_scaling
+from granular_hammer.analysis.resistance import resistance_scaling
 from granular_hammer.data.schema import Dataset, load_dataset
 from granular_hammer.inference.compare import pointwise_loo, truncate
 from granular_hammer.inference.fit import InferenceSettings, infer

@@ -13,10 +13,12 @@ from granular_hammer.analysis.phenomenology import (
     fit_series,
     fit_through_origin,
     master_curve,
+    scaling_prefactors,
+)
+from granular_hammer.analysis.resistance import (
     resistance_per_blow,
     resistance_scaling,
     resistance_scaling_without_each,
-    scaling_prefactors,
 )
 from granular_hammer.cli import main
 from granular_hammer.data.replica import replica_experiments

@@ -15,11 +15,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granular_hammer.analysis.phenomenology import (
-    ScalingPrefactors,
-    master_curve,
-    resistance_per_blow,
-)
+from granular_hammer.analysis.phenomenology import ScalingPrefactors, master_curve
+from granular_hammer.analysis.resistance import resistance_per_blow
 from granular_hammer.data.schema import Dataset
 from granular_hammer.paper import CONFINED_ABOVE, GRAVITY, RATIO
 from granular_hammer.units import to_g, to_mm

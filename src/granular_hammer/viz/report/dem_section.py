@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from granular_hammer.analysis.phenomenology import (
+from granular_hammer.analysis.resistance import (
     RESISTANCE_WINDOWS,
     resistance_scaling,
     resistance_scaling_without_each,

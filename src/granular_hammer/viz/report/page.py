@@ -9,9 +9,9 @@ import numpy as np
 from granular_hammer.analysis.phenomenology import (
     ScalingPrefactors,
     fit_dataset,
-    resistance_per_blow,
     scaling_prefactors,
 )
+from granular_hammer.analysis.resistance import resistance_per_blow
 from granular_hammer.data import results
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE
