@@ -2,9 +2,12 @@
 each warning once, and sets up one CPU device per chain for every sampling command."""
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
+
+import pandas as pd
 
 from granular_hammer.data.shipped import shipped_data_dir
 
@@ -163,3 +166,29 @@ def test_one_clear_caches_empties_every_registered_cache():
     registered = int(done.stdout.split("registered ")[1].split()[0])
     assert registered >= 8  # solvers, likelihoods, models, potentials, samplers, predictive
     assert "cleared" in done.stdout
+
+
+def test_progress_goes_through_logging_and_quiet_hides_it(tmp_path):
+    """Issue 39.3: the sampler's progress is logged (logger granular_hammer) and the
+    command line shows it on stderr; --quiet hides it, the results stay on stdout."""
+    data = tmp_path / "data"
+    shutil.copytree(shipped_data_dir(), data)
+    experiments = pd.read_csv(data / "experiments.csv").head(2)
+    experiments.to_csv(data / "experiments.csv", index=False)
+    impacts = pd.read_csv(data / "impacts.csv")
+    impacts[impacts["experiment_id"].isin(experiments["experiment_id"])].to_csv(
+        data / "impacts.csv", index=False)
+    (data / "truth.json").unlink(missing_ok=True)
+    (data / "truth_per_experiment.csv").unlink(missing_ok=True)
+    common = ["infer", str(data), "--chains", "1", "--warmup", "30", "--draws", "30",
+              "--no-hierarchical", "--chain-method", "sequential"]
+    loud = subprocess.run([sys.executable, "-m", "granular_hammer.cli", *common,
+                           "--out", str(tmp_path / "loud")], capture_output=True, text=True,
+                          timeout=600)
+    quiet = subprocess.run([sys.executable, "-m", "granular_hammer.cli", *common, "--quiet",
+                            "--out", str(tmp_path / "quiet")], capture_output=True,
+                           text=True, timeout=600)
+    assert loud.returncode == 0 and quiet.returncode == 0, loud.stderr + quiet.stderr
+    assert "NUTS 1 chain(s)" in loud.stderr
+    assert "NUTS" not in quiet.stderr
+    assert "verdict:" in loud.stdout and "verdict:" in quiet.stdout

@@ -16,6 +16,7 @@ import warnings  # noqa: E402
 
 from granular_hammer.cli.common import (  # first: it notes the command's start
     POSTERIOR_READY,
+    configure_logging,
     fail,
     set_up_devices,
     show_warnings,
@@ -28,6 +29,7 @@ from granular_hammer.data.schema import DataError, DataWarning  # noqa: E402
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    configure_logging(quiet=getattr(args, "quiet", False), verbose=getattr(args, "verbose", False))
     set_up_devices(args)
     if args.command not in ("validate", "report", "dem"):
         enable_compilation_cache()  # before anything compiles; GRANULAR_HAMMER_JAX_CACHE=off

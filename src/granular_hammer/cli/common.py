@@ -7,6 +7,7 @@ import time
 
 STARTED = time.perf_counter()  # before anything heavy is imported: the command's start
 
+import logging  # noqa: E402
 import sys  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -15,6 +16,18 @@ from granular_hammer.data.schema import DataWarning  # noqa: E402
 
 POSTERIOR_READY = "posterior in {:.1f} s from the command's start"
 """What ``infer`` prints once the posterior is summarised (benchmarks/regimes.py reads it)."""
+
+
+def configure_logging(quiet: bool = False, verbose: bool = False) -> None:
+    """The package's messages (logger ``granular_hammer``: the sampler's progress, the
+    rounds of ``draws="auto"``) on stderr, one plain line each: INFO and above by
+    default, WARNING and above with ``--quiet``, DEBUG too with ``--verbose``."""
+    logger = logging.getLogger("granular_hammer")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    logger.handlers[:] = [handler]
+    logger.propagate = False
+    logger.setLevel(logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO)
 
 
 def fail(message: str, code: int = 2) -> int:
@@ -95,5 +108,5 @@ def split_ids(given: str | None) -> list[str] | None:
     return [s.strip() for s in given.split(",")] if given else None
 
 
-__all__ = ["POSTERIOR_READY", "STARTED", "chains_used", "data_dir", "draws_text", "fail",
-           "set_up_devices", "settings", "show_warnings", "split_ids"]
+__all__ = ["POSTERIOR_READY", "STARTED", "chains_used", "configure_logging", "data_dir",
+           "draws_text", "fail", "set_up_devices", "settings", "show_warnings", "split_ids"]

@@ -97,8 +97,15 @@ def build_parser() -> argparse.ArgumentParser:
                "compilation. GRANULAR_HAMMER_JAX_CACHE=DIR moves the cache, "
                "GRANULAR_HAMMER_JAX_CACHE=off disables it.")
     sub = parser.add_subparsers(dest="command", required=True)
+    verbosity = argparse.ArgumentParser(add_help=False)
+    group = verbosity.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_true",
+                       help="no progress messages on stderr (results and errors only)")
+    group.add_argument("-v", "--verbose", action="store_true",
+                       help="debugging messages too (the package's logger at DEBUG)")
 
-    sim = sub.add_parser("simulate", help="simulate a data set from an experiment table")
+    sim = sub.add_parser("simulate", parents=[verbosity],
+                         help="simulate a data set from an experiment table")
     sim.add_argument("experiments_csv", help="experiments.csv (or a data-set folder)")
     sim.add_argument("--kv", type=float, required=True, help="inertial prefactor K_v")
     sim.add_argument("--kz", type=float, required=True, help="friction prefactor K_z")
@@ -126,10 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, help="output data-set folder")
     sim.set_defaults(func=data_commands.simulate)
 
-    val = sub.add_parser("validate", help="check a data set and summarise it")
+    val = sub.add_parser("validate", parents=[verbosity],
+                         help="check a data set and summarise it")
     val.add_argument("data_dir", nargs="?", default=None)
     val.set_defaults(func=data_commands.validate)
-    inf = sub.add_parser("infer", help="posterior of K_v, K_z (and lambda) from a data set")
+    inf = sub.add_parser("infer", parents=[verbosity],
+                         help="posterior of K_v, K_z (and lambda) from a data set")
     inf.add_argument("data_dir", nargs="?", default=None,
                      help="data-set folder (default: the shipped synthetic replica)")
     inf.add_argument("--out", required=True, help="output folder")
@@ -162,16 +171,18 @@ def build_parser() -> argparse.ArgumentParser:
                           "integral form by quadrature; diffrax: the ODE integrator")
     inf.set_defaults(func=fitting.infer)
 
-    rep = sub.add_parser("report", help="the paper's analysis: master curve, z_c and N_c "
-                                        "scaling, alpha vs d/D, figures and a report page")
+    rep = sub.add_parser("report", parents=[verbosity],
+                         help="the paper's analysis: master curve, z_c and N_c "
+                              "scaling, alpha vs d/D, figures and a report page")
     rep.add_argument("source", nargs="?", default=None,
                      help="a data-set folder, or an `infer` output folder (adds the posterior); "
                           "default: the shipped synthetic replica")
     rep.add_argument("--out", required=True, help="output folder")
     rep.set_defaults(func=data_commands.report)
 
-    cmp_ = sub.add_parser("compare", help="unbounded vs confined friction: PSIS-LOO and "
-                                           "leave-future-out, per experiment and overall")
+    cmp_ = sub.add_parser("compare", parents=[verbosity],
+                         help="unbounded vs confined friction: PSIS-LOO and "
+                              "leave-future-out, per experiment and overall")
     cmp_.add_argument("data_dir", nargs="?", default=None)
     cmp_.add_argument("--out", required=True)
     cmp_.add_argument("--models", default="unbounded,confined",
@@ -195,8 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.set_defaults(func=fitting.compare)
 
     plan = sub.add_parser(
-        "plan", help="from a posterior: blows needed to reach a depth, or the drop height "
-                     "that reaches it in N blows, with credible intervals")
+        "plan", parents=[verbosity],
+        help="from a posterior: blows needed to reach a depth, or the drop height "
+             "that reaches it in N blows, with credible intervals")
     plan.add_argument("posterior_dir", help="an `infer` output folder (posterior.nc)")
     plan.add_argument("--target-depth-m", type=float, required=True, help="depth to reach [m]")
     plan.add_argument("--impactor-diameter-m", type=float, required=True)
@@ -219,9 +231,10 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--out", required=True, help="output folder")
     plan.set_defaults(func=planning.plan)
     des = sub.add_parser(
-        "design", help="which experiment next: rank candidate set-ups by the expected "
-                       "information gain of one more series (Fisher information of the "
-                       "model from the posterior)")
+        "design", parents=[verbosity],
+        help="which experiment next: rank candidate set-ups by the expected "
+             "information gain of one more series (Fisher information of the "
+             "model from the posterior)")
     des.add_argument("posterior_dir", help="an `infer` output folder (posterior.nc)")
     des.add_argument("--out", required=True)
     des.add_argument("--candidates", default=None,
@@ -237,9 +250,10 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--seed", type=int, default=0)
     des.set_defaults(func=planning.design)
     hold = sub.add_parser(
-        "holdout", help="leave one set-up out: fit the others, predict its whole series "
-                        "(a new bed preparation from the hierarchy) and count the blows "
-                        "inside the 94%% predictive band")
+        "holdout", parents=[verbosity],
+        help="leave one set-up out: fit the others, predict its whole series "
+             "(a new bed preparation from the hierarchy) and count the blows "
+             "inside the 94%% predictive band")
     hold.add_argument("data_dir", nargs="?", default=None)
     hold.add_argument("--out", required=True)
     hold.add_argument("--only", default=None, help="comma-separated experiment ids to hold out")
@@ -255,8 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
     hold.set_defaults(func=fitting.holdout)
 
     dem = sub.add_parser(
-        "dem", help="virtual experiments: run a DEM campaign spec (LAMMPS, the dem extra) "
-                    "and write it as a data set; resumes where it stopped")
+        "dem", parents=[verbosity],
+        help="virtual experiments: run a DEM campaign spec (LAMMPS, the dem extra) "
+             "and write it as a data set; resumes where it stopped")
     dem.add_argument("spec", help="campaign spec (TOML), e.g. data/dem/spec.toml")
     dem.add_argument("--out", required=True, help="output folder (data set, state, restarts)")
     dem.add_argument("--only", default=None, help="comma-separated series ids to run")

@@ -5,8 +5,8 @@ after divergences, and the constrained draws (:class:`Fit`).
 
 from __future__ import annotations
 
+import logging
 import math
-import sys
 from dataclasses import replace
 from typing import NamedTuple
 
@@ -25,6 +25,9 @@ from granular_hammer.inference.settings import (
     effective_chain_method,
     model_of,
 )
+
+log = logging.getLogger(__name__)
+"""The loop's progress (INFO): rounds of ``draws="auto"``, a retry after divergences."""
 
 
 class Fit(NamedTuple):
@@ -96,8 +99,8 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     divergent = int(np.sum(draws.diverging))
     if divergent and retry is not None and retry > settings.target_accept:
         if settings.progress_bar:
-            print(f"  {divergent} divergences at target_accept {settings.target_accept:g}: "
-                  f"sampling again at {retry:g}", file=sys.stderr, flush=True)
+            log.info(f"  {divergent} divergences at target_accept {settings.target_accept:g}: "
+                     f"sampling again at {retry:g}")
         first_try = (f"{divergent} of {draws.diverging.size} draws divergent at "
                      f"target_accept {settings.target_accept:g}")
         draws = sample(retry)
@@ -180,9 +183,8 @@ def until_converged(pot: Potential, problem: Problem, settings: InferenceSetting
         extra = 0 if done else min(max(math.ceil(n * (1.2 * ratio - 1.0)), math.ceil(n / 4)),
                                    n)
         if settings.progress_bar:
-            print(f"  draws auto: {n}/chain, max R-hat {r_hat:.3f}, min ESS bulk {bulk:.0f} "
-                  f"tail {tail:.0f}" + ("" if done else f": {extra} more per chain"),
-                  file=sys.stderr, flush=True)
+            log.info(f"  draws auto: {n}/chain, max R-hat {r_hat:.3f}, min ESS bulk {bulk:.0f} "
+                     f"tail {tail:.0f}" + ("" if done else f": {extra} more per chain"))
         return extra
 
     return more

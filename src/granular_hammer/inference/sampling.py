@@ -28,8 +28,8 @@ lines per run instead of escape codes.
 
 from __future__ import annotations
 
+import logging
 import math
-import sys
 import time
 from typing import NamedTuple
 
@@ -40,6 +40,9 @@ from numpyro.infer.hmc import hmc
 from numpyro.infer.util import ParamInfo
 
 from granular_hammer.caches import cached
+
+log = logging.getLogger(__name__)
+"""Progress of the sampler (INFO): the command line shows it on stderr, ``--quiet`` hides it."""
 
 SEGMENTS = 10
 """Progress is reported about this many times per run (one compiled loop, called
@@ -251,9 +254,8 @@ class _Progress:
         if self.show and mark > self.shown:
             self.shown = mark
             phase = "warm-up" if self.done <= self.warmup else "sampling"
-            print(f"  NUTS {self.chains} chain(s) {self.method}: {self.done}/{self.total} "
-                  f"iterations ({phase}), {time.perf_counter() - self.started:.0f} s",
-                  file=sys.stderr, flush=True)
+            log.info(f"  NUTS {self.chains} chain(s) {self.method}: {self.done}/{self.total} "
+                     f"iterations ({phase}), {time.perf_counter() - self.started:.0f} s")
 
 
 def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed: int,
