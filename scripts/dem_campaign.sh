@@ -9,7 +9,7 @@
 # are committed only every RESTART_EVERY seconds (5400) and when the campaign
 # process ends: committed at every blow they made one session's submission too
 # large to land. A checkout whose state.json is ahead of its newest restart resumes
-# from that restart's blow (campaign._rewind_to_restart) and recomputes the rest.
+# from that restart's blow (campaign.rewind_to_resumable) and recomputes the rest.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 COMMIT_EVERY=${COMMIT_EVERY:-600}

@@ -54,8 +54,9 @@ def main() -> int:
     parser.add_argument("bed", nargs="?", default="wide16_seed1")
     parser.add_argument("--out", type=Path, default=None, help="CSV to write")
     args = parser.parse_args()
-    from granular_hammer.dem.campaign import material_settings, packing_after_blows
+    from granular_hammer.dem.campaign import packing_after_blows
     from granular_hammer.dem.spec import load_campaign
+    from granular_hammer.dem.store import material_settings
 
     campaign = load_campaign(OUT / "spec.toml")
     wanted = material_settings(campaign)

@@ -170,8 +170,7 @@ def test_a_compact_checkpoint_resumes_a_series_as_its_restart_does(spec, tmp_pat
     rest depths moved by 0.004-0.14 mm (seeds 7 and 8, 2026-12-22); the checkpoint
     moved them by 0.03-0.11 mm. No checkpoint short of a bit-exact one can do better
     than that floor, and the convergence study compares stiffnesses against it."""
-    from granular_hammer.dem import campaign as runner
-    from granular_hammer.dem import engine
+    from granular_hammer.dem import engine, store
 
     longer = tmp_path / "three.toml"
     longer.write_text(spec.read_text().replace("blows = 2", "blows = 3"))
@@ -184,7 +183,7 @@ def test_a_compact_checkpoint_resumes_a_series_as_its_restart_does(spec, tmp_pat
     campaign = load_campaign(longer)
     series = campaign.series[0]
     by_restart = engine.resume_series(campaign, series,
-                                      runner._gunzip(folder / "blow_001.restart.gz", tmp_path),
+                                      store.gunzip_file(folder / "blow_001.restart.gz", tmp_path),
                                       engine.SeriesState(state))
     by_checkpoint = engine.open_compact(campaign, series, folder / "blow_001.compact.npz",
                                         engine.SeriesState(state))
@@ -271,10 +270,10 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     """A pour is saved while it runs (here after every chunk); stopped after its first
     save, it goes on from that save, ends with a bed like an unbroken pour's, and
     leaves no save behind."""
-    from granular_hammer.dem import campaign as runner
+    from granular_hammer.dem import bed_store, store
 
     campaign = load_campaign(spec)
-    settings = runner.material_settings(campaign)
+    settings = store.material_settings(campaign)
 
     class Stop(Exception):
         pass
@@ -286,21 +285,21 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     beds = tmp_path / "stopped" / "beds"
     restart, info_path = beds / "cup.restart.gz", beds / "cup.json"
     with pytest.raises(Stop):
-        runner._prepare(campaign, "cup", info_path, restart, 1, stop_at_first_save,
+        bed_store.prepare(campaign, "cup", info_path, restart, 1, stop_at_first_save,
                         checkpoint_every_s=0.0)
     assert not restart.exists() and not info_path.exists()
-    saves = runner._saved_pours(beds, "cup")
+    saves = bed_store.saved_pours(beds, "cup")
     assert [n for n, _, _ in saves] == [1]
     saved = json.loads(saves[0][2].read_text())
     assert saved["phase"] == "pour" and saved["poured_s"] > 0 and saved["settings"] == settings
     lines = []
-    resumed = runner._prepare(campaign, "cup", info_path, restart, 1, lines.append,
+    resumed = bed_store.prepare(campaign, "cup", info_path, restart, 1, lines.append,
                               checkpoint_every_s=1e9)
     assert any("pour resumed from save 1 (pour" in line for line in lines)
     assert restart.exists() and json.loads(info_path.read_text())["grains"] == resumed["grains"]
     assert sorted(p.name for p in beds.iterdir()) == ["cup.json", "cup.restart.gz"]
     assert resumed["resumed_pour"] is True
-    whole = runner._prepare(campaign, "cup", tmp_path / "whole" / "cup.json",
+    whole = bed_store.prepare(campaign, "cup", tmp_path / "whole" / "cup.json",
                             tmp_path / "whole" / "cup.restart.gz", 1, lambda line: None)
     assert resumed["grains"] == whole["grains"] and resumed["box_top_m"] == whole["box_top_m"]
     assert resumed["simulated_s"] > saved["poured_s"]
@@ -310,34 +309,34 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     # a save from the settling under the working friction resumes in that phase (here
     # the pour's save relabelled, which runs the same commands as a real one)
     with pytest.raises(Stop):
-        runner._prepare(campaign, "cup", tmp_path / "late" / "cup.json",
+        bed_store.prepare(campaign, "cup", tmp_path / "late" / "cup.json",
                         tmp_path / "late" / "cup.restart.gz", 1, stop_at_first_save,
                         checkpoint_every_s=0.0)
-    saved_path = runner._saved_pours(tmp_path / "late", "cup")[0][2]
+    saved_path = bed_store.saved_pours(tmp_path / "late", "cup")[0][2]
     saved_path.write_text(json.dumps({**json.loads(saved_path.read_text()), "phase": "settle"}))
     lines = []
-    late = runner._prepare(campaign, "cup", tmp_path / "late" / "cup.json",
+    late = bed_store.prepare(campaign, "cup", tmp_path / "late" / "cup.json",
                            tmp_path / "late" / "cup.restart.gz", 1, lines.append)
     assert any("pour resumed from save 1 (settle" in line for line in lines)
     assert late["grains"] == whole["grains"] and 0.5 < late["packing_fraction"] < 0.66
     # a save made under other grains or contacts is refused, naming the file
     with pytest.raises(Stop):
-        runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
+        bed_store.prepare(campaign, "cup", tmp_path / "other" / "cup.json",
                         tmp_path / "other" / "cup.restart.gz", 1, stop_at_first_save,
                         checkpoint_every_s=0.0)
-    saved_path = runner._saved_pours(tmp_path / "other", "cup")[0][2]
+    saved_path = bed_store.saved_pours(tmp_path / "other", "cup")[0][2]
     changed = json.loads(saved_path.read_text())
     changed["settings"]["friction"] = 0.9
     saved_path.write_text(json.dumps(changed))
-    with pytest.raises(runner.SpecChanged, match="cup.pour_001.json"):
-        runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
+    with pytest.raises(store.SpecChanged, match="cup.pour_001.json"):
+        bed_store.prepare(campaign, "cup", tmp_path / "other" / "cup.json",
                         tmp_path / "other" / "cup.restart.gz", 1, lambda line: None)
     # and so is a save of a bed of another size under the same name
     changed["settings"]["friction"] = settings["friction"]
     changed["bed"]["width_m"] = 0.03
     saved_path.write_text(json.dumps(changed))
-    with pytest.raises(runner.SpecChanged, match="width_m 0.03 -> 0.021"):
-        runner._prepare(campaign, "cup", tmp_path / "other" / "cup.json",
+    with pytest.raises(store.SpecChanged, match="width_m 0.03 -> 0.021"):
+        bed_store.prepare(campaign, "cup", tmp_path / "other" / "cup.json",
                         tmp_path / "other" / "cup.restart.gz", 1, lambda line: None)
 
 

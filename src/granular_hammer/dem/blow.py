@@ -44,9 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
+from granular_hammer.dem.lammps import GRAIN, GRAVITY, IMPACTOR, bed_centre, sphere_arrays
 from granular_hammer.dem.spec import Campaign, Series
 
-IMPACTOR = 2
 STILL_WINDOW = 5e-3
 """[s]: the impactor is at rest when its height spans less than
 :data:`STILL_DISPLACEMENT` over each of two consecutive windows this long."""
@@ -67,8 +67,6 @@ class BlowFailed(RuntimeError):
 
 def impact_velocity(series: Series) -> float:
     """``v_i = sqrt(2 g h) m_i / (m_0 + m_i)``: the hammer's momentum shared."""
-    from granular_hammer.dem.engine import GRAVITY
-
     m = series.impactor_mass_kg + series.hammer_mass_kg
     return math.sqrt(2 * GRAVITY * series.drop_height_m) * series.hammer_mass_kg / m
 
@@ -76,8 +74,6 @@ def impact_velocity(series: Series) -> float:
 def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
     """One blow (see the module's docstring); appends its records to ``state`` and
     returns the new rest depth of the tip below the initial free surface [m]."""
-    from granular_hammer.dem.engine import GRAVITY
-
     material = campaign.material
     dt = material.contact()["time_step"]
     mass = series.impactor_mass_kg + series.hammer_mass_kg
@@ -245,8 +241,6 @@ def surface_near_and_far(lmp, campaign: Campaign, series: Series, state: dict):
     it (beyond d/2 + 5 d_g; in a cylinder, less the two grains at the wall). Each is
     the median, over lateral cells of two grain diameters, of the top of the highest
     grain in the cell (as the bed's surface is measured)."""
-    from granular_hammer.dem.engine import GRAIN, bed_centre, sphere_arrays
-
     bed = campaign.beds[series.bed]
     d_g = campaign.material.grain_diameter_m
     x, r, kind = sphere_arrays(lmp)

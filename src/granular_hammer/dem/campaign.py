@@ -11,23 +11,25 @@ Layout of an output folder ``OUT``::
     OUT/state/<series>/state.json          depths so far, costs, status
     OUT/state/<series>/blow_NNN.restart.gz the series after its last blow (the one
                                            that state.json names; older ones removed)
+    OUT/state/<series>/blow_NNN.compact.npz the same blow as a compact checkpoint
+                                           (about 1 MB: what a checkout resumes from)
 
 Every blow rewrites the series' state, its restart file and the data set, each
 atomically (a temporary file, then a rename), so a run stopped at any moment
 resumes from its last completed blow; a finished series keeps its state and drops
 its restart. Bed restarts are kept until every series in the bed has finished.
+
+The folder's files are :mod:`~granular_hammer.dem.store`'s, its beds
+:mod:`~granular_hammer.dem.bed_store`'s, its data set and provenance
+:mod:`~granular_hammer.dem.records`'; this module runs the series.
 """
 
 from __future__ import annotations
 
-import gzip
 import json
 import math
-import os
-import shutil
 import tempfile
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -36,224 +38,22 @@ import pandas as pd
 from granular_hammer.dem import blow as blows
 from granular_hammer.dem import checkpoint as compacts
 from granular_hammer.dem import engine
+from granular_hammer.dem.bed_store import bed_ready, clean_finished_beds
+from granular_hammer.dem.records import provenance, write_dataset_from_states
 from granular_hammer.dem.spec import Campaign, Series, load_campaign
-
-STATE = "state"
-
-
-def _write_json(path: Path, value) -> None:
-    from granular_hammer.data.schema import write_json
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, value)
-
-
-def _gzip(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(dst.name + ".tmp")
-    with open(src, "rb") as fin, gzip.open(tmp, "wb", compresslevel=6) as fout:
-        shutil.copyfileobj(fin, fout)
-    os.replace(tmp, dst)
-    src.unlink()
+from granular_hammer.dem.store import (
+    STATE,
+    CannotResume,
+    SpecChanged,
+    check_settings,
+    gunzip_file,
+    run_settings,
+    write_json_file,
+    write_restart,
+)
 
 
-def _gunzip(src: Path, folder: Path) -> Path:
-    out = folder / src.name.removesuffix(".gz")
-    with gzip.open(src, "rb") as fin, open(out, "wb") as fout:
-        shutil.copyfileobj(fin, fout)
-    return out
-
-
-def _write_restart(lmp, dst: Path, scratch: Path) -> None:
-    raw = scratch / "restart.bin"
-    lmp.command(f"write_restart {raw}")
-    _gzip(raw, dst)
-
-
-class SpecChanged(ValueError):
-    """A bed or series on disk was computed with other settings than the spec's."""
-
-
-class CannotResume(ValueError):
-    """A running series' folder holds no restart file to resume it from."""
-
-
-def material_settings(campaign: Campaign) -> dict:
-    """What a prepared bed depends on: grains and contacts."""
-    return asdict(campaign.material)
-
-
-def run_settings(campaign: Campaign) -> dict:
-    """What a series' blows depend on: the bed's settings and the end-of-blow rule."""
-    settings = {"material": material_settings(campaign),
-                "max_blow_time_s": campaign.max_blow_time_s,
-                "rest_speed_m_s": campaign.rest_speed_m_s,
-                "relaxation_time_s": campaign.relaxation_time_s}
-    if campaign.rest_check_s > 0:  # recorded only when on: older states lack the keys
-        settings.update(rest_check_s=campaign.rest_check_s,
-                        rest_check_every=campaign.rest_check_every)
-    return settings
-
-
-def _check_settings(recorded: dict | None, wanted: dict, what: Path) -> None:
-    if recorded is None:  # written before settings were recorded: nothing to compare
-        return
-    changed = _differences(recorded, wanted)
-    if changed:
-        raise SpecChanged(
-            f"{what} was computed with other settings than the spec's ({'; '.join(changed)}): "
-            "resuming would mix two models in one series. Use another --out folder, or "
-            "delete that state to recompute it.")
-
-
-def _differences(recorded, wanted, prefix=""):
-    if isinstance(recorded, dict) and isinstance(wanted, dict):
-        out = []
-        for key in sorted(set(recorded) | set(wanted)):
-            out += _differences(recorded.get(key), wanted.get(key), f"{prefix}{key}.")
-        return out
-    if recorded != wanted:
-        return [f"{prefix.rstrip('.')} {recorded} -> {wanted}"]
-    return []
-
-
-def bed_geometry(bed) -> dict:
-    """What a prepared bed's shape and preparation depend on (``resettle_from`` only
-    where it is set: beds recorded before it existed have no such key)."""
-    geometry = asdict(bed)
-    if not geometry["resettle_from"]:
-        del geometry["resettle_from"]
-    return geometry
-
-
-def _resettle_source(campaign: Campaign, bed, scratch: Path) -> tuple[Path, dict]:
-    """The prepared bed that ``bed.resettle_from`` names (relative to the spec), as a
-    restart to settle again, and the progress that makes :func:`engine.prepare_bed`
-    do only that: the settling under this spec's contacts."""
-    source = Path(bed.resettle_from)
-    if not source.is_absolute():
-        source = Path(campaign.source).parent / source
-    info_path = source.with_name(source.name.removesuffix(".restart.gz") + ".json")
-    if not source.exists() or not info_path.exists():
-        raise FileNotFoundError(f"bed {bed.name!r}: resettle_from {bed.resettle_from!r} needs "
-                                f"{source} and {info_path}")
-    info = json.loads(info_path.read_text())
-    return _gunzip(source, scratch), {"phase": "settle", "poured_s": info["simulated_s"],
-                                      "settled_s": 0.0, "wall_clock_s": 0.0,
-                                      "box_top_m": info["box_top_m"],
-                                      "resettled_from": {"bed": str(bed.resettle_from),
-                                                         "settings": info.get("settings"),
-                                                         "surface_m": info["surface_m"]}}
-
-
-def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> dict:
-    """The bed's measurements, preparing (pouring, settling) it first if needed.
-    A bed prepared with other grains or contacts than the spec's is refused."""
-    info_path = out / STATE / "beds" / f"{name}.json"
-    restart = out / STATE / "beds" / f"{name}.restart.gz"
-    lock = out / STATE / "beds" / f"{name}.lock"
-    lock.parent.mkdir(parents=True, exist_ok=True)
-    while True:  # another process (say --checks beside the campaign) may be pouring it
-        if info_path.exists():
-            info = json.loads(info_path.read_text())
-            _check_settings(info.get("settings"), material_settings(campaign), info_path)
-            _check_settings(info.get("geometry"), bed_geometry(campaign.beds[name]), info_path)
-            if restart.exists():
-                return info
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            os.write(fd, str(os.getpid()).encode())
-            os.close(fd)
-            break
-        except FileExistsError:
-            owner = lock.read_text().strip()
-            if owner.isdigit() and not Path(f"/proc/{owner}").exists():
-                lock.unlink(missing_ok=True)  # left by a process that was stopped
-                continue
-            time.sleep(5)
-    try:
-        return _prepare(campaign, name, info_path, restart, threads, say)
-    finally:
-        lock.unlink(missing_ok=True)
-
-
-def _saved_pours(folder: Path, name: str) -> list[tuple[int, Path, Path]]:
-    """A pour's saves, newest first: (number, restart, progress) where both exist."""
-    found = []
-    for progress in folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"):
-        number = int(progress.name[len(name) + 6:len(name) + 9])
-        restart = folder / f"{name}.pour_{number:03d}.restart.gz"
-        if restart.exists():
-            found.append((number, restart, progress))
-    return sorted(found, reverse=True)
-
-
-def _prepare(campaign, name, info_path, restart, threads, say,
-             checkpoint_every_s: float = 600.0) -> dict:
-    """Pour the bed, saving the pour every ``checkpoint_every_s`` of wall clock as
-    ``<bed>.pour_NNN.restart.gz`` with its progress in ``<bed>.pour_NNN.json`` (the
-    restart first, then its progress, then the older saves removed), and resuming
-    from the newest complete save when one exists. A checkout of a progress commit
-    may hold newer progress files than restarts: the newest pair that is complete
-    is the one used."""
-    bed = campaign.beds[name]
-    folder = restart.parent
-    settings = material_settings(campaign)
-    geometry = bed_geometry(bed)
-    saves = _saved_pours(folder, name)
-    with tempfile.TemporaryDirectory() as scratch:
-        scratch = Path(scratch)
-        resume = None
-        if saves:
-            number, saved, progress_path = saves[0]
-            progress = json.loads(progress_path.read_text())
-            _check_settings(progress.get("settings"), settings, progress_path)
-            _check_settings(progress.get("bed"), geometry, progress_path)
-            resume = (_gunzip(saved, scratch), progress)
-            say(f"bed {name}: pour resumed from save {number} ({progress['phase']}, "
-                f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated, "
-                f"{progress['wall_clock_s']:.0f} s so far)")
-        elif bed.resettle_from:
-            number = 0
-            resume = _resettle_source(campaign, bed, scratch)
-            say(f"bed {name}: settling {bed.resettle_from} again under this spec's contacts")
-        else:
-            number = 0
-            say(f"bed {name}: pouring and settling ({bed.shape}, {bed.width_m * 1e3:.0f} mm "
-                f"wide, {bed.height_m * 1e3:.0f} mm high, seed {bed.seed})")
-
-        def checkpoint(lmp, progress):
-            nonlocal number
-            number += 1
-            stem = f"{name}.pour_{number:03d}"
-            _write_restart(lmp, folder / f"{stem}.restart.gz", scratch)
-            _write_json(folder / f"{stem}.json", {**progress, "settings": settings,
-                                                  "bed": geometry})
-            for _, old_restart, old_progress in _saved_pours(folder, name):
-                if old_restart.name != f"{stem}.restart.gz":
-                    old_restart.unlink()
-                    old_progress.unlink()
-            say(f"bed {name}: pour saved ({progress['phase']}, "
-                f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated)")
-
-        raw = scratch / "bed.restart"
-        info = engine.prepare_bed(campaign.material, bed, raw, threads=threads,
-                                  checkpoint=checkpoint, checkpoint_every_s=checkpoint_every_s,
-                                  resume=resume)
-        restart.parent.mkdir(parents=True, exist_ok=True)
-        _gzip(raw, restart)
-    info["settings"] = settings
-    info["geometry"] = geometry
-    _write_json(info_path, info)
-    for stale in [*folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"),
-                  *folder.glob(f"{name}.pour_[0-9][0-9][0-9].restart.gz")]:
-        stale.unlink()
-    say(f"bed {name}: {info['grains']} grains, packing fraction {info['packing_fraction']:.3f}, "
-        f"surface at {info['surface_m'] * 1e3:.1f} mm, {info['wall_clock_s']:.0f} s")
-    return info
-
-
-def _rewind_to_restart(state: dict, folder: Path, say) -> None:
+def rewind_to_resumable(state: dict, folder: Path, say) -> None:
     """Make a running series' state match a file it can resume from.
 
     The campaign script commits the small state and data often, and a compact
@@ -297,10 +97,10 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
     state = engine.SeriesState(json.loads(state_path.read_text())) if state_path.exists() \
         else None
     if state is not None:
-        _check_settings(state.get("settings"), run_settings(campaign), state_path)
+        check_settings(state.get("settings"), run_settings(campaign), state_path)
         if state["status"] != "running":
             return state
-        _rewind_to_restart(state, folder, say)
+        rewind_to_resumable(state, folder, say)
     # a series under way resumes from its own files: its bed is needed only to start it
     bed_info = bed_ready(campaign, series.bed, out, threads, say) if state is None else None
 
@@ -311,10 +111,10 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
         # commit resumes from)
         name = f"blow_{state['blows_done']:03d}.restart.gz"
         compact = compacts.name(state["blows_done"])
-        _write_restart(lmp, folder / name, scratch)
+        write_restart(lmp, folder / name, scratch)
         compacts.save(lmp, folder / compact)
         state["restart"] = name
-        _write_json(state_path, state)
+        write_json_file(state_path, state)
         for old in [*folder.glob("blow_*.restart.gz"), *folder.glob(f"blow_*{compacts.SUFFIX}")]:
             if old.name not in (name, compact):
                 old.unlink()
@@ -322,7 +122,7 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         if state is None:
-            bed_restart = _gunzip(out / STATE / "beds" / f"{series.bed}.restart.gz", scratch)
+            bed_restart = gunzip_file(out / STATE / "beds" / f"{series.bed}.restart.gz", scratch)
             lmp, state = engine.start_series(campaign, series, bed_restart, bed_info,
                                              threads=threads)
             state["bed_info"] = bed_info
@@ -338,7 +138,7 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
                 f"checkpoint {state['restart']}")
         else:
             lmp = engine.resume_series(campaign, series,
-                                       _gunzip(folder / state["restart"], scratch), state,
+                                       gunzip_file(folder / state["restart"], scratch), state,
                                        threads=threads)
             say(f"{series.id}: resumed after blow {state['blows_done']}")
         try:
@@ -371,100 +171,9 @@ def run_series(campaign: Campaign, series: Series, out: Path, threads: int = 1,
         state["restart"] = None
         for old in [*folder.glob("blow_*.restart.gz"), *folder.glob(f"blow_*{compacts.SUFFIX}")]:
             old.unlink()
-    _write_json(state_path, state)
+    write_json_file(state_path, state)
     write_dataset_from_states(campaign, out)
     return state
-
-
-def _states(campaign: Campaign, out: Path) -> dict:
-    found = {}
-    for series in campaign.series:
-        path = out / STATE / series.id / "state.json"
-        if path.exists():
-            found[series.id] = json.loads(path.read_text())
-    return found
-
-
-def write_dataset_from_states(campaign: Campaign, out: Path) -> Path:
-    """``experiments.csv``, ``impacts.csv`` and ``provenance.json`` from every
-    series' state (series without a blow yet are left out)."""
-    from granular_hammer.data.schema import Dataset, write_dataset
-
-    states = _states(campaign, out)
-    material = campaign.material
-    rows, impacts = [], []
-    for series in campaign.series:
-        state = states.get(series.id)
-        if not state or not state["depths_m"]:
-            continue
-        bed = campaign.beds[series.bed]
-        phi = state["bed_info"]["packing_fraction"]
-        rows.append({
-            "experiment_id": series.id,
-            "impactor_diameter_m": series.impactor_diameter_m,
-            "impactor_mass_kg": series.impactor_mass_kg,
-            "hammer_mass_kg": series.hammer_mass_kg,
-            "drop_height_m": series.drop_height_m,
-            "bulk_density_kg_m3": phi * material.grain_density_kg_m3,
-            "container_diameter_m": (bed.container_diameter_m
-                                     if math.isfinite(bed.container_diameter_m) else math.nan),
-            "initial_depth_m": state["surface_m"] - state["tip0_z_m"],
-            "grain_material": "DEM spheres (glass-like)",
-            "grain_diameter_m": material.grain_diameter_m,
-        })
-        impacts += [{"experiment_id": series.id, "impact": k + 1, "depth_m": z}
-                    for k, z in enumerate(state["depths_m"])]
-    out.mkdir(parents=True, exist_ok=True)
-    if rows:
-        write_dataset(Dataset(pd.DataFrame(rows), pd.DataFrame(impacts), str(out)), out)
-    _write_json(out / "provenance.json", provenance(campaign, states))
-    return out
-
-
-def provenance(campaign: Campaign, states: dict) -> dict:
-    material = campaign.material
-    beds = {}
-    for name, bed in campaign.beds.items():
-        beds[name] = {**asdict(bed)}
-    for state in states.values():
-        beds[state["bed"]]["measured"] = state["bed_info"]
-    try:
-        version = engine.engine_version()
-    except engine.DemUnavailable:
-        version = "unavailable"
-    return {
-        "what": "virtual experiments: discrete-element simulations, not measurements",
-        "engine": version,
-        "spec": campaign.source,
-        "material": asdict(material),
-        "contact": material.contact(),
-        "contact_model": "linear spring-dashpot with history (LAMMPS gran/hooke/history), "
-                         "k_t = 2/7 k_n, gamma_t = gamma_n / 2, Coulomb friction; same law "
-                         "against the floor and the container wall; gravity on all bodies",
-        "impactor": "rigid shell of spheres: cylinder with a 60-degree conical tip, moves "
-                    "vertically only; mass m_0 + m_i during and between blows; each blow "
-                    "sets its velocity to v_i = sqrt(2 g h) m_i / (m_0 + m_i)",
-        "depth": "tip (lowest point of the body) below the bed's free surface measured "
-                 "before the impactor went in, once impactor and grains are at rest",
-        "rest": {"speed_m_s": campaign.rest_speed_m_s, "max_blow_s": campaign.max_blow_time_s,
-                 "relaxation": _rest_rule(campaign)},
-        "beds": beds,
-        "series": {sid: {k: v for k, v in s.items() if k not in ("depths_m", "bed_info")}
-                   for sid, s in states.items()},
-        "cost": {"wall_clock_s": sum(sum(s["wall_clock_s"]) for s in states.values())
-                 + sum(b.get("measured", {}).get("wall_clock_s", 0.0) for b in beds.values()),
-                 "blows": sum(s["blows_done"] for s in states.values())},
-    }
-
-
-def _rest_rule(campaign: Campaign) -> str:
-    still = (f"until the impactor's height spanned less than {blows.STILL_DISPLACEMENT} m "
-             f"over each of two consecutive {blows.STILL_WINDOW} s windows with its speed "
-             "below speed_m_s")
-    if campaign.relaxation_time_s > 0:
-        return ("after the impactor first stops going down, a viscous drag on every body "
-                f"(damping time {campaign.relaxation_time_s} s) {still}")
-    return f"no drag: the grains' own dissipation (restitution, friction) {still}"
 
 
 def run_campaign(spec_path, out, only=None, threads: int = 1, max_blows: int | None = None,
@@ -483,7 +192,7 @@ def run_campaign(spec_path, out, only=None, threads: int = 1, max_blows: int | N
             break
         results[series.id] = run_series(campaign, series, out, threads, max_blows, deadline,
                                         say)
-    _clean_finished_beds(campaign, out)
+    clean_finished_beds(campaign, out)
     return results
 
 
@@ -512,7 +221,7 @@ def run_checks(spec_path, out, threads: int = 1, heights=(0.05, 0.10, 0.20),
     if "repose" not in checks:
         say("checks: angle of repose (column collapse)")
         checks["repose"] = engine.repose_angle(material, threads=threads)
-        _write_json(path, checks)
+        write_json_file(path, checks)
     mu = checks["repose"]["mu"]
     say(f"checks: angle of repose {checks['repose']['angle_deg']:.1f} deg, mu = {mu:.3f}")
     name = next(n for n, b in campaign.beds.items() if b.shape == "periodic")
@@ -521,7 +230,7 @@ def run_checks(spec_path, out, threads: int = 1, heights=(0.05, 0.10, 0.20),
     drops = checks.setdefault("ball_drops", {})
     info = bed_ready(campaign, name, out, threads, say)
     with tempfile.TemporaryDirectory() as scratch:
-        restart = _gunzip(out / STATE / "beds" / f"{name}.restart.gz", Path(scratch))
+        restart = gunzip_file(out / STATE / "beds" / f"{name}.restart.gz", Path(scratch))
         for h in heights:
             key = f"{h:.3f}"
             if key in drops:
@@ -534,7 +243,7 @@ def run_checks(spec_path, out, threads: int = 1, heights=(0.05, 0.10, 0.20),
             result["ratio_dem_to_uehara"] = result["depth_m"] / result["uehara_depth_m"]
             result["bed"] = name
             drops[key] = result
-            _write_json(path, checks)
+            write_json_file(path, checks)
             say(f"checks: ball D = {diameter * 1e3:.0f} mm from h = {h * 100:.0f} cm: depth "
                 f"{result['depth_m'] * 1e3:.1f} mm, Uehara {result['uehara_depth_m'] * 1e3:.1f}"
                 f" mm, ratio {result['ratio_dem_to_uehara']:.2f}")
@@ -553,11 +262,11 @@ def packing_after_blows(campaign: Campaign, out: Path, bed_name: str, bed_restar
     series = {s.id: s for s in campaign.series}
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
-        pristine = engine.read_bodies(_gunzip(Path(bed_restart), Path(scratch)))
+        pristine = engine.read_bodies(gunzip_file(Path(bed_restart), Path(scratch)))
         for series_id, blow, path in restarts:
             if series[series_id].bed != bed_name:
                 raise ValueError(f"{series_id} is not a series of bed {bed_name}")
-            x, r, kind = engine.read_bodies(_gunzip(Path(path), Path(scratch)))
+            x, r, kind = engine.read_bodies(gunzip_file(Path(path), Path(scratch)))
             shell = kind == engine.IMPACTOR
             tip = surface - float(np.min(x[shell, 2] - r[shell]))
             d = series[series_id].impactor_diameter_m
@@ -569,17 +278,6 @@ def packing_after_blows(campaign: Campaign, out: Path, bed_name: str, bed_restar
                       "change": (after[region] / before[region] - 1.0
                                  if before[region] > 0 else math.nan)} for region in after]
     return pd.DataFrame(rows)
-
-
-def _clean_finished_beds(campaign: Campaign, out: Path) -> None:
-    states = _states(campaign, out)
-    for name in campaign.beds:
-        users = [s.id for s in campaign.series if s.bed == name]
-        if users and all(states.get(u, {}).get("status", "running") != "running"
-                         for u in users):
-            path = out / STATE / "beds" / f"{name}.restart.gz"
-            if path.exists():
-                path.unlink()
 
 
 __all__ = ["CannotResume", "SpecChanged", "bed_ready", "packing_after_blows", "provenance",

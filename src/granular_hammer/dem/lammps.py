@@ -1,0 +1,152 @@
+"""The LAMMPS session every DEM run uses: loading the engine and its MPI library, the
+contact law, the box and walls, restart files, and the spheres' arrays.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from granular_hammer.dem.spec import Bed, Material
+
+GRAVITY = 9.81
+GRAIN, IMPACTOR = 1, 2
+
+
+class DemUnavailable(RuntimeError):
+    """The DEM engine is not installed or cannot be loaded."""
+
+
+def load_lammps():
+    """Import LAMMPS's Python module, loading the MPI library that the wheel's extra
+    installs into the environment's ``lib/`` (not on the loader's path)."""
+    for folder in {Path(sys.prefix) / "lib", Path(sys.base_prefix) / "lib"}:
+        candidate = folder / "libmpi.so.12"
+        if candidate.exists():
+            ctypes.CDLL(str(candidate), mode=ctypes.RTLD_GLOBAL)
+            break
+    try:
+        from lammps import lammps
+    except ImportError as err:
+        raise DemUnavailable(
+            "the DEM engine is not installed: pip install 'granular-hammer[dem]' "
+            f"(LAMMPS with its MPI library) ({err})") from None
+    return lammps
+
+
+def engine_version() -> str:
+    lmp = new_instance(None)
+    try:
+        return f"LAMMPS {lmp.version()}"
+    finally:
+        lmp.close()
+
+
+def new_instance(log: Path | None, threads: int = 1):
+    lammps = load_lammps()
+    args = ["-screen", "none", "-log", str(log) if log else "none", "-nocite"]
+    if threads > 1:
+        args += ["-suffix", "omp", "-package", "omp", str(threads)]
+    try:
+        return lammps(cmdargs=args)
+    except OSError as err:
+        raise DemUnavailable(f"LAMMPS could not be started: {err}") from None
+
+
+def contact_args(material: Material, friction: float) -> str:
+    c = material.contact()
+    return f"{c['k_n']:.8g} {c['k_t']:.8g} {c['gamma_n']:.8g} {c['gamma_t']:.8g} {friction:.6g} 1"
+
+
+def box_commands(bed: Bed, material: Material, top: float) -> tuple[str, str]:
+    """(boundary, region box) commands for the bed's shape."""
+    if bed.shape == "periodic":
+        return "boundary p p fm", f"region box block 0 {bed.width_m} 0 {bed.width_m} 0 {top}"
+    r = 0.5 * bed.width_m
+    pad = material.grain_diameter_max_m
+    return "boundary f f fm", f"region box block {-r - pad} {r + pad} {-r - pad} {r + pad} 0 {top}"
+
+
+def walls(lmp, bed: Bed, material: Material, friction: float, top: float) -> None:
+    contact = contact_args(material, friction)
+    lmp.command(f"fix floor all wall/gran hooke/history {contact} zplane 0.0 NULL")
+    if bed.shape == "cylinder":
+        lmp.command(f"region container cylinder z 0 0 {0.5 * bed.width_m} 0 {top} side in "
+                    "units box")
+        lmp.command(f"fix side all wall/gran/region hooke/history {contact} region container")
+
+
+def common_setup(lmp, bed: Bed, material: Material, friction: float, top: float) -> None:
+    c = material.contact()
+    lmp.command(f"neighbor {0.3 * material.grain_diameter_max_m} bin")
+    lmp.command("neigh_modify delay 0 every 1 check yes")
+    lmp.command(f"pair_style gran/hooke/history {contact_args(material, friction)}")
+    lmp.command("pair_coeff * *")
+    lmp.command(f"timestep {c['time_step']:.8g}")
+    walls(lmp, bed, material, friction, top)
+    lmp.command(f"fix grav all gravity {GRAVITY} vector 0 0 -1")
+
+
+def bed_centre(bed: Bed) -> tuple[float, float]:
+    """The lateral position of the impactor's axis: the box's middle."""
+    return (0.5 * bed.width_m, 0.5 * bed.width_m) if bed.shape == "periodic" else (0.0, 0.0)
+
+
+def sphere_arrays(lmp):
+    """Centres, radii and types of the spheres this process holds: ``(x, r, type)``."""
+    x = np.array(lmp.numpy.extract_atom("x"), copy=True)
+    r = np.array(lmp.numpy.extract_atom("radius"), copy=True)
+    kind = np.array(lmp.numpy.extract_atom("type"), copy=True)
+    n = lmp.extract_setting("nlocal")
+    return x[:n], r[:n], kind[:n]
+
+
+def read_restart(restart: Path, log=None, threads: int = 1):
+    """A LAMMPS instance holding a (gunzipped) restart file's atoms and box, with the
+    settings every run here uses that a restart does not store."""
+    lmp = new_instance(log, threads)
+    lmp.command("units si")  # read_restart sets the rest
+    lmp.command(f"read_restart {restart}")
+    lmp.command("newton off")
+    lmp.command("comm_modify vel yes")
+    return lmp
+
+
+def read_bodies(restart: Path):
+    """Positions, radii and types of every sphere in a (gunzipped) restart file: the
+    grains (type 1) and the impactor's shell (type 2)."""
+    lmp = read_restart(restart)
+    try:
+        return sphere_arrays(lmp)
+    finally:
+        lmp.close()
+
+
+def kinetic_energy_per_grain(lmp) -> float:
+    return float(lmp.get_thermo("ke")) / max(1, lmp.get_natoms())
+
+
+def settle(lmp, material: Material, chunk_s: float, max_s: float, threshold: float,
+            elapsed: float = 0.0, after_chunk=None) -> float:
+    """Run until the mean kinetic energy per atom is below ``threshold`` [J], or for
+    ``max_s`` of simulated time counted from ``elapsed`` (a resumed run's time so far).
+    ``after_chunk(elapsed)`` is called after each chunk that did not settle."""
+    dt = material.contact()["time_step"]
+    steps = max(1, int(chunk_s / dt))
+    while elapsed < max_s:
+        lmp.command(f"run {steps}")
+        elapsed += steps * dt
+        if kinetic_energy_per_grain(lmp) < threshold:
+            break
+        if after_chunk is not None:
+            after_chunk(elapsed)
+    return elapsed
+
+
+__all__ = ["GRAIN", "GRAVITY", "IMPACTOR", "DemUnavailable", "bed_centre", "box_commands",
+           "common_setup", "contact_args", "engine_version", "kinetic_energy_per_grain",
+           "load_lammps", "new_instance", "read_bodies", "read_restart", "settle",
+           "sphere_arrays", "walls"]
