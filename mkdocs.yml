@@ -50,6 +50,7 @@ nav:
   - Data format: data-format.md
   - Virtual experiments: virtual-experiments.md
   - Benchmarks: benchmarks.md
+  - Design notes: design-notes.md
   - Notebooks:
       - notebooks/index.md
       - notebooks/01_quick_start.md

@@ -65,11 +65,9 @@ def choose_parameterisation(centred: Problem, hierarchy: str = "auto",
 
     ``auto``: the data-centred one wherever every series' no-pooling fit converged to
     a positive-definite block (its centring constants are then meaningful), the
-    classic one (K_z centred, K_v non-centred) otherwise. Measured with converged
-    centres (2026-12-16): data-centred 14-15 leapfrog steps per iteration on 12 x 100
-    blows at 0, 3 and 15 % scatter and on the shipped replica (322 draws per chain,
-    115 s), the classic form 28.1 on the replica (282 draws, 196 s); on clean data
-    the classic form's funnel at tau -> 0 ran into the tree-depth limit. The
+    classic one (K_z centred, K_v non-centred) otherwise: the data-centred form takes
+    half the leapfrog steps on the regimes measured, and the classic one's funnel
+    reaches the tree-depth limit on clean data (the docs' design notes). The
     line gives the no-pooling spread of log K_z beyond the series' own errors (the
     method of moments) against a series' own sd: how much the preparations differ
     (around each group's mean where ``groups`` labels the populations: the per-law K_z).

@@ -33,12 +33,10 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
     With ``separate`` (the no-pooling fit's unconstrained values, see
     :func:`no_pooling`) the search starts at the point that fit gives
     (:func:`start_from_separate`), and from the prior's bulk only if that does not
-    converge; without, from the prior's bulk. The prior's bulk alone was not safe:
-    its medians were then estimated from 15 prior draws, and with ``seed=1`` on 12 clean
-    series x 100 blows the search from there ended at a wrong point (potential -7287
-    against -7974 at the mode, per-experiment K_v from 0.0003 to 29 for a true 4.5),
-    where warm-up went to the tree-depth limit and R-hat was 23 (2026-12-16). Of the
-    points tried the first converged one is kept, else the lowest.
+    converge; without, from the prior's bulk. The prior's bulk alone was not safe: on
+    clean data it once ended at a wrong point where the chains never moved (the
+    docs' design notes). Of the points tried the first converged one is kept, else
+    the lowest.
 
     Directions of non-positive or tiny curvature (a hierarchical funnel near
     tau -> 0) get unit variance, the prior's scale, so the matrix is always positive

@@ -76,13 +76,8 @@ class Priors:
     # power: n of K_z rho g d^(3-n) z^n, normal around the paper's 2 (sd 0.5) on [1, 8]:
     # 1 is a pressure-like linear law (Katsuragi & Durian's spheres), the slender-body
     # literature finds 1-2.5 (Hill et al. 2005; Brzinski et al. 2013). The normal carries
-    # that knowledge; the upper bound is only there to keep n finite and must not bind:
-    # at 4 (until 2026-12-16) the DEM campaign's n piled against it (3.97 +- 0.03), the
-    # sampler stalled in the bound's logit tail (4181 divergences, R-hat 1.07 in one fit)
-    # and the law lost 65 nats of PSIS-LOO to the bound; free to 8 it gives n = 6.1 +- 0.3
-    # with a clean fit. Below 4 the two priors differ by a constant (mass 3e-5 beyond 4).
-    # The sd 0.5 still pulls such data down (a vague normal(2, 2) gave n = 8.4 +- 0.5 and
-    # 34 nats more LOO): a law that needs n far from 2 is reported, not hidden.
+    # that knowledge; the upper bound is only there to keep n finite and must not bind
+    # (a bound at 4 did, on the DEM campaign: the docs' design notes).
     exponent: tuple[float, float, float, float] = (2.0, 0.5, 1.0, 8.0)
     # lateral+hardening: beta of N^beta K_z rho g d z^2, normal around the paper's 0
     # (depth alone) with sd 1: over 30 blows beta = 1 is a friction 30 times larger at

@@ -81,12 +81,8 @@ and 70 of 150 iterations. A short first phase in the Laplace whitening (its seco
 half, 15 iterations x 4 chains, re-whitens; on the replica, whose lambda/D direction
 that whitening has off by 14-16, the draws per chain to converged stayed at
 295-380), a longer second one in the corrected whitening, and the longest last,
-where only the step size adapts. Measured 2026-12-16 on 10 fits (the three regimes of
-benchmarks/regimes.py, the 3 finished DEM series and the replica, sampler seeds 0
-and 1), leapfrog steps per chain to converged, all warm-up included: (30, 50, 70)
-64 100 in all and no divergence; (40, 40, 70) 64 700 with 7 divergences on the DEM
-data; (60, 90) in two phases 72 200; equal thirds of 200 75 200 with 4 divergences
-on the DEM data."""
+where only the step size adapts: the fewest leapfrog steps to converged, and no
+divergence, of the splits tried (the docs' design notes give the measurements)."""
 
 
 def _phase_lengths(warmup: int) -> tuple[int, ...]:
@@ -224,12 +220,9 @@ def rewhiten(z, x0, chol, dense: bool = True):
     whitened coordinates: their mean and covariance, shrunk towards the current
     whitening (the identity in ``z``) with weight ``dim / (n + dim)``.
 
-    Always, not only where a direction is far off: skipping it unless some
-    eigenvalue of the draws' covariance was beyond a factor 20 (tried 2026-12-16)
-    left the replica's lambda/D direction, off by 14-16, unwhitened (1071 draws per
-    chain to the ESS target against 322), and gained nothing on clean data, where
-    warm-up noise puts the eigenvalues at 0.27-3.7 (13.9 against 14.7 leapfrog
-    steps per iteration, 300 against 234 draws)."""
+    Always, not only where a direction is far off: skipping it left the replica's
+    lambda/D direction unwhitened (three times the draws) and gained nothing on clean
+    data (the docs' design notes)."""
     z = np.asarray(z)
     n, dim = z.shape
     mean = z.mean(axis=0)
@@ -328,12 +321,8 @@ def run_nuts(potential, data, x0, chol, config: SamplerConfig, chains: int, seed
                     g_x0, g_chol = rewhiten(tail, g_x0, g_chol, config.dense_mass)
                 z = np.linalg.solve(g_chol, (x_now - g_x0).T).T
         # One step size for the chains run together, the median of those adapted: a
-        # chain's dual averaging is noisy (on the replica the four chains' step sizes
-        # differed by 1.8x). The smallest one, used before, was chosen against
-        # divergences in the tail of tau_K_v under the classic parameterisation; with
-        # the data-centred one and the median the replica took 15 leapfrog steps per
-        # iteration with 0 divergences (2026-12-16; the previous session's note gave
-        # 44.5 steps with the smallest, not re-measured here).
+        # chain's dual averaging is noisy, and the smallest cost steps for nothing
+        # (the docs' design notes).
         common = np.full(width, np.median(np.asarray(state.adapt_state.step_size)))
         state = state._replace(adapt_state=state.adapt_state._replace(
             step_size=jnp.asarray(common)))

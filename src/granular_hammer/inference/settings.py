@@ -27,9 +27,7 @@ class InferenceSettings:
 
     chains: int = choices.SAMPLING["infer"].chains
     # 150 warm-up iterations in phases of 30, 50 and 70 (sampling.PHASE_FRACTIONS):
-    # measured 2026-12-16 on 10 fits (three regimes, DEM data, replica; seeds 0, 1),
-    # 15 % fewer leapfrog steps to converged than 3 x 67 and no divergence (3 x 67
-    # had 4 on the DEM data, 3 x 50 5); 300 took 20-40 % more than 200
+    # the fewest leapfrog steps to converged of the lengths tried (design notes)
     warmup: int = choices.SAMPLING["infer"].warmup
     # per chain; "auto": until the targets below hold
     draws: int | Literal["auto"] = choices.SAMPLING["infer"].draws
@@ -54,12 +52,8 @@ class InferenceSettings:
     target_accept: float = choices.TARGET_ACCEPT
     # A fit with divergences at target_accept is sampled once more, from the same start,
     # at this target (smaller steps), and keeps those draws; the notes say so. None, or
-    # not above target_accept: never. Measured 2026-12-17 on the DEM campaign's
-    # leave-future-out refit (lateral+hardening, 7 series, first half): 101 divergences
-    # of 4800 at 0.9 (26.6 leapfrog steps per iteration), 2 of 3336 at 0.95 (46.7), 3
-    # of 4192 at 0.99 (94.7, the rest in the far tail of tau_K_z). It is no cure for a
-    # funnel: the paper's law's refit, divergent at small tau_K_z, went from 6 of 1000
-    # to 14 (2 chains x 500; README)
+    # not above target_accept: never. It removed most divergences of the DEM refits; it
+    # is no cure for a funnel (the docs' design notes give the measurements).
     retry_target_accept: float | None = choices.RETRY_TARGET_ACCEPT
     progress_bar: bool = True
     chain_method: str = "parallel"  # vectorized where there are fewer devices than chains

@@ -170,11 +170,10 @@ class LawChoice:
     """An experiment's law index together with the laws that can occur (static).
 
     ``select`` and ``by_law`` given one evaluate only the laws in ``used``, instead of
-    every entry of :data:`LAWS` (a campaign on one law computes one law, not four): on
-    the 12 x 100 unbounded benchmark campaign the filter's gradient took 0.82 ms
-    instead of 1.33 ms (2026-12-16). ``used`` must hold every index that ``index``
-    takes; it is part of the tree's structure, not a leaf (``index`` is the leaf that
-    ``vmap`` batches). Built by :func:`law_choice`."""
+    every entry of :data:`LAWS` (a campaign on one law computes one law, not four;
+    the filter's gradient takes 40 % less, the docs' design notes). ``used`` must
+    hold every index that ``index`` takes; it is part of the tree's structure, not a
+    leaf (``index`` is the leaf that ``vmap`` batches). Built by :func:`law_choice`."""
 
     __slots__ = ("index", "used")
 
@@ -301,8 +300,8 @@ def law_parameters(law, tip=None, exponent=None, hardening=None):
 def may_harden(law) -> bool:
     """Whether any law that can occur has the history term (static: from a
     :class:`LawChoice`'s ``used``; a bare index array could be any law). Where none
-    does, the chains skip the per-blow factor: 6-14 % of a lateral-law filter
-    gradient (14 x 100 replica campaign, 2026-12-16)."""
+    does, the chains skip the per-blow factor (6-14 % of a lateral-law filter
+    gradient)."""
     _, used = _indices(law)
     return any(LAWS[k].infers_hardening for k in used)
 
