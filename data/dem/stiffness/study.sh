@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # The stiffness convergence study (issue 37.3): the 40 mm tube (d/D = 0.40, h = 6 cm) at
 # k_n = 12000, 48000 and 192000 N/m (16x), the same pour settled again at each, no drag.
-# Two lanes, one core each: the stiffest alone (the longest), and 48000 then 12000; the
-# second lane runs under `nice`, so that work in the foreground takes its core first.
+# Two lanes, one core each: the stiffest alone (the longest), and 48000, 12000 and the
+# control (the 12000 N/m pour settled again at 12000, tube40_k012000_resettled.toml);
+# both run under `nice`, so that work in the foreground takes a core first. The
+# 12000 N/m pour is kept as beds/tube40_k012000.restart.gz (gitignored): the other
+# beds are that pour settled again.
 # Resumable like any campaign (restart files here, compact checkpoints in git).
 #
 #   nohup data/dem/stiffness/study.sh [COMMIT_CHECKPOINTS_AT] > study.log 2>&1 &
@@ -24,6 +27,16 @@ lane() {  # spec stems, one after the other
   done
 }
 
+keep_pour() {  # pour the 12000 N/m bed (and its first blows), keep it for the others
+  local pour=$here/beds/tube40_k012000.restart.gz
+  if [ ! -e "$pour" ]; then
+    "$gh" dem "$here/tube40_k012000.toml" --out "$here/tube40_k012000" --max-blows 2 \
+      || echo "keep_pour: exited with $?"
+    mkdir -p "$here/beds"
+    cp "$here/tube40_k012000/state/beds/tube40.restart.gz" "$pour"
+  fi
+}
+
 small_files() {
   git ls-files --others --modified --exclude-standard -- "$here" \
     | grep -E '(state\.json|experiments\.csv|impacts\.csv|provenance\.json|beds/[^/]*\.json)$'
@@ -39,9 +52,10 @@ commit() {  # message, paths...
   echo "commit failed: $message"
 }
 
-lane tube40_k192000 > "$here/lane_k192000.log" 2>&1 &
+nice -n 10 bash -c "$(declare -f lane); gh=$gh here=$here; lane tube40_k192000" \
+  > "$here/lane_k192000.log" 2>&1 &
 a=$!
-nice -n 10 bash -c "$(declare -f lane); gh=$gh here=$here; lane tube40_k048000 tube40_k012000" \
+nice -n 10 bash -c "$(declare -f lane keep_pour); gh=$gh here=$here; keep_pour; lane tube40_k048000 tube40_k012000 tube40_k012000_resettled" \
   > "$here/lane_k048000_k012000.log" 2>&1 &
 b=$!
 committed_checkpoints=0
