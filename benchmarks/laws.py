@@ -44,7 +44,7 @@ def campaign(n_experiments: int, n_impacts: int, seed: int = 0):
     table = table[table["container_diameter_m"].isna()].iloc[:n_experiments]
     return simulate_dataset(table.reset_index(drop=True), 6.0, 15.0, n_impacts=n_impacts,
                             noise_m=2e-4, increment_scatter=0.03, seed=seed, solver="diffrax",
-                            law="power", exponent=1.6)
+                            law="power", law_parameters={"n": 1.6})
 
 
 def main() -> None:

@@ -59,7 +59,8 @@ def draw_truth(rng: np.random.Generator, priors: Priors,
              "sigma_m": math.exp(rng.normal(*priors.log_noise)),
              "increment_scatter": abs(rng.normal(0.0, priors.increment_scatter))}
     if hardening:
-        truth["beta"] = float(rng.normal(*priors.hardening))
+        kind, loc, scale = priors.law_prior("beta")  # the law table's: normal
+        truth["beta"] = float(rng.normal(loc, scale))
     return truth
 
 
@@ -97,7 +98,7 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
                                         increment_scatter=truth["increment_scatter"],
                                         missing_fraction=0.03, seed=seed * 100_000 + r,
                                         solver="closed_form", law=law,
-                                        hardening=truth.get("beta", 0.0))
+                                        law_parameters={"beta": truth.get("beta", 0.0)})
         except (ImpactorCannotStopError, DataError, RuntimeError) as err:
             # A prior draw whose photo error puts a depth above z0 is refused by the data
             # checks: skipped and counted (a small conditioning of the prior on the data);

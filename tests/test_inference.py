@@ -353,7 +353,7 @@ def test_a_parameter_piled_against_its_prior_s_bound_is_not_ok():
     assert at_prior_bounds(posterior, Priors().hard_bounds()) == ()  # [1, 8]
     low = xr.Dataset({"n": (("chain", "draw"), np.maximum(rng.normal(1.03, 0.03, (2, 500)), 1.0))})
     assert "lower bound 1" in at_prior_bounds(low, Priors().hard_bounds())[0]
-    loc, scale, a, b = Priors().exponent
+    _, loc, scale, a, b = Priors().law_prior("n")
     prior = truncnorm((a - loc) / scale, (b - loc) / scale, loc, scale).rvs(
         (2, 2000), random_state=1)
     assert at_prior_bounds(xr.Dataset({"n": (("chain", "draw"), prior)}),

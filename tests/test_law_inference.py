@@ -30,8 +30,8 @@ def _inside(table, name, value):
 
 
 @pytest.mark.parametrize("law, extra, name, truth", [
-    ("power", {"exponent": 1.5}, "n", 1.5),
-    ("lateral+tip", {"tip": 12.0}, "K_p", 12.0),
+    ("power", {"law_parameters": {"n": 1.5}}, "n", 1.5),
+    ("lateral+tip", {"law_parameters": {"K_p": 12.0}}, "K_p", 12.0),
 ], ids=["power", "lateral+tip"])
 def test_each_law_is_preferred_on_its_own_data_and_recovers_its_parameter(law, extra, name,
                                                                             truth):
@@ -76,7 +76,7 @@ def test_a_hardening_bed_s_beta_is_recovered_and_the_paper_s_law_misses_it():
     increment scatter to follow them."""
     from dataclasses import replace
 
-    data = _data("lateral+hardening", hardening=0.4)
+    data = _data("lateral+hardening", law_parameters={"beta": 0.4})
     _, hard, diag, _ = infer(data, replace(SETTINGS, law="lateral+hardening"))
     assert _inside(hard, "beta", 0.4), hard.loc[["beta"]]
     assert _inside(hard, "K_z", KZ), hard.loc[["K_z"]]
@@ -88,7 +88,8 @@ def test_a_hardening_bed_s_beta_is_recovered_and_the_paper_s_law_misses_it():
 
 @pytest.mark.slow
 def test_lfo_prefers_the_hardening_law_on_its_own_data():
-    per, totals, _ = compare_models(_data("lateral+hardening", hardening=0.4), SETTINGS,
+    per, totals, _ = compare_models(_data("lateral+hardening", law_parameters={"beta": 0.4}),
+                                    SETTINGS,
                                     models=("lateral", "lateral+hardening"), fraction=0.5)
     lfo = totals.set_index("model")["elpd_lfo"]
     assert lfo["lateral+hardening"] > lfo["lateral"] + 2.0, totals

@@ -8,11 +8,13 @@ import pytest
 from scipy.integrate import quad
 
 import granular_hammer as gh
+from granular_hammer.law_table import neutral_values
 from granular_hammer.physics import laws
 
 ENTRIES = [law for law in laws.LAWS]
 CLOSED = [law for law in ENTRIES if law.closed_form]
-LAM, N, D = 0.02, 1.6, 0.033
+LAM, D = 0.02, 0.033
+P = {**neutral_values(), "n": 1.6}  # the law parameters a law function reads
 
 
 @pytest.mark.parametrize("law", CLOSED, ids=[law.name for law in CLOSED])
@@ -20,31 +22,25 @@ def test_particular_solution_solves_the_law_s_equation(law):
     """u_p of the table satisfies du/dz = -a u - b f(z) (f the law's shape), to rounding."""
     a, b = 12.0, 3.0e3
     for z in (0.03, 0.07, 0.12):
-        u, du = jax.jvp(lambda x: law.particular(x, b, a, LAM), (z,), (1.0,))
-        residual = du + a * u + b * law.shape(z, LAM, N, D)
-        assert abs(float(residual)) < 1e-9 * b * float(law.shape(z, LAM, N, D)), law.name
+        u, du = jax.jvp(lambda x: law.particular(x, b, a, LAM, P, D), (z,), (1.0,))
+        residual = du + a * u + b * law.shape(z, LAM, P, D)
+        assert abs(float(residual)) < 1e-9 * b * float(law.shape(z, LAM, P, D)), law.name
 
 
 @pytest.mark.parametrize("law", ENTRIES, ids=[law.name for law in ENTRIES])
 def test_friction_only_depth_absorbs_the_work(law):
     """int_start^z f dz = work at z = friction_only(start, work) (adaptive quadrature)."""
     for start, work in ((0.05, 1e-5), (0.1, 3e-4), (0.0, 2e-5)):
-        end = float(law.friction_only(start, work, LAM, N, D))
-        integral, _ = quad(lambda z: float(law.shape(z, LAM, N, D)), start, end, epsabs=0,
+        end = float(law.friction_only(start, work, LAM, P, D))
+        integral, _ = quad(lambda z: float(law.shape(z, LAM, P, D)), start, end, epsabs=0,
                            epsrel=1e-12)
         np.testing.assert_allclose(integral, work, rtol=1e-9, err_msg=law.name)
-
-
-def test_the_table_s_open_bed_laws_are_the_command_line_s():
-    from granular_hammer.choices import OPEN_LAWS
-
-    assert set(OPEN_LAWS) == {law.name for law in laws.LAWS if law is not laws.JANSSEN}
 
 
 def test_power_law_at_n_2_is_the_lateral_law():
     """Integrated with diffrax, the power law at n = 2 gives the lateral closed form."""
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
-    power = gh.impact_series(experiment, gh.Prefactors(6.0, 15.0, exponent=2.0), 60,
+    power = gh.impact_series(experiment, gh.Prefactors(6.0, 15.0, n=2.0), 60,
                              laws.POWER.index)
     exact = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0), 60, laws.LATERAL.index)
     assert float(jnp.max(jnp.abs(power.depth - exact.depth))) < 1e-9
@@ -54,7 +50,7 @@ def test_power_law_at_n_2_is_the_lateral_law():
 def test_power_law_without_drag_is_its_friction_only_oracle(n):
     """K_v -> 0: z_N^(n+1) = z_0^(n+1) + (n+1) N m v_i^2 d^(n-2) / (2 K_z rho g d)."""
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
-    prefactors = gh.Prefactors(1e-7, 15.0, exponent=n)
+    prefactors = gh.Prefactors(1e-7, 15.0, n=n)
     ode = gh.impact_series(experiment, prefactors, 40, laws.POWER.index,
                            gh.SolverOptions(adaptive=True, rtol=1e-11, atol=1e-13))
     oracle = gh.physics.closed_form.friction_only_depths(experiment, prefactors, 40,
@@ -69,7 +65,7 @@ def test_analytic_slope_matches_the_ode_differentiated():
     from granular_hammer.physics.ode import forward_mode_options, one_impact_solver
 
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
-    prefactors = gh.Prefactors(6.0, 15.0, tip=2.0, exponent=1.7)
+    prefactors = gh.Prefactors(6.0, 15.0, K_p=2.0, n=1.7)
     options = forward_mode_options(gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
     one = one_impact_solver("diffrax", options)
     for start, weight in ((0.05, 0.0), (0.09, 1.0)):
@@ -118,10 +114,10 @@ def test_a_law_choice_evaluates_only_its_laws_and_selects_the_same(monkeypatch):
         entry if entry is laws.LATERAL else entry._replace(particular=broken)
         for entry in laws.LAWS))
     lateral = laws.LawChoice(jnp.asarray(0), (laws.LATERAL.index,))
-    assert float(laws.by_law(lateral, "particular", 0.05, 3e3, 12.0, LAM)) == float(
-        laws.LATERAL.particular(0.05, 3e3, 12.0, LAM))
+    assert float(laws.by_law(lateral, "particular", 0.05, 3e3, 12.0, LAM, P, D)) == float(
+        laws.LATERAL.particular(0.05, 3e3, 12.0, LAM, P, D))
     with pytest.raises(AssertionError, match="cannot occur"):
-        laws.by_law(jnp.asarray(0), "particular", 0.05, 3e3, 12.0, LAM)
+        laws.by_law(jnp.asarray(0), "particular", 0.05, 3e3, 12.0, LAM, P, D)
     monkeypatch.undo()
 
     n, blows = 3, 25
@@ -131,7 +127,7 @@ def test_a_law_choice_evaluates_only_its_laws_and_selects_the_same(monkeypatch):
                         + 1e-4 * rng.standard_normal((n, blows)))
     mask = jnp.ones((n, blows), bool)
     params = SeriesParameters(jnp.full(n, 6.0), jnp.full(n, 15.0), jnp.full(n, 0.025),
-                              jnp.full(n, 3e-4), jnp.full(n, 0.05), exponent=jnp.full(n, 2.3))
+                              jnp.full(n, 3e-4), jnp.full(n, 0.05), {"n": jnp.full(n, 2.3)})
     power = jnp.full(n, laws.POWER.index)
     for law, method in ((index, "closed_form"), (jnp.zeros(n, int), "closed_form"),
                         (power, "quadrature")):
@@ -153,7 +149,7 @@ def test_quadrature_solver_matches_the_adaptive_ode(law, exponent, tip, weight):
     against diffrax at rtol 1e-12, over 60 blows, weight on and off, and its
     derivatives (implicit JVP) against the ODE differentiated in forward mode."""
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0, container_diameter=0.09)
-    prefactors = gh.Prefactors(6.0, 15.0, 0.03, tip=tip, exponent=exponent)
+    prefactors = gh.Prefactors(6.0, 15.0, 0.03, K_p=tip, n=exponent)
     adaptive = gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14)
     quad_series = gh.impact_series(experiment, prefactors, 60, law.index, method="quadrature",
                                    include_weight=weight)
@@ -165,7 +161,7 @@ def test_quadrature_solver_matches_the_adaptive_ode(law, exponent, tip, weight):
 
     def depth(kv, kz, method, options=gh.SolverOptions()):
         one = one_impact_solver(method, options)
-        p = gh.Prefactors(kv, kz, 0.03, tip=tip, exponent=exponent)
+        p = gh.Prefactors(kv, kz, 0.03, K_p=tip, n=exponent)
         return one(0.06, experiment, p, law.index, 1.0 if weight else 0.0)[0]
 
     for argnum in (0, 1):
@@ -182,7 +178,7 @@ def test_hardening_law_without_drag_is_its_friction_only_oracle(beta):
     z_N^3 = z_0^3 + 3 (m v_i^2 / (2 K_z rho g d)) sum_{k <= N} k^(-beta), written out
     here, against diffrax at rtol 1e-11."""
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
-    prefactors = gh.Prefactors(1e-7, 15.0, hardening=beta)
+    prefactors = gh.Prefactors(1e-7, 15.0, beta=beta)
     ode = gh.impact_series(experiment, prefactors, 40, laws.LATERAL_HARDENING.index,
                            gh.SolverOptions(adaptive=True, rtol=1e-11, atol=1e-13))
     work = (0.5 * float(experiment.total_mass) * float(experiment.impact_velocity) ** 2
@@ -201,7 +197,7 @@ def test_hardening_law_closed_form_matches_diffrax_and_is_lateral_at_beta_0(weig
     exponent is read only by this law."""
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
     index = laws.LATERAL_HARDENING.index
-    hard = gh.Prefactors(6.0, 15.0, hardening=0.4)
+    hard = gh.Prefactors(6.0, 15.0, beta=0.4)
     exact = gh.closed_form_series(experiment, hard, 60, index, include_weight=weight)
     ode = gh.impact_series(experiment, hard, 60, index,
                            gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14),
@@ -211,7 +207,7 @@ def test_hardening_law_closed_form_matches_diffrax_and_is_lateral_at_beta_0(weig
                                     laws.LATERAL.index, include_weight=weight)
     assert float(lateral.depth[0]) == float(exact.depth[0])  # 1^beta = 1
     assert float(jnp.min(lateral.depth[1:] - exact.depth[1:])) > 0  # harder: shallower
-    at_zero = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0, hardening=0.0), 60,
+    at_zero = gh.closed_form_series(experiment, gh.Prefactors(6.0, 15.0, beta=0.0), 60,
                                     index, include_weight=weight)
     assert np.array_equal(np.asarray(at_zero.depth), np.asarray(lateral.depth))
     ignored = gh.closed_form_series(experiment, hard, 60, laws.LATERAL.index,
@@ -229,7 +225,7 @@ def test_filter_follows_the_hardening_series_and_its_beta_gradient_is_exact():
 
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
     index = laws.LATERAL_HARDENING.index
-    series = gh.impact_series(experiment, gh.Prefactors(6.0, 15.0, hardening=0.6), 30, index,
+    series = gh.impact_series(experiment, gh.Prefactors(6.0, 15.0, beta=0.6), 30, index,
                               gh.SolverOptions(adaptive=True, rtol=1e-12, atol=1e-14))
     batch = jax.tree.map(lambda x: jnp.full((1,), x), experiment)
     depth, mask = series.depth[None, :], jnp.ones((1, 30), bool)
@@ -238,7 +234,7 @@ def test_filter_follows_the_hardening_series_and_its_beta_gradient_is_exact():
     def log_lik(beta, scatter=0.0):
         params = SeriesParameters(jnp.full(1, 6.0), jnp.full(1, 15.0), None,
                                   jnp.full(1, sigma), jnp.full(1, scatter),
-                                  hardening=jnp.full(1, beta))
+                                  {"beta": jnp.full(1, beta)})
         return campaign_log_likelihood(params, batch, depth, mask, jnp.full(1, index))[0]
 
     perfect = -0.5 * 30 * np.log(2 * np.pi * sigma**2)
@@ -262,7 +258,7 @@ def test_power_hardening_at_n_2_is_lateral_hardening_and_the_model_infers_both(m
     from granular_hammer.inference.problem import prepare
 
     experiment = gh.Experiment(0.033, 0.21, 0.209, 0.255, 1550.0)
-    both = gh.Prefactors(6.0, 15.0, exponent=2.0, hardening=0.3)
+    both = gh.Prefactors(6.0, 15.0, n=2.0, beta=0.3)
     power = gh.impact_series(experiment, both, 40, laws.POWER_HARDENING.index,
                              method="quadrature")
     lateral = gh.closed_form_series(experiment, both, 40, laws.LATERAL_HARDENING.index)
@@ -274,7 +270,7 @@ def test_power_hardening_at_n_2_is_lateral_hardening_and_the_model_infers_both(m
     problem = prepare(simulate_dataset(table, 6.0, 15.0, janssen_length=[np.nan, 0.01],
                                        n_impacts=5, solver="closed_form"),
                       law="power+hardening")
-    assert problem.any_exponent and problem.any_hardening and problem.solver == "quadrature"
+    assert problem.law_parameters == ("n", "beta") and problem.solver == "quadrature"
     trace = numpyro.handlers.trace(numpyro.handlers.seed(campaign_model, 0)).get_trace(
         problem, noise="process", likelihood=False)
     assert {"n", "beta"} <= set(trace)
@@ -291,8 +287,9 @@ def test_power_hardening_at_n_2_is_lateral_hardening_and_the_model_infers_both(m
     params = captured["params"]
     open_, tube = np.asarray(problem.law) == laws.POWER_HARDENING.index, problem.confined
     assert open_[0] and tube[1]
-    assert float(params.exponent[1]) == 2.0 and float(params.hardening[1]) == 0.0
-    assert float(params.exponent[0]) != 2.0 and float(params.hardening[0]) != 0.0
+    values = params.law_parameters
+    assert float(values["n"][1]) == 2.0 and float(values["beta"][1]) == 0.0
+    assert float(values["n"][0]) != 2.0 and float(values["beta"][0]) != 0.0
 
 
 def test_law_parameters_give_each_law_its_own_and_the_rest_the_neutral_value():
@@ -301,13 +298,18 @@ def test_law_parameters_give_each_law_its_own_and_the_rest_the_neutral_value():
     laws; elsewhere the values at which a law is the paper's (0, 2, 0)."""
     index = np.array([entry.index for entry in laws.LAWS])
     draws = jnp.array([[1.5], [3.0]])  # two draws, broadcast against the laws
-    tip, exponent, hardening = laws.law_parameters(index, 7.0 * draws, draws, -draws)
-    assert tip.shape == exponent.shape == hardening.shape == (2, index.size)
-    for k, entry in enumerate(laws.LAWS):
-        np.testing.assert_array_equal(tip[:, k], 7.0 * draws[:, 0] if entry.infers_tip else 0.0)
-        np.testing.assert_array_equal(exponent[:, k],
-                                      draws[:, 0] if entry.uses_exponent else 2.0)
-        np.testing.assert_array_equal(hardening[:, k],
-                                      -draws[:, 0] if entry.infers_hardening else 0.0)
-    assert [entry.name for entry in laws.LAWS if entry.infers_tip] == ["lateral+tip"]
-    assert laws.law_parameters(index, None, 2.5, None)[0::2] == (None, None)
+    given = {"K_p": 7.0 * draws, "n": draws, "beta": -draws}
+    out = laws.owned_values(index, given)
+    neutral = {"K_p": 0.0, "n": 2.0, "beta": 0.0}
+    for name, value in out.items():
+        assert value.shape == (2, index.size)
+        for k, entry in enumerate(laws.LAWS):
+            np.testing.assert_array_equal(
+                value[:, k], given[name][:, 0] if entry.owns(name) else neutral[name])
+    assert [entry.name for entry in laws.LAWS if entry.owns("K_p")] == ["lateral+tip"]
+    assert set(laws.owned_values(index, {"K_p": None, "n": 2.5, "beta": None})) == {"n"}
+    # the physics reads the tip under every law (a term of every resistance), the
+    # others only under a law that owns them
+    read = laws.law_values(index, {"K_p": 7.0, "n": 3.0, "beta": 0.5})
+    np.testing.assert_array_equal(read["K_p"], 7.0)
+    np.testing.assert_array_equal(read["n"], [3.0 if e.owns("n") else 2.0 for e in laws.LAWS])

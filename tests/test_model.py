@@ -39,7 +39,7 @@ def test_diffrax_matches_closed_form_over_paper_ranges(confined, include_weight)
 
 
 def test_tip_pressure_matches_closed_form(fig1b):
-    prefactors = gh.Prefactors(6.0, 15.0, tip=3.0)
+    prefactors = gh.Prefactors(6.0, 15.0, K_p=3.0)
     ode = gh.impact_series(fig1b, prefactors, 125)
     exact = gh.closed_form_series(fig1b, prefactors, 125)
     assert float(jnp.max(jnp.abs(ode.depth - exact.depth))) < TOLERANCE

@@ -188,7 +188,7 @@ def test_resistance_scaling_recovers_the_law_the_depths_were_made_with():
     assert fit.alpha == pytest.approx(2.0, abs=1e-3) and fit.beta == pytest.approx(0.0, abs=1e-3)
     assert fit.friction == pytest.approx(KZ, rel=1e-3)
     power = simulate_dataset(exps, KV, KZ, n_impacts=30, solver="diffrax", law="power",
-                             exponent=3.0)
+                             law_parameters={"n": 3.0})
     fit = resistance_scaling(power, weight=False)
     assert fit.alpha == pytest.approx(3.0, abs=1e-3) and fit.beta == pytest.approx(0.0, abs=1e-3)
     assert fit.friction == pytest.approx(KZ, rel=1e-3)

@@ -21,7 +21,7 @@ def test_a_power_fit_plans_with_its_exponent_and_a_steeper_law_takes_more_blows(
     setup = Setup(0.033, 0.21, 0.209, 0.255, 1550.0)
     lateral = posterior_worlds(_posterior(), setup, n_draws=20)
     steep = posterior_worlds(_posterior(n=np.full((2, 20), 2.4)), setup, n_draws=20)
-    assert steep.open_law == "power" and np.all(steep.exponent == 2.4)
+    assert steep.open_law == "power" and np.all(steep.law_parameters["n"] == 2.4)
     at_two = posterior_worlds(_posterior(n=np.full((2, 20), 2.0)), setup, n_draws=20)
     base = impacts_to_reach(setup, lateral, 0.12, max_impacts=400)
     same = impacts_to_reach(setup, at_two, 0.12, max_impacts=400)
@@ -42,7 +42,7 @@ def test_a_hardening_fit_plans_with_its_beta_and_a_hardening_bed_takes_more_blow
     posterior = _posterior(beta=np.full((2, 20), 0.3))
     posterior.attrs["open_law"] = "lateral+hardening"
     hard = posterior_worlds(posterior, setup, n_draws=20)
-    assert hard.open_law == "lateral+hardening" and np.all(hard.hardening == 0.3)
+    assert hard.open_law == "lateral+hardening" and np.all(hard.law_parameters["beta"] == 0.3)
     flat = posterior_worlds(_posterior(beta=np.full((2, 20), 0.0)), setup, n_draws=20,
                             law="lateral+hardening")
     base = impacts_to_reach(setup, lateral, 0.12, max_impacts=400)

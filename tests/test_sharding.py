@@ -8,6 +8,7 @@ import textwrap
 SCRIPT = textwrap.dedent("""
     import jax, numpy as np
     import granular_hammer as gh
+    gh.enable_float64()
     from granular_hammer.physics.sharding import sharded_campaign_series
     assert len(jax.devices()) == 4, jax.devices()
     rng = np.random.default_rng(0)

@@ -10,11 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from granular_hammer.law_table import open_law_names
+
 MODELS = ("unbounded", "confined", "auto")
 """Where the Janssen-like law applies: nowhere, everywhere, or where d/D >= 0.3."""
-OPEN_LAWS = ("lateral", "lateral+tip", "power", "lateral+hardening", "power+hardening")
-"""Friction laws of open beds: ``physics.laws.LAWS`` less the Janssen-like law, which
-:data:`MODELS` places (``tests/test_laws.py`` checks the table against this list)."""
+OPEN_LAWS = open_law_names()
+"""Friction laws of open beds (the law table's, :mod:`granular_hammer.law_table`, less
+the Janssen-like law, which :data:`MODELS` places): the command line's choices."""
 NOISE_MODELS = ("measurement", "process")
 FRICTION_POPULATIONS = ("shared", "per-law")
 """One population K_z for every experiment, or one per law (the Janssen-law
@@ -28,8 +30,6 @@ TARGET_ACCEPT = 0.9
 """NUTS's target acceptance probability."""
 RETRY_TARGET_ACCEPT = 0.95
 """A fit with divergences is sampled once more at this target (None: never)."""
-MAX_HARDENING = 10.0
-"""The largest |beta| that ``simulate --hardening`` accepts (the prior's sd is 1)."""
 
 
 @dataclass(frozen=True)
@@ -54,5 +54,5 @@ MAX_DRAWS = 5000
 """With ``draws="auto"``: the most draws per chain."""
 
 __all__ = ["CHAIN_METHODS", "FRICTION_POPULATIONS", "HIERARCHIES", "HOLDOUT_LEAVE",
-           "MAX_DRAWS", "MAX_HARDENING", "MODELS", "NOISE_MODELS", "OPEN_LAWS",
+           "MAX_DRAWS", "MODELS", "NOISE_MODELS", "OPEN_LAWS",
            "RETRY_TARGET_ACCEPT", "SAMPLING", "SOLVERS", "Sampling", "TARGET_ACCEPT"]

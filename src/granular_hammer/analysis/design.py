@@ -58,14 +58,15 @@ from granular_hammer.data.schema import (
 )
 from granular_hammer.inference import sites
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LAWS, law_index, law_parameters
+from granular_hammer.physics.laws import JANSSEN, LAWS, law_index, law_named, owned_values
 from granular_hammer.physics.ode import campaign_series
 from granular_hammer.physics.parameters import Experiment, Prefactors
 from granular_hammer.precision import enable_float64
 
-TARGETS = {"K_v,K_z": (0, 1), "K_v/K_z": "ratio", "K_v": (0,), "K_z": (1,),
-           "lambda/D": (2,), "K_z_janssen": (3,)}
-"""Quantities a design can aim at (indices into theta, or the log ratio)."""
+TARGETS = {"K_v,K_z": (sites.K_V, sites.K_Z), "K_v/K_z": "ratio", "K_v": (sites.K_V,),
+           "K_z": (sites.K_Z,), "lambda/D": (sites.LAMBDA_OVER_D,),
+           "K_z_janssen": (sites.K_Z_JANSSEN,)}
+"""Quantities a design can aim at (the names of theta's entries, or the log ratio)."""
 
 IMPACTS_COLUMN = "impacts"
 
@@ -87,10 +88,6 @@ def posterior_theta(posterior) -> tuple[np.ndarray, list[str]]:
             names.append(sites.K_Z_JANSSEN)
             columns.append(np.log(_flat(posterior, sites.K_Z_JANSSEN)))
     return np.stack(columns, axis=1), names
-
-
-_JANSSEN_KZ = 3
-"""theta's column of log K_z_janssen, where it has one (:func:`posterior_theta`)."""
 
 
 def default_candidates(dataset, n_impacts: int | None = None, points: int = 10,
@@ -143,21 +140,34 @@ def load_candidates(path) -> pd.DataFrame:
     return table
 
 
-def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, hardening, tau,
-                   n_impacts: int, method: str, include_weight: bool):
-    """Population Fisher information (P x P) of one candidate series at one draw."""
+def _kz_column(names: tuple[str, ...], law):
+    """theta's column of the K_z that a candidate's preparation draws from: the confined
+    experiments' own population where the fit has one, the shared K_z elsewhere."""
+    shared = names.index(sites.K_Z)
+    if sites.K_Z_JANSSEN not in names:
+        return shared
+    return jnp.where(law == JANSSEN.index, names.index(sites.K_Z_JANSSEN), shared)
+
+
+def _series_fisher(theta, draw, candidate, names: tuple[str, ...], n_impacts: int,
+                   method: str, include_weight: bool):
+    """Population Fisher information (P x P) of one candidate series at one draw;
+    ``theta``'s entries are the logs of ``names``; ``draw``: the noise, scatter,
+    spreads (``tau_K_v``, ``tau_K_z``) and law parameters (by name) of the draw."""
+    fields, law, n_valid = candidate
     big_d = fields["container_diameter"]
     p = theta.shape[0]
-    # the K_z column that this candidate's preparation draws from
-    kz_column = jnp.where((law == JANSSEN.index) & (p > _JANSSEN_KZ), _JANSSEN_KZ, 1)
+    kz_column = _kz_column(names, law)
+    law_parameters = {name: jnp.atleast_1d(value)
+                      for name, value in owned_values(law, draw["law_parameters"]).items()}
 
     def mean_depths(t):
-        lam = jnp.where(law == JANSSEN.index, jnp.exp(t[2]) * big_d, 1.0) if t.shape[0] > 2 \
-            else jnp.ones(())
+        lam = (jnp.where(law == JANSSEN.index,
+                         jnp.exp(t[names.index(sites.LAMBDA_OVER_D)]) * big_d, 1.0)
+               if sites.LAMBDA_OVER_D in names else jnp.ones(()))
         kz = jnp.exp(t[kz_column])
-        prefactors = Prefactors(jnp.exp(t[0])[None], kz[None], jnp.atleast_1d(lam),
-                                jnp.atleast_1d(tip), jnp.atleast_1d(exponent),
-                                jnp.atleast_1d(hardening))
+        prefactors = Prefactors(jnp.exp(t[names.index(sites.K_V)])[None], kz[None],
+                                jnp.atleast_1d(lam), law_parameters)
         experiment = Experiment(**{k: jnp.atleast_1d(v) for k, v in fields.items()})
         series = campaign_series(experiment, prefactors, n_impacts, jnp.atleast_1d(law),
                                  method=method, include_weight=include_weight)
@@ -171,28 +181,29 @@ def _series_fisher(theta, fields, law, n_valid, noise, scatter, tip, exponent, h
     increments = jnp.diff(jnp.concatenate([jnp.atleast_1d(fields["initial_depth"]),
                                            jnp.where(valid, mu, 0.0)]))
     walk = jnp.cumsum(jnp.where(valid, increments**2, 0.0))
-    cov = scatter**2 * jnp.minimum(walk[:, None], walk[None, :]) + noise**2 * jnp.eye(n_impacts)
+    cov = (draw["scatter"]**2 * jnp.minimum(walk[:, None], walk[None, :])
+           + draw["noise"]**2 * jnp.eye(n_impacts))
     cov = jnp.where(valid[:, None] & valid[None, :], cov, jnp.eye(n_impacts))
     fisher_e = jac.T @ jnp.linalg.solve(cov, jac)
     # one new preparation: (F_e^-1 + T)^-1 = F_e (I + T F_e)^-1, defined for singular F_e
-    spread = jnp.where(jnp.arange(p) == kz_column, tau[1], 0.0).at[0].set(tau[0])
+    spread = jnp.where(jnp.arange(p) == kz_column, draw[sites.TAU_K_Z], 0.0).at[
+        names.index(sites.K_V)].set(draw[sites.TAU_K_V])
     t = jnp.diag(spread**2)
     return fisher_e @ jnp.linalg.inv(jnp.eye(p) + t @ fisher_e)
 
 
-@functools.partial(jax.jit, static_argnames=("n_impacts", "method", "include_weight"))
-def _expected_fisher(draws, fields, law, n_valid, n_impacts, method, include_weight):
-    """Fisher information per candidate (leading axis of ``fields`` ...), averaged over
-    the posterior draws (leading axis of ``draws``): one compiled program per shape."""
-    def one(theta_s, noise_s, scatter_s, tau_s, tip_s, exponent_s, hardening_s, f, law_c, n_c):
-        tip_c, exponent_c, hardening_c = law_parameters(law_c, tip_s, exponent_s, hardening_s)
-        return _series_fisher(theta_s, f, law_c, n_c, noise_s, scatter_s, tip_c, exponent_c,
-                              hardening_c, tau_s, n_impacts, method, include_weight)
+@functools.partial(jax.jit, static_argnames=("names", "n_impacts", "method", "include_weight"))
+def _expected_fisher(theta, draws, candidates, names, n_impacts, method, include_weight):
+    """Fisher information per candidate (leading axis of every leaf of ``candidates``:
+    ``(fields, law, n_valid)``), averaged over the posterior draws (leading axis of
+    ``theta`` and of every leaf of ``draws``): one compiled program per shape."""
+    def one(theta_s, draw_s, candidate):
+        return _series_fisher(theta_s, draw_s, candidate, names, n_impacts, method,
+                              include_weight)
 
-    over_draws = jax.vmap(one, in_axes=(0,) * 7 + (None,) * 3)
-    per_candidate = jax.vmap(lambda *a: over_draws(*a).mean(axis=0),
-                             in_axes=(None,) * 7 + (0,) * 3)
-    return per_candidate(*draws, fields, law, n_valid)
+    over_draws = jax.vmap(one, in_axes=(0, 0, None))
+    per_candidate = jax.vmap(lambda c: over_draws(theta, draws, c).mean(axis=0))
+    return per_candidate(candidates)
 
 
 def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_v,K_z",
@@ -216,21 +227,18 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     noise = _flat(posterior, sites.NOISE)[pick]
     scatter = (_flat(posterior, sites.SCATTER)[pick] if sites.SCATTER in posterior
                else np.zeros(pick.size))
-    tau = np.stack([_flat(posterior, name)[pick] if name in posterior else np.zeros(pick.size)
-                    for name in (sites.TAU_K_V, sites.TAU_K_Z)], axis=1)
+    spreads = {name: _flat(posterior, name)[pick] if name in posterior else np.zeros(pick.size)
+               for name in (sites.TAU_K_V, sites.TAU_K_Z)}
     open_law = posterior.attrs.get("open_law", "lateral")
-    tip = (_flat(posterior, sites.TIP)[pick] if sites.TIP in posterior else np.zeros(pick.size))
-    exponent = (_flat(posterior, sites.EXPONENT)[pick] if sites.EXPONENT in posterior
-                else np.full(pick.size, 2.0))
-    hardening = (_flat(posterior, sites.HARDENING)[pick] if sites.HARDENING in posterior
-                 else np.zeros(pick.size))
+    law_parameters = {name: _flat(posterior, name)[pick]
+                      for name in law_named(open_law).parameter_names if name in posterior}
     include_weight = bool(posterior.attrs.get("include_weight", 0))
 
     table = candidates.reset_index(drop=True).copy()
     fields = {k: np.asarray(v, dtype=float) for k, v in experiment_fields(table).items()}
     ratio = fields["impactor_diameter"] / fields["container_diameter"]
     confined = ratio >= CONFINED_ABOVE
-    if confined.any() and p < 3:
+    if confined.any() and sites.LAMBDA_OVER_D not in names:
         raise ValueError(f"{int(confined.sum())} candidate(s) have d/D >= {CONFINED_ABOVE}: "
                          "the confined law needs lambda/D, which this posterior lacks (fit "
                          "confined experiments, or leave confined candidates out)")
@@ -239,14 +247,15 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     n_valid = table[IMPACTS_COLUMN].to_numpy(int)
     n_impacts = int(n_valid.max())
 
-    draw_args = tuple(jnp.asarray(x) for x in (theta, noise, scatter, tau, tip, exponent,
-                                               hardening))
+    draws = jax.tree.map(jnp.asarray, {"noise": noise, "scatter": scatter, **spreads,
+                                       "law_parameters": law_parameters})
     fisher = np.empty((len(table), p, p))
     for start in range(0, len(table), chunk):
         index = np.minimum(np.arange(start, start + chunk), len(table) - 1)
         f = {k: jnp.asarray(v[index]) for k, v in fields.items()}
-        out = _expected_fisher(draw_args, f, jnp.asarray(law[index]),
-                               jnp.asarray(n_valid[index]), n_impacts, method, include_weight)
+        out = _expected_fisher(jnp.asarray(theta), draws,
+                               (f, jnp.asarray(law[index]), jnp.asarray(n_valid[index])),
+                               tuple(names), n_impacts, method, include_weight)
         m = min(start + chunk, len(table)) - start
         fisher[start:start + m] = np.asarray(out)[:m]
 
@@ -254,31 +263,37 @@ def expected_information(posterior, candidates: pd.DataFrame, targets: str = "K_
     cov_new = np.linalg.inv(precision[None] + fisher)
     selector = TARGETS[targets]
 
-    def gain(sub):
-        if sub == "ratio":
+    kv_col, kz_col = names.index(sites.K_V), names.index(sites.K_Z)
+
+    def gain(wanted):
+        if wanted == "ratio":
             a = np.zeros(p)
-            a[0], a[1] = 1.0, -1.0
+            a[kv_col], a[kz_col] = 1.0, -1.0
             return 0.5 * np.log((a @ cov_post @ a) / np.einsum("i,nij,j->n", a, cov_new, a))
-        sub = list(sub)
-        if max(sub) >= p:
-            raise ValueError(f"target {targets!r} needs "
-                             f"{'K_z_janssen' if max(sub) > 2 else 'lambda/D'} in the "
+        missing = [name for name in wanted if name not in names]
+        if missing:
+            raise ValueError(f"target {targets!r} needs {', '.join(missing)} in the "
                              "posterior")
+        sub = [names.index(name) for name in wanted]
         before = np.linalg.slogdet(cov_post[np.ix_(sub, sub)])[1]
         after = np.linalg.slogdet(cov_new[:, sub][:, :, sub])[1]
         return 0.5 * (before - after)
 
     # The sd after the series: the posterior's own sd, shrunk by the predicted ratio of
     # the variances on the log scale (exact for a log-normal posterior).
-    kv, kz = np.exp(theta_all[:, 0]), np.exp(theta_all[:, 1])
+    kv, kz = np.exp(theta_all[:, kv_col]), np.exp(theta_all[:, kz_col])
     before = {"K_v": float(kv.std(ddof=1)), "K_z": float(kz.std(ddof=1)),
               "K_v/K_z": float((kv / kz).std(ddof=1))}
-    ratio_var_post = cov_post[0, 0] + cov_post[1, 1] - 2 * cov_post[0, 1]
-    ratio_var = cov_new[:, 0, 0] + cov_new[:, 1, 1] - 2 * cov_new[:, 0, 1]
+    ratio_var_post = (cov_post[kv_col, kv_col] + cov_post[kz_col, kz_col]
+                      - 2 * cov_post[kv_col, kz_col])
+    ratio_var = (cov_new[:, kv_col, kv_col] + cov_new[:, kz_col, kz_col]
+                 - 2 * cov_new[:, kv_col, kz_col])
     table["eig_nats"] = gain(selector)
-    table["eig_all_nats"] = gain(tuple(range(p)))
-    table["sd_after_K_v"] = before["K_v"] * np.sqrt(cov_new[:, 0, 0] / cov_post[0, 0])
-    table["sd_after_K_z"] = before["K_z"] * np.sqrt(cov_new[:, 1, 1] / cov_post[1, 1])
+    table["eig_all_nats"] = gain(tuple(names))
+    table["sd_after_K_v"] = before["K_v"] * np.sqrt(cov_new[:, kv_col, kv_col]
+                                                    / cov_post[kv_col, kv_col])
+    table["sd_after_K_z"] = before["K_z"] * np.sqrt(cov_new[:, kz_col, kz_col]
+                                                    / cov_post[kz_col, kz_col])
     table["sd_after_K_v_over_K_z"] = before["K_v/K_z"] * np.sqrt(ratio_var / ratio_var_post)
     table["law"] = [LAWS[k].name for k in law]
     table["rank"] = table["eig_nats"].rank(ascending=False, method="first").astype(int)
@@ -304,7 +319,8 @@ def check_by_refit(dataset, settings, posterior, candidates: pd.DataFrame,
     from granular_hammer.inference.fit import infer
 
     rng = np.random.default_rng(seed)
-    theta, _ = posterior_theta(posterior)
+    theta, names = posterior_theta(posterior)
+    column = {name: k for k, name in enumerate(names)}
     noise, scatter = _flat(posterior, sites.NOISE), (
         _flat(posterior, sites.SCATTER) if sites.SCATTER in posterior
         else np.zeros(theta.shape[0]))
@@ -319,14 +335,16 @@ def check_by_refit(dataset, settings, posterior, candidates: pd.DataFrame,
         setup = validate_experiments(pd.DataFrame([cells]), "candidate")
         for r in range(replications):
             s = int(rng.integers(theta.shape[0]))
-            confined = theta.shape[1] > 2 and candidate["impactor_diameter_m"] / candidate[
-                "container_diameter_m"] >= CONFINED_ABOVE
-            column = _JANSSEN_KZ if confined and theta.shape[1] > _JANSSEN_KZ else 1
-            kv = math.exp(theta[s, 0] + tau[0][s] * rng.standard_normal())
-            kz = math.exp(theta[s, column] + tau[1][s] * rng.standard_normal())
+            confined = sites.LAMBDA_OVER_D in column and candidate[
+                "impactor_diameter_m"] / candidate["container_diameter_m"] >= CONFINED_ABOVE
+            kz_name = (sites.K_Z_JANSSEN if confined and sites.K_Z_JANSSEN in column
+                       else sites.K_Z)
+            kv = math.exp(theta[s, column[sites.K_V]] + tau[0][s] * rng.standard_normal())
+            kz = math.exp(theta[s, column[kz_name]] + tau[1][s] * rng.standard_normal())
             lam = None
             if confined:
-                lam = math.exp(theta[s, 2]) * float(candidate["container_diameter_m"])
+                lam = (math.exp(theta[s, column[sites.LAMBDA_OVER_D]])
+                       * float(candidate["container_diameter_m"]))
             new = simulate_dataset(setup, kv, kz, janssen_length=lam,
                                    n_impacts=int(candidate[IMPACTS_COLUMN]), noise_m=noise[s],
                                    increment_scatter=scatter[s], seed=seed * 1000 + r,

@@ -18,7 +18,7 @@ monotonically with the height.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
@@ -76,9 +76,8 @@ class Worlds:
     confined: bool
     include_weight: bool = False  # as in the fit the draws come from
     open_law: str = "lateral"  # the law where the bed is not confined
-    tip: np.ndarray | float = 0.0  # K_p per draw (lateral+tip)
-    exponent: np.ndarray | float = 2.0  # n per draw (power)
-    hardening: np.ndarray | float = 0.0  # beta per draw (lateral+hardening)
+    # the open law's own parameters per draw, by name (K_p, n, beta, ...: the law table)
+    law_parameters: dict = field(default_factory=dict)
 
     @property
     def law(self) -> int:
@@ -130,16 +129,13 @@ def posterior_worlds(posterior, setup: Setup, n_draws: int = 1000, seed: int = 0
         lam = flat(sites.LAMBDA_OVER_D)[pick] * setup.container_diameter
     include_weight = bool(posterior.attrs.get("include_weight", 0))
     extra = {}
-    for needed, site, name in ((entry.infers_tip, sites.TIP, "tip"),
-                               (entry.uses_exponent, sites.EXPONENT, "exponent"),
-                               (entry.infers_hardening, sites.HARDENING, "hardening")):
-        if needed and not confined:
-            if site not in posterior:
-                raise ValueError(f"the {law} law needs {site}, which this posterior does not "
-                                 f"have (fit with --law {law})")
-            extra[name] = flat(site)[pick]
+    for name in () if confined else entry.parameter_names:
+        if name not in posterior:
+            raise ValueError(f"the {law} law needs {name}, which this posterior does not "
+                             f"have (fit with --law {law})")
+        extra[name] = flat(name)[pick]
     return Worlds(np.exp(log_kv), np.exp(log_kz), lam, scatter, bool(confined), include_weight,
-                  law, **extra)
+                  law, extra)
 
 
 def depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_height=None):
@@ -149,11 +145,8 @@ def depth_paths(setup: Setup, worlds: Worlds, n_impacts: int, noise, drop_height
                              Prefactors(jnp.asarray(worlds.inertial),
                                         jnp.asarray(worlds.friction),
                                         jnp.asarray(worlds.janssen_length),
-                                        jnp.broadcast_to(jnp.asarray(worlds.tip), (worlds.n,)),
-                                        jnp.broadcast_to(jnp.asarray(worlds.exponent),
-                                                         (worlds.n,)),
-                                        jnp.broadcast_to(jnp.asarray(worlds.hardening),
-                                                         (worlds.n,))),
+                                        {name: jnp.broadcast_to(jnp.asarray(value), (worlds.n,))
+                                         for name, value in worlds.law_parameters.items()}),
                              n_impacts, jnp.full(worlds.n, worlds.law),
                              method="closed_form" if closed else "quadrature",
                              increment_factors=factors,

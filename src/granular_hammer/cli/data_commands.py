@@ -3,11 +3,10 @@ and ``report`` on a data-set folder never import JAX)."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
-from granular_hammer import choices
 from granular_hammer.cli.common import data_dir, fail, split_ids
+from granular_hammer.law_table import PARAMETERS, law_named
 from granular_hammer.units import from_mm
 
 
@@ -22,15 +21,12 @@ def simulate(args) -> int:
         return fail("--noise-mm must be >= 0")
     if args.kv <= 0 or args.kz <= 0 or (args.lambda_m is not None and args.lambda_m <= 0):
         return fail("--kv, --kz and --lambda-m must be > 0")
-    if args.kp < 0 or args.exponent <= 0:
-        return fail("--kp must be >= 0 and --exponent > 0")
-    largest = choices.MAX_HARDENING
-    if not (math.isfinite(args.hardening) and abs(args.hardening) <= largest):
-        # beyond that, N^beta over a few hundred blows leaves float64's range
-        return fail(f"--hardening must be a number from -{largest} to {largest}")
-    from granular_hammer.physics.laws import LAWS, law_index
-
-    if args.solver == "closed_form" and not LAWS[law_index(args.law)].closed_form:
+    values = {name: getattr(args, f"law_{name}") for name in PARAMETERS}
+    for name, parameter in PARAMETERS.items():
+        if not parameter.accepts(values[name]):  # |beta| > 10: N^beta leaves float64
+            return fail(f"--{parameter.option} must be {parameter.bounds_text()} "
+                        f"({parameter.description}), got {values[name]}")
+    if args.solver == "closed_form" and not law_named(args.law).closed_form:
         return fail(f"the {args.law} law has no closed form: use --solver quadrature or "
                      "diffrax")
     experiments = load_experiments(args.experiments_csv)
@@ -38,15 +34,12 @@ def simulate(args) -> int:
         dataset = simulate_dataset(
             experiments, args.kv, args.kz, janssen_length=args.lambda_m,
             n_impacts=args.impacts, noise_m=from_mm(args.noise_mm), seed=args.seed,
-            solver=args.solver, include_weight=args.weight, law=args.law, tip=args.kp,
-            exponent=args.exponent, hardening=args.hardening)
+            solver=args.solver, include_weight=args.weight, law=args.law,
+            law_parameters=values)
     except (ImpactorCannotStopError, RuntimeError) as err:  # never stops, or a failed solve
         return fail(str(err))
     out = write_dataset(dataset, args.out)
-    extra = {"lateral": "", "lateral+tip": f", K_p = {args.kp}",
-             "power": f", n = {args.exponent}",
-             "lateral+hardening": f", beta = {args.hardening}",
-             "power+hardening": f", n = {args.exponent}, beta = {args.hardening}"}[args.law]
+    extra = "".join(f", {name} = {values[name]:g}" for name in law_named(args.law).parameter_names)
     law = (f"{args.law}{extra}" if args.lambda_m is None
            else f"confined (lambda = {args.lambda_m} m)")
     print(f"simulated {len(experiments)} experiments x {args.impacts} impacts, {law} law, "

@@ -60,7 +60,7 @@ def infer(args) -> int:
     pair_plot(idata, out / "pair.png")
     from granular_hammer.inference import sites
 
-    shown = [n for n in sites.KEY_ROWS if n in table.index]
+    shown = [n for n in sites.key_rows() if n in table.index]
     print(table.loc[shown, ["mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk",
                             "ess_tail"]].to_string(float_format=lambda x: f"{x:.4g}"))
     print(diagnostics.verdict())

@@ -8,6 +8,16 @@ import argparse
 
 from granular_hammer import choices
 from granular_hammer.cli import data_commands, fitting, planning
+from granular_hammer.law_table import LAWS, PARAMETERS
+
+
+def law_help() -> str:
+    """The open-bed laws of the law table, what each infers and how it is solved."""
+    return "; ".join(
+        f"{law.name} ({'infers ' + ', '.join(law.parameter_names) + '; ' if law.parameters else ''}"
+        f"{'closed form' if law.closed_form else 'quadrature'})"
+        for law in LAWS if not law.uses_length)
+
 
 KZ_POPULATION_HELP = ("shared (default, the paper's premise): one population K_z for "
                       "every experiment; per-law: the experiments under the Janssen-like law "
@@ -112,14 +122,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--lambda-m", type=float, default=None,
                      help="Janssen length lambda [m]: use the confined law everywhere")
     sim.add_argument("--law", choices=choices.OPEN_LAWS, default="lateral",
-                     help="friction law (without --lambda-m): lateral K_z rho g d z^2, "
-                          "lateral+tip adds K_p rho g d^2 z, power K_z rho g d^(3-n) z^n, "
-                          "lateral+hardening multiplies blow N's friction by N^beta, "
-                          "power+hardening both")
-    sim.add_argument("--kp", type=float, default=0.0, help="tip prefactor K_p (lateral+tip)")
-    sim.add_argument("--exponent", type=float, default=2.0, help="exponent n (power)")
-    sim.add_argument("--hardening", type=float, default=0.0,
-                     help="history exponent beta (lateral+hardening)")
+                     help="friction law (without --lambda-m): "
+                          + "; ".join(f"{law.name}: {law.description}" for law in LAWS
+                                      if not law.uses_length))
+    for parameter in PARAMETERS.values():  # the law table's: --kp, --exponent, --hardening
+        owners = ", ".join(law.name for law in LAWS if law.owns(parameter.name))
+        sim.add_argument(f"--{parameter.option}", type=float, default=parameter.neutral,
+                         dest=f"law_{parameter.name}", metavar=parameter.name,
+                         help=f"{parameter.description} ({owners}; default "
+                              f"{parameter.neutral:g})")
     sim.add_argument("--impacts", type=int, default=125, help="blows per experiment")
     sim.add_argument("--noise-mm", type=float, default=0.0,
                      help="sd of the depth measurement error [mm]; 0 = the model exactly")
@@ -145,10 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--model", choices=choices.MODELS, default="auto",
                      help="where the Janssen-like law applies; auto: where d/D >= 0.3")
     inf.add_argument("--law", choices=choices.OPEN_LAWS, default="lateral",
-                     help="friction law elsewhere: lateral (the paper's z^2), lateral+tip "
-                          "(infers K_p), power (infers n; no closed form: solved by quadrature), "
-                          "lateral+hardening (infers beta: blow N meets N^beta times the "
-                          "friction), power+hardening (infers n and beta; quadrature)")
+                     help="friction law elsewhere: " + law_help())
     add_sampling_options(inf, "infer")
     inf.add_argument("--max-draws", type=int, default=choices.MAX_DRAWS,
                      help="with --draws auto: the most draws per chain")
@@ -187,8 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--out", required=True)
     cmp_.add_argument("--models", default="unbounded,confined",
                       help="candidates, comma separated: where the Janssen-like law applies "
-                           "(unbounded, confined, auto) or friction laws (lateral, "
-                           "lateral+tip, power, janssen)")
+                           "(unbounded, confined, auto) or friction laws ("
+                           + ", ".join(law.name for law in LAWS) + ")")
     cmp_.add_argument("--laws", default=None,
                       help="friction laws to rank, e.g. lateral,power,lateral+tip (with "
                            "--model's placement of the Janssen-like law); replaces --models. "

@@ -26,7 +26,7 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
                      n_impacts=125, noise_m: float = 0.0, increment_scatter: float = 0.0,
                      missing_fraction: float = 0.0, seed: int = 0, solver: str = "diffrax",
                      options=None, source: str = "<simulated>", include_weight: bool = False,
-                     law: str = "lateral", tip=0.0, exponent=2.0, hardening=0.0) -> Dataset:
+                     law: str = "lateral", law_parameters=None) -> Dataset:
     """Simulate measured series for a validated experiment table.
 
     Args:
@@ -44,13 +44,12 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
             :class:`~granular_hammer.physics.ode.SolverOptions`.
         include_weight: add the weight ``m g`` of impactor and hammer.
         law: friction law of the experiments without a Janssen length (``lateral``,
-            ``lateral+tip``, ``power``, ``lateral+hardening``;
-            :data:`~granular_hammer.physics.laws.LAWS`).
-        tip: K_p of the tip pressure ``K_p rho g d^2 z`` (any law; ``lateral+tip``
-            is the lateral law with it).
-        exponent: n of the ``power`` law.
-        hardening: beta of the ``lateral+hardening`` law (blow N meets ``N^beta``
-            times the friction).
+            ``lateral+tip``, ``power``, ``lateral+hardening``, ``power+hardening``, or
+            a registered one: :data:`granular_hammer.law_table.LAWS`).
+        law_parameters: the law parameters by name, scalars or one per experiment
+            (``{"n": 1.6}`` for the power law; ``K_p`` of the tip pressure ``K_p rho g
+            d^2 z`` acts under any law, the others only under a law that owns them);
+            absent ones are at their neutral values.
 
     Returns:
         :class:`Dataset` with the experiment table and the simulated impacts.
@@ -59,7 +58,7 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
         ImpactorCannotStopError: an experiment whose impactor would never stop.
     """
     enable_float64()  # the package computes in float64 (granular_hammer.precision)
-    from granular_hammer.physics.laws import JANSSEN, has_closed_form, law_index
+    from granular_hammer.physics.laws import JANSSEN, has_closed_form, law_index, law_named
     from granular_hammer.physics.ode import SolverOptions, campaign_series
     from granular_hammer.physics.parameters import (
         Experiment,
@@ -78,18 +77,18 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     else:
         lam = _per_experiment(janssen_length, n_exp, "janssen_length")
     confined = np.isfinite(lam)
+    open_law = law
     law = np.where(confined, JANSSEN.index, law_index(law))
     prefactors = Prefactors(
         inertial=_per_experiment(inertial, n_exp, "inertial"),
         friction=_per_experiment(friction, n_exp, "friction"),
         janssen_length=np.where(confined, lam, np.inf),
-        tip=_per_experiment(tip, n_exp, "tip"),
-        exponent=_per_experiment(exponent, n_exp, "exponent"),
-        hardening=_per_experiment(hardening, n_exp, "hardening"),
+        law_parameters={name: _per_experiment(value, n_exp, name)
+                        for name, value in (law_parameters or {}).items()},
     )
     if solver == "closed_form" and not bool(np.all(np.asarray(has_closed_form(law)))):
-        raise ValueError("the power law has no closed form: simulate it with the diffrax "
-                         "solver")
+        raise ValueError(f"the {law_named(open_law).name} law has no closed form: simulate "
+                         "it with the diffrax or quadrature solver")
     factors = np.exp(increment_scatter * rng.standard_normal((n_exp, n_max)))
     series = campaign_series(Experiment(**experiment_fields(experiments)), prefactors, n_max,
                              law, SolverOptions() if options is None else options,

@@ -35,7 +35,7 @@ from granular_hammer.inference.fit import InferenceSettings, infer
 from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
 from granular_hammer.inference.model import FRICTION_POPULATIONS
 from granular_hammer.inference.problem import MODELS, Problem, prepare
-from granular_hammer.physics.laws import JANSSEN, LAW_NAMES, law_parameters
+from granular_hammer.physics.laws import JANSSEN, law_named, law_names, owned_values
 from granular_hammer.precision import enable_float64
 
 
@@ -64,13 +64,11 @@ def series_parameter_draws(posterior, problem: Problem, thin: int = 1) -> Series
 
     noise = flat(sites.NOISE, False)
     scatter = flat(sites.SCATTER, False) if sites.SCATTER in posterior else np.zeros_like(noise)
-    tip, exponent, hardening = (
-        None if value is None else np.asarray(value) for value in law_parameters(
-            problem.law, *(flat(name, False) if name in posterior else None
-                           for name in (sites.TIP, sites.EXPONENT, sites.HARDENING))))
+    values = {name: np.asarray(value) for name, value in owned_values(
+        problem.law, {name: flat(name, False) for name in problem.law_parameters
+                      if name in posterior}).items()}
     return SeriesParameters(flat(sites.K_V_EXPERIMENT, True), flat(sites.K_Z_EXPERIMENT, True),
-                            flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter, tip, exponent,
-                            hardening)
+                            flat(sites.LAMBDA_EXPERIMENT, True), noise, scatter, values or None)
 
 
 @functools.partial(jax.jit, static_argnames="include_weight")
@@ -128,10 +126,10 @@ def candidate_settings(name: str, settings: InferenceSettings) -> InferenceSetti
         return replace(settings, model=name)
     if name == JANSSEN.name:
         return replace(settings, model="confined")
-    if name in LAW_NAMES:
+    if name in law_names():
         return replace(settings, law=name)
     raise ValueError(f"unknown model or law {name!r}; use one of "
-                     + ", ".join(MODELS + LAW_NAMES))
+                     + ", ".join(MODELS + law_names()))
 
 
 def compare_models(dataset: Dataset, settings: InferenceSettings,
@@ -168,9 +166,9 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
                "at_prior_bound": "; ".join(diagnostics.at_bound),
                "target_accept": diagnostics.target_accept}
         # the law's own parameter (n of the power law, K_p of the tip pressure, beta of
-        # the history term)
-        extra = next((name for name in (sites.EXPONENT, sites.TIP, sites.HARDENING)
-                      if name in table.index), None)
+        # the history term, ...): the first the law owns
+        owned = law_named(candidate.law).parameter_names if candidate.law in law_names() else ()
+        extra = next((name for name in owned if name in table.index), None)
         row["law_parameter"] = extra or ""
         for column, key in (("mean", "law_parameter_mean"), ("sd", "law_parameter_sd"),
                             ("hdi_3%", "law_parameter_hdi_3%"),

@@ -54,8 +54,8 @@ class SeriesParameters(NamedTuple):
     """The parameters of one series (scalars; one value per experiment when batched).
 
     A pytree whose ``None`` fields are absent, not zero-filled: the likelihoods take
-    their forward-mode Jacobian with respect to every leaf, so a model without a tip
-    pressure or an exponent pays nothing for them.
+    their forward-mode Jacobian with respect to every leaf, so a model without a law
+    parameter pays nothing for it.
 
     Attributes:
         inertial: K_v [-].
@@ -65,10 +65,10 @@ class SeriesParameters(NamedTuple):
         noise: sd of the photo error sigma [m] (the filter's; unused by the
             measurement-noise depths).
         scatter: log-sd s of each blow's increment factor [-] (None: 0).
-        tip: K_p of the tip pressure [-] (None: 0, no tip).
-        exponent: n of the power law [-] (None: 2; read only by that law).
-        hardening: beta of the history term ``N^beta`` [-] (None: 0; read only by
-            lateral+hardening).
+        law_parameters: the law parameters the fit has, by name (``K_p``, ``n``,
+            ``beta``, ...: :data:`granular_hammer.law_table.PARAMETERS`), each at its
+            neutral value on an experiment whose law does not own it; one absent is
+            neutral everywhere (None: none).
     """
 
     inertial: jnp.ndarray
@@ -76,17 +76,13 @@ class SeriesParameters(NamedTuple):
     janssen_length: jnp.ndarray | None
     noise: jnp.ndarray | None = None
     scatter: jnp.ndarray | None = None
-    tip: jnp.ndarray | None = None
-    exponent: jnp.ndarray | None = None
-    hardening: jnp.ndarray | None = None
+    law_parameters: dict | None = None
 
     @property
     def prefactors(self) -> Prefactors:
         return Prefactors(self.inertial, self.friction,
                           1.0 if self.janssen_length is None else self.janssen_length,
-                          0.0 if self.tip is None else self.tip,
-                          2.0 if self.exponent is None else self.exponent,
-                          0.0 if self.hardening is None else self.hardening)
+                          dict(self.law_parameters or {}))
 
 
 def series_log_likelihood(params: SeriesParameters, experiment: Experiment, depth, mask, law,
@@ -125,7 +121,7 @@ def innovation_log_densities(params: SeriesParameters, experiment: Experiment, d
         def rest_and_slope(z, blow):
             # friction linear in K_z: the history term scales one coefficient
             c = coefficients if not may_harden(law) else coefficients._replace(
-                friction=coefficients.friction * hardening_factor(blow, safe.hardening, law))
+                friction=coefficients.friction * hardening_factor(blow, safe, law))
             nxt, slope, converged = rest_depth_and_slope(z, c, quadrature)
             return nxt, slope, jax.lax.stop_gradient(converged) > 0.5
     else:

@@ -132,10 +132,10 @@ JUDGED_PER_EXPERIMENT = (sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT)
 def judged_draws(values: dict, chains: int) -> dict:
     """The variables that the verdict judges, from constrained draws ``(chain *
     draw, ...)``: the population-level ones
-    (:data:`~granular_hammer.inference.sites.SUMMARY_HEAD`) and each experiment's K_v
+    (:func:`~granular_hammer.inference.sites.summary_head`) and each experiment's K_v
     and K_z, as ``(chain, draw)`` arrays, one per scalar."""
     out = {}
-    for name in [*sites.SUMMARY_HEAD, *JUDGED_PER_EXPERIMENT]:
+    for name in [*sites.summary_head(), *JUDGED_PER_EXPERIMENT]:
         if name not in values:
             continue
         v = np.asarray(values[name])

@@ -36,7 +36,7 @@ from granular_hammer.inference.likelihood import (
 )
 from granular_hammer.inference.problem import Problem
 from granular_hammer.paper import scaling_amplitudes
-from granular_hammer.physics.laws import law_parameters
+from granular_hammer.physics.laws import PARAMETERS, owned_values
 from granular_hammer.physics.ode import SolverOptions
 
 # How the experiments' prefactors are tied: "partial" (the hierarchy: each bed
@@ -69,25 +69,38 @@ class Priors:
     log_noise: tuple[float, float] = (math.log(0.5e-3), 1.0)  # sigma [m]: median 0.5 mm
     log_janssen_ratio: tuple[float, float] = (math.log(0.4), 0.75)  # lambda/D: median 0.4
     increment_scatter: float = 0.2  # half-normal scale of the log-sd of each blow's increment
-    # lateral+tip: K_p of the tip pressure K_p rho g d^2 z. Half-normal (0 allowed: the
-    # paper's law); scale 5 lets the tip carry the whole quasi-static resistance at the
-    # depths of a campaign (tip/lateral = K_p d / (K_z z), z ~ 2-5 d, K_z ~ 10).
-    tip: float = 5.0
-    # power: n of K_z rho g d^(3-n) z^n, normal around the paper's 2 (sd 0.5) on [1, 8]:
-    # 1 is a pressure-like linear law (Katsuragi & Durian's spheres), the slender-body
-    # literature finds 1-2.5 (Hill et al. 2005; Brzinski et al. 2013). The normal carries
-    # that knowledge; the upper bound is only there to keep n finite and must not bind
-    # (a bound at 4 did, on the DEM campaign: the docs' design notes).
-    exponent: tuple[float, float, float, float] = (2.0, 0.5, 1.0, 8.0)
-    # lateral+hardening: beta of N^beta K_z rho g d z^2, normal around the paper's 0
-    # (depth alone) with sd 1: over 30 blows beta = 1 is a friction 30 times larger at
-    # the same depth; a softening bed (beta < 0, one that dilates) is allowed as well.
-    hardening: tuple[float, float] = (0.0, 1.0)
+    # The law parameters' priors are the table's (granular_hammer.law_table: K_p, n,
+    # beta and why); ``law_parameters`` replaces some, as ``(("n", ("truncated-normal",
+    # 2.0, 0.3, 1.0, 8.0)),)``.
+    law_parameters: tuple[tuple[str, tuple], ...] = ()
+
+    def law_prior(self, name: str) -> tuple:
+        """The prior of the law parameter ``name``: this one's, else the table's."""
+        return dict(self.law_parameters).get(name, PARAMETERS[name].prior)
 
     def hard_bounds(self) -> dict:
         """The sites whose prior has hard bounds, with ``(low, high)``: what
         :func:`~granular_hammer.inference.posterior.diagnose` checks the draws against."""
-        return {sites.EXPONENT: tuple(self.exponent[2:])}
+        bounds = {}
+        for name in PARAMETERS:
+            prior = self.law_prior(name)
+            if prior[0] == "truncated-normal":
+                bounds[name] = tuple(prior[3:5])
+        return bounds
+
+
+def _law_parameter(name: str, prior: tuple):
+    """Sample the law parameter ``name`` under ``prior`` (a population-level site)."""
+    kind, *numbers = prior
+    if kind == "half-normal":
+        # signed, like the spreads: |t| is smooth through 0 (the paper's law)
+        return jnp.abs(_signed_scale(name, sites.signed(name), numbers[0]))
+    if kind == "normal":
+        return numpyro.sample(name, dist.Normal(*numbers))
+    if kind == "truncated-normal":
+        loc, scale, low, high = numbers
+        return numpyro.sample(name, dist.TruncatedNormal(loc, scale, low=low, high=high))
+    raise ValueError(f"law parameter {name!r}: unknown prior {prior!r}")
 
 
 def _signed_scale(name: str, signed_name: str, scale: float):
@@ -164,9 +177,10 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
                    include_weight: bool = False, likelihood: bool = True,
                    friction_population: Literal["shared", "per-law"] = "shared"):
     """numpyro model of a campaign; see the module docstring. Laws with an extra
-    parameter add one population-level site each: ``K_p`` (lateral+tip), ``n``
-    (power, power+hardening) and ``beta`` (lateral+hardening, power+hardening), shared by
-    the experiments that use the law. ``friction_population="per-law"``: where the
+    parameter add one population-level site each (its name: ``K_p`` of lateral+tip,
+    ``n`` of power and power+hardening, ``beta`` of the +hardening laws, and those of
+    any registered law), under its prior (:meth:`Priors.law_prior`), shared by the
+    experiments whose law owns it. ``friction_population="per-law"``: where the
     campaign has experiments under the Janssen-like law and under an open-bed law, the
     former scatter around their own population ``K_z_janssen`` (their K_z multiplies
     ``lambda^2 exp(z/lambda)``, the open beds' ``z^2``: not the same quantity), with the
@@ -248,16 +262,9 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
     numpyro.deterministic(sites.CROSSOVER_DEPTH, experiments.crossover_depth(kv_e, kz_e))
     numpyro.deterministic(sites.CROSSOVER_IMPACTS, experiments.crossover_impacts(kv_e, kz_e))
     numpyro.deterministic(sites.LAMBDA_EXPERIMENT, lam_e)
-    kp = n = beta = None
-    if problem.any_tip:
-        # signed, like the spreads: K_p = |t| is smooth through 0 (the paper's law)
-        kp = jnp.abs(_signed_scale(sites.TIP, sites.TIP_SIGNED, priors.tip))
-    if problem.any_exponent:
-        loc, scale, low, high = priors.exponent
-        n = numpyro.sample(sites.EXPONENT, dist.TruncatedNormal(loc, scale, low=low, high=high))
-    if problem.any_hardening:
-        beta = numpyro.sample(sites.HARDENING, dist.Normal(*priors.hardening))
-    tip_e, exponent_e, hardening_e = law_parameters(jnp.asarray(problem.law), kp, n, beta)
+    population = {name: _law_parameter(name, priors.law_prior(name))
+                  for name in problem.law_parameters}
+    law_e = owned_values(jnp.asarray(problem.law), population) or None
     if noise == "process":
         # Signed, like tau_K_v: the filter depends on scatter**2 only.
         scatter = jnp.abs(_signed_scale(sites.SCATTER, sites.SCATTER_SIGNED,
@@ -266,8 +273,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
             return
         # lambda only where some law reads it: one forward-mode tangent less
         params = SeriesParameters(kv_e, kz_e, lam_e if problem.any_confined else None,
-                                  jnp.full(n_exp, sigma),
-                                  jnp.full(n_exp, scatter), tip_e, exponent_e, hardening_e)
+                                  jnp.full(n_exp, sigma), jnp.full(n_exp, scatter), law_e)
         log_lik = campaign_log_likelihood(params, experiments, problem.depth, problem.mask,
                                           problem.law_choice, method, options, include_weight)
         numpyro.factor(sites.DEPTH, jnp.sum(log_lik))
@@ -276,8 +282,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
         raise ValueError(f"unknown noise model {noise!r}; use {' or '.join(NOISE_MODELS)}")
     if not likelihood:
         return
-    depth = campaign_depths(SeriesParameters(kv_e, kz_e, lam_e, tip=tip_e, exponent=exponent_e,
-                                             hardening=hardening_e),
+    depth = campaign_depths(SeriesParameters(kv_e, kz_e, lam_e, law_parameters=law_e),
                             experiments, problem.n_impacts, problem.law_choice, method,
                             options, include_weight)
     valid = jax.lax.stop_gradient(jnp.all(jnp.isfinite(depth), axis=1))

@@ -101,17 +101,16 @@ def _one_predictive_draw(problem: Problem, draw: dict, factors, errors,
     series per experiment with increment scatter and photo error, and the filter's
     one-step-ahead log density of each measured depth."""
     from granular_hammer.inference.kalman import SeriesParameters, innovation_log_densities
-    from granular_hammer.physics.laws import law_parameters
+    from granular_hammer.physics.laws import owned_values
     from granular_hammer.physics.ode import campaign_series
 
     n_exp = problem.depth.shape[0]
     law = jnp.asarray(problem.law)
     sigma, scatter = draw[sites.NOISE], draw[sites.SCATTER]
-    tip, exponent, hardening = law_parameters(
-        law, *(draw.get(name) for name in (sites.TIP, sites.EXPONENT, sites.HARDENING)))
+    values = owned_values(law, {name: draw[name] for name in problem.law_parameters})
     params = SeriesParameters(draw[sites.K_V_EXPERIMENT], draw[sites.K_Z_EXPERIMENT],
                               draw[sites.LAMBDA_EXPERIMENT], jnp.full(n_exp, sigma),
-                              jnp.full(n_exp, scatter), tip, exponent, hardening)
+                              jnp.full(n_exp, scatter), values or None)
     method = problem.solver
     series = campaign_series(problem.experiments, params.prefactors, problem.n_impacts,
                              problem.law_choice, method=method,
@@ -127,9 +126,7 @@ def _draw_names(problem: Problem) -> tuple[str, ...]:
     """The posterior variables one predictive draw needs."""
     names = (sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT, sites.LAMBDA_EXPERIMENT, sites.NOISE,
              sites.SCATTER)
-    return names + ((sites.TIP,) if problem.any_tip else ()) + (
-        (sites.EXPONENT,) if problem.any_exponent else ()) + (
-        (sites.HARDENING,) if problem.any_hardening else ())
+    return names + tuple(problem.law_parameters)
 
 
 @cached(maxsize=8)
@@ -226,7 +223,7 @@ def summarize(idata):
     the key rows first, then per-experiment K_v, K_z, z_c and N_c."""
     import arviz as az
 
-    names = [n for n in sites.SUMMARY_HEAD if n in idata.posterior]
+    names = [n for n in sites.summary_head() if n in idata.posterior]
     names += [sites.K_V_EXPERIMENT, sites.K_Z_EXPERIMENT, sites.CROSSOVER_DEPTH,
               sites.CROSSOVER_IMPACTS]
     names = [n for n in names if n in idata.posterior]

@@ -21,7 +21,15 @@ import numpy as np
 from granular_hammer import choices
 from granular_hammer.data.schema import Dataset
 from granular_hammer.paper import CONFINED_ABOVE
-from granular_hammer.physics.laws import JANSSEN, LATERAL, LAWS, LawChoice, law_choice, law_index
+from granular_hammer.physics.laws import (
+    JANSSEN,
+    LATERAL,
+    LAWS,
+    PARAMETERS,
+    LawChoice,
+    law_choice,
+    law_index,
+)
 
 ModelName = Literal["unbounded", "confined", "auto"]
 MODELS = choices.MODELS
@@ -46,9 +54,8 @@ class Problem:
         n_impacts: blows to simulate (the largest impact number).
         experiment_ids, model, notes: labels (not part of the pytree).
         any_confined: whether any experiment uses the Janssen length.
-        any_exponent: whether any experiment's law has an inferred exponent.
-        any_tip: whether any experiment's law has an inferred tip pressure.
-        any_hardening: whether any experiment's law has the history term ``N^beta``.
+        law_parameters: names of the parameters that the laws in use own (each one
+            population-level site: :data:`granular_hammer.law_table.PARAMETERS`).
         open_law: name of the law of the experiments without the Janssen-like law.
         laws_used: names of the laws some experiment uses.
         centre, centre_precision: per experiment, where one series on its own puts log
@@ -70,9 +77,7 @@ class Problem:
     model: str | None
     any_confined: bool
     notes: tuple[str, ...] = ()
-    any_exponent: bool = False
-    any_tip: bool = False
-    any_hardening: bool = False
+    law_parameters: tuple[str, ...] = ()
     open_law: str = LATERAL.name
     laws_used: tuple[str, ...] = (LATERAL.name,)
     centre: np.ndarray | None = None
@@ -111,18 +116,17 @@ _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers
 
 
 def _flatten(problem: Problem):
-    static = (problem.n_impacts, problem.any_confined, problem.any_exponent, problem.any_tip,
-              problem.any_hardening, problem.open_law, problem.laws_used)
+    static = (problem.n_impacts, problem.any_confined, problem.law_parameters,
+              problem.open_law, problem.laws_used)
     return tuple(getattr(problem, name) for name in _LEAVES), static
 
 
 def _unflatten(static, children) -> Problem:
-    n_impacts, any_confined, any_exponent, any_tip, any_hardening, open_law, laws_used = static
+    n_impacts, any_confined, law_parameters, open_law, laws_used = static
     *arrays, centre, centre_precision = children
     return Problem(*arrays, n_impacts=n_impacts, experiment_ids=None, model=None,
-                   any_confined=any_confined, any_exponent=any_exponent, any_tip=any_tip,
-                   any_hardening=any_hardening, open_law=open_law, laws_used=laws_used,
-                   centre=centre,
+                   any_confined=any_confined, law_parameters=law_parameters,
+                   open_law=open_law, laws_used=laws_used, centre=centre,
                    centre_precision=centre_precision)
 
 
@@ -176,10 +180,15 @@ def prepare(dataset: Dataset, model: ModelName = "auto", law: str = LATERAL.name
     return Problem(experiments, jnp.asarray(depth), jnp.asarray(mask), law, index, containers,
                    np.asarray(ratio, dtype=float), depth.shape[1], tuple(ids), model,
                    bool(confined.any()), tuple(notes),
-                   any_exponent=any(entry.uses_exponent for entry in used),
-                   any_tip=any(entry.infers_tip for entry in used),
-                   any_hardening=any(entry.infers_hardening for entry in used), open_law=open_law,
+                   law_parameters=owned_parameters(used), open_law=open_law,
                    laws_used=tuple(entry.name for entry in used))
 
 
-__all__ = ["MODELS", "ModelName", "Problem", "law_of", "prepare"]
+def owned_parameters(laws) -> tuple[str, ...]:
+    """The names of the parameters that ``laws`` (table entries) own, in the table's
+    order."""
+    owned = {p.name for entry in laws for p in entry.parameters}
+    return tuple(name for name in PARAMETERS if name in owned)
+
+
+__all__ = ["MODELS", "ModelName", "Problem", "law_of", "owned_parameters", "prepare"]

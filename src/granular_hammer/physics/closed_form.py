@@ -69,7 +69,8 @@ class ImpactCoefficients(NamedTuple):
         speed_sq: impact speed squared ``v_i^2`` [m^2/s^2].
         weight: ``g_w`` = 2 g with the weight included, else 0 [m/s^2].
         law: index of the friction law in :data:`~granular_hammer.physics.laws.LAWS`.
-        exponent: ``n`` of the power law (2 where the law does not use it).
+        values: every law parameter as the law reads it (:func:`~granular_hammer.
+            physics.laws.law_values`: neutral where the law does not own it).
         diameter: impactor diameter ``d`` [m] (the power law's scale).
     """
 
@@ -80,7 +81,7 @@ class ImpactCoefficients(NamedTuple):
     speed_sq: Array
     weight: Array
     law: Array
-    exponent: Array
+    values: dict
     diameter: Array
 
 
@@ -92,25 +93,26 @@ def impact_coefficients(experiment: Experiment, prefactors: Prefactors, law=0,
     return ImpactCoefficients(
         drag=1.0 / experiment.inertial_length(prefactors.inertial),
         friction=2.0 * prefactors.friction * rho * GRAVITY * d / m,
-        tip=2.0 * prefactors.tip * rho * GRAVITY * d**2 / m,
+        tip=2.0 * prefactors.parameter(laws.TIP.name) * rho * GRAVITY * d**2 / m,
         janssen_length=laws.safe_length(prefactors.janssen_length, law),
         speed_sq=experiment.impact_velocity**2,
         weight=2.0 * GRAVITY * jnp.asarray(weight_factor, dtype=float),
         law=laws.as_law(law),
-        exponent=laws.safe_exponent(prefactors.exponent, law),
+        values=laws.law_values(law, prefactors.law_parameters),
         diameter=d,
     )
 
 
 def _resistance(z, c: ImpactCoefficients):
     """``Q(z)``: twice the quasi-static resistance per unit mass [m/s^2]."""
-    return (c.friction * laws.by_law(c.law, "shape", z, c.janssen_length, c.exponent, c.diameter)
+    return (c.friction * laws.by_law(c.law, "shape", z, c.janssen_length, c.values, c.diameter)
             + c.tip * z)
 
 
 def _particular_solution(z, c: ImpactCoefficients):
     ia = 1.0 / c.drag
-    friction = laws.by_law(c.law, "particular", z, c.friction, c.drag, c.janssen_length)
+    friction = laws.by_law(c.law, "particular", z, c.friction, c.drag, c.janssen_length,
+                           c.values, c.diameter)
     tip = -c.tip * ia * (z - ia)
     return friction + tip + c.weight * ia
 
@@ -166,7 +168,7 @@ def _upper_bound(start_depth, c: ImpactCoefficients):
     energy_bound = jnp.where(stopping, v2 / at_rest, jnp.inf)
     # Friction-only closed forms (valid bounds without the weight; the tip only helps).
     friction_only = laws.by_law(c.law, "friction_only", start_depth, v2 / c.friction,
-                                c.janssen_length, c.exponent, c.diameter) - start_depth
+                                c.janssen_length, c.values, c.diameter) - start_depth
     friction_bound = jnp.where(c.weight > 0, jnp.inf, friction_only)
     # Resistance frozen at its start value (it only grows): exact L0 log1p(drag / R0),
     # the tight bound when inertia dominates (weak friction).
@@ -320,12 +322,12 @@ def friction_only_depths(experiment: Experiment, prefactors: Prefactors, n_impac
     friction, so ``N`` becomes ``sum_{k <= N} k^(-beta)``.
     """
     blows = jnp.arange(1, n_impacts + 1)
-    n = jnp.cumsum(1.0 / laws.hardening_factor(blows, prefactors.hardening, law))
+    n = jnp.cumsum(1.0 / laws.hardening_factor(blows, prefactors, law))
     m, v2, z0 = experiment.total_mass, experiment.impact_velocity**2, experiment.initial_depth
     k = prefactors.friction * experiment.bulk_density * GRAVITY * experiment.impactor_diameter
     lam = laws.safe_length(prefactors.janssen_length, law)
-    exponent = laws.safe_exponent(prefactors.exponent, law)
-    return laws.by_law(law, "friction_only", z0, 0.5 * n * m * v2 / k, lam, exponent,
+    return laws.by_law(law, "friction_only", z0, 0.5 * n * m * v2 / k, lam,
+                       laws.law_values(law, prefactors.law_parameters),
                        experiment.impactor_diameter)
 
 

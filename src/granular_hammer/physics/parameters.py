@@ -118,37 +118,60 @@ class Prefactors(eqx.Module):
 
     Attributes:
         inertial: K_v, inertial drag ``K_v rho d^2 v^2`` [-].
-        friction: K_z, quasi-static friction ``K_z rho g d z^2`` (unbounded) or
-            ``K_z rho g d lambda^2 exp(z / lambda)`` (confined) [-].
+        friction: K_z, quasi-static friction ``K_z rho g d f(z)`` of the law [-]
+            (``z^2`` unbounded, ``lambda^2 exp(z / lambda)`` confined).
         janssen_length: lambda, e-folding depth of the confined law [m]; only
             used where the confined law is selected.
-        tip: K_p, optional tip pressure ``K_p rho g d^2 z`` [-]; 0 (off) by default,
-            as in the paper.
-        exponent: n of the power law ``K_z rho g d^(3-n) z^n`` [-]; only used where
-            that law is selected (n = 2 is the paper's lateral law).
-        hardening: beta, the friction of blow N is ``N^beta`` times the law's [-]
-            (the bed hardens with the blows where beta > 0); only used where a law
-            with the history term is selected, lateral+hardening or power+hardening
-            (0: the paper's laws).
+        law_parameters: the law parameters by name (:data:`granular_hammer.law_table.
+            PARAMETERS`: ``K_p`` of the tip pressure, ``n`` of the power law, ``beta`` of
+            the history term, and any a registered law adds); one absent is at its
+            neutral value, and a law reads only its own (and the tip, read by every law).
+
+    Law parameters may also be given by name: ``Prefactors(6.0, 15.0, n=2.5)``.
     """
 
     inertial: Array
     friction: Array
-    janssen_length: Array = eqx.field(default=math.inf)
-    tip: Array = eqx.field(default=0.0)
-    exponent: Array = eqx.field(default=2.0)
-    hardening: Array = eqx.field(default=0.0)
+    janssen_length: Array
+    law_parameters: dict
+
+    def __init__(self, inertial, friction, janssen_length=math.inf, law_parameters=None,
+                 **named):
+        from granular_hammer.law_table import PARAMETERS
+
+        values = dict(law_parameters or {})
+        overlap = set(values) & set(named)
+        if overlap:
+            raise ValueError(f"law parameter(s) {sorted(overlap)} given twice")
+        values.update(named)
+        unknown = sorted(set(values) - set(PARAMETERS))
+        if unknown:
+            raise ValueError(f"unknown law parameter(s) {unknown}; known: "
+                             + ", ".join(PARAMETERS))
+        self.inertial, self.friction, self.janssen_length = inertial, friction, janssen_length
+        self.law_parameters = values
 
     def __check_init__(self):
+        from granular_hammer.law_table import PARAMETERS
+
         _check_positive("inertial (K_v)", self.inertial)
         if _concrete(self.friction) and bool(np.any(~(np.asarray(self.friction) >= 0))):
             raise ValueError(f"friction (K_z) must be >= 0, got {self.friction}")
         _check_positive("janssen_length (lambda)", self.janssen_length, allow_inf=True)
-        if _concrete(self.tip) and bool(np.any(~(np.asarray(self.tip) >= 0))):
-            raise ValueError(f"tip (K_p) must be >= 0, got {self.tip}")
-        _check_positive("exponent (n)", self.exponent)
-        if _concrete(self.hardening) and not bool(np.all(np.isfinite(self.hardening))):
-            raise ValueError(f"hardening (beta) must be finite, got {self.hardening}")
+        for name, value in self.law_parameters.items():
+            if not _concrete(value):
+                continue
+            parameter = PARAMETERS[name]
+            if not all(parameter.accepts(float(v)) for v in np.ravel(np.asarray(value, float))):
+                raise ValueError(f"{name} ({parameter.description}) must be "
+                                 f"{parameter.bounds_text()}, got {value}")
+
+    def parameter(self, name: str):
+        """The law parameter ``name``: its value, or its neutral value where absent."""
+        from granular_hammer.law_table import PARAMETERS
+
+        value = self.law_parameters.get(name)
+        return PARAMETERS[name].neutral if value is None else value
 
     @property
     def ratio(self) -> Array:

@@ -140,7 +140,7 @@ def _page(dataset, table, scaling, posterior, written, inputs, spans) -> str:
                   "the full impact-by-impact model with the scaling estimates above.", ""]
     else:
         summary, ratio_draws, verdict, residuals = posterior
-        rows = [n for n in sites.KEY_ROWS if n in summary.index]
+        rows = [n for n in sites.key_rows() if n in summary.index]
         post = summary.loc[rows, ["mean", "sd", "hdi_3%", "hdi_97%", "r_hat", "ess_bulk"]]
         post = post.reset_index().rename(columns={post.index.name or "index": "parameter"})
         if truth is not None:
