@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import pandas as pd
 
-from granular_hammer.caches import clear_caches
+from granular_hammer.caches import clear_caches, relieve_memory_maps
 from granular_hammer.data.schema import Dataset
 from granular_hammer.inference.hierarchy import choose_parameterisation, series_centres
 from granular_hammer.inference.mcmc import Fit, run_mcmc
@@ -52,6 +52,7 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
     """Fit a data set: the posterior and its diagnostics (:class:`FitResult`, which
     unpacks as ``idata, summary, diagnostics, problem``)."""
     enable_float64()  # the package computes in float64 (granular_hammer.precision)
+    relieve_memory_maps()  # a long session of fits: before XLA runs out of memory maps
     from granular_hammer.inference.posterior import diagnose, summarize, to_inference_data
 
     problem = prepare(dataset, settings.model, settings.law)
