@@ -63,8 +63,10 @@ def campaign(n_experiments: int, n_impacts: int, seed: int = 0):
                             increment_scatter=0.1, seed=seed, solver="closed_form")
 
 
-def scipy_series(row, kv: float, kz: float, n_impacts: int) -> np.ndarray:
-    """One experiment's z_1..z_n with solve_ivp and a terminal event per blow."""
+def scipy_series(row, kv: float, kz: float, n_impacts: int, lam: float | None = None
+                 ) -> np.ndarray:
+    """One experiment's z_1..z_n with solve_ivp and a terminal event per blow (the
+    Janssen-like law ``K_z rho g d lam^2 exp(z / lam)`` where ``lam`` is given)."""
     from scipy.integrate import solve_ivp
 
     d, rho = row.impactor_diameter_m, row.bulk_density_kg_m3
@@ -72,7 +74,8 @@ def scipy_series(row, kv: float, kz: float, n_impacts: int) -> np.ndarray:
     vi = np.sqrt(2 * GRAVITY * row.drop_height_m) * row.hammer_mass_kg / m
 
     def rhs(t, y):
-        return [y[1], -(kv * rho * d**2 * y[1] ** 2 + kz * rho * GRAVITY * d * y[0] ** 2) / m]
+        shape = y[0] ** 2 if lam is None else lam**2 * np.exp(y[0] / lam)
+        return [y[1], -(kv * rho * d**2 * y[1] ** 2 + kz * rho * GRAVITY * d * shape) / m]
 
     def stop(t, y):
         return y[1]
@@ -90,20 +93,28 @@ def scipy_series(row, kv: float, kz: float, n_impacts: int) -> np.ndarray:
 def scipy_point_fit(dataset) -> dict:
     from scipy.optimize import least_squares
 
+    from granular_hammer.paper import CONFINED_ABOVE
+
     depth, mask = dataset.padded()
     rows = list(dataset.experiments.itertuples())
+    confined = [r.impactor_diameter_m / r.container_diameter_m >= CONFINED_ABOVE
+                if np.isfinite(r.container_diameter_m) else False for r in rows]
 
     def residuals(log_k):
-        kv, kz = np.exp(log_k)
-        model = np.stack([scipy_series(r, kv, kz, depth.shape[1]) for r in rows])
+        kv, kz = np.exp(log_k[:2])
+        ratio = np.exp(log_k[2]) if any(confined) else None
+        model = np.stack([scipy_series(r, kv, kz, depth.shape[1],
+                                       ratio * r.container_diameter_m if c else None)
+                          for r, c in zip(rows, confined, strict=True)])
         return (model - depth)[mask]
 
     start = time.perf_counter()
-    fit = least_squares(residuals, x0=np.log([4.0, 10.0]), x_scale=1.0, xtol=1e-8)
+    x0 = np.log([4.0, 10.0] + ([0.4] if any(confined) else []))  # lambda/D: the prior's median
+    fit = least_squares(residuals, x0=x0, x_scale=1.0, xtol=1e-8)
     seconds = time.perf_counter() - start
     jac = fit.jac
-    cov = np.linalg.inv(jac.T @ jac) * np.sum(fit.fun**2) / (fit.fun.size - 2)
-    kv, kz = np.exp(fit.x)
+    cov = np.linalg.inv(jac.T @ jac) * np.sum(fit.fun**2) / (fit.fun.size - fit.x.size)
+    kv, kz = np.exp(fit.x[:2])
     return {"seconds": seconds, "K_v": kv, "K_z": kz, "K_v/K_z": kv / kz,
             "K_v/K_z_sd": kv / kz * np.sqrt(cov[0, 0] + cov[1, 1] - 2 * cov[0, 1]),
             "evaluations": int(fit.nfev + 2 * fit.njev if fit.njev else fit.nfev)}

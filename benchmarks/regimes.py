@@ -2,7 +2,9 @@
 
     python benchmarks/regimes.py --out benchmarks/results/regimes.csv
 
-Each regime is 12 unbounded replica set-ups x 100 blows of the paper's model (K_v
+``--sampler`` picks the path (auto, the default: importance sampling at the Laplace
+approximation where its checks hold, else NUTS; nuts; importance). Each regime is 12
+unbounded replica set-ups x 100 blows of the paper's model (K_v
 4.5, K_z 11, 0.3 mm photo error rounded to 0.1 mm) with a preparation-to-preparation
 scatter of K_v and K_z and an impact-to-impact scatter of each increment of: zero
 (clean data: the spreads' boundary), small (3 % each) and large (15 % each). Per
@@ -39,20 +41,33 @@ from granular_hammer.precision import enable_float64
 
 enable_float64()  # the package computes in float64 (granular_hammer.precision)
 
-REGIMES = {"zero": (0.0, 0.0), "small": (0.03, 0.03), "large": (0.15, 0.15)}
+REGIMES = {"zero": (0.0, 0.0), "small": (0.03, 0.03), "large": (0.15, 0.15),
+           "confined": (0.0, 0.0)}
+"""Preparation and impact scatter per regime; ``confined``: 4 tubes (d/D 0.30-0.40)."""
 
 
 def campaign(preparation: float, scatter: float, n_experiments: int = 12,
-             n_impacts: int = 100, seed: int = 0, kv: float = 4.5, kz: float = 11.0):
+             n_impacts: int = 100, seed: int = 0, kv: float = 4.5, kz: float = 11.0,
+             confined: bool = False):
     table = replica_experiments()
-    table = table[table["container_diameter_m"].isna()].reset_index(drop=True)
-    table = table.iloc[np.arange(n_experiments) % len(table)].reset_index(drop=True)
+    lam = None
+    if confined:  # four tubes, d/D 0.30-0.40, lambda = 0.25 D
+        tube = table[table["container_diameter_m"].notna()].iloc[[0]]
+        table = pd.concat([tube] * 4, ignore_index=True)
+        ratios = np.linspace(0.30, 0.40, 4)
+        table["container_diameter_m"] = table["impactor_diameter_m"] / ratios
+        table["experiment_id"] = [f"tube_dD{r:.2f}" for r in ratios]
+        n_experiments, lam = len(table), 0.25 * table["container_diameter_m"].to_numpy()
+    else:
+        table = table[table["container_diameter_m"].isna()].reset_index(drop=True)
+        table = table.iloc[np.arange(n_experiments) % len(table)].reset_index(drop=True)
     table["experiment_id"] = [f"e{k:02d}_{i}" for k, i in enumerate(table["experiment_id"])]
     rng = np.random.default_rng(seed + 100)
     kv_e = kv * np.exp(preparation * rng.standard_normal(n_experiments))
     kz_e = kz * np.exp(preparation * rng.standard_normal(n_experiments))
-    data = simulate_dataset(table, kv_e, kz_e, n_impacts=n_impacts, noise_m=3e-4,
-                            increment_scatter=scatter, seed=seed, solver="closed_form")
+    data = simulate_dataset(table, kv_e, kz_e, janssen_length=lam, n_impacts=n_impacts,
+                            noise_m=3e-4, increment_scatter=scatter, seed=seed,
+                            solver="closed_form")
     impacts = data.impacts.copy()
     impacts["depth_m"] = np.round(impacts["depth_m"] * 1e4) / 1e4  # photos to 0.1 mm
     return Dataset(data.experiments, impacts, f"regime p{preparation} s{scatter}")
@@ -103,6 +118,9 @@ def main() -> None:
                         choices=["parallel", "vectorized", "sequential"])
     parser.add_argument("--seed", type=int, default=0, help="the sampler's seed (the data "
                         "stay the same)")
+    parser.add_argument("--sampler", default="auto", choices=["auto", "nuts", "importance"],
+                        help="auto (infer's default): importance sampling where its checks "
+                             "hold, NUTS otherwise")
     parser.add_argument("--skip-scipy", action="store_true")
     parser.add_argument("--repeat", type=int, default=1,
                         help="time the point fit and the posterior this many times each, "
@@ -126,10 +144,10 @@ def main() -> None:
           f"{args.chain_method}, warm-up {args.warmup}, draws {draws}", flush=True)
     settings = InferenceSettings(chains=args.chains, warmup=args.warmup, draws=draws,
                                  chain_method=args.chain_method, progress_bar=args.progress,
-                                 seed=args.seed)
+                                 seed=args.seed, sampler=args.sampler)
     rows = []
     for name in args.regimes.split(","):
-        data = campaign(*REGIMES[name])
+        data = campaign(*REGIMES[name], confined=name == "confined")
         scipy_seconds, posterior_seconds = [], []
         for _ in range(args.repeat):  # alternating, so that both see the same machine
             point = {"seconds": float("nan")} if args.skip_scipy else scipy_point_fit(data)
@@ -144,11 +162,12 @@ def main() -> None:
                       if n in table.index or sites.DISPLAY_NAMES.get(n, n) in table.index]
         rows_ = table.loc[[sites.DISPLAY_NAMES.get(n, n) for n in population]]
         bulk, tail = float(rows_["ess_bulk"].min()), float(rows_["ess_tail"].min())
-        r_hat = float(rows_["r_hat"].max())
+        r_hat = float(rows_["r_hat"].max())  # NaN on the importance path (no chains)
         divergences = int(np.asarray(idata.sample_stats["diverging"]).sum())
         steps = float(np.asarray(idata.sample_stats["n_steps"]).mean())
-        converged = r_hat <= 1.01 and min(bulk, tail) >= 400 and divergences == 0
-        row = {"regime": name, "posterior_s": seconds, "scipy_s": point["seconds"],
+        converged = diagnostics.ok  # the verdict: k-hat and ESS, or R-hat, ESS, divergences
+        row = {"regime": name, "path": diagnostics.path, "pareto_k": diagnostics.pareto_k,
+               "posterior_s": seconds, "scipy_s": point["seconds"],
                "posterior_first_s": posterior_seconds[0], "repeats": args.repeat,
                "ratio_to_scipy": seconds / point["seconds"],
                "draws_per_chain": int(idata.posterior.sizes["draw"]),
@@ -171,7 +190,8 @@ def main() -> None:
                   f"{row['command_posterior_warm_s']:.1f} s, {row['command_warm_s']:.1f} s "
                   "(warm cache)", flush=True)
         rows.append(row)
-        print(f"{name:6s} posterior {seconds:6.1f} s ({row['draws_per_chain']} draws/chain, "
+        print(f"{name:6s} posterior {seconds:6.1f} s ({diagnostics.path}, k-hat "
+              f"{diagnostics.pareto_k:.2f}, {row['draws_per_chain']} draws/chain, "
               f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "
               f"ESS bulk {bulk:.0f} tail {tail:.0f}, {row['ess_per_s']:.1f} ESS/s, "
               f"{'converged' if converged else 'NOT converged'}); scipy {point['seconds']:.1f} s;"

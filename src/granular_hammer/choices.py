@@ -26,6 +26,9 @@ HOLDOUT_LEAVE = ("setup", "series", "diameter")
 CHAIN_METHODS = ("parallel", "vectorized", "sequential")
 HIERARCHIES = ("auto", "data-centred", "classic")
 SOLVERS = ("auto", "closed_form", "quadrature", "diffrax")
+SAMPLERS = ("auto", "nuts", "importance")
+"""How a fit draws: importance sampling where its checks hold (auto), NUTS, or
+importance sampling first whatever the draws."""
 TARGET_ACCEPT = 0.9
 """NUTS's target acceptance probability."""
 RETRY_TARGET_ACCEPT = 0.95
@@ -55,4 +58,4 @@ MAX_DRAWS = 5000
 
 __all__ = ["CHAIN_METHODS", "FRICTION_POPULATIONS", "HIERARCHIES", "HOLDOUT_LEAVE",
            "MAX_DRAWS", "MODELS", "NOISE_MODELS", "OPEN_LAWS",
-           "RETRY_TARGET_ACCEPT", "SAMPLING", "SOLVERS", "Sampling", "TARGET_ACCEPT"]
+           "RETRY_TARGET_ACCEPT", "SAMPLERS", "SAMPLING", "SOLVERS", "Sampling", "TARGET_ACCEPT"]

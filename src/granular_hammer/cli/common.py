@@ -57,7 +57,8 @@ def settings(args, **more):
                   hierarchy=getattr(args, "hierarchy", "auto"),
                   chain_method=args.chain_method, include_weight=args.weight,
                   friction_population=getattr(args, "kz_population", "shared"),
-                  target_accept=args.target_accept, retry_target_accept=args.retry_target_accept)
+                  target_accept=args.target_accept, retry_target_accept=args.retry_target_accept,
+                  sampler=args.sampler)
     for name in ("model", "law"):
         if getattr(args, name, None) is not None and name not in more:
             common[name] = getattr(args, name)

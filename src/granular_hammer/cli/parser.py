@@ -73,6 +73,12 @@ def add_sampling_options(parser, command: str) -> None:
         parser.add_argument("--draws", type=int, default=defaults.draws,
                             help=f"draws per chain (default {defaults.draws})")
     parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--sampler", choices=choices.SAMPLERS, default="auto",
+                        help="auto (default): with --draws auto, importance sampling at the "
+                             "Laplace approximation where its checks hold (Pareto k-hat < "
+                             "0.7, ESS >= 400 for every judged quantity), NUTS otherwise; "
+                             "nuts: always NUTS; importance: importance sampling first, "
+                             "whatever --draws")
     parser.add_argument("--noise", choices=("process", "measurement"), default="process",
                         help="process (default): impact-to-impact scatter plus photo error "
                              "(Kalman filter); it contains the measurement-only model at "

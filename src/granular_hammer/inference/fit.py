@@ -53,13 +53,18 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
     unpacks as ``idata, summary, diagnostics, problem``)."""
     enable_float64()  # the package computes in float64 (granular_hammer.precision)
     relieve_memory_maps()  # a long session of fits: before XLA runs out of memory maps
-    from granular_hammer.inference.posterior import diagnose, summarize, to_inference_data
+    from granular_hammer.inference.posterior import (
+        diagnose,
+        summarize,
+        to_inference_data,
+        with_importance_ess,
+    )
 
     problem = prepare(dataset, settings.model, settings.law)
     fit = run_mcmc(problem, settings, priors)
     problem = replace(problem, notes=tuple(problem.notes) + tuple(fit.notes))
     idata = to_inference_data(fit, problem, settings.seed)
-    table = summarize(idata)
+    table = with_importance_ess(summarize(idata), fit, problem)
     return FitResult(idata, table, diagnose(idata, table, priors.hard_bounds()), problem)
 
 

@@ -47,6 +47,8 @@ class Fit(NamedTuple):
     notes: tuple  # what the run chose on the data's behalf (printed by infer)
     target_accept: float  # of the run whose draws these are
     divergences_before_retry: int  # of a first run that diverged (0: one run)
+    path: str = "nuts"  # or "importance" (inference.importance): how the draws were made
+    importance: dict | None = None  # its figures: pareto_k, ess (per judged quantity), ...
 
 
 def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()) -> Fit:
@@ -84,6 +86,19 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     auto = settings.draws == "auto"
     first = first_auto_draws(settings) if auto else int(settings.draws)
     chol = sampling.whitening_factor(start.covariance, jnp.linalg.cholesky)
+    if uses_importance(settings):
+        if not start.converged:
+            notes += ("importance sampling skipped: the mode search did not converge; NUTS",)
+        else:
+            fit, learned, why = importance_fit(pot, problem, start, settings, chain_method,
+                                               notes)
+            if fit is not None:
+                return fit
+            notes += (f"importance sampling not accepted ({why}): NUTS instead"
+                      + (", whitened by the importance draws' covariance" if learned is not None
+                         else ""),)
+            if learned is not None:
+                chol = sampling.whitening_factor(learned, jnp.linalg.cholesky)
 
     def sample(target_accept):
         config = SamplerConfig(settings.warmup, first, target_accept,
@@ -115,6 +130,56 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
              "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
     return Fit(samples, stats, settings.noise, chain_method, seconds,
                draws.warmup_num_steps, settings.include_weight, notes, target_accept, before)
+
+
+def uses_importance(settings: InferenceSettings) -> bool:
+    """Whether a fit tries importance sampling first: ``sampler="importance"``, or
+    ``"auto"`` with ``draws="auto"`` (a fixed number of draws asks for NUTS draws)."""
+    return settings.sampler == "importance" or (settings.sampler == "auto"
+                                                and settings.draws == "auto")
+
+
+IMPORTANCE_DRAWS = 1000
+"""Draws per chain of the importance resample where ``draws="auto"``."""
+
+
+def importance_fit(pot: Potential, problem: Problem, start, settings: InferenceSettings,
+                   chain_method: str, notes: tuple):
+    """The importance path (:mod:`granular_hammer.inference.importance`): ``(fit,
+    None, "")`` when accepted, else ``(None, covariance learned or None, why)``."""
+    from granular_hammer.inference.importance import importance_sample, resample
+
+    result = importance_sample(pot, problem, np.asarray(start.x), np.asarray(start.covariance),
+                               settings.seed, settings.ess_target)
+    if settings.progress_bar:
+        log.info(f"  importance sampling: {result.rounds} round(s), {result.x.shape[0]} draws "
+                 "in the last, "
+                 f"Pareto k-hat {result.pareto_k:.2f}, min ESS {result.min_ess:.0f}, "
+                 f"{result.seconds:.1f} s" + ("" if result.accepted else ": not accepted"))
+    if not result.accepted:
+        # what the rounds learned is a better whitening than the Laplace one where the
+        # weights are not dominated by a few draws
+        learned = result.covariance if result.pareto_k < 1.0 else None
+        return None, learned, result.why
+    per_chain = IMPORTANCE_DRAWS if settings.draws == "auto" else int(settings.draws)
+    index = resample(result, settings.chains, per_chain, settings.seed)
+    values = constrained(pot, problem, result.x[index.reshape(-1)])
+    samples = {k: np.asarray(v).reshape(index.shape + np.shape(v)[1:])
+               for k, v in values.items()}
+    stats = {"diverging": np.zeros(index.shape, bool), "num_steps": np.zeros(index.shape, int),
+             "accept_prob": np.full(index.shape, np.nan),
+             "potential_energy": result.potential_energy[index]}
+    figures = {"pareto_k": result.pareto_k, "ess": dict(result.ess), "rounds": result.rounds,
+               "proposals": int(result.x.shape[0]),
+               "weights_ess": float(1.0 / np.sum(result.weights**2))}
+    notes = notes + (f"posterior by importance sampling at the Laplace approximation "
+                     f"({result.rounds} round(s), {result.x.shape[0]} Student-t draws in the "
+                     f"last): Pareto "
+                     f"k-hat {result.pareto_k:.2f}, min ESS {result.min_ess:.0f}; the draws "
+                     "are an importance resample",)
+    fit = Fit(samples, stats, settings.noise, chain_method, result.seconds, np.zeros(0),
+              settings.include_weight, notes, float("nan"), 0, "importance", figures)
+    return fit, None, ""
 
 
 def first_auto_draws(settings: InferenceSettings) -> int:
@@ -190,5 +255,6 @@ def until_converged(pot: Potential, problem: Problem, settings: InferenceSetting
     return more
 
 
-__all__ = ["JUDGED_PER_EXPERIMENT", "Fit", "convergence", "first_auto_draws", "judged_draws",
-           "run_mcmc", "until_converged"]
+__all__ = ["IMPORTANCE_DRAWS", "JUDGED_PER_EXPERIMENT", "Fit", "convergence",
+           "first_auto_draws", "importance_fit", "judged_draws", "run_mcmc", "until_converged",
+           "uses_importance"]

@@ -20,6 +20,7 @@ import numpy as np
 from granular_hammer.caches import cached
 from granular_hammer.devices import AXIS, batch_mesh
 from granular_hammer.inference import sites
+from granular_hammer.inference.importance import PARETO_K_MAX
 from granular_hammer.inference.mcmc import Fit
 from granular_hammer.inference.problem import Problem
 from granular_hammer.inference.settings import ESS_TARGET, R_HAT_TARGET
@@ -78,7 +79,14 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
     )
     # the sampler's settings that these draws came from (ArviZ keeps them with the stats)
     idata.sample_stats.attrs.update({"target_accept": fit.target_accept,
-                                     "divergences_before_retry": fit.divergences_before_retry})
+                                     "divergences_before_retry": fit.divergences_before_retry,
+                                     "path": fit.path})
+    if fit.importance is not None:  # netCDF attributes are numbers and strings
+        idata.sample_stats.attrs.update({
+            "pareto_k": fit.importance["pareto_k"], "importance_rounds": fit.importance["rounds"],
+            "importance_proposals": fit.importance["proposals"],
+            "importance_min_ess": min(fit.importance["ess"].values(), default=math.inf),
+            "importance_weights_ess": fit.importance["weights_ess"]})
     experiment_of_obs = np.asarray(problem.experiment_ids)[rows]
     for group in ("posterior_predictive", "log_likelihood", "observed_data"):
         ds = idata[group].assign_coords(experiment_id=("observation", experiment_of_obs),
@@ -246,9 +254,16 @@ class Diagnostics:
     # sampled again at a higher target (0: one run)
     target_accept: float = float("nan")
     divergences_before_retry: int = 0
+    # how the draws were made: "nuts", or "importance" (then max_r_hat is NaN, the ESS
+    # are the importance sampling's and pareto_k its PSIS k-hat)
+    path: str = "nuts"
+    pareto_k: float = float("nan")
 
     @property
     def ok(self) -> bool:
+        if self.path == "importance":
+            return (self.pareto_k < PARETO_K_MAX and self.min_ess_bulk >= ESS_TARGET
+                    and self.non_finite == 0 and not self.at_bound)
         return (self.max_r_hat <= R_HAT_TARGET and self.min_ess_bulk >= ESS_TARGET
                 and self.min_ess_tail >= ESS_TARGET and self.divergences == 0
                 and self.non_finite == 0 and not self.at_bound)
@@ -259,14 +274,23 @@ class Diagnostics:
         return self.non_finite > 0
 
     def verdict(self) -> str:
-        lines = [
-            f"diagnostics: max R-hat {self.max_r_hat:.3f} (want <= {R_HAT_TARGET}), min bulk ESS "
-            f"{self.min_ess_bulk:.0f}, min tail ESS {self.min_ess_tail:.0f} (want >= "
-            f"{ESS_TARGET}), "
-            f"divergences {self.divergences} of {self.n_samples}"]
-        if self.ok:
-            lines.append("verdict: OK - chains agree and the posterior is well explored")
-            return "\n".join(lines)
+        if self.path == "importance":
+            lines = [f"diagnostics (importance sampling at the Laplace approximation): Pareto "
+                     f"k-hat {self.pareto_k:.2f} (want < {PARETO_K_MAX}), min ESS "
+                     f"{self.min_ess_bulk:.0f} (want >= {ESS_TARGET}), {self.n_samples} "
+                     "resampled draws"]
+            if self.ok:
+                lines.append("verdict: OK - the importance weights are reliable and the "
+                             "posterior is well covered")
+                return "\n".join(lines)
+        else:
+            lines = [
+                f"diagnostics: max R-hat {self.max_r_hat:.3f} (want <= {R_HAT_TARGET}), min "
+                f"bulk ESS {self.min_ess_bulk:.0f}, min tail ESS {self.min_ess_tail:.0f} (want "
+                f">= {ESS_TARGET}), divergences {self.divergences} of {self.n_samples}"]
+            if self.ok:
+                lines.append("verdict: OK - chains agree and the posterior is well explored")
+                return "\n".join(lines)
         if self.failed:
             lines.append(f"verdict: FAILED - {self.non_finite} of {self.n_samples} draws are "
                          "not numbers (NaN or infinite): the sampler never left an invalid "
@@ -274,7 +298,10 @@ class Diagnostics:
                          "above, or try --no-hierarchical or another --law")
             return "\n".join(lines)
         lines.append("verdict: CHECK -")
-        if math.isnan(self.max_r_hat):
+        if self.path == "importance":
+            lines.append("  the importance weights do not pass (k-hat or ESS): run with "
+                         "--sampler nuts")
+        elif math.isnan(self.max_r_hat):
             lines.append("  R-hat undefined: it compares chains, and this run has one; run "
                          "--chains 2 or more")
         elif self.max_r_hat > R_HAT_TARGET:
@@ -334,13 +361,41 @@ def diagnose(idata, table, bounds: dict | None = None) -> Diagnostics:
             values = np.asarray(idata.posterior[name])
             bad |= ~np.isfinite(values.reshape(values.shape[:2] + (-1,))).all(axis=2)
     attrs = idata.sample_stats.attrs
-    return Diagnostics(float(key["r_hat"].max()), float(key["ess_bulk"].min()),
-                       float(key["ess_tail"].min()), divergences, n, int(bad.sum()),
+    path = str(attrs.get("path", "nuts"))
+    if path == "importance":  # the resample has no chains: its own figures
+        r_hat = float("nan")
+        bulk = tail = float(attrs.get("importance_min_ess", float("nan")))
+    else:
+        r_hat, bulk, tail = (float(key["r_hat"].max()), float(key["ess_bulk"].min()),
+                             float(key["ess_tail"].min()))
+    return Diagnostics(r_hat, bulk, tail, divergences, n, int(bad.sum()),
                        at_prior_bounds(idata.posterior, bounds or {}),
                        float(attrs.get("target_accept", float("nan"))),
-                       int(attrs.get("divergences_before_retry", 0)))
+                       int(attrs.get("divergences_before_retry", 0)), path,
+                       float(attrs.get("pareto_k", float("nan"))))
+
+
+def with_importance_ess(table, fit: Fit, problem: Problem):
+    """The summary of an importance-sampled fit: R-hat NaN (a resample has no chains)
+    and the ESS columns the importance sampling's for the rows the verdict judges
+    (NaN for the others), so that no figure of the resample passes for a diagnostic."""
+    if fit.path != "importance":
+        return table
+    ids = list(problem.experiment_ids)
+    ess = {}
+    for name, value in fit.importance["ess"].items():
+        base, _, index = name.partition("[")
+        if index:
+            base = f"{base}[{ids[int(index.rstrip(']').split(',')[0])]}]"
+        ess[sites.DISPLAY_NAMES.get(base, base)] = value
+    table = table.copy()
+    table["r_hat"] = float("nan")
+    for column in ("ess_bulk", "ess_tail"):
+        table[column] = [ess.get(row, float("nan")) for row in table.index]
+    return table
 
 
 __all__ = ["BOUND_BAND", "BOUND_SHARE", "PREDICTIVE_BAND", "Diagnostics", "at_prior_bounds",
+           "with_importance_ess",
            "diagnose", "predictive_residuals", "residual_summary", "summarize",
            "to_inference_data"]

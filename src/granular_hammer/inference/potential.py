@@ -30,6 +30,7 @@ class Potential(NamedTuple):
     value_and_grad: object  # (problem, x) -> (potential, gradient)
     constrain: object  # (problem, x) -> constrained sample-site values
     constrain_all: object  # (problem, xs) -> sample sites and deterministics, per draw
+    energies: object  # (problem, xs) -> potential energy of every row (importance sampling)
 
 
 _POTENTIALS: dict = {}
@@ -75,10 +76,14 @@ def potential(model, problem: Problem, seed: int) -> Potential:
                                                   unravel(x), return_deterministic=True),
                            xs, batch_size=256)
 
+    @jax.jit
+    def energies(data, xs):
+        return jax.lax.map(lambda x: energy(data, x), xs, batch_size=100)
+
     if len(_POTENTIALS) > 16:
         _POTENTIALS.clear()
     _POTENTIALS[key] = Potential(start, unravel, energy, value_and_grad, constrain,
-                                  constrain_all)
+                                  constrain_all, energies)
     return _POTENTIALS[key]
 
 

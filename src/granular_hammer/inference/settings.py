@@ -32,6 +32,10 @@ class InferenceSettings:
     # per chain; "auto": until the targets below hold
     draws: int | Literal["auto"] = choices.SAMPLING["infer"].draws
     max_draws: int = choices.MAX_DRAWS  # per chain, the cap of draws="auto"
+    # auto: importance sampling at the Laplace approximation where draws="auto" and its
+    # checks hold (Pareto k-hat, ESS), NUTS otherwise; nuts: always NUTS; importance:
+    # importance sampling first whatever the draws (inference.importance)
+    sampler: Literal["auto", "nuts", "importance"] = "auto"
     ess_target: int = ESS_TARGET  # draws="auto": bulk and tail ESS of every judged variable
     seed: int = choices.SAMPLING["infer"].seed
     model: ModelName = "auto"  # how the law is chosen per experiment (problem.MODELS)

@@ -1,0 +1,241 @@
+"""A posterior without NUTS where a checked proposal will do: importance sampling at the
+Laplace approximation, judged by Pareto-smoothed importance sampling (PSIS).
+
+The proposal is a multivariate Student-t (``NU`` degrees of freedom: heavier tails than
+the posterior's, so that the weights stay bounded) at the posterior mode, scaled by the
+inverse Hessian there, in numpyro's unconstrained coordinates; it is made symmetric
+under the model's exact sign symmetries (a signed scale and the coordinates it
+multiplies change sign together: :func:`sign_flips`), so a posterior whose signed
+spreads have two mirror modes is covered by both. Each draw is weighed by the
+model's own density (the potential that NUTS would use) over the proposal's, the
+weights are smoothed by ArviZ's PSIS, and the result is accepted only when the
+Pareto ``k-hat`` is below :data:`PARETO_K_MAX` and every judged quantity has an
+importance-sampling ESS of at least the target. A round that fails moves the proposal
+to the weighted mean and covariance of its own draws (up to :data:`ROUNDS` rounds:
+the Laplace curvature underestimates a hierarchy's spreads). If no round passes, the
+fit falls back to NUTS, started from what the rounds learned, and says why.
+
+The draws handed on are an importance resample (with replacement, by the smoothed
+weights) of the proposals: their means and intervals are the weighted ones up to the
+resampling's noise; their R-hat is meaningless and is not reported; the ESS reported
+per quantity is the importance sampling's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from granular_hammer.inference import sites
+from granular_hammer.inference.potential import Potential, constrained
+from granular_hammer.inference.problem import Problem
+
+NU = 7.0
+"""Degrees of freedom of the Student-t proposal."""
+PARETO_K_MAX = 0.7
+"""PSIS is trusted below this ``k-hat`` (Vehtari et al. 2024)."""
+PROPOSALS = 4000
+"""Draws of the proposal in the first round; each later round draws twice as many (a
+round costs forward evaluations only: 4000 draws of a 6 x 60 campaign take about 2 s)."""
+ROUNDS = 3
+"""Proposal rounds before falling back to NUTS."""
+BLOCK = 1000
+"""Rows per call of the compiled batch of potentials (padded: one compilation)."""
+
+
+class ImportanceResult(NamedTuple):
+    """One accepted or rejected round (see the module docstring)."""
+
+    x: np.ndarray  # (proposals, dim) unconstrained draws
+    weights: np.ndarray  # PSIS-smoothed, normalised to sum 1
+    pareto_k: float
+    ess: dict  # judged quantity -> importance-sampling ESS
+    potential_energy: np.ndarray
+    rounds: int
+    seconds: float
+    accepted: bool
+    why: str  # why a round was rejected ("" when accepted)
+    mean: np.ndarray  # the weighted mean and covariance of the last round's draws
+    covariance: np.ndarray
+
+    @property
+    def min_ess(self) -> float:
+        return min(self.ess.values()) if self.ess else math.inf
+
+
+def sign_flips(pot: Potential, problem: Problem) -> np.ndarray:
+    """The model's exact sign symmetries as ``(groups, dim)`` +-1 vectors on the flat
+    unconstrained coordinates: the increment scatter's and each half-normal law
+    parameter's signed site alone; a signed spread together with the coordinates it
+    multiplies (classic: ``tau_K_v`` with ``eps_K_v``; data-centred: ``tau_K_v`` with
+    ``eps_K[:, 0]`` and ``tau_K_z`` with ``eps_K[:, 1]``)."""
+    from jax.flatten_util import ravel_pytree
+
+    values = pot.unravel(pot.start(problem))
+    groups = []
+
+    def flip(*pieces):
+        signs = {k: np.ones(np.shape(v)) for k, v in values.items()}
+        for name, index in pieces:
+            if name not in signs:
+                return
+            if index is None:
+                signs[name] = -signs[name]
+            else:
+                signs[name][..., index] = -1.0
+        groups.append(np.asarray(ravel_pytree(signs)[0]))
+
+    flip((sites.SCATTER_SIGNED, None))
+    for name in sites.law_parameters():
+        flip((sites.signed(name), None))
+    if sites.EPS_K in values:
+        flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K, 0))
+        flip((sites.TAU_K_Z_SIGNED, None), (sites.EPS_K, 1))
+    else:
+        flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K_V, None))
+    return np.array([g for g in groups if np.any(g < 0)]).reshape(-1, len(
+        ravel_pytree(values)[0]))
+
+
+def _student_t_log_density(y, mean, chol_inverse, nu):
+    """Up to a constant shared by every draw and flip."""
+    z = (y - mean) @ chol_inverse.T
+    return -0.5 * (nu + y.shape[-1]) * np.log1p(np.sum(z**2, axis=-1) / nu)
+
+
+def proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np.ndarray,
+             nu: float = NU):
+    """``n`` draws of the sign-symmetrised Student-t and their log densities (up to a
+    constant): the t at ``mean`` with scale ``covariance``, each symmetry group flipped
+    with probability 1/2, the density the average over the ``2^groups`` flips."""
+    from granular_hammer.inference.sampling import whitening_factor
+
+    chol = whitening_factor(np.asarray(covariance))
+    chol_inverse = np.linalg.inv(chol)
+    dim = mean.size
+    z = rng.standard_normal((n, dim))
+    scale = np.sqrt(nu / rng.chisquare(nu, size=n))
+    y = mean + (z * scale[:, None]) @ chol.T
+    if flips.size:
+        signs = np.prod(np.where(rng.random((n, flips.shape[0], 1)) < 0.5, flips[None], 1.0),
+                        axis=1)
+        y = y * signs
+        combos = np.array([np.prod(np.where(np.array(bits)[:, None], flips, 1.0), axis=0)
+                           for bits in np.ndindex(*(2,) * flips.shape[0])])
+        terms = np.stack([_student_t_log_density(y * c, mean, chol_inverse, nu)
+                          for c in combos])
+        log_q = np.logaddexp.reduce(terms, axis=0) - math.log(len(combos))
+    else:
+        log_q = _student_t_log_density(y, mean, chol_inverse, nu)
+    return y, log_q
+
+
+def potential_energies(pot: Potential, problem: Problem, xs: np.ndarray) -> np.ndarray:
+    """The potential (negative log density) of every row of ``xs``, in padded blocks."""
+    out = []
+    for begin in range(0, xs.shape[0], BLOCK):
+        block = xs[begin:begin + BLOCK]
+        rows = block.shape[0]
+        padded = np.concatenate([block, np.repeat(block[-1:], BLOCK - rows, axis=0)])
+        out.append(np.asarray(pot.energies(problem, jnp.asarray(padded)))[:rows])
+    return np.concatenate(out)
+
+
+def weighted_ess(values: np.ndarray, weights: np.ndarray) -> float:
+    """Importance-sampling ESS of the mean of ``values`` under normalised ``weights``:
+    ``var_w(h) / sum w^2 (h - mean_w)^2`` (the variance of a self-normalised estimate
+    against that of independent draws; Vehtari et al. 2024, PSIS), at most the weights'
+    own ``1 / sum w^2`` (which the first exceeds only where the weight sits on draws
+    near the mean: a degenerate sample that must not pass)."""
+    kish = 1.0 / np.sum(weights**2)
+    mean = np.sum(weights * values)
+    centred = values - mean
+    variance = np.sum(weights * centred**2)
+    spread = np.sum(weights**2 * centred**2)
+    if not np.isfinite(variance) or spread <= 0 or variance <= 0:
+        return float(kish) if np.ptp(values) == 0 else 0.0
+    return float(min(variance / spread, kish))
+
+
+def judged_ess(pot: Potential, problem: Problem, x: np.ndarray, weights: np.ndarray) -> dict:
+    """The ESS of every variable that the verdict judges (population level and each
+    experiment's K_v, K_z), from the proposals carrying weight."""
+    from granular_hammer.inference.mcmc import judged_draws
+
+    keep = weights > 0
+    values = constrained(pot, problem, x[keep])
+    judged = judged_draws(values, 1)
+    return {name: weighted_ess(np.asarray(v).reshape(-1), weights[keep])
+            for name, v in judged.items()}
+
+
+def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: int,
+                      ess_target: float, proposals: int = PROPOSALS,
+                      rounds: int = ROUNDS) -> ImportanceResult:
+    """Rounds of importance sampling from the Laplace approximation ``(mode,
+    covariance)`` until one passes (see the module docstring)."""
+    import arviz as az
+
+    start = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    flips = sign_flips(pot, problem)
+    mean, cov = np.asarray(mode, dtype=float), np.asarray(covariance, dtype=float)
+    result = None
+    for round_ in range(1, rounds + 1):
+        n = proposals * 2 ** (round_ - 1)
+        x, log_q = proposal(rng, mean, cov, n, flips)
+        energy = potential_energies(pot, problem, x)
+        log_w = np.where(np.isfinite(energy), -energy - log_q, -np.inf)
+        finite = np.isfinite(log_w)
+        if finite.sum() < 10:
+            why = f"round {round_}: {int((~finite).sum())} of {n} draws invalid"
+            result = ImportanceResult(x, np.zeros(n), math.inf, {}, energy, round_,
+                                      time.perf_counter() - start, False, why, mean, cov)
+            break
+        smoothed, k = az.psislw(np.where(finite, log_w - np.max(log_w[finite]), -np.inf))
+        weights = np.exp(smoothed - np.logaddexp.reduce(smoothed[finite]))
+        weights = np.where(finite, weights, 0.0)
+        k = float(k)
+        ess = judged_ess(pot, problem, x, weights)
+        worst = min(ess, key=ess.get) if ess else ""
+        ok = k < PARETO_K_MAX and (not ess or ess[worst] >= ess_target)
+        why = "" if ok else (f"round {round_}: Pareto k-hat {k:.2f} (want < {PARETO_K_MAX})"
+                             f", min ESS {ess.get(worst, 0):.0f} ({worst}; want >= "
+                             f"{ess_target:.0f})")
+        # the weighted moments, for the next round (or NUTS's start), shrunk towards the
+        # proposal's so that a few heavy draws cannot collapse it; each symmetry group
+        # folded to the mode's sign first, or the mirror images cancel in the mean
+        folded = x.copy()
+        for flip in flips:
+            negative = flip < 0
+            lead = np.argmax(negative)
+            wrong = np.sign(folded[:, lead]) != np.sign(mean[lead] if mean[lead] else 1.0)
+            folded[np.ix_(wrong, negative)] *= -1.0
+        w_mean = weights @ folded
+        centred = folded - w_mean
+        w_cov = (centred * weights[:, None]).T @ centred
+        share = min(1.0, 1.0 / (1.0 + np.sum(weights**2) * 50.0))
+        result = ImportanceResult(x, weights, k, ess, energy, round_,
+                                  time.perf_counter() - start, ok, why, w_mean,
+                                  share * w_cov + (1.0 - share) * cov)
+        if ok:
+            break
+        if round_ < rounds:
+            mean = w_mean
+            cov = result.covariance * 1.2  # a little wider than what the draws say
+    return result
+
+
+def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np.ndarray:
+    """Indices of an importance resample, ``(chains, draws)``, with replacement."""
+    rng = np.random.default_rng(seed + 7919)
+    return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
+
+
+__all__ = ["BLOCK", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS", "ImportanceResult",
+           "importance_sample", "judged_ess", "potential_energies", "proposal", "resample",
+           "sign_flips", "weighted_ess"]

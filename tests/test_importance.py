@@ -1,0 +1,121 @@
+"""The importance path (issue 38.2): importance sampling at the Laplace approximation,
+accepted only when PSIS's k-hat and the ESS hold, equal to NUTS within its error,
+symmetric under the model's exact sign flips, and falling back to NUTS otherwise."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from granular_hammer.data.replica import replica_experiments
+from granular_hammer.data.synthetic import simulate_dataset
+from granular_hammer.inference import importance
+from granular_hammer.inference.fit import InferenceSettings, infer
+
+FAST = InferenceSettings(chains=2, progress_bar=False, chain_method="vectorized")
+
+
+def _data(n_series=6, blows=60, noise=2e-4, scatter=0.05, seed=1):
+    table = replica_experiments()
+    table = table[table["container_diameter_m"].isna()].iloc[:n_series].reset_index(drop=True)
+    return simulate_dataset(table, 6.0, 15.0, n_impacts=blows, noise_m=noise,
+                            increment_scatter=scatter, seed=seed, solver="closed_form")
+
+
+def test_weighted_ess_of_equal_and_of_one_dominant_weight():
+    rng = np.random.default_rng(0)
+    h = rng.standard_normal(1000)
+    assert importance.weighted_ess(h, np.full(1000, 1e-3)) == pytest.approx(1000, rel=1e-9)
+    w = np.full(1000, 1e-9)
+    w[3] = 1.0
+    assert importance.weighted_ess(h, w / w.sum()) < 1.01
+
+
+def test_the_sign_flips_are_exact_symmetries_of_the_potential():
+    """Every flip group leaves the model's potential unchanged, to rounding, at points
+    around the mode (data-centred hierarchy: both spreads with their eps_K column, and
+    the increment scatter)."""
+    from granular_hammer.inference.hierarchy import no_pooling
+    from granular_hammer.inference.model import Priors
+    from granular_hammer.inference.potential import potential
+    from granular_hammer.inference.problem import prepare
+    from granular_hammer.inference.settings import model_of
+
+    settings = replace(FAST, hierarchy="data-centred")
+    problem, _ = no_pooling(prepare(_data(n_series=4, blows=30)), settings, Priors())
+    pot = potential(model_of(settings, Priors(), problem), problem, 0)
+    flips = importance.sign_flips(pot, problem)
+    assert flips.shape[0] == 3  # scatter, tau_K_v with eps_K[:, 0], tau_K_z with eps_K[:, 1]
+    rng = np.random.default_rng(1)
+    x0 = np.asarray(pot.start(problem))
+    xs = x0 + 0.05 * rng.standard_normal((4, x0.size))
+    before = importance.potential_energies(pot, problem, xs)
+    for flip in flips:
+        after = importance.potential_energies(pot, problem, xs * flip)
+        np.testing.assert_allclose(after, before, rtol=1e-10, atol=1e-8)
+    # and a flip of a spread alone (without its eps column) is not a symmetry
+    alone = np.where(np.arange(x0.size) == np.flatnonzero(flips[1] < 0)[0], -1.0, 1.0)
+    assert not np.allclose(importance.potential_energies(pot, problem, xs * alone), before)
+
+
+def test_the_importance_path_equals_a_long_nuts_run():
+    """Means within 0.1 posterior sd and sds within 10 % of 4 x 1500 NUTS draws, on a
+    6 x 60 campaign with 5 % increment scatter; the path and its figures are named."""
+    data = _data()
+    idata, summary, diagnostics, problem = infer(data, replace(FAST, chains=4))
+    assert diagnostics.path == "importance" and diagnostics.ok, diagnostics.verdict()
+    assert diagnostics.pareto_k < importance.PARETO_K_MAX
+    assert idata.sample_stats.attrs["path"] == "importance"
+    assert np.isnan(summary["r_hat"]).all()
+    assert "importance sampling" in diagnostics.verdict()
+    _, long, long_diag, _ = infer(data, replace(FAST, chains=4, sampler="nuts", warmup=500,
+                                                draws=1500))
+    assert long_diag.ok and long_diag.path == "nuts"
+    for name in ("K_v", "K_z", "K_v/K_z", "increment_scatter", "sigma_m"):
+        sd = long.loc[name, "sd"]
+        assert abs(summary.loc[name, "mean"] - long.loc[name, "mean"]) < 0.1 * sd, name
+        assert summary.loc[name, "sd"] == pytest.approx(sd, rel=0.10), name
+
+
+def test_a_posterior_far_from_gaussian_falls_back_to_nuts():
+    """Three series of four blows with 1 mm photo error: the hierarchy has no mode (a
+    funnel), so there is no Laplace approximation to weigh; the fit uses NUTS and says
+    why (skipped, or not accepted with the rejected round's k-hat and ESS)."""
+    data = _data(n_series=3, blows=4, noise=1e-3, scatter=0.0, seed=3)
+    _, _, diagnostics, problem = infer(data, FAST)
+    assert diagnostics.path == "nuts"
+    assert any(note.startswith(("importance sampling skipped", "importance sampling not "
+                                "accepted")) for note in problem.notes), problem.notes
+
+
+def test_a_round_that_fails_its_checks_is_not_accepted():
+    """A proposal far too narrow (the Laplace covariance divided by 10^4) in a single
+    round: the weights are dominated by a few draws and the round is rejected; the
+    Laplace proposal with its rounds is accepted."""
+    from granular_hammer.inference.mode import laplace_start
+    from granular_hammer.inference.model import Priors
+    from granular_hammer.inference.potential import potential
+    from granular_hammer.inference.problem import prepare
+    from granular_hammer.inference.settings import model_of
+
+    settings = replace(FAST, hierarchical=False)
+    problem = prepare(_data(n_series=3, blows=30))
+    pot = potential(model_of(settings, Priors(), problem), problem, 0)
+    start = laplace_start(problem, settings)
+    narrow = importance.importance_sample(pot, problem, np.asarray(start.x),
+                                          np.asarray(start.covariance) * 1e-4, 0, 400.0,
+                                          proposals=1000, rounds=1)
+    assert not narrow.accepted and "k-hat" in narrow.why
+    # at the Laplace approximation, with the rounds that move the proposal to the draws
+    good = importance.importance_sample(pot, problem, np.asarray(start.x),
+                                        np.asarray(start.covariance), 0, 400.0)
+    assert good.accepted, good.why
+
+
+def test_sampler_nuts_forces_nuts_and_fixed_draws_mean_nuts():
+    from granular_hammer.inference.mcmc import uses_importance
+
+    assert uses_importance(InferenceSettings())
+    assert not uses_importance(InferenceSettings(sampler="nuts"))
+    assert not uses_importance(InferenceSettings(draws=500))
+    assert uses_importance(InferenceSettings(draws=500, sampler="importance"))
