@@ -111,7 +111,7 @@ def test_clean_data_sample_without_a_funnel():
 def test_draws_auto_runs_until_the_ess_target_holds():
     data = _clean_campaign(n_experiments=3, n_impacts=25, seed=2)
     settings = InferenceSettings(chains=2, warmup=150, draws="auto", ess_target=150,
-                                 max_draws=2000, hierarchical=False,
+                                 max_draws=2000, hierarchical=False, sampler="nuts",
                                  chain_method="vectorized", progress_bar=False)
     idata, table, diagnostics, _ = infer(data, settings)
     n = idata.posterior.sizes["draw"]

@@ -33,10 +33,13 @@ def no_pooling(problem: Problem, settings: InferenceSettings,
     (:func:`~granular_hammer.inference.model._data_centred`): the posterior is the
     same whatever they are, only the sampler's geometry depends on them. An
     experiment whose block is not positive definite, or a no-pooling fit that fails,
-    gets zero precision (the plain non-centred form). Also returns the fit's
+    gets zero precision (the plain non-centred form). With confined experiments and
+    one Janssen ratio, also how each centre moves with log lambda/D (``centre_slope``,
+    :func:`~granular_hammer.inference.model._centring`). Also returns the fit's
     unconstrained values (the hierarchy's mode search starts from them)."""
     n_exp = problem.depth.shape[0]
-    plain = replace(problem, centre=None, centre_precision=None)
+    plain = replace(problem, centre=None, centre_precision=None, centre_slope=None,
+                    centre_log_ratio=None)
     model = bound_model(priors, "none", settings.lambda_mode,
                         solver_for(settings, plain), settings.noise, True,
                         settings.include_weight)
@@ -47,7 +50,8 @@ def no_pooling(problem: Problem, settings: InferenceSettings,
     rows = np.stack([np.asarray(index[sites.LOG_K_V_EXPERIMENT], dtype=int),
                      np.asarray(index[sites.LOG_K_Z_EXPERIMENT], dtype=int)], axis=1)
     hessian = np.asarray(hessian)
-    precision = hessian[rows[:, :, None], rows[:, None, :]]  # (n_exp, 2, 2)
+    block = hessian[rows[:, :, None], rows[:, None, :]]  # (n_exp, 2, 2), prior included
+    precision = block
     precision = precision - np.diag([1.0 / priors.log_inertial[1] ** 2,
                                      1.0 / priors.log_friction[1] ** 2])
     centre = np.stack([np.asarray(values[sites.LOG_K_V_EXPERIMENT]),
@@ -56,7 +60,19 @@ def no_pooling(problem: Problem, settings: InferenceSettings,
     ok &= np.all(np.linalg.eigvalsh(np.where(ok[:, None, None], precision, 1.0)) > 0, axis=1)
     precision = np.where(ok[:, None, None], precision, 0.0)
     centre = np.where(ok[:, None], centre, 0.0)
-    return replace(problem, centre=centre, centre_precision=precision), values
+    slope = log_ratio = None
+    if sites.LAMBDA_OVER_D in index and np.all(ok):
+        # the conditional mode of each series' (log K_v, log K_z) given log lambda/D in
+        # the no-pooling posterior: -H_ee^-1 H_e,lambda, so that the centres follow the
+        # ratio (zero for an open bed: lambda does not enter its likelihood)
+        column = int(np.asarray(index[sites.LAMBDA_OVER_D]))
+        cross = hessian[rows, column]  # (n_exp, 2)
+        slope = -np.linalg.solve(block, cross[..., None])[..., 0]
+        log_ratio = np.asarray(x)[column]
+        if not np.all(np.isfinite(slope)):
+            slope = log_ratio = None
+    return replace(problem, centre=centre, centre_precision=precision, centre_slope=slope,
+                   centre_log_ratio=log_ratio), values
 
 
 def choose_parameterisation(centred: Problem, hierarchy: str = "auto",

@@ -64,7 +64,8 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
         # the model samples the data-centred form exactly when the problem carries
         # centring constants: set them (or drop them) here, and say which
         if settings.hierarchy == "classic":
-            problem = replace(problem, centre=None, centre_precision=None)
+            problem = replace(problem, centre=None, centre_precision=None,
+                              centre_slope=None, centre_log_ratio=None)
             use, why = "classic", "requested"
         elif problem.centre is not None:
             use, why = "data-centred", "centring constants given"

@@ -112,12 +112,20 @@ def _signed_scale(name: str, signed_name: str, scale: float):
     return signed
 
 
-def _centring(problem: Problem, n_exp: int):
+def _centring(problem: Problem, n_exp: int, log_ratio=None):
     """Per-experiment centres ``(n_exp, 2)`` and precisions ``(n_exp, 2, 2)`` of log
     (K_v, K_z), estimated once per fit by
-    :func:`~granular_hammer.inference.fit.series_centres` (zero precision: the
-    plain non-centred form)."""
-    return jnp.asarray(problem.centre), jnp.asarray(problem.centre_precision)
+    :func:`~granular_hammer.inference.hierarchy.series_centres` (zero precision: the
+    plain non-centred form). Where the problem carries a slope and ``log_ratio`` (log
+    lambda/D) is sampled, each centre follows it linearly: a confined series' own
+    (K_v, K_z) moves with the Janssen length (their posterior correlation is about
+    0.96), so a centre fixed at the no-pooling ratio goes stale as the ratio moves. Any
+    function of the other parameters is an exact change of variables here."""
+    centre = jnp.asarray(problem.centre)
+    if problem.centre_slope is not None and log_ratio is not None:
+        centre = centre + jnp.asarray(problem.centre_slope) * (
+            log_ratio - jnp.asarray(problem.centre_log_ratio))
+    return centre, jnp.asarray(problem.centre_precision)
 
 
 def _inverse_2x2(m):
@@ -207,6 +215,21 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
         log_kz_j = numpyro.sample(sites.LOG_K_Z_JANSSEN, dist.Normal(*priors.log_friction))
         numpyro.deterministic(sites.K_Z_JANSSEN, jnp.exp(log_kz_j))
         log_kz_mu = jnp.where(problem.confined, log_kz_j, log_kz)
+    lam_e, log_ratio = jnp.ones(n_exp), None
+    if problem.any_confined:
+        big_d = jnp.asarray(problem.containers)
+        if lambda_mode == "janssen":
+            ratio = numpyro.sample(sites.LAMBDA_OVER_D, dist.LogNormal(*priors.log_janssen_ratio))
+            log_ratio = jnp.log(ratio)
+            lam_c = numpyro.deterministic(sites.LAMBDA, ratio * big_d)
+        elif lambda_mode == "free":
+            with numpyro.plate("container", len(problem.containers)):
+                lam_c = numpyro.sample(sites.LAMBDA, dist.LogNormal(
+                    jnp.log(math.exp(priors.log_janssen_ratio[0]) * big_d),
+                    priors.log_janssen_ratio[1]))
+        else:
+            raise ValueError(f"unknown lambda_mode {lambda_mode!r}; use janssen or free")
+        lam_e = jnp.where(problem.confined, lam_c[jnp.maximum(problem.container_index, 0)], 1.0)
     if pooling == "none":
         # No pooling: each experiment's prefactors on their own, under the population
         # priors (used once per fit, for the centring constants of the hierarchy).
@@ -222,7 +245,7 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
         # against what one series pins down, centred where it is large.
         tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
         tau_z = _signed_scale(sites.TAU_K_Z, sites.TAU_K_Z_SIGNED, priors.spread)
-        centre, precision = _centring(problem, n_exp)
+        centre, precision = _centring(problem, n_exp, log_ratio)
         with numpyro.plate("experiment", n_exp):
             mu = jnp.stack(jnp.broadcast_arrays(log_kv, log_kz_mu), axis=-1)
             log_k_e = _data_centred(sites.EPS_K, mu, (tau_v, tau_z), centre, precision)
@@ -244,20 +267,6 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
         kz_e = jnp.broadcast_to(jnp.exp(log_kz_mu), (n_exp,))
     numpyro.deterministic(sites.K_V_EXPERIMENT, kv_e)
     numpyro.deterministic(sites.K_Z_EXPERIMENT, kz_e)
-    lam_e = jnp.ones(n_exp)
-    if problem.any_confined:
-        big_d = jnp.asarray(problem.containers)
-        if lambda_mode == "janssen":
-            ratio = numpyro.sample(sites.LAMBDA_OVER_D, dist.LogNormal(*priors.log_janssen_ratio))
-            lam_c = numpyro.deterministic(sites.LAMBDA, ratio * big_d)
-        elif lambda_mode == "free":
-            with numpyro.plate("container", len(problem.containers)):
-                lam_c = numpyro.sample(sites.LAMBDA, dist.LogNormal(
-                    jnp.log(math.exp(priors.log_janssen_ratio[0]) * big_d),
-                    priors.log_janssen_ratio[1]))
-        else:
-            raise ValueError(f"unknown lambda_mode {lambda_mode!r}; use janssen or free")
-        lam_e = jnp.where(problem.confined, lam_c[jnp.maximum(problem.container_index, 0)], 1.0)
     experiments = problem.experiments
     numpyro.deterministic(sites.CROSSOVER_DEPTH, experiments.crossover_depth(kv_e, kz_e))
     numpyro.deterministic(sites.CROSSOVER_IMPACTS, experiments.crossover_impacts(kv_e, kz_e))

@@ -61,7 +61,11 @@ class Problem:
         centre, centre_precision: per experiment, where one series on its own puts log
             (K_v, K_z) ``(experiments, 2)`` and the precision of that ``(experiments, 2,
             2)``; they shape the hierarchy's
-            parameterisation, not the model (``None``: non-centred). Set by
+            parameterisation, not the model (``None``: non-centred);
+            ``centre_slope`` ``(experiments, 2)``: how the centre moves with log lambda/D
+            (the no-pooling fit's conditional, so that the centres follow the shared
+            Janssen ratio: ``None`` where no experiment is confined) and
+            ``centre_log_ratio`` the log lambda/D at which ``centre`` holds. Set by
             :func:`~granular_hammer.inference.fit.run_mcmc`.
     """
 
@@ -82,6 +86,8 @@ class Problem:
     laws_used: tuple[str, ...] = (LATERAL.name,)
     centre: np.ndarray | None = None
     centre_precision: np.ndarray | None = None
+    centre_slope: np.ndarray | None = None
+    centre_log_ratio: np.ndarray | None = None
 
     @property
     def confined(self):
@@ -112,7 +118,7 @@ class Problem:
 
 
 _LEAVES = ("experiments", "depth", "mask", "law", "container_index", "containers",
-           "confinement", "centre", "centre_precision")
+           "confinement", "centre", "centre_precision", "centre_slope", "centre_log_ratio")
 
 
 def _flatten(problem: Problem):
@@ -123,11 +129,12 @@ def _flatten(problem: Problem):
 
 def _unflatten(static, children) -> Problem:
     n_impacts, any_confined, law_parameters, open_law, laws_used = static
-    *arrays, centre, centre_precision = children
+    *arrays, centre, centre_precision, centre_slope, centre_log_ratio = children
     return Problem(*arrays, n_impacts=n_impacts, experiment_ids=None, model=None,
                    any_confined=any_confined, law_parameters=law_parameters,
                    open_law=open_law, laws_used=laws_used, centre=centre,
-                   centre_precision=centre_precision)
+                   centre_precision=centre_precision, centre_slope=centre_slope,
+                   centre_log_ratio=centre_log_ratio)
 
 
 jax.tree_util.register_pytree_node(Problem, _flatten, _unflatten)
