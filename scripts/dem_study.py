@@ -5,6 +5,8 @@ rigid-limit extrapolation. Writes study.json, study.md and depths.csv.
 
     .venv/bin/python scripts/dem_study.py data/dem/stiffness \
         --control tube40_k012000,tube40_k012000_resettled
+    .venv/bin/python scripts/dem_study.py data/dem/stiffness \
+        --pattern "tube40_k[01][49][28]000" --tag _stiffest   # 48000 and 192000 only
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ def main() -> None:
     parser.add_argument("--control", default=None,
                         help="two folders at the same stiffness, comma separated")
     parser.add_argument("--blows", type=int, default=None, help="common blows (default: all)")
+    parser.add_argument("--tag", default="", help="written as study<TAG>.json/.md (and "
+                        "depths<TAG>.csv), e.g. _stiffest for a pair read apart")
     args = parser.parse_args()
     folders = sorted(p for p in args.study.glob(args.pattern)
                      if (p / "experiments.csv").exists())
@@ -34,10 +38,11 @@ def main() -> None:
     result = convergence.verdict(table, control)
     result["control"] = list(control) if control else None
     result["folders"] = table.to_dict(orient="records")
-    (args.study / "study.json").write_text(json.dumps(result, indent=2) + "\n")
+    (args.study / f"study{args.tag}.json").write_text(json.dumps(result, indent=2) + "\n")
     text = convergence.study_markdown(table)
-    (args.study / "study.md").write_text(text + "\n")
-    convergence.depth_table(folders).to_csv(args.study / "depths.csv", float_format="%.9g")
+    (args.study / f"study{args.tag}.md").write_text(text + "\n")
+    convergence.depth_table(folders).to_csv(args.study / f"depths{args.tag}.csv",
+                                            float_format="%.9g")
     print(text)
     print({k: v for k, v in result.items() if k != "folders"})
 

@@ -158,9 +158,14 @@ def importance_fit(pot: Potential, problem: Problem, start, settings: InferenceS
                  f"Pareto k-hat {result.pareto_k:.2f}, min ESS {result.min_ess:.0f}, "
                  f"{result.seconds:.1f} s" + ("" if result.accepted else ": not accepted"))
     if not result.accepted:
-        # what the rounds learned is a better whitening than the Laplace one where the
-        # weights are not dominated by a few draws
-        learned = result.covariance if result.pareto_k < 1.0 else None
+        # what the rounds learned replaces the Laplace whitening only where PSIS trusts
+        # the weights (k-hat < 0.7: the ESS fell short, not the weights). On 4 clean
+        # tubes (2026-12-22) NUTS took 133 leapfrog steps per iteration whitened by the
+        # Laplace covariance, 28-32 by the rounds' (k-hat 0.66), 133 by a round's at
+        # k-hat 0.93
+        from granular_hammer.inference.importance import PARETO_K_MAX
+
+        learned = result.covariance if result.pareto_k < PARETO_K_MAX else None
         return None, learned, result.why
     per_chain = IMPORTANCE_DRAWS if settings.draws == "auto" else int(settings.draws)
     index = resample(result, settings.chains, per_chain, settings.seed)
