@@ -1,9 +1,10 @@
 """Run each test file in a pytest process of its own, a few files at a time.
 
-Used by ``scripts/test.sh`` (the README's test command) and ``.ci/run``. One process
-per file: a single process compiling the whole suite's programs has crashed inside
-XLA's compiler (2026-12-15: SIGSEGV or SIGABRT after a few hundred compilations);
-every file alone passes. Files run side by side because most of a file's time is
+Used by ``scripts/test.sh`` (the README's test command) and ``.ci/run``, for speed:
+the suite also passes in one process (``python -m pytest``; the crash inside XLA that
+once stopped it was the kernel's limit on memory maps, which every fit now keeps
+clear of: ``granular_hammer.caches.relieve_memory_maps``). Files run side by side
+because most of a file's time is
 tracing and compiling, which uses one core: on a 2-core machine (2026-12-17) the
 default suite took 767 s two files at a time against 1048 s one after another (the
 sampling tests use both cores, so not half). Each file's output is printed
@@ -29,7 +30,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 # Started first (measured 2026-12-17, one core each): the files that take longest,
 # so that no long file starts last and runs alone.
-LONGEST_FIRST = ("test_inference.py", "test_population.py", "test_law_inference.py",
+LONGEST_FIRST = ("test_inference.py", "test_population.py", "test_importance.py",
+                 "test_law_inference.py", "test_new_law.py",
                  "test_gradients.py", "test_laws.py", "test_hierarchy.py", "test_design.py",
                  "test_compare.py", "test_phenomenology.py", "test_process_noise.py",
                  "test_sharding.py", "test_notebooks.py", "test_holdout.py", "test_model.py",
