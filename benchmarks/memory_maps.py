@@ -4,15 +4,16 @@ Every program XLA compiles for the CPU lives in memory maps of its own (code, da
 its constants) until the executable is freed, and the kernel refuses a process more
 than ``vm.max_map_count`` maps (65530 by default). A session that keeps thousands of
 compiled programs alive (JAX's jit caches, numpyro's, the package's) runs into that
-limit, and then XLA's compiler cannot map code or start a thread: it aborts
-(``Check failed ... pthread_create() failed``, SIGABRT) or segfaults, instead of raising.
+limit, and then XLA's compiler cannot map code or start a thread: it segfaults
+(``LLVM compilation error: Cannot allocate memory``, SIGSEGV) or aborts (``Check failed
+... pthread_create() failed``, SIGABRT) instead of raising; jax 0.10.2 and 0.4.38 alike.
 
-    python benchmarks/memory_maps.py reproduce   # fill the maps, then compile: XLA aborts
+    python benchmarks/memory_maps.py reproduce   # fill the maps, then compile: SIGSEGV
     python benchmarks/memory_maps.py fits [N]    # maps held after each of N fits,
                                                  # kept, then cleared after each
 
-``reproduce`` exits with the child's signal; ``fits`` prints, per fit, the maps the
-process holds and the growth per fit.
+``reproduce`` prints the child's last lines and its exit status; ``fits`` prints, per
+fit, the maps the process holds and the growth per fit.
 """
 
 from __future__ import annotations
@@ -34,11 +35,13 @@ def map_limit() -> int:
         return int(f.read())
 
 
-def fill_and_compile(headroom: int = 20) -> None:
-    """Hold anonymous maps until ``headroom`` are left, then compile a JAX program."""
+def fill_and_compile(headroom: int = 2) -> None:
+    """Compile one program (so that JAX, XLA and its client are loaded), hold anonymous
+    maps until ``headroom`` are left, then compile another."""
     import jax
     import jax.numpy as jnp
 
+    jax.jit(lambda x: x + 1.0)(jnp.ones(3)).block_until_ready()  # JAX and XLA loaded
     limit, held, k = map_limit(), [], 0
     now = maps()
     while now < limit - headroom:
