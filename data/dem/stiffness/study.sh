@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The stiffness convergence study (issue 37.3): the 40 mm tube (d/D = 0.40, h = 6 cm) at
 # k_n = 12000, 48000 and 192000 N/m (16x), the same pour settled again at each, no drag.
-# Two lanes, one core each: the stiffest alone (the longest), and 48000, 12000 and the
-# control (the 12000 N/m pour settled again at 12000, tube40_k012000_resettled.toml);
+# Two lanes, one core each: the stiffest (the longest) then the control (the 12000 N/m
+# pour settled again at 12000, tube40_k012000_resettled.toml), and 48000 then 12000;
 # both run under `nice`, so that work in the foreground takes a core first. The
 # 12000 N/m pour is kept as beds/tube40_k012000.restart.gz (gitignored): the other
 # beds are that pour settled again.
@@ -27,13 +27,15 @@ lane() {  # spec stems, one after the other
   done
 }
 
-keep_pour() {  # pour the 12000 N/m bed (and its first blows), keep it for the others
-  local pour=$here/beds/tube40_k012000.restart.gz
+keep_pour() {  # the 12000 N/m pour, kept for the control (the other beds are it re-settled)
+  # A fresh machine pours it again in a scratch campaign (one blow; the pour is
+  # deterministic: made again on 2026-12-22 it was the same to every digit).
+  local pour=$here/beds/tube40_k012000.restart.gz scratch=$here/beds/pour_k012000
   if [ ! -e "$pour" ]; then
-    "$gh" dem "$here/tube40_k012000.toml" --out "$here/tube40_k012000" --max-blows 2 \
+    "$gh" dem "$here/tube40_k012000.toml" --out "$scratch" --max-blows 1 \
       || echo "keep_pour: exited with $?"
-    mkdir -p "$here/beds"
-    cp "$here/tube40_k012000/state/beds/tube40.restart.gz" "$pour"
+    cp "$scratch/state/beds/tube40.restart.gz" "$pour" || echo "keep_pour: no pour to keep"
+    cp "$scratch/state/beds/tube40.json" "${pour%.restart.gz}.json"
   fi
 }
 
@@ -52,11 +54,14 @@ commit() {  # message, paths...
   echo "commit failed: $message"
 }
 
-nice -n 10 bash -c "$(declare -f lane); gh=$gh here=$here; lane tube40_k192000" \
-  > "$here/lane_k192000.log" 2>&1 &
+# lane A: the stiffest, then the control once the kept pour exists; lane B: the pour
+# kept, 48000, 12000 (a finished series returns at once)
+nice -n 10 bash -c "$(declare -f lane); gh=$gh here=$here; lane tube40_k192000;
+  until [ -e $here/beds/tube40_k012000.json ]; do sleep 30; done;
+  lane tube40_k012000_resettled" > "$here/lane_k192000.log" 2>&1 &
 a=$!
-nice -n 10 bash -c "$(declare -f lane keep_pour); gh=$gh here=$here; keep_pour; lane tube40_k048000 tube40_k012000 tube40_k012000_resettled" \
-  > "$here/lane_k048000_k012000.log" 2>&1 &
+nice -n 10 bash -c "$(declare -f lane keep_pour); gh=$gh here=$here; keep_pour;
+  lane tube40_k048000 tube40_k012000" > "$here/lane_k048000_k012000.log" 2>&1 &
 b=$!
 committed_checkpoints=0
 while kill -0 "$a" 2>/dev/null || kill -0 "$b" 2>/dev/null; do
