@@ -10,8 +10,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "src" / "granular_hammer"
 MAX_LINES = 450
 # each layer may import those before it (and itself), never those after it
-LAYERS = ["paper", "units", "choices", "precision", "caches", "devices", "compile_cache",
-          "physics", "data", "inference", "analysis", "dem", "viz", "cli"]
+LAYERS = ["paper", "units", "law_table", "choices", "precision", "caches", "devices",
+          "compile_cache", "physics", "data", "inference", "analysis", "dem", "viz", "cli"]
 
 
 def _modules():

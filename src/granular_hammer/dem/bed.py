@@ -13,7 +13,7 @@ import numpy as np
 from granular_hammer.dem.lammps import (
     GRAIN,
     GRAVITY,
-    bed_centre,
+    axis_offsets,
     box_commands,
     common_setup,
     contact_args,
@@ -21,6 +21,7 @@ from granular_hammer.dem.lammps import (
     read_restart,
     settle,
     sphere_arrays,
+    start_session,
     walls,
 )
 from granular_hammer.dem.spec import Bed, Material
@@ -77,11 +78,7 @@ def packing_near_impactor(x, r, kind, bed: Bed, surface: float, tip_depth: float
     (``far`` in a narrow tube)."""
     grain = kind == GRAIN
     x, r = x[grain], r[grain]
-    cx, cy = bed_centre(bed)
-    dx, dy = x[:, 0] - cx, x[:, 1] - cy
-    if bed.shape == "periodic":
-        w = bed.width_m
-        dx, dy = (dx + w / 2) % w - w / 2, (dy + w / 2) % w - w / 2
+    dx, dy = axis_offsets(x, bed)
     rho, depth = np.hypot(dx, dy), surface - x[:, 2]
     volume = 4.0 / 3.0 * math.pi * r**3
     d_g = 2.0 * float(np.mean(r))
@@ -209,11 +206,7 @@ def pour_start(material: Material, bed: Bed, mean_volume: float, log, threads):
     top = fill_top + 2 * d_max
     lmp = new_instance(log, threads)
     try:
-        lmp.command("units si")
-        lmp.command("atom_style sphere")
-        lmp.command("atom_modify map array")
-        lmp.command("newton off")
-        lmp.command("comm_modify vel yes")
+        start_session(lmp)
         boundary, box = box_commands(bed, material, top)
         lmp.command(boundary)
         lmp.command(box)

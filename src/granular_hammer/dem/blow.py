@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granular_hammer.dem.lammps import GRAIN, GRAVITY, IMPACTOR, bed_centre, sphere_arrays
+from granular_hammer.dem.lammps import GRAIN, GRAVITY, IMPACTOR, axis_offsets, sphere_arrays
 from granular_hammer.dem.spec import Campaign, Series
 
 STILL_WINDOW = 5e-3
@@ -246,14 +246,8 @@ def surface_near_and_far(lmp, campaign: Campaign, series: Series, state: dict):
     x, r, kind = sphere_arrays(lmp)
     grain = kind == GRAIN
     x, r = x[grain], r[grain]
-    cx, cy = bed_centre(bed)
-    dx, dy = x[:, 0] - cx, x[:, 1] - cy
-    if bed.shape == "periodic":
-        w = bed.width_m
-        dx, dy = (dx + w / 2) % w - w / 2, (dy + w / 2) % w - w / 2
-        wall = math.inf
-    else:
-        wall = 0.5 * bed.width_m - 2 * d_g
+    dx, dy = axis_offsets(x, bed)
+    wall = math.inf if bed.shape == "periodic" else 0.5 * bed.width_m - 2 * d_g
     rho = np.hypot(dx, dy)
     a = 0.5 * series.impactor_diameter_m
     return (_cell_median_top(dx, dy, x[:, 2] + r, (rho >= a + d_g) & (rho < a + 3 * d_g),

@@ -18,6 +18,7 @@ from granular_hammer.dem.lammps import (
     new_instance,
     settle,
     sphere_arrays,
+    start_session,
 )
 from granular_hammer.dem.series import open_restart
 from granular_hammer.dem.spec import Bed, Material
@@ -81,8 +82,8 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
     top = height + 4 * d_max
     lmp = new_instance(None, threads)
     try:
-        for line in ("units si", "atom_style sphere", "atom_modify map array", "newton off",
-                     "comm_modify vel yes", "boundary fm p fm",
+        start_session(lmp)
+        for line in ("boundary fm p fm",
                      f"region box block 0 {length} 0 {depth} 0 {top}", "create_box 2 box",
                      f"lattice sc {spacing:.8g}",
                      f"region floor block {0.5 * spacing} {length - 0.5 * spacing} 0 {depth} "

@@ -95,6 +95,26 @@ def bed_centre(bed: Bed) -> tuple[float, float]:
     return (0.5 * bed.width_m, 0.5 * bed.width_m) if bed.shape == "periodic" else (0.0, 0.0)
 
 
+def axis_offsets(x, bed: Bed):
+    """Lateral offsets ``(dx, dy)`` of the centres ``x`` from the impactor's axis, the
+    nearest periodic image in a periodic bed."""
+    cx, cy = bed_centre(bed)
+    dx, dy = x[:, 0] - cx, x[:, 1] - cy
+    if bed.shape == "periodic":
+        w = bed.width_m
+        dx, dy = (dx + w / 2) % w - w / 2, (dy + w / 2) % w - w / 2
+    return dx, dy
+
+
+def start_session(lmp) -> None:
+    """The commands every session of the package opens with: SI units, finite-size
+    spheres addressed by id, no Newton's third law across processes, velocities
+    communicated (granular contacts need them)."""
+    for command in ("units si", "atom_style sphere", "atom_modify map array", "newton off",
+                    "comm_modify vel yes"):
+        lmp.command(command)
+
+
 def sphere_arrays(lmp):
     """Centres, radii and types of the spheres this process holds: ``(x, r, type)``."""
     x = np.array(lmp.numpy.extract_atom("x"), copy=True)
@@ -146,7 +166,8 @@ def settle(lmp, material: Material, chunk_s: float, max_s: float, threshold: flo
     return elapsed
 
 
-__all__ = ["GRAIN", "GRAVITY", "IMPACTOR", "DemUnavailable", "bed_centre", "box_commands",
+__all__ = ["GRAIN", "GRAVITY", "IMPACTOR", "DemUnavailable", "axis_offsets", "bed_centre",
+           "box_commands",
            "common_setup", "contact_args", "engine_version", "kinetic_energy_per_grain",
            "load_lammps", "new_instance", "read_bodies", "read_restart", "settle",
-           "sphere_arrays", "walls"]
+           "sphere_arrays", "start_session", "walls"]

@@ -20,6 +20,7 @@ from granular_hammer.dem.lammps import (
     new_instance,
     read_restart,
     settle,
+    start_session,
 )
 from granular_hammer.dem.spec import Bed, Campaign, Material, Series
 
@@ -165,11 +166,7 @@ def open_compact(campaign: Campaign, series: Series, path: Path, state: SeriesSt
     arrays = checkpoint.load(path)
     lmp = new_instance(log, threads)
     try:
-        lmp.command("units si")
-        lmp.command("atom_style sphere")
-        lmp.command("atom_modify map array")
-        lmp.command("newton off")
-        lmp.command("comm_modify vel yes")
+        start_session(lmp)
         boundary, box = box_commands(bed, material, state["box_top_m"])
         lmp.command(boundary)
         lmp.command(box)

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from granular_hammer.law_table import PARAMETERS
 from granular_hammer.paper import CONFINED_ABOVE, GRAVITY
 from granular_hammer.physics.array_types import Array, ScalarLike
 
@@ -137,8 +138,6 @@ class Prefactors(eqx.Module):
 
     def __init__(self, inertial, friction, janssen_length=math.inf, law_parameters=None,
                  **named):
-        from granular_hammer.law_table import PARAMETERS
-
         values = dict(law_parameters or {})
         overlap = set(values) & set(named)
         if overlap:
@@ -152,8 +151,6 @@ class Prefactors(eqx.Module):
         self.law_parameters = values
 
     def __check_init__(self):
-        from granular_hammer.law_table import PARAMETERS
-
         _check_positive("inertial (K_v)", self.inertial)
         if _concrete(self.friction) and bool(np.any(~(np.asarray(self.friction) >= 0))):
             raise ValueError(f"friction (K_z) must be >= 0, got {self.friction}")
@@ -168,8 +165,6 @@ class Prefactors(eqx.Module):
 
     def parameter(self, name: str):
         """The law parameter ``name``: its value, or its neutral value where absent."""
-        from granular_hammer.law_table import PARAMETERS
-
         value = self.law_parameters.get(name)
         return PARAMETERS[name].neutral if value is None else value
 
