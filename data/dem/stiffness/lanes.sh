@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Runs the stiffness study's series (issue 37.3) in lanes, one core each, under `nice`
+# (work in the foreground takes a core first), resumable like any campaign (restart
+# files here, compact checkpoints in git), committing as it goes.
+#
+#   nohup data/dem/stiffness/lanes.sh [--after PID] CHECKPOINTS_AT LANE... > lanes.log 2>&1 &
+#
+# A LANE is spec stems joined by commas, run one after the other (a finished series
+# returns at once), e.g. tube40_k384000 or tube40_k048000,tube40_k012000. --after PID:
+# start once that process has ended (another run of the study). Every series but the
+# pour's own settles the 12000 N/m pour again (resettle_from); where the pour is missing
+# (a fresh machine) it is poured again first, in a scratch campaign of one blow (about
+# 4 minutes; the pour is deterministic: made again on 2026-12-22 it was the same to
+# every digit). Every 10 minutes the small files (states, data sets, provenance, the
+# beds' JSON) are committed; the compact checkpoints (about 1 MB a series) once, at
+# CHECKPOINTS_AT (anything `date -d` reads), the lanes' own series only, so that a
+# later session resumes each series from there (at most one such commit per series
+# and session).
+set -uo pipefail
+cd "$(dirname "$0")/../../.."
+export OMP_NUM_THREADS=1
+here=data/dem/stiffness
+gh=.venv/bin/granular-hammer
+if [ "${1:-}" = "--after" ]; then
+  while kill -0 "$2" 2>/dev/null; do sleep 30; done
+  shift 2
+fi
+checkpoints_at=$(date -d "$1" +%s)
+shift
+
+keep_pour() {
+  local pour=$here/beds/tube40_k012000.restart.gz scratch=$here/beds/pour_k012000
+  if [ ! -e "$pour" ]; then
+    nice -n 10 "$gh" dem "$here/tube40_k012000.toml" --out "$scratch" --max-blows 1 \
+      || echo "keep_pour: exited with $?"
+    cp "$scratch/state/beds/tube40.restart.gz" "$pour" || echo "keep_pour: no pour to keep"
+    cp "$scratch/state/beds/tube40.json" "${pour%.restart.gz}.json"
+  fi
+}
+
+lane() {  # comma-separated spec stems, one after the other
+  local stem
+  for stem in ${1//,/ }; do
+    "$gh" dem "$here/$stem.toml" --out "$here/$stem" || echo "lane: $stem exited with $?"
+  done
+}
+
+small_files() {
+  git ls-files --others --modified --exclude-standard -- "$here" \
+    | grep -E '(state\.json|experiments\.csv|impacts\.csv|provenance\.json|beds/[^/]*\.json)$'
+}
+
+commit() {  # message, paths...
+  local message=$1; shift
+  [ "$#" -gt 0 ] || return 0
+  for try in 1 2 3 4 5; do
+    if git add -- "$@" && git commit -q -m "$message" -- "$@"; then return 0; fi
+    sleep 7  # another commit held the index
+  done
+  echo "commit failed: $message"
+}
+
+keep_pour
+pids=() folders=()  # the lanes' own series: their checkpoints only, one commit a session
+for spec in "$@"; do
+  for stem in ${spec//,/ }; do folders+=("$here/$stem"); done
+  nice -n 10 bash -c "$(declare -f lane); gh=$gh here=$here; lane $spec" \
+    > "$here/lane_${spec//,/_}.log" 2>&1 &
+  pids+=("$!")
+done
+running() { local p; for p in "${pids[@]}"; do kill -0 "$p" 2>/dev/null && return 0; done; return 1; }
+committed_checkpoints=0
+while running; do
+  sleep 600
+  mapfile -t files < <(small_files)
+  commit "DEM stiffness study (issue 37): progress $(date -u +%H:%M) UTC" "${files[@]}"
+  if [ "$committed_checkpoints" = 0 ] && [ "$(date +%s)" -ge "$checkpoints_at" ]; then
+    mapfile -t files < <(git ls-files --others --deleted --modified --exclude-standard \
+                         -- "${folders[@]}" | grep -E '\.compact\.npz$')
+    commit "DEM stiffness study (issue 37): compact checkpoints to resume from" "${files[@]}"
+    committed_checkpoints=1
+  fi
+done
+mapfile -t files < <(small_files)
+commit "DEM stiffness study (issue 37): lanes ended $(date -u +%H:%M) UTC" "${files[@]}"
+echo "lanes: all ended"
