@@ -48,7 +48,7 @@ REGIMES = {"zero": (0.0, 0.0), "small": (0.03, 0.03), "large": (0.15, 0.15),
 
 def campaign(preparation: float, scatter: float, n_experiments: int = 12,
              n_impacts: int = 100, seed: int = 0, kv: float = 4.5, kz: float = 11.0,
-             confined: bool = False):
+             confined: bool = False, scatter_convention: str = "median-one"):
     table = replica_experiments()
     lam = None
     if confined:  # four tubes, d/D 0.30-0.40, lambda = 0.25 D
@@ -67,7 +67,7 @@ def campaign(preparation: float, scatter: float, n_experiments: int = 12,
     kz_e = kz * np.exp(preparation * rng.standard_normal(n_experiments))
     data = simulate_dataset(table, kv_e, kz_e, janssen_length=lam, n_impacts=n_impacts,
                             noise_m=3e-4, increment_scatter=scatter, seed=seed,
-                            solver="closed_form")
+                            solver="closed_form", scatter_convention=scatter_convention)
     impacts = data.impacts.copy()
     impacts["depth_m"] = np.round(impacts["depth_m"] * 1e4) / 1e4  # photos to 0.1 mm
     return Dataset(data.experiments, impacts, f"regime p{preparation} s{scatter}")

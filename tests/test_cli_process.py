@@ -153,12 +153,12 @@ def test_one_clear_caches_empties_every_registered_cache():
         problem = prepare(dataset, "auto", "lateral")
         settings = InferenceSettings(hierarchical=False)
         bound = model_of(settings, model.Priors(), problem)
-        first = potential(bound, problem, 0)
-        assert potential(bound, problem, 0) is first
+        first = potential(bound, problem)
+        assert potential(bound, problem) is first
         assert model_of(settings, model.Priors(), problem) is bound
         gh.clear_caches()
         assert model_of(settings, model.Priors(), problem) is not bound
-        assert potential(bound, problem, 0) is not first
+        assert potential(bound, problem) is not first
         print("cleared")
     """
     done = _run(script, timeout=300)

@@ -166,4 +166,31 @@ def test_comparison_names_the_fits_not_to_trust():
     clean = _totals([700.0, 740.0], [6.0, 0.0], [350.0, 380.0])
     clean["max_r_hat"], clean["divergences"] = [1.004, 1.006], [0, 0]
     assert "not to trust" not in comparison_markdown(per, clean, 0.5)
+    # the importance path: R-hat is NaN by construction and says nothing; its own
+    # checks (k-hat, ESS) decide
+    weighed = _totals([700.0, 740.0], [6.0, 0.0], [350.0, 380.0])
+    weighed["path"], weighed["ok"], weighed["pareto_k_importance"] = (
+        ["importance", "importance"], [True, False], [0.41, 0.83])
+    weighed["max_r_hat"], weighed["divergences"] = [np.nan, np.nan], [0, 0]
+    page = comparison_markdown(per, weighed, 0.5)
+    assert "`unbounded`" not in page.split("**Fits not to trust**")[1]
+    assert ("- `confined`: its fit has importance weights that fail their checks (Pareto "
+            "k-hat 0.83)") in page
+
+
+def test_every_fitting_command_takes_the_default_path():
+    """compare and holdout fit on the default path with its convergence rule (draws
+    until converged, importance sampling where it holds), not a fixed 500 + 500 of NUTS
+    (issue 38.4: a compare of three laws took 12 min 50 s)."""
+    from granular_hammer.cli.parser import build_parser
+    from granular_hammer.inference.fit import InferenceSettings
+
+    default = InferenceSettings()
+    parser = build_parser()
+    for argv in (["compare", "--out", "x"], ["holdout", "--out", "x"],
+                 ["infer", "--out", "x"]):
+        args = parser.parse_args(argv)
+        assert (args.chains, args.warmup, args.draws, args.sampler, args.max_draws) == (
+            default.chains, default.warmup, default.draws, default.sampler,
+            default.max_draws), argv
 

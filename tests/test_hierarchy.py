@@ -152,7 +152,7 @@ def test_mode_search_converges_on_many_clean_series():
     problem = prepare(_regime_campaign())
     model = bound_model(Priors(), "none", settings.lambda_mode,
                         solver_for(settings, problem), settings.noise, True, False)
-    pot = _potential(model, problem, 0)
+    pot = _potential(model, problem)
     x, hessian, converged = _mode_and_hessian(pot, problem)
     assert converged
     gradient = np.asarray(pot.value_and_grad(problem, x)[1])
@@ -214,7 +214,7 @@ def test_hierarchy_s_mode_search_starts_from_the_no_pooling_fit_for_any_seed():
         centred, separate = no_pooling(problem, settings)
         start = laplace_start(centred, settings, separate=separate)
         assert start.converged, seed
-        pot = potential(model_of(settings, Priors(), centred), centred, seed)
+        pot = potential(model_of(settings, Priors(), centred), centred)
         energies.append(float(pot.energy(centred, start.x)))
         kv = np.asarray(pot.constrain_all(centred, jnp.stack([start.x]))[sites.K_V_EXPERIMENT])
         np.testing.assert_allclose(kv, 4.5, rtol=0.05)
@@ -260,7 +260,7 @@ def test_unconstrained_start_is_initialize_models():
         model = bound_model(Priors(), pooling, "janssen", "closed_form", "process")
         ref = initialize_model(jax.random.PRNGKey(0), model, model_args=(data,),
                                init_strategy=init_to_prior_bulk()).param_info.z
-        new = unconstrained_start(model, data, 0)
+        new = unconstrained_start(model, data)
         assert set(ref) == set(new)
         for name in ref:
             np.testing.assert_allclose(np.asarray(new[name]), np.asarray(ref[name]),
@@ -283,8 +283,8 @@ def test_a_cached_potential_starts_each_data_set_from_its_own_start():
                             settings)
     second = replace(second, centre=second.centre + 0.3)
     model = model_of(settings, Priors(), first)
-    pot = potential(model, first, 0)
-    assert potential(model, second, 0) is pot  # one compilation for both
+    pot = potential(model, first)
+    assert potential(model, second) is pot  # one compilation for both
     for data in (first, second):
         ref = initialize_model(jax.random.PRNGKey(0), model, model_args=(data,),
                                init_strategy=init_to_prior_bulk()).param_info.z
@@ -368,7 +368,7 @@ def test_constrained_draws_in_blocks_equal_one_call():
 
     problem = prepare(_clean_campaign(n_experiments=2, n_impacts=10))
     model = model_of(InferenceSettings(hierarchical=False), Priors(), problem)
-    pot = potential(model, problem, 0)
+    pot = potential(model, problem)
     start = np.asarray(pot.start(problem))
     xs = start + 0.1 * np.random.default_rng(0).normal(size=(CONSTRAIN_BLOCK + 5, start.size))
     blocks = constrained(pot, problem, xs)
@@ -388,7 +388,7 @@ def test_constrained_draws_from_the_prior_alone_equal_the_full_models():
     data = series_centres(prepare(_clean_campaign(n_experiments=3, n_impacts=15)), settings)
     model = model_of(settings, Priors(), data)
     assert model.keywords["noise"] == "process"
-    pot = potential(model, data, 0)
+    pot = potential(model, data)
     xs = pot.start(data) + 0.1 * jax.random.normal(jax.random.PRNGKey(2), (3, 12))
     fast = pot.constrain_all(data, xs)
     for k, x in enumerate(xs):

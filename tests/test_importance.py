@@ -43,7 +43,7 @@ def test_the_sign_flips_are_exact_symmetries_of_the_potential():
 
     settings = replace(FAST, hierarchy="data-centred")
     problem, _ = no_pooling(prepare(_data(n_series=4, blows=30)), settings, Priors())
-    pot = potential(model_of(settings, Priors(), problem), problem, 0)
+    pot = potential(model_of(settings, Priors(), problem), problem)
     flips = importance.sign_flips(pot, problem)
     assert flips.shape[0] == 3  # scatter, tau_K_v with eps_K[:, 0], tau_K_z with eps_K[:, 1]
     rng = np.random.default_rng(1)
@@ -100,7 +100,7 @@ def test_a_round_that_fails_its_checks_is_not_accepted():
 
     settings = replace(FAST, hierarchical=False)
     problem = prepare(_data(n_series=3, blows=30))
-    pot = potential(model_of(settings, Priors(), problem), problem, 0)
+    pot = potential(model_of(settings, Priors(), problem), problem)
     start = laplace_start(problem, settings)
     narrow = importance.importance_sample(pot, problem, np.asarray(start.x),
                                           np.asarray(start.covariance) * 1e-4, 0, 400.0,
@@ -119,3 +119,25 @@ def test_sampler_nuts_forces_nuts_and_fixed_draws_mean_nuts():
     assert not uses_importance(InferenceSettings(sampler="nuts"))
     assert not uses_importance(InferenceSettings(draws=500))
     assert uses_importance(InferenceSettings(draws=500, sampler="importance"))
+
+
+def test_a_new_seed_compiles_nothing():
+    """The compiled potential, its gradient, the batched energies and the constraining
+    maps depend on the model and the data's shape, not on the seed: a second fit of the
+    same data with another seed compiles no program (a new seed recompiled all of
+    them, about 5 s of a 9 s fit; issue 38.5). The importance path and NUTS alike."""
+    import jax
+
+    data = _data()
+    compiled = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, seconds, **_: compiled.append(event)
+        if event == "/jax/core/compile/backend_compile_duration" else None)
+    for sampler in ("importance", "nuts"):
+        settings = replace(FAST, sampler=sampler, draws=100 if sampler == "nuts" else "auto",
+                           retry_target_accept=None)
+        assert infer(data, settings).diagnostics.path == sampler
+        before = len(compiled)
+        fit = infer(data, replace(settings, seed=1))
+        assert fit.diagnostics.path == sampler
+        assert len(compiled) == before, (sampler, len(compiled) - before)

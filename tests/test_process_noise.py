@@ -117,3 +117,60 @@ def test_a_failed_newton_solve_is_not_silent(monkeypatch):
     monkeypatch.setattr(closed_form, "_NEWTON_ITERATIONS", 1)
     bad = innovation_log_densities(theta, experiment, depth, mask, False)
     assert np.all(np.isnan(bad))
+
+
+def test_the_increment_factor_has_median_one_and_the_filter_says_so():
+    """The convention (docs: conventions): each blow's increment is multiplied by
+    exp(s eta), median one, mean exp(s^2/2), in the simulator and in the filter's
+    predicted mean alike; ``scatter_convention="mean-one"`` makes data whose mean
+    increment is the deterministic one (benchmarks/scatter_convention.py fits them).
+    Monte Carlo over 4000 first blows, to 4 standard errors."""
+    import pandas as pd
+
+    from granular_hammer.data.replica import replica_experiments
+    from granular_hammer.data.synthetic import simulate_dataset
+
+    s, copies = 0.15, 4000
+    one = replica_experiments().iloc[[0]]
+    table = pd.concat([one] * copies, ignore_index=True)
+    table["experiment_id"] = [f"e{i}" for i in range(copies)]
+    z0 = float(one["initial_depth_m"].iloc[0])
+    exact = simulate_dataset(one, 6.0, 15.0, n_impacts=1, solver="closed_form")
+    step = float(exact.impacts["depth_m"].iloc[0]) - z0
+    ratios = {}
+    for convention in ("median-one", "mean-one"):
+        data = simulate_dataset(table, 6.0, 15.0, n_impacts=1, increment_scatter=s,
+                                   seed=5, solver="closed_form",
+                                   scatter_convention=convention)
+        factor = (data.impacts["depth_m"].to_numpy() - z0) / step
+        ratios[convention] = (factor.mean(), factor.std() / np.sqrt(copies))
+        assert np.median(factor) == pytest.approx(
+            1.0 if convention == "median-one" else np.exp(-s**2 / 2), abs=0.01)
+    mean, error = ratios["median-one"]
+    assert abs(mean - np.exp(s**2 / 2)) < 4 * error
+    mean, error = ratios["mean-one"]
+    assert abs(mean - 1.0) < 4 * error
+    # the filter's predicted mean of the first blow is the median-one mean
+    experiment = gh.Experiment(*(float(one[c].iloc[0]) for c in (
+        "impactor_diameter_m", "impactor_mass_kg", "hammer_mass_kg", "drop_height_m",
+        "bulk_density_kg_m3")), initial_depth=z0)
+    assert np.exp(s**2 / 2) * step == pytest.approx(_filter_first_step(experiment, s), rel=1e-6)
+    with pytest.raises(ValueError, match="scatter_convention"):
+        simulate_dataset(one, 6.0, 15.0, n_impacts=1, scatter_convention="mean")
+
+
+def _filter_first_step(experiment, scatter):
+    """The filter's predicted mean increment of the first blow: the vertex of its
+    Gaussian innovation density, a parabola in the measured depth, through three points."""
+    from granular_hammer.physics.laws import law_index
+
+    params = SeriesParameters(jnp.asarray(6.0), jnp.asarray(15.0), None, jnp.asarray(1e-4),
+                              jnp.asarray(scatter))
+
+    def density(y):
+        return innovation_log_densities(params, experiment, jnp.atleast_1d(y),
+                                        jnp.ones(1, bool), law_index("lateral"))[0]
+
+    z0, h = float(experiment.initial_depth), 1e-3
+    low, mid, high = (float(density(jnp.asarray(z0 + k * h))) for k in (-1, 0, 1))
+    return h * (low - high) / (2 * (low - 2 * mid + high))

@@ -45,17 +45,21 @@ class Sampling:
     seed: int = 0
 
 
+DEFAULT_SAMPLING = Sampling(chains=4, warmup=150, draws="auto")
+"""Every fit's default: importance sampling where its checks hold, else NUTS with 150
+warm-up iterations in phases of 30, 50 and 70 (inference.sampling) and draws "auto":
+until every judged variable has R-hat <= 1.01 and ESS >= 400."""
 SAMPLING = {
-    # 150 warm-up iterations in phases of 30, 50 and 70 (inference.sampling); draws
-    # "auto": until every judged variable has R-hat <= 1.01 and ESS >= 400
-    "infer": Sampling(chains=4, warmup=150, draws="auto"),
-    "compare": Sampling(chains=2, warmup=500, draws=500),
-    "holdout": Sampling(chains=4, warmup=500, draws=500),
+    # the default path for each of their fits, and its convergence rule: compare and
+    # holdout used fixed 500 + 500 NUTS draws (2 chains for compare) until issue 38
+    "infer": DEFAULT_SAMPLING,
+    "compare": DEFAULT_SAMPLING,
+    "holdout": DEFAULT_SAMPLING,
 }
 """Per command; ``inference.fit.InferenceSettings`` defaults to ``SAMPLING["infer"]``."""
 MAX_DRAWS = 5000
 """With ``draws="auto"``: the most draws per chain."""
 
-__all__ = ["CHAIN_METHODS", "FRICTION_POPULATIONS", "HIERARCHIES", "HOLDOUT_LEAVE",
-           "MAX_DRAWS", "MODELS", "NOISE_MODELS", "OPEN_LAWS",
+__all__ = ["CHAIN_METHODS", "DEFAULT_SAMPLING", "FRICTION_POPULATIONS", "HIERARCHIES",
+           "HOLDOUT_LEAVE", "MAX_DRAWS", "MODELS", "NOISE_MODELS", "OPEN_LAWS",
            "RETRY_TARGET_ACCEPT", "SAMPLERS", "SAMPLING", "SOLVERS", "Sampling", "TARGET_ACCEPT"]

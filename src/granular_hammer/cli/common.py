@@ -47,6 +47,15 @@ def data_dir(given) -> Path:
     return path
 
 
+def sampling_error(args) -> str | None:
+    """What is wrong with a sampling command's counts (``--chains``, ``--warmup``,
+    ``--draws``, ``--max-draws``), or None."""
+    if min(args.chains, args.warmup, 1 if args.draws == "auto" else args.draws,
+           args.max_draws) < 1:
+        return "--chains, --warmup, --draws and --max-draws must be >= 1"
+    return None
+
+
 def settings(args, **more):
     """The sampler settings of a sampling command (its sampling options, see
     :func:`granular_hammer.cli.parser.add_sampling_options`)."""
@@ -58,11 +67,18 @@ def settings(args, **more):
                   chain_method=args.chain_method, include_weight=args.weight,
                   friction_population=getattr(args, "kz_population", "shared"),
                   target_accept=args.target_accept, retry_target_accept=args.retry_target_accept,
-                  sampler=args.sampler)
+                  sampler=args.sampler, max_draws=args.max_draws)
     for name in ("model", "law"):
         if getattr(args, name, None) is not None and name not in more:
             common[name] = getattr(args, name)
     return InferenceSettings(**common, **more)
+
+
+def fits_text(settings) -> str:
+    """E.g. "4 x (150 + auto (...)) parallel on 4 cpu device(s), sampler auto": how each
+    fit of a command samples."""
+    return (f"{settings.chains} x ({settings.warmup} + {draws_text(settings)}) "
+            f"{chains_used(settings)}, sampler {settings.sampler}")
 
 
 def draws_text(settings) -> str:
@@ -110,4 +126,5 @@ def split_ids(given: str | None) -> list[str] | None:
 
 
 __all__ = ["POSTERIOR_READY", "STARTED", "chains_used", "configure_logging", "data_dir",
-           "draws_text", "fail", "set_up_devices", "settings", "show_warnings", "split_ids"]
+           "draws_text", "fail", "fits_text", "sampling_error", "set_up_devices", "settings",
+           "show_warnings", "split_ids"]

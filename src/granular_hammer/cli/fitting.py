@@ -13,6 +13,8 @@ from granular_hammer.cli.common import (
     data_dir,
     draws_text,
     fail,
+    fits_text,
+    sampling_error,
     split_ids,
 )
 from granular_hammer.cli.common import settings as make_settings
@@ -21,16 +23,14 @@ from granular_hammer.cli.common import settings as make_settings
 def infer(args) -> int:
     from granular_hammer.data.schema import load_dataset
 
-    if min(args.chains, args.warmup, 1 if args.draws == "auto" else args.draws,
-           args.max_draws) < 1:
-        return fail("--chains, --warmup, --draws and --max-draws must be >= 1")
+    if (error := sampling_error(args)) is not None:
+        return fail(error)
     folder = data_dir(args.data_dir)
     dataset = load_dataset(folder)  # all checks before any computation
     from granular_hammer.inference.fit import infer
     from granular_hammer.viz.plots import pair_plot, posterior_predictive_plot
 
-    settings = make_settings(args, lambda_mode=args.lambda_mode, solver=args.solver,
-                         max_draws=args.max_draws)
+    settings = make_settings(args, lambda_mode=args.lambda_mode, solver=args.solver)
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
           f"{settings.chains} chains x ({settings.warmup} warm-up + "
           f"{draws_text(settings)} draws) "
@@ -72,6 +72,8 @@ def infer(args) -> int:
 def compare(args) -> int:
     from granular_hammer.data.schema import load_dataset
 
+    if (error := sampling_error(args)) is not None:
+        return fail(error)
     given = args.laws if args.laws is not None else args.models
     flag = "--laws" if args.laws is not None else "--models"
     models = [m.strip() for m in given.split(",") if m.strip()]
@@ -97,8 +99,7 @@ def compare(args) -> int:
     settings = make_settings(args)
     fits = 2 * len(models) if args.lfo else len(models)
     print(f"comparing {' vs '.join(models)} on {len(dataset.experiments)} experiments: "
-          f"{fits} fits of {settings.chains} x ({settings.warmup} + {settings.draws}) "
-          f"{chains_used(settings)}")
+          f"{fits} fits of {fits_text(settings)}")
     per, totals, _ = compare_models(dataset, settings, tuple(models), args.fraction, args.lfo)
     from granular_hammer.data import results
     from granular_hammer.viz.comparison import comparison_markdown
@@ -115,6 +116,8 @@ def compare(args) -> int:
 def holdout(args) -> int:
     from granular_hammer.data.schema import load_dataset
 
+    if (error := sampling_error(args)) is not None:
+        return fail(error)
     dataset = load_dataset(data_dir(args.data_dir))
     only = split_ids(args.only)
     unknown = set(only or ()) - set(dataset.experiment_ids)
@@ -128,8 +131,7 @@ def holdout(args) -> int:
     settings = make_settings(args)
     print(f"leave one {LEAVE_NAMES[args.leave]} out: "
           f"{len(only or dataset.experiment_ids)} series predicted, each fit of "
-          f"{settings.chains} x ({settings.warmup} + {settings.draws}) "
-          f"{chains_used(settings)}", flush=True)
+          f"{fits_text(settings)}", flush=True)
     per_blow, summary = hold_out(dataset, settings, only,
                                  say=lambda line: print(line, flush=True), leave=args.leave)
     out = Path(args.out)

@@ -55,8 +55,10 @@ def retry_acceptance(value: str):
 
 def add_sampling_options(parser, command: str) -> None:
     """The options of a command that samples (``infer``, ``compare``, ``holdout``):
-    chains and their length, seed, noise model, NUTS's acceptance targets, the chain
-    method, the weight and the K_z population; defaults from ``SAMPLING[command]``."""
+    chains and their length, the sampler, seed, noise model, NUTS's acceptance targets,
+    the chain method, the weight and the K_z population; defaults from
+    ``SAMPLING[command]`` (every command's fits take the default path and its
+    convergence rule)."""
     defaults = choices.SAMPLING[command]
     parser.add_argument("--chains", type=int, default=defaults.chains)
     parser.add_argument("--warmup", type=int, default=defaults.warmup,
@@ -72,6 +74,8 @@ def add_sampling_options(parser, command: str) -> None:
     else:
         parser.add_argument("--draws", type=int, default=defaults.draws,
                             help=f"draws per chain (default {defaults.draws})")
+    parser.add_argument("--max-draws", type=int, default=choices.MAX_DRAWS,
+                        help="with --draws auto: the most draws per chain")
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--sampler", choices=choices.SAMPLERS, default="auto",
                         help="auto (default): with --draws auto, importance sampling at the "
@@ -164,8 +168,6 @@ def build_parser() -> argparse.ArgumentParser:
     inf.add_argument("--law", choices=choices.OPEN_LAWS, default="lateral",
                      help="friction law elsewhere: " + law_help())
     add_sampling_options(inf, "infer")
-    inf.add_argument("--max-draws", type=int, default=choices.MAX_DRAWS,
-                     help="with --draws auto: the most draws per chain")
     inf.add_argument("--no-hierarchical", dest="hierarchical", action="store_false",
                      help="pool all experiments (one K_v, one K_z)")
     inf.add_argument("--hierarchy", choices=choices.HIERARCHIES,

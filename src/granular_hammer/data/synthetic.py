@@ -4,6 +4,12 @@ Noise sources, each optional: independent photo measurement error (Gaussian,
 ``noise_m``), impact-to-impact scatter (each blow's increment multiplied by a
 log-normal factor of log-sd ``increment_scatter``; it accumulates along a
 series) and missed photos (``missing_fraction`` of the measurements dropped).
+
+The factor's convention is the model's (:mod:`granular_hammer.inference.kalman`):
+``exp(s eta)``, ``eta ~ N(0, 1)``, whose median is one and mean ``exp(s^2 / 2)``;
+``scatter_convention="mean-one"`` divides it by ``exp(s^2 / 2)`` (data that another
+simulator, or a physical process, may make) to show what the difference does to a
+fit (``benchmarks/scatter_convention.py``; the docs' model page).
 """
 
 from __future__ import annotations
@@ -13,6 +19,10 @@ import pandas as pd
 
 from granular_hammer.data.schema import Dataset, experiment_fields, validate_impacts
 from granular_hammer.precision import enable_float64
+
+
+SCATTER_CONVENTIONS = ("median-one", "mean-one")
+"""The increment factor's median is one (the model's), or its mean."""
 
 
 def _per_experiment(value, n, name):
@@ -26,7 +36,8 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
                      n_impacts=125, noise_m: float = 0.0, increment_scatter: float = 0.0,
                      missing_fraction: float = 0.0, seed: int = 0, solver: str = "diffrax",
                      options=None, source: str = "<simulated>", include_weight: bool = False,
-                     law: str = "lateral", law_parameters=None) -> Dataset:
+                     law: str = "lateral", law_parameters=None,
+                     scatter_convention: str = "median-one") -> Dataset:
     """Simulate measured series for a validated experiment table.
 
     Args:
@@ -38,6 +49,9 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
         n_impacts: blows per experiment (scalar or one per experiment).
         noise_m: sd of the photo measurement error [m]; 0 gives the model exactly.
         increment_scatter: log-sd of the multiplicative scatter of each increment.
+        scatter_convention: ``"median-one"`` (the model's: the factor ``exp(s eta)``
+            has median one, mean ``exp(s^2 / 2)``) or ``"mean-one"`` (the same factor
+            divided by ``exp(s^2 / 2)``: not the model's).
         missing_fraction: probability that a photo is missing (never the last one).
         seed: seed of numpy's random generator.
         solver, options: one-blow solver (``"diffrax"`` or ``"closed_form"``) and its
@@ -89,7 +103,12 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     if solver == "closed_form" and not bool(np.all(np.asarray(has_closed_form(law)))):
         raise ValueError(f"the {law_named(open_law).name} law has no closed form: simulate "
                          "it with the diffrax or quadrature solver")
+    if scatter_convention not in SCATTER_CONVENTIONS:
+        raise ValueError(f"scatter_convention must be one of {SCATTER_CONVENTIONS}, got "
+                         f"{scatter_convention!r}")
     factors = np.exp(increment_scatter * rng.standard_normal((n_exp, n_max)))
+    if scatter_convention == "mean-one":
+        factors /= np.exp(0.5 * increment_scatter**2)
     series = campaign_series(Experiment(**experiment_fields(experiments)), prefactors, n_max,
                              law, SolverOptions() if options is None else options,
                              method=solver, increment_factors=factors,
@@ -124,4 +143,4 @@ def simulate_dataset(experiments: pd.DataFrame, inertial, friction, janssen_leng
     return Dataset(experiments.reset_index(drop=True), impacts.reset_index(drop=True), source)
 
 
-__all__ = ["simulate_dataset"]
+__all__ = ["SCATTER_CONVENTIONS", "simulate_dataset"]

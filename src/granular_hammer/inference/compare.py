@@ -162,6 +162,9 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
         row = {"model": model, "elpd_loo": float(loo.elpd_loo), "se": float(loo.se),
                "p_loo": float(loo.p_loo),
                "pareto_k_over_0.7": int(np.sum(np.asarray(loo.pareto_k) > 0.7)),
+               # how the fit drew (importance or nuts) and that path's own figures
+               "path": diagnostics.path, "ok": diagnostics.ok,
+               "pareto_k_importance": diagnostics.pareto_k,
                "max_r_hat": diagnostics.max_r_hat, "divergences": diagnostics.divergences,
                "at_prior_bound": "; ".join(diagnostics.at_bound),
                "target_accept": diagnostics.target_accept}
@@ -181,6 +184,9 @@ def compare_models(dataset: Dataset, settings: InferenceSettings,
                                        law=candidate.law)
             per[f"lfo_{model}"] = lfo_e
             row["elpd_lfo"] = float(lfo_e.sum())
+            row["lfo_path"] = past_diag.path
+            row["lfo_ok"] = past_diag.ok
+            row["lfo_pareto_k_importance"] = past_diag.pareto_k
             row["lfo_divergences"] = past_diag.divergences
             row["lfo_max_r_hat"] = past_diag.max_r_hat
             row["lfo_at_prior_bound"] = "; ".join(past_diag.at_bound)

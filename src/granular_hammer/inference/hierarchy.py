@@ -43,7 +43,7 @@ def no_pooling(problem: Problem, settings: InferenceSettings,
     model = bound_model(priors, "none", settings.lambda_mode,
                         solver_for(settings, plain), settings.noise, True,
                         settings.include_weight)
-    pot = potential(model, plain, settings.seed)
+    pot = potential(model, plain)
     x, hessian, converged = mode_and_hessian(pot, plain)
     values = pot.unravel(x)
     index = pot.unravel(jnp.arange(x.size, dtype=float))

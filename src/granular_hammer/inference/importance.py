@@ -23,6 +23,7 @@ per quantity is the importance sampling's.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from typing import NamedTuple
@@ -45,6 +46,9 @@ ROUNDS = 3
 """Proposal rounds before falling back to NUTS."""
 BLOCK = 1000
 """Rows per call of the compiled batch of potentials (padded: one compilation)."""
+
+log = logging.getLogger(__name__)
+"""One line per round (INFO): its draws, k-hat and smallest ESS."""
 
 
 class ImportanceResult(NamedTuple):
@@ -206,6 +210,8 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
         why = "" if ok else (f"round {round_}: Pareto k-hat {k:.2f} (want < {PARETO_K_MAX})"
                              f", min ESS {ess.get(worst, 0):.0f} ({worst}; want >= "
                              f"{ess_target:.0f})")
+        log.info(f"  importance round {round_}: {n} draws, Pareto k-hat {k:.2f}, min ESS "
+                 f"{ess.get(worst, 0):.0f} ({worst}), {time.perf_counter() - start:.1f} s")
         # the weighted moments, for the next round (or NUTS's start), shrunk towards the
         # proposal's so that a few heavy draws cannot collapse it; each symmetry group
         # folded to the mode's sign first, or the mirror images cancel in the mean

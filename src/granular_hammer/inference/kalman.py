@@ -2,7 +2,9 @@
 extended Kalman filter.
 
 Each blow's increment is multiplied by ``exp(eta)``, ``eta ~ N(0, s^2)``
-(grain-scale randomness that accumulates along a series), and each photo adds
+(grain-scale randomness that accumulates along a series; the factor's median is one,
+its mean ``exp(s^2 / 2)``: the convention and what the other one does to K_z are in
+the docs' conventions page), and each photo adds
 independent Gaussian error of sd ``sigma``. With the latent depth as the state,
 the filter propagates mean and variance through the one-impact map ``f`` and
 its derivative ``f'(z)`` (returned with the root by the closed form, by ``jax.jvp``

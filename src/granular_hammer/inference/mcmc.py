@@ -78,7 +78,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
                 problem = centred
         notes = (f"hierarchy: {use} parameterisation ({why})",)
     model = model_of(settings, priors, problem)
-    pot = potential(model, problem, settings.seed)
+    pot = potential(model, problem)
     start = laplace_start(problem, settings, priors, separate)
     if not start.converged:
         notes += ("the mode search did not converge (warm-up starts from the lowest point "

@@ -42,7 +42,7 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
     tau -> 0) get unit variance, the prior's scale, so the matrix is always positive
     definite. Compiled once per model and data shape.
     """
-    pot = potential(model_of(settings, priors, problem), problem, settings.seed)
+    pot = potential(model_of(settings, priors, problem), problem)
     starts = [] if separate is None else [start_from_separate(pot, problem, separate)]
     starts.append(None)
     tried = []

@@ -37,14 +37,17 @@ _POTENTIALS: dict = {}
 register(_POTENTIALS.clear)
 
 
-def potential(model, problem: Problem, seed: int) -> Potential:
+def potential(model, problem: Problem) -> Potential:
+    """The compiled pieces of ``model`` on data of ``problem``'s shape, cached on both:
+    not on the sampler's seed, which reaches the sampler and the importance draws
+    only (a new seed recompiled all five programs, about 5 s of a 9 s fit)."""
     from jax.flatten_util import ravel_pytree
     from numpyro.infer.util import constrain_fn, potential_energy
 
-    key = (model, seed, shape_key(problem))
+    key = (model, shape_key(problem))
     if key in _POTENTIALS:
         return _POTENTIALS[key]
-    start_values = start_function(model, seed)
+    start_values = start_function(model)
     values = start_values(problem)
     _, unravel = ravel_pytree(values)
     names = tuple(values)

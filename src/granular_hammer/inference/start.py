@@ -62,10 +62,17 @@ def prior_only(model):
     return None
 
 
-def start_function(model, seed: int):
+START_SEED = 0
+"""The start's random key (numpyro's ``initialize_model`` with ``PRNGKey(0)``): only the
+power law's exponent, whose prior has no formula for its median, draws from it. The
+start is the same whatever the sampler's seed, so one compiled potential serves every
+seed."""
+
+
+def start_function(model):
     """``start(data)``: the unconstrained start of every latent sample site
     (:func:`init_to_prior_bulk`), as numpyro's ``initialize_model`` finds it on its
-    first try, but compiled: eagerly, ``initialize_model`` ran the model op by op
+    first try with ``PRNGKey(START_SEED)``, but compiled: eagerly, ``initialize_model`` ran the model op by op
     (about 170 small compilations, 5-16 s per fit); compiled, the likelihood is dead
     code. A function of the data, not a constant of the cached potential: the
     data-centred prior of ``eps_K`` depends on each data set's centres (a start
@@ -79,7 +86,8 @@ def start_function(model, seed: int):
 
     @jax.jit
     def start(data):
-        key = jax.random.split(jax.random.PRNGKey(seed))[1]  # initialize_model's first key
+        # initialize_model's first key
+        key = jax.random.split(jax.random.PRNGKey(START_SEED))[1]
         model_trace = trace(substitute(seeded(model, key), substitute_fn=init_to_prior_bulk())
                             ).get_trace(data)
         return {name: biject_to(site["fn"].support).inv(site["value"])
@@ -90,10 +98,10 @@ def start_function(model, seed: int):
     return start
 
 
-def unconstrained_start(model, problem: Problem, seed: int) -> dict:
+def unconstrained_start(model, problem: Problem) -> dict:
     """The start of every latent site on ``problem`` (see :func:`start_function`)."""
-    return start_function(model, seed)(problem)
+    return start_function(model)(problem)
 
 
-__all__ = ["exact_median", "init_to_prior_bulk", "prior_only", "start_function",
+__all__ = ["START_SEED", "exact_median", "init_to_prior_bulk", "prior_only", "start_function",
            "unconstrained_start"]

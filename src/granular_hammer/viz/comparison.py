@@ -33,22 +33,28 @@ def _ranking(totals: pd.DataFrame, method: str, score: str, dse: str | None = No
 
 def doubtful_fits(totals: pd.DataFrame) -> list[str]:
     """One line per candidate whose fit or leave-future-out refit did not converge
-    (R-hat above its target or undefined, divergences), has a parameter piled against
-    its prior's bound, or whose future density is not finite: a comparison of elpds is
-    only as good as the fits behind them."""
+    (importance sampling: its k-hat or ESS check failed; NUTS: R-hat above its target
+    or undefined, divergences), has a parameter piled against its prior's bound, or
+    whose future density is not finite: a comparison of elpds is only as good as the
+    fits behind them."""
     from granular_hammer.inference.settings import R_HAT_TARGET
 
     lines = []
     for _, row in totals.iterrows():
         problems = []
-        for label, r_hat, divergences in (
-                ("fit", row.get("max_r_hat"), row.get("divergences")),
-                ("leave-future-out refit", row.get("lfo_max_r_hat"), row.get("lfo_divergences"))):
+        for label, prefix in (("fit", ""), ("leave-future-out refit", "lfo_")):
             said = []
-            if r_hat is not None and not float(r_hat) <= R_HAT_TARGET:  # NaN included
-                said.append(f"max R-hat {float(r_hat):.3g}")
-            if divergences is not None and np.isfinite(divergences) and divergences > 0:
-                said.append(f"{int(divergences)} divergence" + ("s" if divergences > 1 else ""))
+            if row.get(f"{prefix}path") == "importance":
+                if not row.get(f"{prefix}ok", True):
+                    said.append("importance weights that fail their checks (Pareto k-hat "
+                                f"{float(row.get(f'{prefix}pareto_k_importance')):.2f})")
+            else:
+                r_hat, divergences = row.get(f"{prefix}max_r_hat"), row.get(f"{prefix}divergences")
+                if r_hat is not None and not float(r_hat) <= R_HAT_TARGET:  # NaN included
+                    said.append(f"max R-hat {float(r_hat):.3g}")
+                if divergences is not None and np.isfinite(divergences) and divergences > 0:
+                    said.append(f"{int(divergences)} divergence"
+                                + ("s" if divergences > 1 else ""))
             if said:
                 problems.append(f"its {label} has " + " and ".join(said))
         for label, column in (("fit", "at_prior_bound"),
