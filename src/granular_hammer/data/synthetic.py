@@ -20,7 +20,6 @@ import pandas as pd
 from granular_hammer.data.schema import Dataset, experiment_fields, validate_impacts
 from granular_hammer.precision import enable_float64
 
-
 SCATTER_CONVENTIONS = ("median-one", "mean-one")
 """The increment factor's median is one (the model's), or its mean."""
 

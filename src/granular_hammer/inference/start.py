@@ -72,9 +72,9 @@ seed."""
 def start_function(model):
     """``start(data)``: the unconstrained start of every latent sample site
     (:func:`init_to_prior_bulk`), as numpyro's ``initialize_model`` finds it on its
-    first try with ``PRNGKey(START_SEED)``, but compiled: eagerly, ``initialize_model`` ran the model op by op
-    (about 170 small compilations, 5-16 s per fit); compiled, the likelihood is dead
-    code. A function of the data, not a constant of the cached potential: the
+    first try with ``PRNGKey(START_SEED)``, but compiled: eagerly, ``initialize_model``
+    ran the model op by op (about 170 small compilations, 5-16 s per fit); compiled,
+    the likelihood is dead code. A function of the data, not a constant of the cached potential: the
     data-centred prior of ``eps_K`` depends on each data set's centres (a start
     cached from the first data set of a shape sent a later fit's mode search to a
     bad point, and its warm-up to the tree-depth limit)."""
