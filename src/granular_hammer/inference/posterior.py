@@ -26,9 +26,21 @@ from granular_hammer.inference.problem import Problem
 from granular_hammer.inference.settings import ESS_TARGET, R_HAT_TARGET
 from granular_hammer.units import to_mm
 
+PREDICTIVE_DRAWS = 1000
+"""The posterior predictive keeps every k-th draw of each chain, about this many in all
+(the log-likelihood keeps every draw, for LOO): a 94 % band needs no more, and the
+full 4 x 1000 draws of 1200 depths made ``posterior.nc`` 73 MB, half of it predictive,
+and cost about 1.5 s of every ``infer`` in writing and quantiles."""
+
+
+def predictive_thinning(chains: int, draws: int, target: int = PREDICTIVE_DRAWS) -> int:
+    """The step k of the predictive's draws: the smallest keeping at most ``target``."""
+    return max(1, math.ceil(chains * draws / target))
+
 
 def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
-    """ArviZ InferenceData with posterior, sample_stats, posterior_predictive,
+    """ArviZ InferenceData with posterior, sample_stats, posterior_predictive (every
+    k-th draw: :data:`PREDICTIVE_DRAWS`, the ``draw`` coordinate says which),
     log_likelihood and observed_data; observations along one ``observation``
     dimension with ``experiment`` and ``impact`` coordinates. ``fit`` is not
     modified (a second conversion gives the same result)."""
@@ -59,6 +71,8 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
             dims[name] = ["experiment"]
         elif value.ndim == 3:
             dims[name] = ["container"]
+    step = predictive_thinning(*predictive.shape[:2])
+    predictive = predictive[:, ::step]
     obs_coords = {"observation": np.arange(len(rows))}
     coords = {"experiment": list(problem.experiment_ids), **obs_coords}
     if problem.any_confined:
@@ -91,6 +105,8 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
     for group in ("posterior_predictive", "log_likelihood", "observed_data"):
         ds = idata[group].assign_coords(experiment_id=("observation", experiment_of_obs),
                                         impact=("observation", cols + 1))
+        if group == "posterior_predictive":  # the posterior's draws that it kept
+            ds = ds.assign_coords(draw=np.arange(0, samples[sites.NOISE].shape[1], step))
         setattr(idata, group, ds)
     idata.posterior.attrs.update({
         "model": problem.model, "noise": fit.noise, "chain_method": fit.chain_method,

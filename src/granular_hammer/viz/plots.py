@@ -20,6 +20,16 @@ def pyplot():
     return plt
 
 
+def fixed_margins(fig, left: float = 0.75, right: float = 0.2, bottom: float = 0.55,
+                  top: float = 0.6, wspace: float = 0.35, hspace: float = 0.45) -> None:
+    """Margins in inches, the same whatever the figure's size: no layout pass
+    (``tight_layout`` measured every tick label of a 12-panel figure, 1 s of the 3.6 s
+    the posterior-predictive figure took)."""
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height,
+                        top=1 - top / height, wspace=wspace, hspace=hspace)
+
+
 def figure_grid(n: int, width: float = 3.2, height: float = 2.6):
     """A figure with ``n`` panels, at most four a row: ``(figure, axes.flat)``."""
     plt = pyplot()
@@ -76,7 +86,7 @@ def posterior_predictive_plot(idata, path, hdi=None):
         first = first or ax
     first.legend(fontsize=7, loc="lower right")
     fig.suptitle("Posterior predictive check: depth after each blow, and residuals")
-    fig.tight_layout()
+    fixed_margins(fig)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
@@ -103,10 +113,10 @@ def pair_plot(idata, path, reference=RATIO):
     axes[2].set_xlabel("$K_v/K_z$")
     axes[2].set_title(f"$K_v/K_z$ = {ratio.mean():.3f} ± {ratio.std():.3f}")
     axes[2].legend(fontsize=7)
-    fig.tight_layout()
+    fixed_margins(fig, top=0.35)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
 
 
-__all__ = ["pair_plot", "posterior_predictive_plot"]
+__all__ = ["figure_grid", "fixed_margins", "pair_plot", "posterior_predictive_plot", "pyplot"]
