@@ -112,6 +112,66 @@ def test_a_round_that_fails_its_checks_is_not_accepted():
     assert good.accepted, good.why
 
 
+def test_a_round_short_of_ess_only_draws_more_of_the_same_proposal():
+    """k-hat passes but the ESS falls short: the next round draws more from the same
+    proposal, pooled into one importance sample, as many as the ESS per draw says the
+    target needs (x 1.25); a moved proposal that does worse per draw than the one
+    before stops the rounds (on the replica: ESS 155 of 4000 draws, then 21 of 8000 and
+    43 of 16000 moved; drawing more of the first passed with 472 of 16731)."""
+    from granular_hammer.inference.mode import laplace_start
+    from granular_hammer.inference.model import Priors
+    from granular_hammer.inference.potential import potential
+    from granular_hammer.inference.problem import prepare
+    from granular_hammer.inference.settings import model_of
+
+    settings = replace(FAST, hierarchical=False)
+    problem = prepare(_data(n_series=3, blows=30))
+    pot = potential(model_of(settings, Priors(), problem), problem)
+    start = laplace_start(problem, settings)
+    one = importance.importance_sample(pot, problem, np.asarray(start.x),
+                                       np.asarray(start.covariance), 0, 2000.0,
+                                       proposals=1000, rounds=1)
+    assert one.pareto_k < importance.PARETO_K_MAX and one.min_ess < 2000
+    more = importance.importance_sample(pot, problem, np.asarray(start.x),
+                                        np.asarray(start.covariance), 0, 2000.0,
+                                        proposals=1000, rounds=2)
+    expected = int(np.ceil(1.25 * 2000 / (one.min_ess / 1000)))
+    assert more.rounds == 2 and more.x.shape[0] == expected
+    np.testing.assert_array_equal(more.x[:1000], one.x)  # the first round's draws kept
+    assert more.min_ess > 0.6 * one.min_ess * expected / 1000  # about in proportion
+
+
+def test_a_moved_proposal_that_does_worse_stops_the_rounds(monkeypatch):
+    """Scripted rounds (k-hat above 0.7 moves the proposal): ESS 100 of 4000, then 20 of
+    8000 after the move: stopped there, not a third round."""
+    from granular_hammer.inference.mode import laplace_start
+    from granular_hammer.inference.model import Priors
+    from granular_hammer.inference.potential import potential
+    from granular_hammer.inference.problem import prepare
+    from granular_hammer.inference.settings import model_of
+
+    settings = replace(FAST, hierarchical=False)
+    problem = prepare(_data(n_series=3, blows=30))
+    pot = potential(model_of(settings, Priors(), problem), problem)
+    start = laplace_start(problem, settings)
+    script = iter([(0.8, 100.0), (0.8, 20.0), (0.1, 5000.0)])
+    judged = []
+
+    def scripted(pot, problem, x, log_q, energy, mean, cov, flips, target, round_, begin):
+        k, ess = next(script)
+        judged.append(x.shape[0])
+        return importance.ImportanceResult(x, np.full(x.shape[0], 1 / x.shape[0]), k,
+                                           {"K_v": ess}, energy, round_, 0.0, ess >= target,
+                                           f"round {round_}", mean, cov)
+
+    monkeypatch.setattr(importance, "_judge", scripted)
+    result = importance.importance_sample(pot, problem, np.asarray(start.x),
+                                          np.asarray(start.covariance), 0, 400.0,
+                                          proposals=200)
+    assert judged == [200, 400] and not result.accepted
+    assert "did worse per draw" in result.why
+
+
 def test_sampler_nuts_forces_nuts_and_fixed_draws_mean_nuts():
     from granular_hammer.inference.mcmc import uses_importance
 

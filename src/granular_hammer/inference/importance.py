@@ -10,10 +10,12 @@ spreads have two mirror modes is covered by both. Each draw is weighed by the
 model's own density (the potential that NUTS would use) over the proposal's, the
 weights are smoothed by ArviZ's PSIS, and the result is accepted only when the
 Pareto ``k-hat`` is below :data:`PARETO_K_MAX` and every judged quantity has an
-importance-sampling ESS of at least the target. A round that fails moves the proposal
-to the weighted mean and covariance of its own draws (up to :data:`ROUNDS` rounds:
-the Laplace curvature underestimates a hierarchy's spreads). If no round passes, the
-fit falls back to NUTS, started from what the rounds learned, and says why.
+importance-sampling ESS of at least the target. A round that fails draws more from
+the same proposal where only its ESS falls short, or moves the proposal to the weighted
+mean and covariance of its own draws (the Laplace curvature underestimates a
+hierarchy's spreads), up to :data:`ROUNDS` rounds (:func:`importance_sample`). If no
+round passes, the fit falls back to NUTS, started from what the rounds learned, and
+says why.
 
 The draws handed on are an importance resample (with replacement, by the smoothed
 weights) of the proposals: their means and intervals are the weighted ones up to the
@@ -43,7 +45,10 @@ PROPOSALS = 4000
 """Draws of the proposal in the first round; each later round draws twice as many (a
 round costs forward evaluations only: 4000 draws of a 6 x 60 campaign take about 2 s)."""
 ROUNDS = 3
-"""Proposal rounds before falling back to NUTS."""
+"""Rounds (new draws, from the same proposal or a moved one) before falling back to NUTS."""
+MAX_PROPOSALS = 32000
+"""The most draws of one proposal (about 15-30 s of potentials on a 12 x 100 campaign on
+two cores): a round whose ESS would need more moves the proposal instead."""
 BLOCK = 1000
 """Rows per call of the compiled batch of potentials (padded: one compilation)."""
 
@@ -177,62 +182,92 @@ def judged_ess(pot: Potential, problem: Problem, x: np.ndarray, weights: np.ndar
             for name, v in judged.items()}
 
 
-def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: int,
-                      ess_target: float, proposals: int = PROPOSALS,
-                      rounds: int = ROUNDS) -> ImportanceResult:
-    """Rounds of importance sampling from the Laplace approximation ``(mode,
-    covariance)`` until one passes (see the module docstring)."""
+def _judge(pot: Potential, problem: Problem, x, log_q, energy, mean, cov, flips,
+           ess_target: float, round_: int, start: float) -> ImportanceResult:
+    """One round's verdict on draws ``x`` of the proposal ``(mean, cov)``: PSIS weights,
+    k-hat, the judged ESS, and the weighted moments for a next proposal."""
     import arviz as az
 
+    n = x.shape[0]
+    log_w = np.where(np.isfinite(energy), -energy - log_q, -np.inf)
+    finite = np.isfinite(log_w)
+    if finite.sum() < 10:
+        why = f"round {round_}: {int((~finite).sum())} of {n} draws invalid"
+        return ImportanceResult(x, np.zeros(n), math.inf, {}, energy, round_,
+                                time.perf_counter() - start, False, why, mean, cov)
+    smoothed, k = az.psislw(np.where(finite, log_w - np.max(log_w[finite]), -np.inf))
+    weights = np.exp(smoothed - np.logaddexp.reduce(smoothed[finite]))
+    weights = np.where(finite, weights, 0.0)
+    k = float(k)
+    ess = judged_ess(pot, problem, x, weights)
+    worst = min(ess, key=ess.get) if ess else ""
+    ok = k < PARETO_K_MAX and (not ess or ess[worst] >= ess_target)
+    why = "" if ok else (f"round {round_}: Pareto k-hat {k:.2f} (want < {PARETO_K_MAX})"
+                         f", min ESS {ess.get(worst, 0):.0f} ({worst}; want >= "
+                         f"{ess_target:.0f})")
+    log.info(f"  importance round {round_}: {n} draws, Pareto k-hat {k:.2f}, min ESS "
+             f"{ess.get(worst, 0):.0f} ({worst}), {time.perf_counter() - start:.1f} s")
+    # the weighted moments, for the next round (or NUTS's start), shrunk towards the
+    # proposal's so that a few heavy draws cannot collapse it; each symmetry group
+    # folded to the mode's sign first, or the mirror images cancel in the mean
+    folded = x.copy()
+    for flip in flips:
+        negative = flip < 0
+        lead = np.argmax(negative)
+        wrong = np.sign(folded[:, lead]) != np.sign(mean[lead] if mean[lead] else 1.0)
+        folded[np.ix_(wrong, negative)] *= -1.0
+    w_mean = weights @ folded
+    centred = folded - w_mean
+    w_cov = (centred * weights[:, None]).T @ centred
+    share = min(1.0, 1.0 / (1.0 + np.sum(weights**2) * 50.0))
+    return ImportanceResult(x, weights, k, ess, energy, round_, time.perf_counter() - start,
+                            ok, why, w_mean, share * w_cov + (1.0 - share) * cov)
+
+
+def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: int,
+                      ess_target: float, proposals: int = PROPOSALS,
+                      rounds: int = ROUNDS, max_proposals: int = MAX_PROPOSALS
+                      ) -> ImportanceResult:
+    """Rounds of importance sampling from the Laplace approximation ``(mode,
+    covariance)`` until one passes (see the module docstring).
+
+    After a round that fails, the next one either draws more from the same proposal
+    (where its k-hat passes and its ESS, grown in proportion to the draws, would reach
+    the target within ``max_proposals``: the draws of one proposal pool into one
+    importance sample) or moves the proposal to the round's weighted moments with twice
+    the draws. The rounds stop early, for NUTS, where a moved proposal did worse per
+    draw than the one before it: on the replica the first round had ESS 155 of 4000
+    draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of 16000, 20 s for nothing."""
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     flips = sign_flips(pot, problem)
     mean, cov = np.asarray(mode, dtype=float), np.asarray(covariance, dtype=float)
-    result = None
-    for round_ in range(1, rounds + 1):
-        n = proposals * 2 ** (round_ - 1)
+
+    def draw(n):
         x, log_q = proposal(rng, mean, cov, n, flips)
-        energy = potential_energies(pot, problem, x)
-        log_w = np.where(np.isfinite(energy), -energy - log_q, -np.inf)
-        finite = np.isfinite(log_w)
-        if finite.sum() < 10:
-            why = f"round {round_}: {int((~finite).sum())} of {n} draws invalid"
-            result = ImportanceResult(x, np.zeros(n), math.inf, {}, energy, round_,
-                                      time.perf_counter() - start, False, why, mean, cov)
-            break
-        smoothed, k = az.psislw(np.where(finite, log_w - np.max(log_w[finite]), -np.inf))
-        weights = np.exp(smoothed - np.logaddexp.reduce(smoothed[finite]))
-        weights = np.where(finite, weights, 0.0)
-        k = float(k)
-        ess = judged_ess(pot, problem, x, weights)
-        worst = min(ess, key=ess.get) if ess else ""
-        ok = k < PARETO_K_MAX and (not ess or ess[worst] >= ess_target)
-        why = "" if ok else (f"round {round_}: Pareto k-hat {k:.2f} (want < {PARETO_K_MAX})"
-                             f", min ESS {ess.get(worst, 0):.0f} ({worst}; want >= "
-                             f"{ess_target:.0f})")
-        log.info(f"  importance round {round_}: {n} draws, Pareto k-hat {k:.2f}, min ESS "
-                 f"{ess.get(worst, 0):.0f} ({worst}), {time.perf_counter() - start:.1f} s")
-        # the weighted moments, for the next round (or NUTS's start), shrunk towards the
-        # proposal's so that a few heavy draws cannot collapse it; each symmetry group
-        # folded to the mode's sign first, or the mirror images cancel in the mean
-        folded = x.copy()
-        for flip in flips:
-            negative = flip < 0
-            lead = np.argmax(negative)
-            wrong = np.sign(folded[:, lead]) != np.sign(mean[lead] if mean[lead] else 1.0)
-            folded[np.ix_(wrong, negative)] *= -1.0
-        w_mean = weights @ folded
-        centred = folded - w_mean
-        w_cov = (centred * weights[:, None]).T @ centred
-        share = min(1.0, 1.0 / (1.0 + np.sum(weights**2) * 50.0))
-        result = ImportanceResult(x, weights, k, ess, energy, round_,
-                                  time.perf_counter() - start, ok, why, w_mean,
-                                  share * w_cov + (1.0 - share) * cov)
-        if ok:
-            break
-        if round_ < rounds:
-            mean = w_mean
-            cov = result.covariance * 1.2  # a little wider than what the draws say
+        return x, log_q, potential_energies(pot, problem, x)
+
+    x, log_q, energy = draw(proposals)
+    before = None  # ESS per draw of the proposal before the last move
+    for round_ in range(1, rounds + 1):
+        result = _judge(pot, problem, x, log_q, energy, mean, cov, flips, ess_target,
+                        round_, start)
+        if result.accepted or round_ == rounds or not result.ess:
+            return result
+        per_draw = result.min_ess / x.shape[0]
+        if before is not None and per_draw < before:
+            return result._replace(why=result.why + "; the moved proposal did worse per "
+                                   f"draw ({per_draw:.4f} against {before:.4f}): stopped")
+        wanted = (math.ceil(1.25 * ess_target / per_draw) if per_draw > 0 else math.inf)
+        if result.pareto_k < PARETO_K_MAX and wanted <= max_proposals:
+            more = draw(wanted - x.shape[0])  # the same proposal: one importance sample
+            x, log_q, energy = (np.concatenate(pair) for pair in zip((x, log_q, energy), more,
+                                                                     strict=True))
+            continue
+        before = per_draw
+        mean = result.mean
+        cov = result.covariance * 1.2  # a little wider than what the draws say
+        x, log_q, energy = draw(proposals * 2 ** round_)
     return result
 
 
@@ -242,6 +277,6 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
     return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
 
 
-__all__ = ["BLOCK", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS", "ImportanceResult",
-           "importance_sample", "judged_ess", "potential_energies", "proposal", "resample",
-           "sign_flips", "weighted_ess"]
+__all__ = ["BLOCK", "MAX_PROPOSALS", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
+           "ImportanceResult", "importance_sample", "judged_ess", "potential_energies",
+           "proposal", "resample", "sign_flips", "weighted_ess"]
