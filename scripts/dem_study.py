@@ -39,7 +39,7 @@ def main() -> None:
     result["control"] = list(control) if control else None
     result["folders"] = table.to_dict(orient="records")
     (args.study / f"study{args.tag}.json").write_text(json.dumps(result, indent=2) + "\n")
-    text = convergence.study_markdown(table)
+    text = convergence.study_markdown(table) + "\n\n" + convergence.verdict_markdown(result)
     (args.study / f"study{args.tag}.md").write_text(text + "\n")
     convergence.depth_table(folders).to_csv(args.study / f"depths{args.tag}.csv",
                                             float_format="%.9g")

@@ -92,9 +92,28 @@ def test_rigid_limit_extrapolation_recovers_an_exact_inverse_square_root_law(tmp
     assert result["gain_rigid_m"] == pytest.approx(g_inf, abs=1e-12)
     assert result["slope_m_sqrt_n_per_m"] == pytest.approx(a, rel=1e-9)
     assert result["gain_rigid_sd_m"] < 1e-12
+    assert result["extrapolation_valid"]
+    assert "Extrapolated: a straight line in k^-1/2 gives 12.00 +- 0.00 mm" in (
+        convergence.verdict_markdown(result))
     # a control spread of 0.2 mm is the floor of the uncertainty
     z, deep = _series(g_inf + a / math.sqrt(12000.0) + 2e-4)
     folders.append(_folder(tmp_path, "k12000b", 12000.0, z, deep, [0.5] * 6))
     noisy = convergence.verdict(convergence.study_table(folders), ("k12000", "k12000b"))
     assert noisy["gain_rigid_m"] == pytest.approx(g_inf, abs=1e-12)
     assert noisy["gain_rigid_sd_m"] > 1e-4
+
+
+def test_a_gain_that_still_bends_in_k_to_the_minus_half_is_not_extrapolated(tmp_path):
+    """The study's own numbers (2026-12-22): 10.70, 11.61 and 13.90 mm at 12000, 48000
+    and 192000 N/m. The slopes between neighbours in k^-1/2 differ by a factor 5: the
+    straight line's rigid limit is reported but not trusted, and the page says why."""
+    folders = []
+    for k, gain in ((12000.0, 0.01070), (48000.0, 0.01161), (192000.0, 0.01390)):
+        z, deep = _series(gain)
+        folders.append(_folder(tmp_path, f"k{k:.0f}", k, z, deep, [0.5] * 6))
+    result = convergence.verdict(convergence.study_table(folders))
+    slopes = result["neighbour_slopes_m_sqrt_n_per_m"]
+    assert slopes[1] / slopes[0] == pytest.approx(5.03, rel=0.01)
+    assert not result["extrapolation_valid"] and not result["converged"]
+    page = convergence.verdict_markdown(result)
+    assert "No rigid limit can be read yet" in page and "**not converged**" in page

@@ -41,6 +41,10 @@ from granular_hammer.dem.measures import blow_table, late_blows, read_states
 TOLERANCE = 0.05
 """Converged: the two stiffest folders' gains over the common blows differ by at most
 this fraction of their mean."""
+SLOPE_SPREAD = 2.0
+"""The extrapolation in k^-1/2 is trusted only where the slopes between neighbouring
+stiffnesses (in k^-1/2) have one sign and differ by at most this factor: a gain that
+still bends in k^-1/2 is not in its asymptotic regime."""
 GRAVITY = 9.81
 
 
@@ -155,7 +159,48 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
         out["gain_rigid_m"] = float(coef[0])
         out["gain_rigid_sd_m"] = float(math.sqrt(cov[0, 0]))
         out["slope_m_sqrt_n_per_m"] = float(coef[1])
+        gains = by_k.to_numpy(float)
+        slopes = np.diff(gains) / np.diff(x)  # x falls as k grows
+        out["neighbour_slopes_m_sqrt_n_per_m"] = [float(s) for s in slopes]
+        same_sign = bool(np.all(slopes > 0) or np.all(slopes < 0))
+        spread_of_slopes = (float(np.max(np.abs(slopes)) / np.min(np.abs(slopes)))
+                            if same_sign else math.inf)
+        out["extrapolation_valid"] = bool(same_sign and spread_of_slopes <= SLOPE_SPREAD)
     return out
+
+
+def verdict_markdown(result: dict) -> str:
+    """The verdict of :func:`verdict` in sentences, for the study's page."""
+    mm = 1e3
+    k = result["stiffnesses_n_m"]
+    gains = ", ".join(f"{mm * g:.2f} mm at {kk:.0f} N/m"
+                      for kk, g in zip(k, result["gains_m"], strict=True))
+    lines = [f"Depth gained over blows 1-{result['common_blows']}: {gains}."]
+    if "control_difference_m" in result:
+        lines.append(f"The control (the same pour settled again at the same stiffness) "
+                     f"differs by {mm * result['control_difference_m']:.2f} mm "
+                     f"({100 * result['control_relative_difference']:.1f} %): the spread of "
+                     "chaos and settling alone.")
+    if "stiffest_pair_difference" in result:
+        a, b = result["stiffest_pair_n_m"]
+        lines.append(f"The two stiffest ({a:.0f} and {b:.0f} N/m) differ by "
+                     f"{100 * result['stiffest_pair_difference']:.1f} % against the "
+                     f"{100 * result['tolerance']:.0f} % rule: "
+                     + ("**converged**." if result["converged"] else "**not converged**."))
+    if "gain_rigid_m" in result:
+        slopes = ", ".join(f"{s:.3g}" for s in result["neighbour_slopes_m_sqrt_n_per_m"])
+        fit = (f"a straight line in k^-1/2 gives {mm * result['gain_rigid_m']:.2f} +- "
+               f"{mm * result['gain_rigid_sd_m']:.2f} mm in the rigid limit")
+        if result["extrapolation_valid"]:
+            lines.append(f"Extrapolated: {fit} (the slopes between neighbouring "
+                         f"stiffnesses, {slopes} m (N/m)^1/2, agree within a factor "
+                         f"{SLOPE_SPREAD:g}).")
+        else:
+            lines.append(f"No rigid limit can be read yet: {fit}, but the slopes between "
+                         f"neighbouring stiffnesses in k^-1/2 ({slopes} m (N/m)^1/2) "
+                         f"differ by more than a factor {SLOPE_SPREAD:g} or change sign, so "
+                         "the gain is not yet in its asymptotic regime.")
+    return " ".join(lines)
 
 
 def study_markdown(table: pd.DataFrame) -> str:
@@ -175,5 +220,5 @@ def study_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["TOLERANCE", "common_blows", "depth_table", "read_folder", "study_markdown",
-           "study_table", "verdict"]
+__all__ = ["SLOPE_SPREAD", "TOLERANCE", "common_blows", "depth_table", "read_folder",
+           "study_markdown", "study_table", "verdict", "verdict_markdown"]
