@@ -21,6 +21,13 @@ histogram) and ``sbc_ranks.png``. ``--quick`` is a smoke run (tests use it).
 ``--law lateral+hardening`` calibrates the history term instead: beta is drawn from
 its prior too, the campaign is simulated and fitted with that law, and beta joins
 the parameters checked (``--noise process`` fits only the process-noise model).
+``--default-path`` fits as ``infer`` does by default (4 chains, 150 warm-up,
+``draws="auto"``, ``--sampler auto``: importance sampling at the Laplace
+approximation where its checks hold, NUTS otherwise; pooled, since the truth is drawn
+from the pooled prior), and the tables count the fits per path:
+
+    python benchmarks/sbc.py --default-path --noise process --replications 100 \
+        --out benchmarks/results/sbc_default_path
 """
 
 from __future__ import annotations
@@ -76,9 +83,10 @@ def rank_and_coverage(draws: np.ndarray, truth: float) -> dict[str, float]:
             "posterior_mean": float(draws.mean()), "posterior_sd": float(draws.std())}
 
 
-def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int, thin: int,
+def run(replications: int, n_impacts: int, warmup: int, draws, chains: int, thin: int,
         seed: int, out: Path, law: str = "lateral",
-        noise_models: tuple[str, ...] = ("process", "measurement")) -> pd.DataFrame:
+        noise_models: tuple[str, ...] = ("process", "measurement"),
+        sampler: str = "nuts") -> pd.DataFrame:
     priors = Priors()
     table = replica_experiments()
     table = table[table["experiment_id"].isin(EXPERIMENTS)].reset_index(drop=True)
@@ -111,7 +119,7 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
             # sampler from one fit to the next (its silent loop recompiles each time).
             settings = InferenceSettings(chains=chains, warmup=warmup, draws=draws,
                                          seed=seed + r, hierarchical=False, noise=noise,
-                                         progress_bar=chains == 1, law=law)
+                                         progress_bar=chains == 1, law=law, sampler=sampler)
             start = time.perf_counter()
             idata, summary, diagnostics, _ = infer(data, settings)
             seconds = time.perf_counter() - start
@@ -121,7 +129,8 @@ def run(replications: int, n_impacts: int, warmup: int, draws: int, chains: int,
                        "truth": truth[name], "sigma_true_m": truth["sigma_m"],
                        "scatter_true": truth["increment_scatter"],
                        "divergences": diagnostics.divergences,
-                       "max_r_hat": diagnostics.max_r_hat, "seconds": seconds}
+                       "max_r_hat": diagnostics.max_r_hat, "seconds": seconds,
+                       "path": diagnostics.path, "verdict_ok": diagnostics.ok}
                 row.update(rank_and_coverage(values.ravel(), truth[name]))
                 rows.append(row)
         frame = pd.DataFrame(rows)
@@ -151,6 +160,10 @@ def coverage_table(frame: pd.DataFrame, bins: int = 10) -> pd.DataFrame:
                      "coverage94_sd": math.sqrt(0.94 * 0.06 / n),
                      "rank_chi2": stat, "rank_chi2_p": float(chi2.sf(stat, bins - 1)),
                      "divergent_fits": int((g.divergences > 0).sum()),
+                     "importance_fits": int((g.get("path", pd.Series(["nuts"] * n))
+                                             == "importance").sum()),
+                     "fits_not_ok": int((~g["verdict_ok"].astype(bool)).sum())
+                     if "verdict_ok" in g else 0,
                      "median_seconds": float(g.seconds.median())})
     return pd.DataFrame(rows)
 
@@ -194,7 +207,7 @@ def main(argv=None) -> int:
     parser.add_argument("--replications", type=int, default=40)
     parser.add_argument("--impacts", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=200)
-    parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--draws", default="200", help="draws per chain, or auto")
     parser.add_argument("--chains", type=int, default=2)
     parser.add_argument("--thin", type=int, default=4)
     parser.add_argument("--seed", type=int, default=1)
@@ -205,6 +218,10 @@ def main(argv=None) -> int:
                              "beta drawn from its prior and checked too)")
     parser.add_argument("--noise", default="process,measurement",
                         help="noise models to fit, comma separated")
+    parser.add_argument("--sampler", default="nuts", choices=["auto", "nuts", "importance"])
+    parser.add_argument("--default-path", action="store_true",
+                        help="fit as infer does by default: 4 chains, 150 warm-up, draws "
+                             "auto, sampler auto (overrides those options)")
     parser.add_argument("--merge", nargs="+", default=None, metavar="DIR",
                         help="only pool the sbc_replications.csv of earlier runs (e.g. one "
                              "per core, different --seed) into --out")
@@ -221,11 +238,17 @@ def main(argv=None) -> int:
         frame.to_csv(out / "sbc_replications.csv", index=False)
         write_summary(frame, out)
         return 0
+    if args.default_path:
+        args.chains, args.warmup, args.draws, args.sampler = 4, 150, "auto", "auto"
     if args.quick:
-        args.replications, args.impacts, args.warmup, args.draws, args.thin = 2, 15, 40, 40, 1
+        args.replications, args.impacts, args.thin = 2, 15, 1
+        if not args.default_path:
+            args.warmup, args.draws = 40, 40
+    draws = args.draws if args.draws == "auto" else int(args.draws)
     out = Path(args.out)
-    frame = run(args.replications, args.impacts, args.warmup, args.draws, args.chains,
-                args.thin, args.seed, out, args.law, tuple(args.noise.split(",")))
+    frame = run(args.replications, args.impacts, args.warmup, draws, args.chains,
+                args.thin, args.seed, out, args.law, tuple(args.noise.split(",")),
+                args.sampler)
     write_summary(frame, out)
     print(f"wrote {out / 'sbc_replications.csv'}, {out / 'sbc_coverage.csv'}, "
           f"{out / 'sbc_ranks.png'}")

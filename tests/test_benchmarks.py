@@ -36,6 +36,20 @@ def test_sbc_quick_run_of_the_hardening_law_checks_beta(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
+def test_sbc_quick_run_of_the_default_path_counts_the_paths(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["sbc.py", "--quick", "--default-path", "--noise",
+                                      "process", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit) as exit_info:
+        runpy.run_path(str(BENCHMARKS / "sbc.py"), run_name="__main__")
+    assert exit_info.value.code == 0
+    rows = pd.read_csv(tmp_path / "sbc_replications.csv")
+    assert set(rows["path"]) <= {"importance", "nuts"}
+    coverage = pd.read_csv(tmp_path / "sbc_coverage.csv")
+    assert (coverage["importance_fits"] == (rows.groupby("parameter")["path"].apply(
+        lambda p: (p == "importance").sum())).reindex(coverage["parameter"]).to_numpy()).all()
+
+
+@pytest.mark.slow
 def test_inference_benchmark_small_run(tmp_path, monkeypatch):
     out = tmp_path / "inference.csv"
     monkeypatch.setattr(sys, "argv", ["inference.py", "--experiments", "3", "--impacts", "20",

@@ -460,3 +460,28 @@ def test_a_divergent_fit_is_sampled_again_at_the_retry_target(tiny, monkeypatch)
     assert targets == [0.9] and fit.stats["diverging"].sum() == 1
     assert (fit.target_accept, fit.divergences_before_retry) == (0.9, 0)
     assert not any("sampled again" in note for note in fit.notes)
+
+
+def test_posterior_nc_keeps_every_posterior_draw_and_about_1000_of_the_rest(tmp_path):
+    """The predictive keeps every k-th draw of each chain (k the smallest with at most
+    PREDICTIVE_DRAWS in all), the draw coordinate naming them; the written file keeps
+    the log-likelihood of those draws and every draw of the posterior."""
+    from granular_hammer.data.results import stored_draws
+    from granular_hammer.inference.posterior import PREDICTIVE_DRAWS, predictive_thinning
+
+    assert predictive_thinning(4, 1000) == 4 and predictive_thinning(2, 150) == 1
+    assert predictive_thinning(4, 1001) == 5 and 4 * 1001 / 5 <= PREDICTIVE_DRAWS
+    rng = np.random.default_rng(0)
+    kept = np.arange(0, 1000, 4)
+    idata = az.from_dict(posterior={"K_v": rng.normal(size=(4, 1000))},
+                         log_likelihood={"depth": rng.normal(size=(4, 1000, 3))})
+    idata.add_groups(posterior_predictive=az.from_dict(
+        posterior={"depth": rng.normal(size=(4, 250, 3))}).posterior.assign_coords(draw=kept))
+    stored = stored_draws(idata)
+    assert stored.posterior.sizes["draw"] == 1000
+    np.testing.assert_array_equal(stored.log_likelihood["draw"].values, kept)
+    np.testing.assert_array_equal(stored.log_likelihood["depth"].values,
+                                  idata.log_likelihood["depth"].values[:, kept])
+    assert idata.log_likelihood.sizes["draw"] == 1000  # the fit in memory keeps them all
+    stored.to_netcdf(str(tmp_path / "p.nc"))
+    assert az.from_netcdf(str(tmp_path / "p.nc")).log_likelihood.sizes["draw"] == 250

@@ -4,7 +4,9 @@ and what ``report``, ``plan``, ``holdout`` and ``design`` read.
 An ``infer`` folder holds::
 
     posterior.nc              ArviZ InferenceData (posterior, sample_stats,
-                              posterior_predictive, log_likelihood, observed_data)
+                              posterior_predictive, log_likelihood, observed_data);
+                              the predictive and the log-likelihood of every k-th
+                              draw (about 1000 in all; the draw coordinate says which)
     summary.csv               one row per parameter (mean, sd, hdi_3%, hdi_97%, r_hat, ess_*)
     diagnostics.txt           the verdict (OK / CHECK) and its numbers
     data/                     the data set that was fitted (and truth.json if simulated)
@@ -53,10 +55,27 @@ def write_fit(out, dataset, idata, summary, verdict: str, data_source=None) -> P
     for name in SIDE_FILES if data_source is not None else ():
         if (Path(data_source) / name).exists():
             shutil.copy(Path(data_source) / name, out / DATA / name)
-    idata.to_netcdf(str(out / POSTERIOR))
+    stored_draws(idata).to_netcdf(str(out / POSTERIOR))
     summary.to_csv(out / SUMMARY, index_label="parameter")
     (out / DIAGNOSTICS).write_text(verdict + "\n")
     return out
+
+
+def stored_draws(idata):
+    """``idata`` as ``posterior.nc`` keeps it: every draw of the posterior, and of the
+    per-observation groups (log-likelihood; the predictive is thinned already) the
+    draws the predictive kept, about ``posterior.PREDICTIVE_DRAWS``: 4 x 1000
+    log-likelihood draws of 1200 depths were 38 of 73 MB and 1.4 s of writing each
+    ``infer``, for a PSIS-LOO of the saved file that 1000 draws serve as well. A fit in
+    memory keeps them all (``compare`` computes its LOO there)."""
+    if "log_likelihood" not in idata.groups() or "posterior_predictive" not in idata.groups():
+        return idata
+    kept = idata.posterior_predictive["draw"].values
+    if len(kept) == idata.log_likelihood.sizes["draw"]:
+        return idata
+    stored = idata.copy()
+    stored.log_likelihood = idata.log_likelihood.sel(draw=kept)
+    return stored
 
 
 def posterior_file(folder) -> Path:
@@ -142,4 +161,4 @@ def read_comparison_markdown(folder) -> str | None:
 __all__ = ["COMPARISON", "COMPARISON_MARKDOWN", "COMPARISON_TOTALS", "DATA", "DIAGNOSTICS",
            "POSTERIOR", "ResultsError", "SUMMARY", "SUMMARY_COLUMNS", "TRUTH", "data_dir",
            "is_fit_folder", "posterior_file", "read_comparison_markdown", "read_posterior",
-           "read_summary", "read_verdict", "write_comparison", "write_fit"]
+           "read_summary", "read_verdict", "stored_draws", "write_comparison", "write_fit"]
