@@ -19,6 +19,9 @@ ESS over the population-level parameters, ESS per second, and the ratio to the
 point fit; converged says whether the targets hold. ``--repeat N`` times both N
 times, alternating (the machine's load changes by 20-30 % within minutes), and
 reports the medians; the first fit of the first regime includes the compilation.
+Then, compiled: the same data fitted once more with seed + 1, which compiles nothing
+(``posterior_compiled_s``, ``compiled_ratio_to_scipy``: the issue's "compiled and in
+process" time).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import platform
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import jax
@@ -155,6 +159,10 @@ def main() -> None:
             start = time.perf_counter()
             idata, table, diagnostics, _ = infer(data, settings)
             posterior_seconds.append(time.perf_counter() - start)
+        # compiled: the same data once more with another seed (nothing left to compile)
+        start = time.perf_counter()
+        again = infer(data, replace(settings, seed=settings.seed + 1))
+        compiled_seconds = time.perf_counter() - start
         seconds = float(np.median(posterior_seconds))
         point["seconds"] = float(np.median(scipy_seconds))
         population = [n for n in (sites.K_V, sites.K_Z, sites.RATIO, sites.A, sites.B,
@@ -170,6 +178,9 @@ def main() -> None:
                "posterior_s": seconds, "scipy_s": point["seconds"],
                "posterior_first_s": posterior_seconds[0], "repeats": args.repeat,
                "ratio_to_scipy": seconds / point["seconds"],
+               "posterior_compiled_s": compiled_seconds,
+               "compiled_ratio_to_scipy": compiled_seconds / point["seconds"],
+               "compiled_path": again.diagnostics.path, "compiled_ok": again.diagnostics.ok,
                "draws_per_chain": int(idata.posterior.sizes["draw"]),
                "leapfrog_per_iteration": steps, "divergences": divergences,
                "max_r_hat": r_hat, "min_ess_bulk": bulk, "min_ess_tail": tail,
@@ -195,7 +206,9 @@ def main() -> None:
               f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "
               f"ESS bulk {bulk:.0f} tail {tail:.0f}, {row['ess_per_s']:.1f} ESS/s, "
               f"{'converged' if converged else 'NOT converged'}); scipy {point['seconds']:.1f} s;"
-              f" ratio {row['ratio_to_scipy']:.2f}", flush=True)
+              f" ratio {row['ratio_to_scipy']:.2f}; compiled (seed + 1) {compiled_seconds:.1f} s"
+              f" ({again.diagnostics.path}, {'OK' if again.diagnostics.ok else 'CHECK'}), ratio"
+              f" {row['compiled_ratio_to_scipy']:.2f}", flush=True)
     frame = pd.DataFrame(rows)
     print(frame.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
     if args.out is not None:

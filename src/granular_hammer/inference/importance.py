@@ -44,11 +44,13 @@ PARETO_K_MAX = 0.7
 PROPOSALS = 4000
 """Draws of the proposal in the first round; each later round draws twice as many (a
 round costs forward evaluations only: 4000 draws of a 6 x 60 campaign take about 2 s)."""
-ROUNDS = 3
+ROUNDS = 5
 """Rounds (new draws, from the same proposal or a moved one) before falling back to NUTS."""
 MAX_PROPOSALS = 32000
 """The most draws of one proposal (about 15-30 s of potentials on a 12 x 100 campaign on
 two cores): a round whose ESS would need more moves the proposal instead."""
+BUDGET = 40000
+"""The most draws of all rounds together: a round that would pass it is not drawn."""
 BLOCK = 1000
 """Rows per call of the compiled batch of potentials (padded: one compilation)."""
 
@@ -226,8 +228,8 @@ def _judge(pot: Potential, problem: Problem, x, log_q, energy, mean, cov, flips,
 
 def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: int,
                       ess_target: float, proposals: int = PROPOSALS,
-                      rounds: int = ROUNDS, max_proposals: int = MAX_PROPOSALS
-                      ) -> ImportanceResult:
+                      rounds: int = ROUNDS, max_proposals: int = MAX_PROPOSALS,
+                      budget: int = BUDGET) -> ImportanceResult:
     """Rounds of importance sampling from the Laplace approximation ``(mode,
     covariance)`` until one passes (see the module docstring).
 
@@ -236,8 +238,9 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     the target within ``max_proposals``: the draws of one proposal pool into one
     importance sample) or moves the proposal to the round's weighted moments with twice
     the draws. The rounds stop early, for NUTS, where a moved proposal did worse per
-    draw than the one before it: on the replica the first round had ESS 155 of 4000
-    draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of 16000, 20 s for nothing."""
+    draw than the one before it (on the replica the first round had ESS 155 of 4000
+    draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of 16000, 20 s for nothing),
+    or where the next round would take the draws of all rounds past ``budget``."""
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     flips = sign_flips(pot, problem)
@@ -248,6 +251,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
         return x, log_q, potential_energies(pot, problem, x)
 
     x, log_q, energy = draw(proposals)
+    drawn = proposals
     before = None  # ESS per draw of the proposal before the last move
     for round_ in range(1, rounds + 1):
         result = _judge(pot, problem, x, log_q, energy, mean, cov, flips, ess_target,
@@ -259,15 +263,21 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
             return result._replace(why=result.why + "; the moved proposal did worse per "
                                    f"draw ({per_draw:.4f} against {before:.4f}): stopped")
         wanted = (math.ceil(1.25 * ess_target / per_draw) if per_draw > 0 else math.inf)
-        if result.pareto_k < PARETO_K_MAX and wanted <= max_proposals:
-            more = draw(wanted - x.shape[0])  # the same proposal: one importance sample
+        extend = result.pareto_k < PARETO_K_MAX and wanted <= max_proposals
+        n = wanted - x.shape[0] if extend else proposals * 2 ** round_
+        if drawn + n > budget:
+            return result._replace(why=result.why + f"; {n} more draws would pass the budget "
+                                   f"of {budget}: stopped")
+        drawn += n
+        if extend:
+            more = draw(n)  # the same proposal: one importance sample
             x, log_q, energy = (np.concatenate(pair) for pair in zip((x, log_q, energy), more,
                                                                      strict=True))
             continue
         before = per_draw
         mean = result.mean
         cov = result.covariance * 1.2  # a little wider than what the draws say
-        x, log_q, energy = draw(proposals * 2 ** round_)
+        x, log_q, energy = draw(n)
     return result
 
 
@@ -277,6 +287,6 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
     return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
 
 
-__all__ = ["BLOCK", "MAX_PROPOSALS", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
+__all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
            "ImportanceResult", "importance_sample", "judged_ess", "potential_energies",
            "proposal", "resample", "sign_flips", "weighted_ess"]
