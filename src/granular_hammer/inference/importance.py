@@ -172,16 +172,32 @@ def weighted_ess(values: np.ndarray, weights: np.ndarray) -> float:
     return float(min(variance / spread, kish))
 
 
+def weighted_quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
+    """The ``q`` quantile of ``values`` under normalised ``weights``."""
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][min(np.searchsorted(cumulative, q), values.size - 1)])
+
+
 def judged_ess(pot: Potential, problem: Problem, x: np.ndarray, weights: np.ndarray) -> dict:
     """The ESS of every variable that the verdict judges (population level and each
-    experiment's K_v, K_z), from the proposals carrying weight."""
+    experiment's K_v, K_z), from the proposals carrying weight: the smallest of the
+    ESS of its mean and of its two 5 % tails (of the indicators below the 5 % and
+    above the 95 % weighted quantile), the importance sampling's bulk and tail ESS,
+    as NUTS's verdict asks both (ArviZ's ess_bulk, ess_tail)."""
     from granular_hammer.inference.mcmc import judged_draws
 
     keep = weights > 0
+    w = weights[keep]
     values = constrained(pot, problem, x[keep])
     judged = judged_draws(values, 1)
-    return {name: weighted_ess(np.asarray(v).reshape(-1), weights[keep])
-            for name, v in judged.items()}
+    out = {}
+    for name, v in judged.items():
+        v = np.asarray(v, dtype=float).reshape(-1)
+        low, high = weighted_quantile(v, w, 0.05), weighted_quantile(v, w, 0.95)
+        out[name] = min(weighted_ess(v, w), weighted_ess((v <= low).astype(float), w),
+                        weighted_ess((v >= high).astype(float), w))
+    return out
 
 
 def _judge(pot: Potential, problem: Problem, x, log_q, energy, mean, cov, flips,
@@ -252,14 +268,14 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
 
     x, log_q, energy = draw(proposals)
     drawn = proposals
-    before = None  # ESS per draw of the proposal before the last move
+    moved, before = False, 0.0  # the last round moved the proposal; ESS per draw before
     for round_ in range(1, rounds + 1):
         result = _judge(pot, problem, x, log_q, energy, mean, cov, flips, ess_target,
                         round_, start)
         if result.accepted or round_ == rounds or not result.ess:
             return result
         per_draw = result.min_ess / x.shape[0]
-        if before is not None and per_draw < before:
+        if moved and per_draw < before:
             return result._replace(why=result.why + "; the moved proposal did worse per "
                                    f"draw ({per_draw:.4f} against {before:.4f}): stopped")
         wanted = (math.ceil(1.25 * ess_target / per_draw) if per_draw > 0 else math.inf)
@@ -269,6 +285,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
             return result._replace(why=result.why + f"; {n} more draws would pass the budget "
                                    f"of {budget}: stopped")
         drawn += n
+        moved = not extend
         if extend:
             more = draw(n)  # the same proposal: one importance sample
             x, log_q, energy = (np.concatenate(pair) for pair in zip((x, log_q, energy), more,
@@ -289,4 +306,4 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
 
 __all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
            "ImportanceResult", "importance_sample", "judged_ess", "potential_energies",
-           "proposal", "resample", "sign_flips", "weighted_ess"]
+           "proposal", "resample", "sign_flips", "weighted_ess", "weighted_quantile"]
