@@ -160,8 +160,8 @@ def coverage_table(frame: pd.DataFrame, bins: int = 10) -> pd.DataFrame:
                      "coverage94_sd": math.sqrt(0.94 * 0.06 / n),
                      "rank_chi2": stat, "rank_chi2_p": float(chi2.sf(stat, bins - 1)),
                      "divergent_fits": int((g.divergences > 0).sum()),
-                     "importance_fits": int((g.get("path", pd.Series(["nuts"] * n))
-                                             == "importance").sum()),
+                     "importance_fits": int((g["path"] == "importance").sum())
+                     if "path" in g else 0,
                      "fits_not_ok": int((~g["verdict_ok"].astype(bool)).sum())
                      if "verdict_ok" in g else 0,
                      "median_seconds": float(g.seconds.median())})

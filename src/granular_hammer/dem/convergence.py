@@ -149,9 +149,9 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
         out["converged"] = bool(out["stiffest_pair_difference"] <= TOLERANCE)
         out["above_control"] = bool(abs(b - a) > spread) if control is not None else None
     if len(by_k) >= 3:
-        x = by_k.index.to_numpy(float) ** -0.5
+        x, gains = by_k.index.to_numpy(float) ** -0.5, by_k.to_numpy(float)
         design = np.column_stack([np.ones_like(x), x])
-        coef, residual, *_ = np.linalg.lstsq(design, by_k.to_numpy(float), rcond=None)
+        coef, residual, *_ = np.linalg.lstsq(design, gains, rcond=None)
         dof = len(x) - 2
         sigma2 = float(residual[0]) / dof if dof > 0 and len(residual) else 0.0
         sigma2 = max(sigma2, spread**2)  # no better than the control's spread
@@ -159,7 +159,6 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
         out["gain_rigid_m"] = float(coef[0])
         out["gain_rigid_sd_m"] = float(math.sqrt(cov[0, 0]))
         out["slope_m_sqrt_n_per_m"] = float(coef[1])
-        gains = by_k.to_numpy(float)
         slopes = np.diff(gains) / np.diff(x)  # x falls as k grows
         out["neighbour_slopes_m_sqrt_n_per_m"] = [float(s) for s in slopes]
         same_sign = bool(np.all(slopes > 0) or np.all(slopes < 0))

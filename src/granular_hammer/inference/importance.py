@@ -172,11 +172,12 @@ def weighted_ess(values: np.ndarray, weights: np.ndarray) -> float:
     return float(min(variance / spread, kish))
 
 
-def weighted_quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
-    """The ``q`` quantile of ``values`` under normalised ``weights``."""
+def weighted_quantiles(values: np.ndarray, weights: np.ndarray, qs) -> np.ndarray:
+    """The ``qs`` quantiles of ``values`` under normalised ``weights`` (one sort)."""
     order = np.argsort(values)
     cumulative = np.cumsum(weights[order])
-    return float(values[order][min(np.searchsorted(cumulative, q), values.size - 1)])
+    index = np.minimum(np.searchsorted(cumulative, np.asarray(qs)), values.size - 1)
+    return values[order][index]
 
 
 def judged_ess(pot: Potential, problem: Problem, x: np.ndarray, weights: np.ndarray) -> dict:
@@ -194,7 +195,7 @@ def judged_ess(pot: Potential, problem: Problem, x: np.ndarray, weights: np.ndar
     out = {}
     for name, v in judged.items():
         v = np.asarray(v, dtype=float).reshape(-1)
-        low, high = weighted_quantile(v, w, 0.05), weighted_quantile(v, w, 0.95)
+        low, high = weighted_quantiles(v, w, (0.05, 0.95))
         out[name] = min(weighted_ess(v, w), weighted_ess((v <= low).astype(float), w),
                         weighted_ess((v >= high).astype(float), w))
     return out
@@ -306,4 +307,4 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
 
 __all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
            "ImportanceResult", "importance_sample", "judged_ess", "potential_energies",
-           "proposal", "resample", "sign_flips", "weighted_ess", "weighted_quantile"]
+           "proposal", "resample", "sign_flips", "weighted_ess", "weighted_quantiles"]

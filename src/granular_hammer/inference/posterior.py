@@ -28,7 +28,8 @@ from granular_hammer.units import to_mm
 
 PREDICTIVE_DRAWS = 1000
 """The posterior predictive keeps every k-th draw of each chain, about this many in all
-(the log-likelihood keeps every draw, for LOO): a 94 % band needs no more, and the
+(the log-likelihood keeps every draw in memory, for compare's LOO; ``posterior.nc``
+keeps those the predictive kept: ``data.results.stored_draws``): a 94 % band needs no more, and the
 full 4 x 1000 draws of 1200 depths made ``posterior.nc`` 73 MB, half of it predictive,
 and cost about 1.5 s of every ``infer`` in writing and quantiles."""
 
