@@ -115,7 +115,7 @@ def test_a_round_that_fails_its_checks_is_not_accepted():
 def test_a_round_short_of_ess_only_draws_more_of_the_same_proposal():
     """k-hat passes but the ESS falls short: the next round draws more from the same
     proposal, pooled into one importance sample, as many as the ESS per draw says the
-    target needs (x 1.25); a moved proposal that does worse per draw than the one
+    target needs (x 1.25), at most three times the draws so far; a moved proposal that does worse per draw than the one
     before stops the rounds (on the replica: ESS 155 of 4000 draws, then 21 of 8000 and
     43 of 16000 moved; drawing more of the first passed with 472 of 16731)."""
     from granular_hammer.inference.mode import laplace_start
@@ -135,10 +135,10 @@ def test_a_round_short_of_ess_only_draws_more_of_the_same_proposal():
     more = importance.importance_sample(pot, problem, np.asarray(start.x),
                                         np.asarray(start.covariance), 0, 1000.0,
                                         proposals=1000, rounds=2)
-    expected = int(np.ceil(1.25 * 1000 / (one.min_ess / 1000)))
+    expected = min(int(np.ceil(1.25 * 1000 / (one.min_ess / 1000))), 3000)
     assert more.rounds == 2 and more.x.shape[0] == expected
     np.testing.assert_array_equal(more.x[:1000], one.x)  # the first round's draws kept
-    assert more.min_ess > 2 * one.min_ess  # more draws, more ESS (not always in proportion)
+    assert more.min_ess > 1.5 * one.min_ess  # 3x the draws, more ESS (not in proportion)
 
 
 def test_a_moved_proposal_that_does_worse_stops_the_rounds(monkeypatch):

@@ -51,6 +51,11 @@ MAX_PROPOSALS = 32000
 two cores): a round whose ESS would need more moves the proposal instead."""
 BUDGET = 40000
 """The most draws of all rounds together: a round that would pass it is not drawn."""
+REFERENCE_BLOWS = 1200
+"""The campaign size (blows observed) that :data:`MAX_PROPOSALS` and :data:`BUDGET` are
+for: a smaller campaign's draws cost less, and it gets up to :data:`MAX_SCALE` times as
+many (:func:`draw_limits`)."""
+MAX_SCALE = 4.0
 BLOCK = 1000
 """Rows per call of the compiled batch of potentials (padded: one compilation)."""
 
@@ -104,12 +109,81 @@ def sign_flips(pot: Potential, problem: Problem) -> np.ndarray:
     for name in sites.law_parameters():
         flip((sites.signed(name), None))
     if sites.EPS_K in values:
-        flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K, 0))
-        flip((sites.TAU_K_Z_SIGNED, None), (sites.EPS_K, 1))
+        flip((sites.TAU_K_V_STRETCHED, None), (sites.EPS_K, 0))
+        flip((sites.TAU_K_Z_STRETCHED, None), (sites.EPS_K, 1))
     else:
         flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K_V, None))
     return np.array([g for g in groups if np.any(g < 0)]).reshape(-1, len(
         ravel_pytree(values)[0]))
+
+
+SLICE_POINTS = 24
+"""Points of each side of a scale coordinate's slice (:func:`widened`), geometric from a
+quarter of the Laplace sd to :data:`SLICE_REACH` times it."""
+SLICE_REACH = 64.0
+
+
+def scale_coordinates(pot: Potential, problem: Problem) -> list[int]:
+    """The flat unconstrained coordinates of the signed scales and the stretched
+    spreads (sites ending in ``_signed`` or ``_asinh``): where the Laplace
+    approximation at the mode is poorest (a spike with long tails)."""
+    index = pot.unravel(jnp.arange(pot.start(problem).size, dtype=float))
+    return [int(j) for name, value in index.items() if name.endswith(("_signed", "_asinh"))
+            for j in np.atleast_1d(np.asarray(value, dtype=int)).ravel()]
+
+
+def widened(pot: Potential, problem: Problem, mode, covariance) -> np.ndarray:
+    """The Laplace covariance widened along each scale coordinate
+    (:func:`scale_coordinates`) to the variance of the posterior's slice through the
+    mode along it (the potential on :data:`SLICE_POINTS` points a side, interpolated),
+    its correlations kept; never narrowed. The curvature at a spread's mode misses
+    its tails: on four clean tubes the stretched spreads' posterior sds were 2.6-2.8
+    times the Laplace ones, their slices' 1.7-1.8 times; widened so, the first
+    round's Pareto k-hat fell from 0.84 to 0.50 and its weights' ESS from 71 to 565 of
+    4000 draws."""
+    mode = np.asarray(mode, dtype=float)
+    covariance = np.array(covariance, dtype=float)
+    coordinates = scale_coordinates(pot, problem)
+    if not coordinates:
+        return covariance
+    # the slice is the posterior given the other coordinates at the mode: compared
+    # with the Laplace conditional variance, 1 / H_jj (not its marginal one)
+    sds = 1.0 / np.sqrt(np.diag(np.linalg.inv(covariance)))
+    side = np.geomspace(0.25, SLICE_REACH, SLICE_POINTS)
+    offsets = np.concatenate([-side[::-1], [0.0], side])
+    rows = np.repeat(mode[None], len(coordinates) * offsets.size, axis=0)
+    for k, j in enumerate(coordinates):
+        rows[k * offsets.size:(k + 1) * offsets.size, j] += offsets * sds[j]
+    energy = potential_energies(pot, problem, rows).reshape(len(coordinates), offsets.size)
+    scale = np.ones(mode.size)
+    for k, j in enumerate(coordinates):
+        e = energy[k] - np.min(energy[k])
+        keep = np.isfinite(e) & (e < 40.0)
+        if keep.sum() < 3:
+            continue
+        t = offsets[keep] * sds[j]
+        grid = np.linspace(t.min(), t.max(), 4001)
+        density = np.exp(-np.interp(grid, t, e[keep]))
+        density /= density.sum()
+        if abs(mode[j]) > 2.0 * sds[j]:
+            # a mode away from 0 has a mirror image across it (a signed scale's sign is
+            # arbitrary): the variance of the mode's own side
+            grid = np.sign(mode[j]) * np.abs(mode[j] + grid) - mode[j]
+        variance = np.sum(density * (grid - np.sum(density * grid)) ** 2)
+        scale[j] = max(1.0, math.sqrt(variance) / sds[j])
+    log.info("  widened: " + ", ".join(f"{j}: {scale[j]:.2f}" for j in coordinates))
+    return covariance * np.outer(scale, scale)
+
+
+def draw_limits(problem: Problem, max_proposals: int = MAX_PROPOSALS,
+                budget: int = BUDGET) -> tuple[int, int]:
+    """``(max_proposals, budget)`` for ``problem``: scaled by :data:`REFERENCE_BLOWS`
+    over its observed blows, between 1 and :data:`MAX_SCALE` (a draw's cost is about
+    proportional to the blows: four tubes of 100 blows get three times the draws of
+    twelve series)."""
+    blows = max(int(np.asarray(problem.mask).sum()), 1)
+    scale = min(max(REFERENCE_BLOWS / blows, 1.0), MAX_SCALE)
+    return int(max_proposals * scale), int(budget * scale)
 
 
 def _student_t_log_density(y, mean, chol_inverse, nu):
@@ -259,9 +333,11 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of 16000, 20 s for nothing),
     or where the next round would take the draws of all rounds past ``budget``."""
     start = time.perf_counter()
+    max_proposals, budget = draw_limits(problem, max_proposals, budget)
     rng = np.random.default_rng(seed)
     flips = sign_flips(pot, problem)
-    mean, cov = np.asarray(mode, dtype=float), np.asarray(covariance, dtype=float)
+    mean = np.asarray(mode, dtype=float)
+    cov = widened(pot, problem, mean, covariance)
 
     def draw(n):
         x, log_q = proposal(rng, mean, cov, n, flips)
@@ -281,7 +357,10 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
                                    f"draw ({per_draw:.4f} against {before:.4f}): stopped")
         wanted = (math.ceil(1.25 * ess_target / per_draw) if per_draw > 0 else math.inf)
         extend = result.pareto_k < PARETO_K_MAX and wanted <= max_proposals
-        n = wanted - x.shape[0] if extend else proposals * 2 ** round_
+        # at most three times the draws so far: a small first sample's ESS is noisy
+        # (on 12 x 100 with 15 % scatter: 85 of 4000, then 900 of 23431)
+        n = (min(wanted, 3 * x.shape[0]) - x.shape[0] if extend
+             else proposals * 2 ** round_)
         if drawn + n > budget:
             return result._replace(why=result.why + f"; {n} more draws would pass the budget "
                                    f"of {budget}: stopped")
@@ -305,6 +384,7 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
     return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
 
 
-__all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "NU", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
-           "ImportanceResult", "importance_sample", "judged_ess", "potential_energies",
-           "proposal", "resample", "sign_flips", "weighted_ess", "weighted_quantiles"]
+__all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "MAX_SCALE", "NU", "REFERENCE_BLOWS", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
+           "SLICE_POINTS", "SLICE_REACH", "ImportanceResult", "draw_limits", "importance_sample", "judged_ess",
+           "potential_energies", "proposal", "resample", "scale_coordinates", "sign_flips",
+           "weighted_ess", "weighted_quantiles", "widened"]

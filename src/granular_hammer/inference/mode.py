@@ -62,7 +62,8 @@ def start_from_separate(pot: Potential, problem: Problem, separate: dict):
     """A start for the hierarchy from the no-pooling fit's values ``separate``
     (unconstrained): its noise, scatter, lambda and the other shared sites as they
     are, the population log K at the mean of the series' own (per law where the
-    Janssen-law experiments have their own population), each experiment at its
+    Janssen-law experiments have their own population; the whitened ``eta_K`` at 0,
+    the series' pooled mean), each experiment at its
     own (the data-centred ``eps_K`` at 0, the conditional posterior's centre for a
     series that its normal approximation describes; classic: its log K_z, eps_K_v
     0); the spreads at the prior's bulk."""
@@ -74,8 +75,11 @@ def start_from_separate(pot: Potential, problem: Problem, separate: dict):
             values[name] = jnp.asarray(value)
     own_v = np.asarray(separate[sites.LOG_K_V_EXPERIMENT])
     own_z = np.asarray(separate[sites.LOG_K_Z_EXPERIMENT])
-    values[sites.LOG_K_V] = jnp.asarray(np.mean(own_v))
-    values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z))
+    if sites.ETA_K in values:  # the population means whitened: at the series' pooled mean
+        values[sites.ETA_K] = jnp.zeros_like(values[sites.ETA_K])
+    else:
+        values[sites.LOG_K_V] = jnp.asarray(np.mean(own_v))
+        values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z))
     if sites.LOG_K_Z_JANSSEN in values:  # per-law: each population at its own series' mean
         confined = np.asarray(problem.confined)
         values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z[~confined]))

@@ -112,6 +112,39 @@ def _signed_scale(name: str, signed_name: str, scale: float):
     return signed
 
 
+def _stretched_scale(name: str, stretched_name: str, scale: float, width):
+    """A half-normal scale sampled as ``|t|`` with ``t ~ Normal(0, scale)`` through
+    ``w = asinh(t / width)``: the same prior (the factor adds ``t``'s density and ``log
+    |dt/dw|`` and removes ``w``'s own standard normal), linear in ``t`` within
+    ``width`` of 0, logarithmic beyond. With few series and clean data a spread's
+    posterior is a spike of about one series' own sd (``width``) with a tail like
+    ``|t|^-3`` up to the prior's scale (on four tubes its variance was 140 times the
+    Laplace one at the mode, its kurtosis 250): in ``w`` that tail is exponential, a
+    shape that NUTS crosses in few steps and a Student-t proposal covers. Odd in ``t``:
+    the sign symmetries stay exact. Returns ``t``."""
+    w = numpyro.sample(stretched_name, dist.Normal(0.0, 1.0))
+    t = width * jnp.sinh(w)
+    log_cosh = jnp.logaddexp(w, -w) - math.log(2.0)
+    numpyro.factor(f"{stretched_name}_jacobian",
+                   dist.Normal(0.0, scale).log_prob(t) + jnp.log(width) + log_cosh
+                   - dist.Normal(0.0, 1.0).log_prob(w))
+    numpyro.deterministic(name, jnp.abs(t))
+    return t
+
+
+def _series_widths(precision, fallback: float):
+    """What one series pins down of log K_v and of log K_z: the median over the
+    series of the sd of its likelihood's normal approximation (``fallback`` where no
+    series has one)."""
+    det = precision[:, 0, 0] * precision[:, 1, 1] - precision[:, 0, 1] ** 2
+    usable = det > 0
+    safe = jnp.where(usable, det, 1.0)
+    var = jnp.stack([precision[:, 1, 1] / safe, precision[:, 0, 0] / safe], axis=-1)
+    var = jnp.where(usable[:, None], var, jnp.nan)
+    width = jnp.sqrt(jnp.nanmedian(var, axis=0))
+    return jnp.where(jnp.isfinite(width) & (width > 0), width, fallback)
+
+
 def _centring(problem: Problem, n_exp: int, log_ratio=None):
     """Per-experiment centres ``(n_exp, 2)`` and precisions ``(n_exp, 2, 2)`` of log
     (K_v, K_z), estimated once per fit by
@@ -177,6 +210,39 @@ def _data_centred(name: str, mu, tau, centre, precision):
     return mu + d * offset + d * jnp.einsum("eij,ej->ei", lower, u)
 
 
+def _pooled_population(name: str, priors: Priors, tau, centre, precision):
+    """The population means ``mu`` (log K_v, log K_z) sampled through ``eta`` with
+    ``mu = m(tau) + G(tau) eta``: ``(m, G G^T)`` is the posterior of ``mu`` given the
+    spreads if each series' likelihood were the normal ``(centre, precision^-1)``
+    (:func:`_centring`): precision ``A = S0^-1 + sum_e (P_e^-1 + D^2)^-1`` with the
+    prior's ``S0``, mean ``A^-1 (S0^-1 m0 + sum_e (P_e^-1 + D^2)^-1 centre_e)``.
+
+    An exact change of variables: the factor adds the prior of ``mu`` and ``log det
+    G`` and removes ``eta``'s own standard normal. It removes the funnel between a
+    spread and its population mean: with few series and clean data the mean's sd
+    grows with the spread (on four tubes the posterior's variance of log K_z was 25
+    times the Laplace one at the mode, where the spreads vanish), while ``eta``'s
+    stays near one for every spread. Both ``m`` and ``G`` depend on the spreads'
+    squares only: the sign symmetries stay exact. Returns ``(log K_v, log K_z)``."""
+    d2 = jnp.stack(jnp.broadcast_arrays(*tau), axis=-1) ** 2  # (2,)
+    # (P^-1 + D^2)^-1 = (I + P D^2)^-1 P, defined where P is singular
+    weights = jnp.einsum("eij,ejk->eik", _inverse_2x2(jnp.eye(2) + precision * d2), precision)
+    prior_mean = jnp.array([priors.log_inertial[0], priors.log_friction[0]])
+    prior_precision = jnp.array([priors.log_inertial[1], priors.log_friction[1]]) ** -2.0
+    a = jnp.diag(prior_precision) + jnp.sum(weights, axis=0)
+    b = prior_precision * prior_mean + jnp.einsum("eij,ej->i", weights, centre)
+    a_inv = _inverse_2x2(a)
+    g = _cholesky_2x2(a_inv)
+    eta = numpyro.sample(name, dist.Normal(0.0, 1.0).expand([2]).to_event(1))
+    mu = a_inv @ b + g @ eta
+    numpyro.factor(f"{name}_jacobian",
+                   dist.Normal(*priors.log_inertial).log_prob(mu[0])
+                   + dist.Normal(*priors.log_friction).log_prob(mu[1])
+                   + jnp.log(g[0, 0]) + jnp.log(g[1, 1])
+                   - jnp.sum(dist.Normal(0.0, 1.0).log_prob(eta)))
+    return mu[0], mu[1]
+
+
 def campaign_model(problem: Problem, priors: Priors = Priors(),
                    pooling: Literal["partial", "complete", "none"] = "partial",
                    lambda_mode: Literal["janssen", "free"] = "janssen",
@@ -198,23 +264,6 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
     if pooling not in POOLINGS:
         raise ValueError(f"unknown pooling {pooling!r}; use {', '.join(POOLINGS)}")
     n_exp = problem.depth.shape[0]
-    log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
-    log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
-    kv = numpyro.deterministic(sites.K_V, jnp.exp(log_kv))
-    kz = numpyro.deterministic(sites.K_Z, jnp.exp(log_kz))
-    numpyro.deterministic(sites.RATIO, kv / kz)
-    a, b = scaling_amplitudes(kv, kz)
-    numpyro.deterministic(sites.A, a)
-    numpyro.deterministic(sites.B, b)
-    sigma = numpyro.sample(sites.NOISE, dist.LogNormal(*priors.log_noise))
-    if friction_population not in FRICTION_POPULATIONS:
-        raise ValueError(f"unknown friction_population {friction_population!r}; use "
-                         f"{' or '.join(FRICTION_POPULATIONS)}")
-    log_kz_mu = log_kz  # each experiment's population mean of log K_z
-    if pooling != "none" and splits_friction(problem, friction_population):
-        log_kz_j = numpyro.sample(sites.LOG_K_Z_JANSSEN, dist.Normal(*priors.log_friction))
-        numpyro.deterministic(sites.K_Z_JANSSEN, jnp.exp(log_kz_j))
-        log_kz_mu = jnp.where(problem.confined, log_kz_j, log_kz)
     lam_e, log_ratio = jnp.ones(n_exp), None
     if problem.any_confined:
         big_d = jnp.asarray(problem.containers)
@@ -230,6 +279,41 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
         else:
             raise ValueError(f"unknown lambda_mode {lambda_mode!r}; use janssen or free")
         lam_e = jnp.where(problem.confined, lam_c[jnp.maximum(problem.container_index, 0)], 1.0)
+    if friction_population not in FRICTION_POPULATIONS:
+        raise ValueError(f"unknown friction_population {friction_population!r}; use "
+                         f"{' or '.join(FRICTION_POPULATIONS)}")
+    split = pooling != "none" and splits_friction(problem, friction_population)
+    data_centred = pooling == "partial" and problem.centre is not None
+    if data_centred:
+        # Data-centred: both spreads signed (smooth through 0, where clean data put
+        # them); with one population, its means whitened by what the series say
+        # (:func:`_pooled_population`: no funnel between a spread and its mean)
+        centre, precision = _centring(problem, n_exp, log_ratio)
+        widths = _series_widths(precision, priors.spread)
+        tau_v = _stretched_scale(sites.TAU_K_V, sites.TAU_K_V_STRETCHED, priors.spread,
+                                 widths[0])
+        tau_z = _stretched_scale(sites.TAU_K_Z, sites.TAU_K_Z_STRETCHED, priors.spread,
+                                 widths[1])
+    if data_centred and not split:
+        log_kv, log_kz = _pooled_population(sites.ETA_K, priors, (tau_v, tau_z), centre,
+                                            precision)
+        numpyro.deterministic(sites.LOG_K_V, log_kv)
+        numpyro.deterministic(sites.LOG_K_Z, log_kz)
+    else:
+        log_kv = numpyro.sample(sites.LOG_K_V, dist.Normal(*priors.log_inertial))
+        log_kz = numpyro.sample(sites.LOG_K_Z, dist.Normal(*priors.log_friction))
+    kv = numpyro.deterministic(sites.K_V, jnp.exp(log_kv))
+    kz = numpyro.deterministic(sites.K_Z, jnp.exp(log_kz))
+    numpyro.deterministic(sites.RATIO, kv / kz)
+    a, b = scaling_amplitudes(kv, kz)
+    numpyro.deterministic(sites.A, a)
+    numpyro.deterministic(sites.B, b)
+    sigma = numpyro.sample(sites.NOISE, dist.LogNormal(*priors.log_noise))
+    log_kz_mu = log_kz  # each experiment's population mean of log K_z
+    if split:
+        log_kz_j = numpyro.sample(sites.LOG_K_Z_JANSSEN, dist.Normal(*priors.log_friction))
+        numpyro.deterministic(sites.K_Z_JANSSEN, jnp.exp(log_kz_j))
+        log_kz_mu = jnp.where(problem.confined, log_kz_j, log_kz)
     if pooling == "none":
         # No pooling: each experiment's prefactors on their own, under the population
         # priors (used once per fit, for the centring constants of the hierarchy).
@@ -238,14 +322,10 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
                                           dist.Normal(*priors.log_inertial)))
             kz_e = jnp.exp(numpyro.sample(sites.LOG_K_Z_EXPERIMENT,
                                           dist.Normal(*priors.log_friction)))
-    elif pooling == "partial" and problem.centre is not None:
-        # Data-centred: both spreads signed (smooth through 0, where clean data put
-        # them) and each experiment's log K parameterised relative to its conditional
-        # posterior (see :func:`_data_centred`): non-centred where the spread is small
-        # against what one series pins down, centred where it is large.
-        tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
-        tau_z = _signed_scale(sites.TAU_K_Z, sites.TAU_K_Z_SIGNED, priors.spread)
-        centre, precision = _centring(problem, n_exp, log_ratio)
+    elif data_centred:
+        # each experiment's log K parameterised relative to its conditional posterior
+        # (see :func:`_data_centred`): non-centred where the spread is small against
+        # what one series pins down, centred where it is large.
         with numpyro.plate("experiment", n_exp):
             mu = jnp.stack(jnp.broadcast_arrays(log_kv, log_kz_mu), axis=-1)
             log_k_e = _data_centred(sites.EPS_K, mu, (tau_v, tau_z), centre, precision)

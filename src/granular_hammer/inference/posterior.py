@@ -70,12 +70,16 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
         posterior[name] = value
         if name in sites.EXPERIMENT_SITES:
             dims[name] = ["experiment"]
+        elif name == sites.ETA_K:
+            dims[name] = ["prefactor"]
         elif value.ndim == 3:
             dims[name] = ["container"]
     step = predictive_thinning(*predictive.shape[:2])
     predictive = predictive[:, ::step]
     obs_coords = {"observation": np.arange(len(rows))}
     coords = {"experiment": list(problem.experiment_ids), **obs_coords}
+    if sites.ETA_K in samples:
+        coords["prefactor"] = [sites.K_V, sites.K_Z]
     if problem.any_confined:
         coords["container"] = [f"D={to_mm(d):.1f}mm" for d in problem.containers]
     idata = az.from_dict(

@@ -15,6 +15,7 @@ from granular_hammer.law_table import TIP as _TIP
 # Population level
 LOG_K_V = "log_K_v"
 LOG_K_Z = "log_K_z"
+ETA_K = "eta_K"  # (2,): log K_v, log K_z whitened by the data (the data-centred form)
 K_V = "K_v"
 K_Z = "K_z"
 RATIO = "K_v_over_K_z"
@@ -25,6 +26,10 @@ TAU_K_V_SIGNED = "tau_K_v_signed"
 TAU_K_V = "tau_K_v"
 TAU_K_Z_SIGNED = "tau_K_z_signed"
 TAU_K_Z = "tau_K_z"
+# the data-centred form samples each spread stretched: asinh(tau / c), c what one series
+# pins down (model._stretched_scale)
+TAU_K_V_STRETCHED = "tau_K_v_asinh"
+TAU_K_Z_STRETCHED = "tau_K_z_asinh"
 SCATTER_SIGNED = "increment_scatter_signed"
 SCATTER = "increment_scatter"
 LAMBDA_OVER_D = "lambda_over_D"
