@@ -77,6 +77,18 @@ def campaign(preparation: float, scatter: float, n_experiments: int = 12,
     return Dataset(data.experiments, impacts, f"regime p{preparation} s{scatter}")
 
 
+TRUTH = {"K_v": 4.5, "K_z": 11.0}
+"""The population values every regime is simulated at (:func:`campaign`'s defaults)."""
+
+
+def truth_inside(table, confined: bool) -> bool:
+    """Whether K_v, K_z (and lambda/D = 0.25 where confined) lie inside the summary's
+    94 % intervals."""
+    truth = dict(TRUTH, **({"lambda/D": 0.25} if confined else {}))
+    return all(table.loc[name, "hdi_3%"] <= value <= table.loc[name, "hdi_97%"]
+               for name, value in truth.items())
+
+
 def command_seconds(data) -> tuple[tuple[float, float], tuple[float, float]]:
     """Wall clock of ``granular-hammer infer`` on ``data`` in a new process, with an
     empty compilation cache, then with the cache the first run left: ``((cold,
@@ -187,7 +199,8 @@ def main() -> None:
                "ess_per_s": min(bulk, tail) / seconds, "converged": converged,
                "K_v": table.loc["K_v", "mean"], "K_v_sd": table.loc["K_v", "sd"],
                "K_z": table.loc["K_z", "mean"], "K_z_sd": table.loc["K_z", "sd"],
-               "scipy_K_v": point.get("K_v"), "scipy_K_z": point.get("K_z")}
+               "scipy_K_v": point.get("K_v"), "scipy_K_z": point.get("K_z"),
+               "truth_inside_94": truth_inside(table, name == "confined")}
         if args.command:
             (row["command_cold_s"], row["command_warm_s"]), (
                 row["command_posterior_cold_s"], row["command_posterior_warm_s"]) = (
@@ -205,7 +218,8 @@ def main() -> None:
               f"{diagnostics.pareto_k:.2f}, {row['draws_per_chain']} draws/chain, "
               f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "
               f"ESS bulk {bulk:.0f} tail {tail:.0f}, {row['ess_per_s']:.1f} ESS/s, "
-              f"{'converged' if converged else 'NOT converged'}); scipy {point['seconds']:.1f} s;"
+              f"{'converged' if converged else 'NOT converged'}, truth "
+              f"{'inside' if row['truth_inside_94'] else 'OUTSIDE'} the 94 % intervals); scipy {point['seconds']:.1f} s;"
               f" ratio {row['ratio_to_scipy']:.2f}; compiled (seed + 1) {compiled_seconds:.1f} s"
               f" ({again.diagnostics.path}, {'OK' if again.diagnostics.ok else 'CHECK'}), ratio"
               f" {row['compiled_ratio_to_scipy']:.2f}", flush=True)

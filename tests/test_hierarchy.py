@@ -72,6 +72,82 @@ def test_change_of_variables_is_exact(tau, centred):
         np.testing.assert_allclose(log_p_u, multivariate_normal(np.zeros(2)).logpdf(u).sum())
 
 
+def _log_density(fn, name, value):
+    """``fn()``'s return and its log density in ``name``'s coordinate (the site's own
+    log probability plus every factor), as the model computes them."""
+    with handlers.trace() as trace, handlers.substitute(data={name: value}):
+        out = fn()
+    total = sum(float(np.sum(site["fn"].log_prob(site["value"])))
+                for site in trace.values() if site["type"] == "sample")
+    return out, total
+
+
+@pytest.mark.parametrize("tau", [(0.3, 0.2), (-0.05, 1e-3), (0.0, 0.0), (2.0, -0.9)])
+def test_whitened_population_means_are_an_exact_change_of_variables(tau):
+    """mu = m(tau) + G(tau) eta: the model's density of eta is the prior of mu times
+    |det dmu/deta| (autodiff), and mu does not change with the spreads' signs."""
+    import jax
+
+    from granular_hammer.inference.model import _pooled_population
+
+    rng = np.random.default_rng(3)
+    n = 4
+    centre = np.array([1.5, 2.4]) + rng.normal(0, 0.2, (n, 2))
+    a = rng.normal(size=(n, 2, 2))
+    precision = np.einsum("eij,ekj->eik", a, a) * 1e4 + 10 * np.eye(2)
+    precision[0] = 0.0  # a series without a usable block
+    priors = Priors()
+    eta = np.array([0.7, -1.3])
+
+    def traced(e, t=tau):
+        with handlers.substitute(data={sites.ETA_K: e}):
+            return jax.numpy.stack(_pooled_population(sites.ETA_K, priors, t, centre,
+                                                      precision))
+
+    def means(e, t=tau):
+        return np.asarray(traced(e, t))
+
+    mu, log_p_eta = _log_density(lambda: means(eta), sites.ETA_K, eta)
+    with handlers.seed(rng_seed=0):
+        log_det = np.log(abs(np.linalg.det(np.asarray(jax.jacobian(traced)(eta)))))
+    log_prior = (norm.logpdf(mu[0], *priors.log_inertial)
+                 + norm.logpdf(mu[1], *priors.log_friction))
+    np.testing.assert_allclose(log_p_eta, log_prior + log_det, rtol=1e-10)
+    flipped = means(eta, (-tau[0], -tau[1]))
+    np.testing.assert_allclose(flipped, mu, rtol=1e-12)
+    # eta = 0 is the precision-weighted mean of the centres and the prior (tau = 0)
+    if tau == (0.0, 0.0):
+        prior_precision = np.diag([priors.log_inertial[1] ** -2, priors.log_friction[1] ** -2])
+        total = prior_precision + precision.sum(0)
+        expected = np.linalg.solve(total, prior_precision @ np.array(
+            [priors.log_inertial[0], priors.log_friction[0]]) + np.einsum(
+                "eij,ej->i", precision, centre))
+        np.testing.assert_allclose(means(np.zeros(2)), expected, rtol=1e-10)
+
+
+@pytest.mark.parametrize("w", [0.0, 0.4, -2.5, 7.0])
+def test_stretched_spread_is_an_exact_change_of_variables(w):
+    """t = c sinh(w): the model's density of w is the half-normal's signed density of
+    t times |dt/dw|, and t is odd in w."""
+    import jax
+
+    from granular_hammer.inference.model import _stretched_scale
+
+    scale, width = 0.3, 0.004
+
+    def spread(v):
+        with handlers.substitute(data={"w": v}):
+            return _stretched_scale("tau", "w", scale, width)
+
+    t, log_p_w = _log_density(lambda: spread(w), "w", w)
+    with handlers.seed(rng_seed=0):
+        slope = float(jax.grad(lambda v: spread(v))(float(w)))
+    np.testing.assert_allclose(float(t), width * np.sinh(w), rtol=1e-12)
+    np.testing.assert_allclose(log_p_w, norm.logpdf(float(t), 0, scale) + np.log(abs(slope)),
+                               rtol=1e-10)
+    np.testing.assert_allclose(float(spread(-w)), -float(t), rtol=1e-12)
+
+
 def _clean_campaign(n_experiments=6, n_impacts=40, seed=0):
     table = replica_experiments()
     table = table[table["container_diameter_m"].isna()].iloc[:n_experiments]

@@ -58,6 +58,57 @@ def test_the_sign_flips_are_exact_symmetries_of_the_potential():
     assert not np.allclose(importance.potential_energies(pot, problem, xs * alone), before)
 
 
+def test_the_proposal_is_widened_along_the_scale_coordinates_only():
+    """The slice of the posterior along each scale coordinate (the stretched spreads,
+    the signed scatter) sets its proposal width where it is wider than the Laplace
+    curvature says; every other coordinate, and every correlation, stays the Laplace
+    one, and nothing is narrowed."""
+    from granular_hammer.inference.hierarchy import no_pooling
+    from granular_hammer.inference.mode import laplace_start
+    from granular_hammer.inference.model import Priors
+    from granular_hammer.inference.potential import potential
+    from granular_hammer.inference.problem import prepare
+    from granular_hammer.inference.settings import model_of
+
+    settings = replace(FAST, hierarchy="data-centred")
+    problem, separate = no_pooling(prepare(_data(n_series=4, blows=30, scatter=0.0)),
+                                   settings, Priors())
+    pot = potential(model_of(settings, Priors(), problem), problem)
+    start = laplace_start(problem, settings, Priors(), separate)
+    cov = np.asarray(start.covariance)
+    wide = importance.widened(pot, problem, np.asarray(start.x), cov)
+    scales = importance.scale_coordinates(pot, problem)
+    names = {name for name, v in pot.unravel(np.arange(cov.shape[0], dtype=float)).items()
+             if int(np.asarray(v).ravel()[0]) in scales}
+    assert names == {"tau_K_v_asinh", "tau_K_z_asinh", "increment_scatter_signed"}
+    ratio = np.sqrt(np.diag(wide) / np.diag(cov))
+    others = np.setdiff1d(np.arange(cov.shape[0]), scales)
+    np.testing.assert_allclose(ratio[others], 1.0, rtol=1e-12)
+    assert np.all(ratio[scales] >= 1.0) and np.max(ratio[scales]) > 1.2, ratio[scales]
+    correlation = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+    np.testing.assert_allclose(wide / np.sqrt(np.outer(np.diag(wide), np.diag(wide))),
+                               correlation, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_four_clean_tubes_take_the_importance_path():
+    """The confined regime of ``benchmarks/regimes.py`` (four tubes, d/D 0.30-0.40, no
+    scatter), which fell back to NUTS before the spreads were stretched and the
+    population means whitened: accepted at the defaults, the truth inside the 94 %
+    intervals."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    from regimes import campaign
+
+    _, summary, diagnostics, _ = infer(campaign(0.0, 0.0, confined=True),
+                                       InferenceSettings(progress_bar=False))
+    assert diagnostics.path == "importance" and diagnostics.ok, diagnostics.verdict()
+    for name, truth in (("K_v", 4.5), ("K_z", 11.0), ("lambda/D", 0.25)):
+        assert summary.loc[name, "hdi_3%"] <= truth <= summary.loc[name, "hdi_97%"], name
+
+
 def test_the_importance_path_equals_a_long_nuts_run():
     """Means within 0.1 posterior sd and sds within 10 % of 4 x 1500 NUTS draws, on a
     6 x 60 campaign with 5 % increment scatter; the path and its figures are named."""
