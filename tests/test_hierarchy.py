@@ -125,29 +125,6 @@ def test_whitened_population_means_are_an_exact_change_of_variables(tau):
         np.testing.assert_allclose(means(np.zeros(2)), expected, rtol=1e-10)
 
 
-@pytest.mark.parametrize("w", [0.0, 0.4, -2.5, 7.0])
-def test_stretched_spread_is_an_exact_change_of_variables(w):
-    """t = c sinh(w): the model's density of w is the half-normal's signed density of
-    t times |dt/dw|, and t is odd in w."""
-    import jax
-
-    from granular_hammer.inference.model import _stretched_scale
-
-    scale, width = 0.3, 0.004
-
-    def spread(v):
-        with handlers.substitute(data={"w": v}):
-            return _stretched_scale("tau", "w", scale, width)
-
-    t, log_p_w = _log_density(lambda: spread(w), "w", w)
-    with handlers.seed(rng_seed=0):
-        slope = float(jax.grad(lambda v: spread(v))(float(w)))
-    np.testing.assert_allclose(float(t), width * np.sinh(w), rtol=1e-12)
-    np.testing.assert_allclose(log_p_w, norm.logpdf(float(t), 0, scale) + np.log(abs(slope)),
-                               rtol=1e-10)
-    np.testing.assert_allclose(float(spread(-w)), -float(t), rtol=1e-12)
-
-
 def _clean_campaign(n_experiments=6, n_impacts=40, seed=0):
     table = replica_experiments()
     table = table[table["container_diameter_m"].isna()].iloc[:n_experiments]

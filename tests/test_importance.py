@@ -59,8 +59,8 @@ def test_the_sign_flips_are_exact_symmetries_of_the_potential():
 
 
 def test_the_proposal_is_widened_along_the_scale_coordinates_only():
-    """The slice of the posterior along each scale coordinate (the stretched spreads,
-    the signed scatter) sets its proposal width where it is wider than the Laplace
+    """The slice of the posterior along each scale coordinate (the signed spreads and
+    scatter) sets its proposal width where it is wider than the Laplace
     curvature says; every other coordinate, and every correlation, stays the Laplace
     one, and nothing is narrowed."""
     from granular_hammer.inference.hierarchy import no_pooling
@@ -80,7 +80,7 @@ def test_the_proposal_is_widened_along_the_scale_coordinates_only():
     scales = importance.scale_coordinates(pot, problem)
     names = {name for name, v in pot.unravel(np.arange(cov.shape[0], dtype=float)).items()
              if int(np.asarray(v).ravel()[0]) in scales}
-    assert names == {"tau_K_v_asinh", "tau_K_z_asinh", "increment_scatter_signed"}
+    assert names == {"tau_K_v_signed", "tau_K_z_signed", "increment_scatter_signed"}
     ratio = np.sqrt(np.diag(wide) / np.diag(cov))
     others = np.setdiff1d(np.arange(cov.shape[0]), scales)
     np.testing.assert_allclose(ratio[others], 1.0, rtol=1e-12)
@@ -93,8 +93,8 @@ def test_the_proposal_is_widened_along_the_scale_coordinates_only():
 @pytest.mark.slow
 def test_four_clean_tubes_take_the_importance_path():
     """The confined regime of ``benchmarks/regimes.py`` (four tubes, d/D 0.30-0.40, no
-    scatter), which fell back to NUTS before the spreads were stretched and the
-    population means whitened: accepted at the defaults, the truth inside the 94 %
+    scatter), which fell back to NUTS before the population means were whitened
+    and the proposal widened along the spreads: accepted at the defaults, the truth inside the 94 %
     intervals."""
     import sys
     from pathlib import Path

@@ -109,8 +109,8 @@ def sign_flips(pot: Potential, problem: Problem) -> np.ndarray:
     for name in sites.law_parameters():
         flip((sites.signed(name), None))
     if sites.EPS_K in values:
-        flip((sites.TAU_K_V_STRETCHED, None), (sites.EPS_K, 0))
-        flip((sites.TAU_K_Z_STRETCHED, None), (sites.EPS_K, 1))
+        flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K, 0))
+        flip((sites.TAU_K_Z_SIGNED, None), (sites.EPS_K, 1))
     else:
         flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K_V, None))
     return np.array([g for g in groups if np.any(g < 0)]).reshape(-1, len(
@@ -124,11 +124,11 @@ SLICE_REACH = 64.0
 
 
 def scale_coordinates(pot: Potential, problem: Problem) -> list[int]:
-    """The flat unconstrained coordinates of the signed scales and the stretched
-    spreads (sites ending in ``_signed`` or ``_asinh``): where the Laplace
-    approximation at the mode is poorest (a spike with long tails)."""
+    """The flat unconstrained coordinates of the signed scales (sites ending in
+    ``_signed``: the spreads, the increment scatter, a half-normal law parameter):
+    where the Laplace approximation at the mode is poorest (a spike with long tails)."""
     index = pot.unravel(jnp.arange(pot.start(problem).size, dtype=float))
-    return [int(j) for name, value in index.items() if name.endswith(("_signed", "_asinh"))
+    return [int(j) for name, value in index.items() if name.endswith("_signed")
             for j in np.atleast_1d(np.asarray(value, dtype=int)).ravel()]
 
 
@@ -137,10 +137,10 @@ def widened(pot: Potential, problem: Problem, mode, covariance) -> np.ndarray:
     (:func:`scale_coordinates`) to the variance of the posterior's slice through the
     mode along it (the potential on :data:`SLICE_POINTS` points a side, interpolated),
     its correlations kept; never narrowed. The curvature at a spread's mode misses
-    its tails: on four clean tubes the stretched spreads' posterior sds were 2.6-2.8
-    times the Laplace ones, their slices' 1.7-1.8 times; widened so, the first
-    round's Pareto k-hat fell from 0.84 to 0.50 and its weights' ESS from 71 to 565 of
-    4000 draws."""
+    its tails: on four clean tubes (2026-12-22) the slices of tau_K_v, tau_K_z and the
+    increment scatter were 2.5, 3.1 and 1.3 times as wide as the Laplace conditional
+    sd; widened so, a first round of 4000 draws had Pareto k-hat 0.69-0.81 instead of
+    0.78-0.90 and its weights' ESS 284-446 instead of 49-226 (three seeds)."""
     mode = np.asarray(mode, dtype=float)
     covariance = np.array(covariance, dtype=float)
     coordinates = scale_coordinates(pot, problem)

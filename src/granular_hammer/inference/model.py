@@ -112,39 +112,6 @@ def _signed_scale(name: str, signed_name: str, scale: float):
     return signed
 
 
-def _stretched_scale(name: str, stretched_name: str, scale: float, width):
-    """A half-normal scale sampled as ``|t|`` with ``t ~ Normal(0, scale)`` through
-    ``w = asinh(t / width)``: the same prior (the factor adds ``t``'s density and ``log
-    |dt/dw|`` and removes ``w``'s own standard normal), linear in ``t`` within
-    ``width`` of 0, logarithmic beyond. With few series and clean data a spread's
-    posterior is a spike of about one series' own sd (``width``) with a tail like
-    ``|t|^-3`` up to the prior's scale (on four tubes its variance was 140 times the
-    Laplace one at the mode, its kurtosis 250): in ``w`` that tail is exponential, a
-    shape that NUTS crosses in few steps and a Student-t proposal covers. Odd in ``t``:
-    the sign symmetries stay exact. Returns ``t``."""
-    w = numpyro.sample(stretched_name, dist.Normal(0.0, 1.0))
-    t = width * jnp.sinh(w)
-    log_cosh = jnp.logaddexp(w, -w) - math.log(2.0)
-    numpyro.factor(f"{stretched_name}_jacobian",
-                   dist.Normal(0.0, scale).log_prob(t) + jnp.log(width) + log_cosh
-                   - dist.Normal(0.0, 1.0).log_prob(w))
-    numpyro.deterministic(name, jnp.abs(t))
-    return t
-
-
-def _series_widths(precision, fallback: float):
-    """What one series pins down of log K_v and of log K_z: the median over the
-    series of the sd of its likelihood's normal approximation (``fallback`` where no
-    series has one)."""
-    det = precision[:, 0, 0] * precision[:, 1, 1] - precision[:, 0, 1] ** 2
-    usable = det > 0
-    safe = jnp.where(usable, det, 1.0)
-    var = jnp.stack([precision[:, 1, 1] / safe, precision[:, 0, 0] / safe], axis=-1)
-    var = jnp.where(usable[:, None], var, jnp.nan)
-    width = jnp.sqrt(jnp.nanmedian(var, axis=0))
-    return jnp.where(jnp.isfinite(width) & (width > 0), width, fallback)
-
-
 def _centring(problem: Problem, n_exp: int, log_ratio=None):
     """Per-experiment centres ``(n_exp, 2)`` and precisions ``(n_exp, 2, 2)`` of log
     (K_v, K_z), estimated once per fit by
@@ -288,12 +255,9 @@ def campaign_model(problem: Problem, priors: Priors = Priors(),
         # Data-centred: both spreads signed (smooth through 0, where clean data put
         # them); with one population, its means whitened by what the series say
         # (:func:`_pooled_population`: no funnel between a spread and its mean)
+        tau_v = _signed_scale(sites.TAU_K_V, sites.TAU_K_V_SIGNED, priors.spread)
+        tau_z = _signed_scale(sites.TAU_K_Z, sites.TAU_K_Z_SIGNED, priors.spread)
         centre, precision = _centring(problem, n_exp, log_ratio)
-        widths = _series_widths(precision, priors.spread)
-        tau_v = _stretched_scale(sites.TAU_K_V, sites.TAU_K_V_STRETCHED, priors.spread,
-                                 widths[0])
-        tau_z = _stretched_scale(sites.TAU_K_Z, sites.TAU_K_Z_STRETCHED, priors.spread,
-                                 widths[1])
     if data_centred and not split:
         log_kv, log_kz = _pooled_population(sites.ETA_K, priors, (tau_v, tau_z), centre,
                                             precision)

@@ -26,10 +26,6 @@ TAU_K_V_SIGNED = "tau_K_v_signed"
 TAU_K_V = "tau_K_v"
 TAU_K_Z_SIGNED = "tau_K_z_signed"
 TAU_K_Z = "tau_K_z"
-# the data-centred form samples each spread stretched: asinh(tau / c), c what one series
-# pins down (model._stretched_scale)
-TAU_K_V_STRETCHED = "tau_K_v_asinh"
-TAU_K_Z_STRETCHED = "tau_K_z_asinh"
 SCATTER_SIGNED = "increment_scatter_signed"
 SCATTER = "increment_scatter"
 LAMBDA_OVER_D = "lambda_over_D"

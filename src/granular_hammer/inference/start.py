@@ -44,7 +44,7 @@ def init_to_prior_bulk(site=None):
         return functools.partial(init_to_prior_bulk)  # numpyro expects a partial
     if site["type"] == "sample" and not site["is_observed"]:
         fn = site["fn"]
-        if site["name"].endswith(("_signed", "_asinh")):
+        if site["name"].endswith("_signed"):
             return jnp.broadcast_to(0.5 * fn.scale, fn.shape())
         median = exact_median(fn)
         if median is not None:
