@@ -329,7 +329,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     the target within ``max_proposals``: the draws of one proposal pool into one
     importance sample) or moves the proposal to the round's weighted moments with twice
     the draws. The rounds stop early, for NUTS, where a moved proposal did worse per
-    draw than the one before it (on the replica the first round had ESS 155 of 4000
+    draw than the one before it, if that one's k-hat passed (on the replica the first round had ESS 155 of 4000
     draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of 16000, 20 s for nothing),
     or where the next round would take the draws of all rounds past ``budget``."""
     start = time.perf_counter()
@@ -371,7 +371,10 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
             x, log_q, energy = (np.concatenate(pair) for pair in zip((x, log_q, energy), more,
                                                                      strict=True))
             continue
-        before = per_draw
+        # the ESS of a round whose k-hat failed is no yardstick: its weights are not
+        # trusted (four clean tubes, seed 1: 79 of 4000 at k-hat 0.81, then 109 of
+        # 8000 at 0.58 after the move, which stopped the rounds here)
+        before = per_draw if result.pareto_k < PARETO_K_MAX else 0.0
         mean = result.mean
         cov = result.covariance * 1.2  # a little wider than what the draws say
         x, log_q, energy = draw(n)
