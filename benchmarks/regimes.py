@@ -219,7 +219,8 @@ def main() -> None:
               f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "
               f"ESS bulk {bulk:.0f} tail {tail:.0f}, {row['ess_per_s']:.1f} ESS/s, "
               f"{'converged' if converged else 'NOT converged'}, truth "
-              f"{'inside' if row['truth_inside_94'] else 'OUTSIDE'} the 94 % intervals); scipy {point['seconds']:.1f} s;"
+              f"{'inside' if row['truth_inside_94'] else 'OUTSIDE'} the 94 % intervals); "
+              f"scipy {point['seconds']:.1f} s;"
               f" ratio {row['ratio_to_scipy']:.2f}; compiled (seed + 1) {compiled_seconds:.1f} s"
               f" ({again.diagnostics.path}, {'OK' if again.diagnostics.ok else 'CHECK'}), ratio"
               f" {row['compiled_ratio_to_scipy']:.2f}", flush=True)

@@ -166,9 +166,10 @@ def test_a_round_that_fails_its_checks_is_not_accepted():
 def test_a_round_short_of_ess_only_draws_more_of_the_same_proposal():
     """k-hat passes but the ESS falls short: the next round draws more from the same
     proposal, pooled into one importance sample, as many as the ESS per draw says the
-    target needs (x 1.25), at most three times the draws so far; a moved proposal that does worse per draw than the one
-    before stops the rounds (on the replica: ESS 155 of 4000 draws, then 21 of 8000 and
-    43 of 16000 moved; drawing more of the first passed with 472 of 16731)."""
+    target needs (x 1.25), at most three times the draws so far; a moved proposal that
+    does worse per draw than the one before stops the rounds (on the replica: ESS 155
+    of 4000 draws, then 21 of 8000 and 43 of 16000 moved; drawing more of the first
+    passed with 472 of 16731)."""
     from granular_hammer.inference.mode import laplace_start
     from granular_hammer.inference.model import Priors
     from granular_hammer.inference.potential import potential

@@ -329,9 +329,10 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     the target within ``max_proposals``: the draws of one proposal pool into one
     importance sample) or moves the proposal to the round's weighted moments with twice
     the draws. The rounds stop early, for NUTS, where a moved proposal did worse per
-    draw than the one before it, if that one's k-hat passed (on the replica the first round had ESS 155 of 4000
-    draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of 16000, 20 s for nothing),
-    or where the next round would take the draws of all rounds past ``budget``."""
+    draw than the one before it, if that one's k-hat passed (on the replica the first
+    round had ESS 155 of 4000 draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of
+    16000, 20 s for nothing), or where the next round would take the draws of all
+    rounds past ``budget``."""
     start = time.perf_counter()
     max_proposals, budget = draw_limits(problem, max_proposals, budget)
     rng = np.random.default_rng(seed)
@@ -387,7 +388,8 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
     return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
 
 
-__all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "MAX_SCALE", "NU", "REFERENCE_BLOWS", "PARETO_K_MAX", "PROPOSALS", "ROUNDS",
-           "SLICE_POINTS", "SLICE_REACH", "ImportanceResult", "draw_limits", "importance_sample", "judged_ess",
-           "potential_energies", "proposal", "resample", "scale_coordinates", "sign_flips",
-           "weighted_ess", "weighted_quantiles", "widened"]
+__all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "MAX_SCALE", "NU", "PARETO_K_MAX", "PROPOSALS",
+           "REFERENCE_BLOWS", "ROUNDS", "SLICE_POINTS", "SLICE_REACH", "ImportanceResult",
+           "draw_limits", "importance_sample", "judged_ess", "potential_energies", "proposal",
+           "resample", "scale_coordinates", "sign_flips", "weighted_ess", "weighted_quantiles",
+           "widened"]
