@@ -194,8 +194,11 @@ def test_a_round_short_of_ess_only_draws_more_of_the_same_proposal():
 
 
 def test_a_moved_proposal_that_does_worse_stops_the_rounds(monkeypatch):
-    """Scripted rounds (k-hat above 0.7 moves the proposal): ESS 100 of 4000, then 20 of
-    8000 after the move: stopped there, not a third round."""
+    """Scripted rounds: ESS 0.1 of 200 at k-hat 0.6 (trusted weights, but the ESS
+    would need more draws than one proposal may have: moved), then 0.01 of 400 after
+    the move: stopped there, not a third round. A first round whose k-hat fails is no
+    yardstick: ESS 100 then 20 at k-hat 0.8 goes on to a third round (four clean
+    tubes, seed 1, went to NUTS by that comparison)."""
     from granular_hammer.inference.mode import laplace_start
     from granular_hammer.inference.model import Priors
     from granular_hammer.inference.potential import potential
@@ -206,22 +209,30 @@ def test_a_moved_proposal_that_does_worse_stops_the_rounds(monkeypatch):
     problem = prepare(_data(n_series=3, blows=30))
     pot = potential(model_of(settings, Priors(), problem), problem)
     start = laplace_start(problem, settings)
-    script = iter([(0.8, 100.0), (0.8, 20.0), (0.1, 5000.0)])
-    judged = []
 
-    def scripted(pot, problem, x, log_q, energy, mean, cov, flips, target, round_, begin):
-        k, ess = next(script)
-        judged.append(x.shape[0])
-        return importance.ImportanceResult(x, np.full(x.shape[0], 1 / x.shape[0]), k,
-                                           {"K_v": ess}, energy, round_, 0.0, ess >= target,
-                                           f"round {round_}", mean, cov)
+    def run(rounds):
+        script, judged = iter(rounds), []
 
-    monkeypatch.setattr(importance, "_judge", scripted)
-    result = importance.importance_sample(pot, problem, np.asarray(start.x),
-                                          np.asarray(start.covariance), 0, 400.0,
-                                          proposals=200)
+        def scripted(pot, problem, x, log_q, energy, mean, cov, flips, target, round_,
+                     begin):
+            k, ess = next(script)
+            judged.append(x.shape[0])
+            return importance.ImportanceResult(x, np.full(x.shape[0], 1 / x.shape[0]), k,
+                                               {"K_v": ess}, energy, round_, 0.0,
+                                               ess >= target and k < 0.7, f"round {round_}",
+                                               mean, cov)
+
+        monkeypatch.setattr(importance, "_judge", scripted)
+        result = importance.importance_sample(pot, problem, np.asarray(start.x),
+                                              np.asarray(start.covariance), 0, 400.0,
+                                              proposals=200)
+        return judged, result
+
+    judged, result = run([(0.6, 0.1), (0.8, 0.01), (0.1, 5000.0)])
     assert judged == [200, 400] and not result.accepted
     assert "did worse per draw" in result.why
+    judged, result = run([(0.8, 100.0), (0.8, 20.0), (0.1, 5000.0)])
+    assert judged == [200, 400, 800] and result.accepted
 
 
 def test_sampler_nuts_forces_nuts_and_fixed_draws_mean_nuts():
