@@ -60,7 +60,7 @@ BLOCK = 1000
 """Rows per call of the compiled batch of potentials (padded: one compilation)."""
 
 log = logging.getLogger(__name__)
-"""One line per round (INFO): its draws, k-hat and smallest ESS."""
+"""One line per round (INFO): its draws, k-hat and smallest ESS; the widening factors (DEBUG)."""
 
 
 class ImportanceResult(NamedTuple):
@@ -171,7 +171,7 @@ def widened(pot: Potential, problem: Problem, mode, covariance) -> np.ndarray:
             grid = np.sign(mode[j]) * np.abs(mode[j] + grid) - mode[j]
         variance = np.sum(density * (grid - np.sum(density * grid)) ** 2)
         scale[j] = max(1.0, math.sqrt(variance) / sds[j])
-    log.info("  widened: " + ", ".join(f"{j}: {scale[j]:.2f}" for j in coordinates))
+    log.debug("  widened: " + ", ".join(f"{j}: {scale[j]:.2f}" for j in coordinates))
     return covariance * np.outer(scale, scale)
 
 
