@@ -125,6 +125,24 @@ def test_whitened_population_means_are_an_exact_change_of_variables(tau):
         np.testing.assert_allclose(means(np.zeros(2)), expected, rtol=1e-10)
 
 
+def test_every_latent_site_of_the_data_centred_hierarchy_has_an_exact_median():
+    """The start is the priors' exact medians (no random draws): eta_K's standard
+    normal, an Independent of an expanded Normal, included."""
+    from granular_hammer.inference.start import exact_median
+
+    problem = prepare(_clean_campaign(n_experiments=3, n_impacts=10))
+    n = problem.depth.shape[0]
+    problem = replace(problem, centre=np.zeros((n, 2)),
+                      centre_precision=np.broadcast_to(np.eye(2) * 1e4, (n, 2, 2)).copy())
+    model = model_of(InferenceSettings(), Priors(), problem)
+    trace = handlers.trace(handlers.seed(model, 0)).get_trace(problem, likelihood=False)
+    latent = {name: site for name, site in trace.items()
+              if site["type"] == "sample" and not site["is_observed"]}
+    assert sites.ETA_K in latent
+    missing = [name for name, site in latent.items() if exact_median(site["fn"]) is None]
+    assert missing == [], missing
+
+
 def _clean_campaign(n_experiments=6, n_impacts=40, seed=0):
     table = replica_experiments()
     table = table[table["container_diameter_m"].isna()].iloc[:n_experiments]

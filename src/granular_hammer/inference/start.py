@@ -19,7 +19,7 @@ def exact_median(fn):
     otherwise)."""
     import numpyro.distributions as dist
 
-    if isinstance(fn, dist.ExpandedDistribution):
+    if isinstance(fn, (dist.ExpandedDistribution, dist.Independent)):
         inner = exact_median(fn.base_dist)
         return None if inner is None else jnp.broadcast_to(inner, fn.shape())
     if isinstance(fn, (dist.Normal, dist.MultivariateNormal)):
