@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from granular_hammer.caches import register
+from granular_hammer.compile_cache import identity, stored_jit
 from granular_hammer.inference.problem import Problem
 from granular_hammer.inference.start import prior_only, start_function
 
@@ -58,11 +59,18 @@ def potential(model, problem: Problem) -> Potential:
     def energy(data, x):
         return potential_energy(model, (data,), {}, unravel(x))
 
-    @jax.jit
+    # each program on disk under the model's identity (the data's shapes and the
+    # start's sites, hence unravel, follow from it and the arguments' shapes)
+    origin = identity(model)
+
+    def stored(fn):
+        return stored_jit(fn, fn.__name__, origin)
+
+    @stored
     def value_and_grad(data, x):
         return jax.value_and_grad(lambda y: energy(data, y))(x)
 
-    @jax.jit
+    @stored
     def constrain(data, x):
         values = constrain_fn(model, (data,), {}, unravel(x))
         return {k: v for k, v in values.items() if k in names}
@@ -73,13 +81,13 @@ def potential(model, problem: Problem) -> Potential:
     deterministic_model = (prior if prior is not None
                            and model.keywords.get("noise") == "process" else model)
 
-    @jax.jit
+    @stored
     def constrain_all(data, xs):
         return jax.lax.map(lambda x: constrain_fn(deterministic_model, (data,), {},
                                                   unravel(x), return_deterministic=True),
                            xs, batch_size=256)
 
-    @jax.jit
+    @stored
     def energies(data, xs):
         return jax.lax.map(lambda x: energy(data, x), xs, batch_size=100)
 

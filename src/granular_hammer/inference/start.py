@@ -82,9 +82,11 @@ def start_function(model):
     from numpyro.handlers import seed as seeded
     from numpyro.handlers import substitute, trace
 
+    from granular_hammer.compile_cache import identity, stored_jit
+
     model = prior_only(model) or model
 
-    @jax.jit
+    @functools.partial(stored_jit, name="start", origin=identity(model))
     def start(data):
         # initialize_model's first key
         key = jax.random.split(jax.random.PRNGKey(START_SEED))[1]
