@@ -117,7 +117,8 @@ def _environment() -> str:
             digest.update(f"{name}={metadata.version(name)}".encode())
         except metadata.PackageNotFoundError:
             digest.update(f"{name}=none".encode())
-    digest.update(f"x64={jax.config.jax_enable_x64} {jax.default_backend()}".encode())
+    digest.update(f"x64={jax.config.jax_enable_x64} {jax.default_backend()} "
+                  f"{jax.device_count()}".encode())
     return digest.hexdigest()
 
 
@@ -147,12 +148,13 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
     while no cache is enabled, this is plain ``jax.jit``. Arguments are pytrees of
     arrays (every leaf traced). A program that cannot be exported (a host callback)
     or a stored one that does not load is traced as usual, and said at DEBUG level.
+    ``mesh``: the devices a program that spans several (``shard_map``) runs on.
     """
 
-    def __init__(self, fn, name: str, origin: str | None):
+    def __init__(self, fn, name: str, origin: str | None, mesh=None):
         import jax
 
-        self._fn, self._name, self._origin = fn, name, origin
+        self._fn, self._name, self._origin, self._mesh = fn, name, origin, mesh
         self._jit = jax.jit(fn)
         self._calls: dict = {}
         functools.update_wrapper(self, fn)
@@ -191,7 +193,12 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
 
             specs = [jax.ShapeDtypeStruct(shape, dtype) for shape, dtype in avals]
             try:
-                exported = export.export(jax.jit(flat))(*specs)
+                # over a mesh: the arguments replicated on it (the program splits
+                # them itself), so that the stored program spans the mesh's devices
+                place = ({} if self._mesh is None else
+                         {"in_shardings": jax.sharding.NamedSharding(
+                             self._mesh, jax.sharding.PartitionSpec())})
+                exported = export.export(jax.jit(flat, **place))(*specs)
                 folder.mkdir(parents=True, exist_ok=True)
                 partial = path.with_suffix(f".{os.getpid()}.part")
                 partial.write_bytes(exported.serialize())
@@ -200,7 +207,10 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
                 log.debug(f"{self._name}: not stored ({err})")
                 if exported is None:
                     return lambda *xs: self._jit(*jax.tree.unflatten(tree, xs))
-        return jax.jit(exported.call)
+        if self._mesh is None:
+            return jax.jit(exported.call)
+        return jax.jit(exported.call, in_shardings=exported.in_shardings_jax(self._mesh),
+                       out_shardings=exported.out_shardings_jax(self._mesh))
 
 
 __all__ = ["ENV_VARIABLE", "PROGRAMS_VARIABLE", "default_cache_dir", "enable_compilation_cache", "identity",

@@ -169,9 +169,12 @@ def _predictive_chunk(mesh, include_weight: bool):
     draws = PartitionSpec(AXIS)
     one = functools.partial(_one_predictive_draw, include_weight=include_weight)
     vmapped = jax.vmap(one, in_axes=(None, 0, 0, 0))
-    return jax.jit(jax.shard_map(vmapped, mesh=mesh,
-                                 in_specs=(PartitionSpec(), draws, draws, draws),
-                                 out_specs=(draws, draws), check_vma=False))
+    from granular_hammer.compile_cache import identity, stored_jit
+
+    sharded = jax.shard_map(vmapped, mesh=mesh, in_specs=(PartitionSpec(), draws, draws, draws),
+                            out_specs=(draws, draws), check_vma=False)
+    origin = f"{identity(_one_predictive_draw)}|{include_weight}|{dict(mesh.shape)}"
+    return stored_jit(sharded, "predictive", origin, mesh=mesh)
 
 
 def _process_noise_draws(samples, problem: Problem, rng, include_weight: bool = False,
