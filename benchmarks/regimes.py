@@ -16,7 +16,8 @@ process noise) and the sampler settings given here (default: those of ``infer``,
 has R-hat <= 1.01 and bulk and tail ESS >= 400), timed from the call to the summary. Printed:
 seconds, leapfrog steps per iteration, divergences, max R-hat, min bulk and tail
 ESS over the population-level parameters, ESS per second, and the ratio to the
-point fit; converged says whether the targets hold. ``--repeat N`` times both N
+point fit; converged says whether the targets hold. ``--data-seeds 0,1,2`` repeats
+each regime on data sets simulated with those seeds. ``--repeat N`` times both N
 times, alternating (the machine's load changes by 20-30 % within minutes), and
 reports the medians; the first fit of the first regime includes the compilation.
 Then, compiled: the same data fitted once more with seed + 1, which compiles nothing
@@ -137,6 +138,9 @@ def main() -> None:
     parser.add_argument("--sampler", default="auto", choices=["auto", "nuts", "importance"],
                         help="auto (infer's default): importance sampling where its checks "
                              "hold, NUTS otherwise")
+    parser.add_argument("--data-seeds", default="0", help="the data's seeds, comma-separated: "
+                        "each regime once per data set (confined data is the fragile case: "
+                        "whether importance sampling passes depends on the data)")
     parser.add_argument("--skip-scipy", action="store_true")
     parser.add_argument("--repeat", type=int, default=1,
                         help="time the point fit and the posterior this many times each, "
@@ -162,8 +166,9 @@ def main() -> None:
                                  chain_method=args.chain_method, progress_bar=args.progress,
                                  seed=args.seed, sampler=args.sampler)
     rows = []
-    for name in args.regimes.split(","):
-        data = campaign(*REGIMES[name], confined=name == "confined")
+    for name, data_seed in ((n, int(k)) for n in args.regimes.split(",")
+                            for k in args.data_seeds.split(",")):
+        data = campaign(*REGIMES[name], confined=name == "confined", seed=data_seed)
         scipy_seconds, posterior_seconds = [], []
         for _ in range(args.repeat):  # alternating, so that both see the same machine
             point = {"seconds": float("nan")} if args.skip_scipy else scipy_point_fit(data)
@@ -186,7 +191,8 @@ def main() -> None:
         divergences = int(np.asarray(idata.sample_stats["diverging"]).sum())
         steps = float(np.asarray(idata.sample_stats["n_steps"]).mean())
         converged = diagnostics.ok  # the verdict: k-hat and ESS, or R-hat, ESS, divergences
-        row = {"regime": name, "path": diagnostics.path, "pareto_k": diagnostics.pareto_k,
+        row = {"regime": name, "data_seed": data_seed, "path": diagnostics.path,
+               "pareto_k": diagnostics.pareto_k,
                "posterior_s": seconds, "scipy_s": point["seconds"],
                "posterior_first_s": posterior_seconds[0], "repeats": args.repeat,
                "ratio_to_scipy": seconds / point["seconds"],
@@ -214,7 +220,8 @@ def main() -> None:
                   f"{row['command_posterior_warm_s']:.1f} s, {row['command_warm_s']:.1f} s "
                   "(warm cache)", flush=True)
         rows.append(row)
-        print(f"{name:6s} posterior {seconds:6.1f} s ({diagnostics.path}, k-hat "
+        print(f"{name:6s} (data seed {data_seed}) posterior {seconds:6.1f} s "
+              f"({diagnostics.path}, k-hat "
               f"{diagnostics.pareto_k:.2f}, {row['draws_per_chain']} draws/chain, "
               f"{steps:.1f} leapfrog/iteration, {divergences} divergences, R-hat {r_hat:.3f}, "
               f"ESS bulk {bulk:.0f} tail {tail:.0f}, {row['ess_per_s']:.1f} ESS/s, "

@@ -31,6 +31,35 @@ def test_weighted_ess_of_equal_and_of_one_dominant_weight():
     assert importance.weighted_ess(h, w / w.sum()) < 1.01
 
 
+def test_the_split_proposal_draws_from_its_own_density():
+    """The split proposal's draws follow the density it reports: the scale coordinate
+    a Student-t of NU_SCALE degrees of freedom at its sd (Kolmogorov-Smirnov), the rest
+    its conditional t around the regression line (scipy's multivariate_t), and the
+    reported log density equal to those two, up to one constant for every draw."""
+    from scipy import stats
+
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((4, 4))
+    cov = a @ a.T + 0.5 * np.eye(4)
+    mean = np.array([0.3, -1.0, 2.0, 0.5])
+    q = importance.SplitProposal.of(mean, cov, [2])
+    y = q.draw(rng, 20000)
+    h = (y[:, 2] - mean[2]) / np.sqrt(cov[2, 2])
+    assert stats.kstest(h, stats.t(importance.NU_SCALE).cdf).pvalue > 1e-3
+    rest = [0, 1, 3]
+    slope = cov[np.ix_(rest, [2])] / cov[2, 2]
+    conditional = cov[np.ix_(rest, rest)] - slope @ cov[np.ix_([2], rest)]
+    centre = mean[rest] + (y[:, [2]] - mean[2]) @ slope.T
+    whitened = np.linalg.solve(np.linalg.cholesky(conditional), (y[:, rest] - centre).T).T
+    radius = np.sum(whitened**2, axis=1) / 3  # F(3, NU) for a t with NU degrees of freedom
+    assert stats.kstest(radius, stats.f(3, importance.NU).cdf).pvalue > 1e-3
+    reference = (stats.t(importance.NU_SCALE, mean[2], np.sqrt(cov[2, 2])).logpdf(y[:, 2])
+                 + stats.multivariate_t(np.zeros(3), conditional, df=importance.NU).logpdf(
+                     y[:, rest] - centre))
+    difference = q.log_density(y) - reference
+    np.testing.assert_allclose(difference, difference[0], atol=1e-9)
+
+
 def test_the_sign_flips_are_exact_symmetries_of_the_potential():
     """Every flip group leaves the model's potential unchanged, to rounding, at points
     around the mode (data-centred hierarchy: both spreads with their eps_K column, and

@@ -167,7 +167,8 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
         if folder is None or self._origin is None:
             return self._jit(*args)
         leaves, tree = jax.tree.flatten(args)
-        avals = tuple((tuple(np.shape(x)), np.result_type(x).str) for x in leaves)
+        avals = tuple((tuple(np.shape(x)), np.dtype(x.dtype if hasattr(x, "dtype") else
+                                                     np.result_type(x)).str) for x in leaves)
         call = self._calls.get((tree, avals))
         if call is None:
             call = self._calls[(tree, avals)] = self._program(folder, leaves, tree, avals)
@@ -209,9 +210,8 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
                     return lambda *xs: self._jit(*jax.tree.unflatten(tree, xs))
         if self._mesh is None:
             return jax.jit(exported.call)
-        return jax.jit(exported.call, in_shardings=exported.in_shardings_jax(self._mesh),
-                       out_shardings=exported.out_shardings_jax(self._mesh))
+        return jax.jit(exported.call, in_shardings=exported.in_shardings_jax(self._mesh))
 
 
-__all__ = ["ENV_VARIABLE", "PROGRAMS_VARIABLE", "default_cache_dir", "enable_compilation_cache", "identity",
-           "programs_folder", "stored_jit"]
+__all__ = ["ENV_VARIABLE", "PROGRAMS_VARIABLE", "default_cache_dir", "enable_compilation_cache",
+           "identity", "programs_folder", "stored_jit"]

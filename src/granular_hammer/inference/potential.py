@@ -12,6 +12,7 @@ import numpy as np
 
 from granular_hammer.caches import register
 from granular_hammer.compile_cache import identity, stored_jit
+from granular_hammer.devices import AXIS, batch_mesh
 from granular_hammer.inference.problem import Problem
 from granular_hammer.inference.start import prior_only, start_function
 
@@ -31,7 +32,8 @@ class Potential(NamedTuple):
     value_and_grad: object  # (problem, x) -> (potential, gradient)
     constrain: object  # (problem, x) -> constrained sample-site values
     constrain_all: object  # (problem, xs) -> sample sites and deterministics, per draw
-    energies: object  # (problem, xs) -> potential energy of every row (importance sampling)
+    energies: object  # (problem, xs) -> potential energy of every row (importance sampling;
+    # rows a multiple of the local devices, which share them)
 
 
 _POTENTIALS: dict = {}
@@ -87,9 +89,23 @@ def potential(model, problem: Problem) -> Potential:
                                                   unravel(x), return_deterministic=True),
                            xs, batch_size=256)
 
-    @stored
-    def energies(data, xs):
+    def energies_here(data, xs):
         return jax.lax.map(lambda x: energy(data, x), xs, batch_size=100)
+
+    # the rows split over the local devices (one per parallel chain: the cores on
+    # CPU), each device its share on its own, as the predictive draws are
+    mesh = batch_mesh()
+    if mesh.devices.size > 1:
+        from jax.sharding import PartitionSpec
+
+        rows = PartitionSpec(AXIS)
+        energies = stored_jit(jax.shard_map(energies_here, mesh=mesh,
+                                            in_specs=(PartitionSpec(), rows), out_specs=rows,
+                                            check_vma=False),
+                              "energies", None if origin is None else
+                              f"{origin}|{dict(mesh.shape)}", mesh=mesh)
+    else:
+        energies = stored(energies_here)
 
     if len(_POTENTIALS) > 16:
         _POTENTIALS.clear()
