@@ -207,22 +207,27 @@ def proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np.ndarr
 
     chol = whitening_factor(np.asarray(covariance))
     chol_inverse = np.linalg.inv(chol)
-    dim = mean.size
-    z = rng.standard_normal((n, dim))
+    z = rng.standard_normal((n, mean.size))
     scale = np.sqrt(nu / rng.chisquare(nu, size=n))
     y = mean + (z * scale[:, None]) @ chol.T
-    if flips.size:
-        signs = np.prod(np.where(rng.random((n, flips.shape[0], 1)) < 0.5, flips[None], 1.0),
-                        axis=1)
-        y = y * signs
-        combos = np.array([np.prod(np.where(np.array(bits)[:, None], flips, 1.0), axis=0)
-                           for bits in np.ndindex(*(2,) * flips.shape[0])])
-        terms = np.stack([_student_t_log_density(y * c, mean, chol_inverse, nu)
-                          for c in combos])
-        log_q = np.logaddexp.reduce(terms, axis=0) - math.log(len(combos))
-    else:
-        log_q = _student_t_log_density(y, mean, chol_inverse, nu)
-    return y, log_q
+    return _symmetrised(rng, y, flips,
+                        lambda v: _student_t_log_density(v, mean, chol_inverse, nu))
+
+
+def _symmetrised(rng: np.random.Generator, y, flips: np.ndarray, log_density):
+    """Draws ``y`` of a density, each symmetry group of ``flips`` flipped with
+    probability 1/2, and the log density of the mixture: the average over the
+    ``2^groups`` flips."""
+    if not flips.size:
+        return y, log_density(y)
+    n = y.shape[0]
+    signs = np.prod(np.where(rng.random((n, flips.shape[0], 1)) < 0.5, flips[None], 1.0),
+                    axis=1)
+    y = y * signs
+    combos = np.array([np.prod(np.where(np.array(bits)[:, None], flips, 1.0), axis=0)
+                       for bits in np.ndindex(*(2,) * flips.shape[0])])
+    terms = np.stack([log_density(y * c) for c in combos])
+    return y, np.logaddexp.reduce(terms, axis=0) - math.log(len(combos))
 
 
 NU_SCALE = 1.5
@@ -282,16 +287,7 @@ def split_proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np
                    heavy):
     """Like :func:`proposal`, with :class:`SplitProposal` for the unflipped density."""
     q = SplitProposal.of(mean, np.asarray(covariance, dtype=float), heavy)
-    y = q.draw(rng, n)
-    if not flips.size:
-        return y, q.log_density(y)
-    signs = np.prod(np.where(rng.random((n, flips.shape[0], 1)) < 0.5, flips[None], 1.0),
-                    axis=1)
-    y = y * signs
-    combos = np.array([np.prod(np.where(np.array(bits)[:, None], flips, 1.0), axis=0)
-                       for bits in np.ndindex(*(2,) * flips.shape[0])])
-    terms = np.stack([q.log_density(y * c) for c in combos])
-    return y, np.logaddexp.reduce(terms, axis=0) - math.log(len(combos))
+    return _symmetrised(rng, q.draw(rng, n), flips, q.log_density)
 
 
 def potential_energies(pot: Potential, problem: Problem, xs: np.ndarray) -> np.ndarray:
