@@ -9,7 +9,7 @@ import pytest
 
 from granular_hammer.data.replica import replica_experiments
 from granular_hammer.data.synthetic import simulate_dataset
-from granular_hammer.inference import importance
+from granular_hammer.inference import importance, proposals
 from granular_hammer.inference.fit import InferenceSettings, infer
 
 FAST = InferenceSettings(chains=2, progress_bar=False, chain_method="vectorized")
@@ -42,19 +42,19 @@ def test_the_split_proposal_draws_from_its_own_density():
     a = rng.standard_normal((4, 4))
     cov = a @ a.T + 0.5 * np.eye(4)
     mean = np.array([0.3, -1.0, 2.0, 0.5])
-    q = importance.SplitProposal.of(mean, cov, [2])
+    q = proposals.SplitProposal.of(mean, cov, [2])
     y = q.draw(rng, 20000)
     h = (y[:, 2] - mean[2]) / np.sqrt(cov[2, 2])
-    assert stats.kstest(h, stats.t(importance.NU_SCALE).cdf).pvalue > 1e-3
+    assert stats.kstest(h, stats.t(proposals.NU_SCALE).cdf).pvalue > 1e-3
     rest = [0, 1, 3]
     slope = cov[np.ix_(rest, [2])] / cov[2, 2]
     conditional = cov[np.ix_(rest, rest)] - slope @ cov[np.ix_([2], rest)]
     centre = mean[rest] + (y[:, [2]] - mean[2]) @ slope.T
     whitened = np.linalg.solve(np.linalg.cholesky(conditional), (y[:, rest] - centre).T).T
     radius = np.sum(whitened**2, axis=1) / 3  # F(3, NU) for a t with NU degrees of freedom
-    assert stats.kstest(radius, stats.f(3, importance.NU).cdf).pvalue > 1e-3
-    reference = (stats.t(importance.NU_SCALE, mean[2], np.sqrt(cov[2, 2])).logpdf(y[:, 2])
-                 + stats.multivariate_t(np.zeros(3), conditional, df=importance.NU).logpdf(
+    assert stats.kstest(radius, stats.f(3, proposals.NU).cdf).pvalue > 1e-3
+    reference = (stats.t(proposals.NU_SCALE, mean[2], np.sqrt(cov[2, 2])).logpdf(y[:, 2])
+                 + stats.multivariate_t(np.zeros(3), conditional, df=proposals.NU).logpdf(
                      y[:, rest] - centre))
     difference = q.log_density(y) - reference
     np.testing.assert_allclose(difference, difference[0], atol=1e-9)
