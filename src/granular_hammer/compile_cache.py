@@ -94,11 +94,6 @@ def _programs_folder(folder: Path) -> Path | None:
     return folder.with_name(folder.name + "-programs")
 
 
-def programs_folder() -> Path | None:
-    """The folder of :func:`stored_jit`'s programs, None while no cache is enabled."""
-    return _PROGRAMS
-
-
 @functools.cache
 def _environment() -> str:
     """What a lowered program depends on besides its function and arguments: this
@@ -148,7 +143,8 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
     while no cache is enabled, this is plain ``jax.jit``. Arguments are pytrees of
     arrays (every leaf traced). A program that cannot be exported (a host callback)
     or a stored one that does not load is traced as usual, and said at DEBUG level.
-    ``mesh``: the devices a program that spans several (``shard_map``) runs on.
+    ``mesh``: the devices a program that spans several (``shard_map``) runs on (its
+    shape is part of the key).
     """
 
     def __init__(self, fn, name: str, origin: str | None, mesh=None):
@@ -178,8 +174,9 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
         import jax
         from jax import export
 
+        mesh = "" if self._mesh is None else repr(dict(self._mesh.shape))
         key = hashlib.sha256("\n".join(
-            [self._name, self._origin, str(tree), repr(avals), _environment()]).encode()
+            [self._name, self._origin, mesh, str(tree), repr(avals), _environment()]).encode()
         ).hexdigest()[:32]
         path = folder / f"{self._name}-{key}.jaxexport"
         exported = None
@@ -214,4 +211,4 @@ class stored_jit:  # noqa: N801 (used like jax.jit)
 
 
 __all__ = ["ENV_VARIABLE", "PROGRAMS_VARIABLE", "default_cache_dir", "enable_compilation_cache",
-           "identity", "programs_folder", "stored_jit"]
+           "identity", "stored_jit"]

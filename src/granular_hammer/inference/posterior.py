@@ -173,7 +173,7 @@ def _predictive_chunk(mesh, include_weight: bool):
 
     sharded = jax.shard_map(vmapped, mesh=mesh, in_specs=(PartitionSpec(), draws, draws, draws),
                             out_specs=(draws, draws), check_vma=False)
-    origin = f"{identity(_one_predictive_draw)}|{include_weight}|{dict(mesh.shape)}"
+    origin = f"{identity(_one_predictive_draw)}|{include_weight}"
     return stored_jit(sharded, "predictive", origin, mesh=mesh)
 
 

@@ -102,8 +102,7 @@ def potential(model, problem: Problem) -> Potential:
         energies = stored_jit(jax.shard_map(energies_here, mesh=mesh,
                                             in_specs=(PartitionSpec(), rows), out_specs=rows,
                                             check_vma=False),
-                              "energies", None if origin is None else
-                              f"{origin}|{dict(mesh.shape)}", mesh=mesh)
+                              "energies", origin, mesh=mesh)
     else:
         energies = stored(energies_here)
 
