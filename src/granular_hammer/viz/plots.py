@@ -68,9 +68,7 @@ def posterior_predictive_plot(idata, path, hdi=None):
                         label="94% predictive")
         ax.plot(n, to_mm(mid), color="C0", lw=1.2, label="posterior median")
         ax.plot(n, to_mm(obs[sel]), "k.", ms=2.5, label="data")
-        # a title at a fixed height: matplotlib then skips placing it above the tick
-        # labels, which measured every axis of every panel at each draw
-        ax.set_title(exp_id, fontsize=9, y=1.0, pad=3)
+        ax.set_title(exp_id, fontsize=9)
         ax.tick_params(labelbottom=False)
         if k % cols == 0:
             ax.set_ylabel("depth $z_N$ [mm]")
