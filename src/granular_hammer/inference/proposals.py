@@ -99,9 +99,10 @@ class SplitProposal(NamedTuple):
 
     def log_density(self, y) -> np.ndarray:
         """Up to a constant shared by every draw and flip."""
-        h = (y[..., self.heavy] - self.mean[self.heavy]) / self.heavy_sd
+        offset = y[..., self.heavy] - self.mean[self.heavy]
+        h = offset / self.heavy_sd
         heavy = -0.5 * (NU_SCALE + 1.0) * np.sum(np.log1p(h**2 / NU_SCALE), axis=-1)
-        centre = self.mean[self.rest] + (y[..., self.heavy] - self.mean[self.heavy]) @ self.slope.T
+        centre = self.mean[self.rest] + offset @ self.slope.T
         rest = _student_t_log_density(y[..., self.rest], centre, self.chol_inverse, NU)
         return heavy + rest
 
