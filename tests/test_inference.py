@@ -462,6 +462,30 @@ def test_a_divergent_fit_is_sampled_again_at_the_retry_target(tiny, monkeypatch)
     assert not any("sampled again" in note for note in fit.notes)
 
 
+def test_pointwise_draws_predictive_computes_the_kept_draws_only(tiny, monkeypatch):
+    """``pointwise_draws="predictive"`` (infer's command line) evaluates the filter and
+    the simulated campaign at the predictive's draws only: the same log-likelihood
+    there as the conversion at every draw, the posterior untouched."""
+    from granular_hammer.inference import posterior
+
+    problem = prepare(tiny)
+    fit = run_mcmc(problem, InferenceSettings(chains=1, warmup=60, draws=60,
+                                              hierarchical=False, progress_bar=False))
+    monkeypatch.setattr(posterior, "predictive_thinning", lambda chains, draws: 3)
+    every = to_inference_data(fit, problem)
+    kept = to_inference_data(fit, problem, pointwise_draws="predictive")
+    draws = np.arange(0, 60, 3)
+    assert every.log_likelihood.sizes["draw"] == 60 and kept.posterior.sizes["draw"] == 60
+    for idata in (every, kept):
+        np.testing.assert_array_equal(idata.posterior_predictive["draw"].values, draws)
+    np.testing.assert_array_equal(kept.log_likelihood["draw"].values, draws)
+    np.testing.assert_allclose(kept.log_likelihood["depth"].values,
+                               every.log_likelihood["depth"].values[:, draws], rtol=1e-10)
+    assert np.all(np.isfinite(kept.posterior_predictive["depth"].values))
+    with pytest.raises(ValueError, match="pointwise_draws"):
+        to_inference_data(fit, problem, pointwise_draws="some")
+
+
 def test_posterior_nc_keeps_every_posterior_draw_and_about_1000_of_the_rest(tmp_path):
     """The predictive keeps every k-th draw of each chain (k the smallest with at most
     PREDICTIVE_DRAWS in all), the draw coordinate naming them; the written file keeps

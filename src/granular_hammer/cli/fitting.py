@@ -30,7 +30,9 @@ def infer(args) -> int:
     from granular_hammer.inference.fit import infer
     from granular_hammer.viz.plots import pair_plot, posterior_predictive_plot
 
-    settings = make_settings(args, lambda_mode=args.lambda_mode, solver=args.solver)
+    # posterior.nc keeps the log-likelihood at the predictive's draws: only those computed
+    settings = make_settings(args, lambda_mode=args.lambda_mode, solver=args.solver,
+                             pointwise_draws="predictive")
     print(f"fitting {len(dataset.experiments)} experiments, {len(dataset.impacts)} depths: "
           f"{settings.chains} chains x ({settings.warmup} warm-up + "
           f"{draws_text(settings)} draws) "

@@ -63,7 +63,7 @@ def infer(dataset: Dataset, settings: InferenceSettings = InferenceSettings(),
     problem = prepare(dataset, settings.model, settings.law)
     fit = run_mcmc(problem, settings, priors)
     problem = replace(problem, notes=tuple(problem.notes) + tuple(fit.notes))
-    idata = to_inference_data(fit, problem, settings.seed)
+    idata = to_inference_data(fit, problem, settings.seed, settings.pointwise_draws)
     table = with_importance_ess(summarize(idata), fit, problem)
     return FitResult(idata, table, diagnose(idata, table, priors.hard_bounds()), problem)
 

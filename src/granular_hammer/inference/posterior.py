@@ -39,31 +39,45 @@ def predictive_thinning(chains: int, draws: int, target: int = PREDICTIVE_DRAWS)
     return max(1, math.ceil(chains * draws / target))
 
 
-def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
+def to_inference_data(fit: Fit, problem: Problem, seed: int = 0,
+                      pointwise_draws: str = "all"):
     """ArviZ InferenceData with posterior, sample_stats, posterior_predictive (every
     k-th draw: :data:`PREDICTIVE_DRAWS`, the ``draw`` coordinate says which),
     log_likelihood and observed_data; observations along one ``observation``
-    dimension with ``experiment`` and ``impact`` coordinates. ``fit`` is not
+    dimension with ``experiment`` and ``impact`` coordinates. ``pointwise_draws``:
+    ``"all"``, the log-likelihood at every draw (``compare``'s PSIS-LOO), or
+    ``"predictive"``, at the predictive's draws only (what ``posterior.nc`` keeps:
+    with process noise each draw costs a filter pass and a simulated campaign, and
+    the thinned draws alone are a quarter of them at 4 x 1000). ``fit`` is not
     modified (a second conversion gives the same result)."""
     import arviz as az
 
+    if pointwise_draws not in ("all", "predictive"):
+        raise ValueError(f"pointwise_draws is 'all' or 'predictive', not {pointwise_draws!r}")
     samples = dict(fit.samples)
     stats = fit.stats
     mask = np.asarray(problem.mask)
     rows, cols = np.nonzero(mask)
-    sigma = np.asarray(samples[sites.NOISE])[..., None]
     observed = np.asarray(problem.depth)[rows, cols]
     rng = np.random.default_rng(seed)
+    step = predictive_thinning(*np.shape(samples[sites.NOISE])[:2])
+    # the draws whose pointwise quantities are computed: all, or the predictive's only
+    pointwise = (samples if pointwise_draws == "all" else
+                 {k: np.asarray(v)[:, ::step] for k, v in samples.items()})
+    sigma = np.asarray(pointwise[sites.NOISE])[..., None]
     if fit.noise == "measurement":
-        mean = np.asarray(samples.pop(sites.DEPTH_MODEL))[..., rows, cols]
+        mean = np.asarray(pointwise[sites.DEPTH_MODEL])[..., rows, cols]
         predictive = mean + sigma * rng.standard_normal(mean.shape)
         log_lik = (-0.5 * ((observed - mean) / sigma) ** 2 - np.log(sigma)
                    - 0.5 * math.log(2 * math.pi))
+        samples.pop(sites.DEPTH_MODEL)
     elif fit.noise == "process":
-        predictive, log_lik = _process_noise_draws(samples, problem, rng, fit.include_weight)
+        predictive, log_lik = _process_noise_draws(pointwise, problem, rng, fit.include_weight)
         predictive, log_lik = predictive[..., rows, cols], log_lik[..., rows, cols]
     else:
         raise ValueError(f"unknown noise model {fit.noise!r}")
+    if pointwise_draws == "all":
+        predictive = predictive[:, ::step]
     posterior, dims = {}, {}
     for name, value in samples.items():
         value = np.asarray(value)
@@ -74,8 +88,6 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
             dims[name] = ["prefactor"]
         elif value.ndim == 3:
             dims[name] = ["container"]
-    step = predictive_thinning(*predictive.shape[:2])
-    predictive = predictive[:, ::step]
     obs_coords = {"observation": np.arange(len(rows))}
     coords = {"experiment": list(problem.experiment_ids), **obs_coords}
     if sites.ETA_K in samples:
@@ -107,11 +119,13 @@ def to_inference_data(fit: Fit, problem: Problem, seed: int = 0):
             "importance_min_ess": min(fit.importance["ess"].values(), default=math.inf),
             "importance_weights_ess": fit.importance["weights_ess"]})
     experiment_of_obs = np.asarray(problem.experiment_ids)[rows]
+    kept = np.arange(0, samples[sites.NOISE].shape[1], step)
     for group in ("posterior_predictive", "log_likelihood", "observed_data"):
         ds = idata[group].assign_coords(experiment_id=("observation", experiment_of_obs),
                                         impact=("observation", cols + 1))
-        if group == "posterior_predictive":  # the posterior's draws that it kept
-            ds = ds.assign_coords(draw=np.arange(0, samples[sites.NOISE].shape[1], step))
+        if group == "posterior_predictive" or (group == "log_likelihood"
+                                               and pointwise_draws == "predictive"):
+            ds = ds.assign_coords(draw=kept)  # the posterior's draws that it kept
         setattr(idata, group, ds)
     idata.posterior.attrs.update({
         "model": problem.model, "noise": fit.noise, "chain_method": fit.chain_method,

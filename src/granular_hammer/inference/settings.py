@@ -63,6 +63,10 @@ class InferenceSettings:
     chain_method: str = "parallel"  # vectorized where there are fewer devices than chains
     noise: Literal["measurement", "process"] = "process"
     include_weight: bool = False  # add the weight m g of impactor and hammer (physics)
+    # the per-observation log-likelihood at every draw (all: compare's PSIS-LOO) or at
+    # the posterior predictive's draws only (predictive: what posterior.nc keeps, and
+    # a quarter of the filter passes; infer's command line)
+    pointwise_draws: Literal["all", "predictive"] = "all"
 
 
 def solver_for(settings: InferenceSettings, problem: Problem | None = None) -> str:
