@@ -509,3 +509,28 @@ def test_posterior_nc_keeps_every_posterior_draw_and_about_1000_of_the_rest(tmp_
     assert idata.log_likelihood.sizes["draw"] == 1000  # the fit in memory keeps them all
     stored.to_netcdf(str(tmp_path / "p.nc"))
     assert az.from_netcdf(str(tmp_path / "p.nc")).log_likelihood.sizes["draw"] == 250
+
+
+def test_write_netcdf_reads_back_as_written_one_chunk_per_variable(tmp_path):
+    """posterior.nc as ArviZ's own writer lays it out (``az.from_netcdf`` gives back
+    every group, identical), each variable stored in one chunk."""
+    import h5py
+
+    from granular_hammer.data.results import write_netcdf
+
+    rng = np.random.default_rng(1)
+    idata = az.from_dict(posterior={"K_v": rng.normal(size=(2, 50)),
+                                    "K_v_e": rng.normal(size=(2, 50, 3))},
+                         log_likelihood={"depth": rng.normal(size=(2, 50, 7))},
+                         observed_data={"depth": rng.normal(size=7)},
+                         coords={"experiment": ["a", "b", "c"]},
+                         dims={"K_v_e": ["experiment"]})
+    idata.posterior.attrs["model"] = "auto"
+    path = write_netcdf(idata, tmp_path / "p.nc")
+    again = az.from_netcdf(str(path))
+    assert set(again.groups()) == set(idata.groups())
+    for group in idata.groups():
+        assert getattr(again, group).identical(getattr(idata, group)), group
+    with h5py.File(path) as f:
+        for name, shape in (("posterior/K_v_e", (2, 50, 3)), ("log_likelihood/depth", (2, 50, 7))):
+            assert f[name].chunks in (None, shape) and f[name].compression is None

@@ -52,5 +52,22 @@ def main(argv=None) -> int:
     return code
 
 
-__all__ = ["POSTERIOR_READY", "build_parser", "main"]
+def run() -> int:
+    """The console script ``granular-hammer``: :func:`main`, then an exit without the
+    interpreter's last garbage collection over every object the command made (JAX's
+    traces and caches): ``gc.freeze`` leaves them to be freed by reference count alone.
+    That collection took 1.4 s of a warm ``infer`` (0.35 s frozen, 0.1 s with
+    ``os._exit``, which would skip more than a collection). Only for a process that
+    ends here; a caller of :func:`main` keeps its collector."""
+    import gc
+    import sys
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    gc.freeze()
+    return code
+
+
+__all__ = ["POSTERIOR_READY", "build_parser", "main", "run"]
 

@@ -55,10 +55,32 @@ def write_fit(out, dataset, idata, summary, verdict: str, data_source=None) -> P
     for name in SIDE_FILES if data_source is not None else ():
         if (Path(data_source) / name).exists():
             shutil.copy(Path(data_source) / name, out / DATA / name)
-    stored_draws(idata).to_netcdf(str(out / POSTERIOR))
+    write_netcdf(stored_draws(idata), out / POSTERIOR)
     summary.to_csv(out / SUMMARY, index_label="parameter")
     (out / DIAGNOSTICS).write_text(verdict + "\n")
     return out
+
+
+def write_netcdf(idata, path) -> Path:
+    """``idata`` to one netCDF-4 file, a group per ArviZ group, as
+    ``InferenceData.to_netcdf`` writes it (``az.from_netcdf`` reads it back), but each
+    variable stored in one chunk, uncompressed: h5netcdf's default chunks made the
+    1000 x 1200 predictive and log-likelihood of a 12-series fit 0.8 s each to write,
+    one chunk 0.14 s; zlib shrank the file by nothing (float draws do not compress)."""
+    import xarray as xr
+
+    path = Path(path)
+    mode = "w"
+    if idata.attrs:
+        xr.Dataset(attrs=idata.attrs).to_netcdf(path, mode=mode, engine="h5netcdf")
+        mode = "a"
+    for group in idata.groups():
+        data = getattr(idata, group)
+        encoding = {name: {"chunksizes": var.shape} for name, var in data.data_vars.items()
+                    if var.ndim and all(var.shape) and var.dtype.kind in "fiub"}
+        data.to_netcdf(path, mode=mode, group=group, engine="h5netcdf", encoding=encoding)
+        mode = "a"
+    return path
 
 
 def stored_draws(idata):
@@ -161,4 +183,5 @@ def read_comparison_markdown(folder) -> str | None:
 __all__ = ["COMPARISON", "COMPARISON_MARKDOWN", "COMPARISON_TOTALS", "DATA", "DIAGNOSTICS",
            "POSTERIOR", "ResultsError", "SUMMARY", "SUMMARY_COLUMNS", "TRUTH", "data_dir",
            "is_fit_folder", "posterior_file", "read_comparison_markdown", "read_posterior",
-           "read_summary", "read_verdict", "stored_draws", "write_comparison", "write_fit"]
+           "read_summary", "read_verdict", "stored_draws", "write_comparison", "write_fit",
+           "write_netcdf"]
