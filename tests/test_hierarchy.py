@@ -468,3 +468,24 @@ def test_constrained_draws_from_the_prior_alone_equal_the_full_models():
         for name, value in full.items():
             np.testing.assert_allclose(np.asarray(fast[name][k]), np.asarray(value),
                                        rtol=1e-12, atol=1e-15)
+
+
+def test_host_layout_is_jax_s_ravel_of_the_sites():
+    """The potential's NumPy layout (host code's unravel and ravel) lays the sites out
+    as JAX's ``ravel_pytree`` does, on the data-centred hierarchy's many sites; a
+    stack of vectors unravels row by row."""
+    from jax.flatten_util import ravel_pytree
+
+    problem = series_centres(prepare(_clean_campaign()), InferenceSettings())
+    pot = potential(model_of(InferenceSettings(), Priors(), problem), problem)
+    flat = np.asarray(pot.start(problem))
+    flat = flat + np.arange(flat.size)  # every coordinate distinct
+    values = pot.layout.unravel(flat)
+    reference = pot.unravel(flat)
+    assert list(values) == sorted(reference) and len(values) > 5
+    for name, value in reference.items():
+        np.testing.assert_array_equal(values[name], np.asarray(value))
+    np.testing.assert_array_equal(pot.layout.ravel(values), ravel_pytree(reference)[0])
+    rows = pot.layout.unravel(np.stack([flat, 2 * flat]))
+    for name, value in values.items():
+        np.testing.assert_array_equal(rows[name][1], 2 * value)

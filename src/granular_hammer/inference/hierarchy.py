@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import jax.numpy as jnp
 import numpy as np
 
 from granular_hammer.inference import sites
@@ -45,8 +44,8 @@ def no_pooling(problem: Problem, settings: InferenceSettings,
                         settings.include_weight)
     pot = potential(model, plain)
     x, hessian, converged = mode_and_hessian(pot, plain)
-    values = pot.unravel(x)
-    index = pot.unravel(jnp.arange(x.size, dtype=float))
+    values = pot.layout.unravel(x)
+    index = pot.layout.unravel(np.arange(x.size, dtype=float))
     rows = np.stack([np.asarray(index[sites.LOG_K_V_EXPERIMENT], dtype=int),
                      np.asarray(index[sites.LOG_K_Z_EXPERIMENT], dtype=int)], axis=1)
     hessian = np.asarray(hessian)

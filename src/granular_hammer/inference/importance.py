@@ -35,7 +35,6 @@ import math
 import time
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
 from granular_hammer.inference import sites
@@ -93,9 +92,7 @@ def sign_flips(pot: Potential, problem: Problem) -> np.ndarray:
     parameter's signed site alone; a signed spread together with the coordinates it
     multiplies (classic: ``tau_K_v`` with ``eps_K_v``; data-centred: ``tau_K_v`` with
     ``eps_K[:, 0]`` and ``tau_K_z`` with ``eps_K[:, 1]``)."""
-    from jax.flatten_util import ravel_pytree
-
-    values = pot.unravel(pot.start(problem))
+    values = pot.layout.unravel(pot.start(problem))
     groups = []
 
     def flip(*pieces):
@@ -107,7 +104,7 @@ def sign_flips(pot: Potential, problem: Problem) -> np.ndarray:
                 signs[name] = -signs[name]
             else:
                 signs[name][..., index] = -1.0
-        groups.append(np.asarray(ravel_pytree(signs)[0]))
+        groups.append(pot.layout.ravel(signs))
 
     flip((sites.SCATTER_SIGNED, None))
     for name in sites.law_parameters():
@@ -117,8 +114,8 @@ def sign_flips(pot: Potential, problem: Problem) -> np.ndarray:
         flip((sites.TAU_K_Z_SIGNED, None), (sites.EPS_K, 1))
     else:
         flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K_V, None))
-    return np.array([g for g in groups if np.any(g < 0)]).reshape(-1, len(
-        ravel_pytree(values)[0]))
+    return np.array([g for g in groups if np.any(g < 0)]).reshape(
+        -1, pot.layout.ravel(values).size)
 
 
 SLICE_POINTS = 24
@@ -131,7 +128,7 @@ def scale_coordinates(pot: Potential, problem: Problem) -> list[int]:
     """The flat unconstrained coordinates of the signed scales (sites ending in
     ``_signed``: the spreads, the increment scatter, a half-normal law parameter):
     where the Laplace approximation at the mode is poorest (a spike with long tails)."""
-    index = pot.unravel(jnp.arange(pot.start(problem).size, dtype=float))
+    index = pot.layout.unravel(np.arange(np.size(pot.start(problem)), dtype=float))
     return [int(j) for name, value in index.items() if name.endswith("_signed")
             for j in np.atleast_1d(np.asarray(value, dtype=int)).ravel()]
 
@@ -202,7 +199,7 @@ def potential_energies(pot: Potential, problem: Problem, xs: np.ndarray) -> np.n
         block = xs[begin:begin + size]
         rows = block.shape[0]
         padded = np.concatenate([block, np.repeat(block[-1:], size - rows, axis=0)])
-        out.append(np.asarray(pot.energies(problem, jnp.asarray(padded)))[:rows])
+        out.append(np.asarray(pot.energies(problem, padded))[:rows])
     return np.concatenate(out)
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
 from granular_hammer.inference import sites
@@ -20,8 +19,8 @@ from granular_hammer.inference.settings import InferenceSettings, model_of
 class LaplaceStart(NamedTuple):
     """Posterior mode in the unconstrained space and the inverse Hessian there."""
 
-    x: jnp.ndarray
-    covariance: jnp.ndarray
+    x: np.ndarray
+    covariance: np.ndarray
     converged: bool
 
 
@@ -53,8 +52,8 @@ def laplace_start(problem: Problem, settings: InferenceSettings,
         if converged:
             break
     converged, _, x, hessian = min(tried, key=lambda t: (not t[0], t[1]))
-    eigenvalues, vectors = jnp.linalg.eigh(hessian)
-    covariance = (vectors / jnp.maximum(eigenvalues, 1.0)) @ vectors.T
+    eigenvalues, vectors = np.linalg.eigh(hessian)
+    covariance = (vectors / np.maximum(eigenvalues, 1.0)) @ vectors.T
     return LaplaceStart(x, covariance, converged)
 
 
@@ -67,28 +66,26 @@ def start_from_separate(pot: Potential, problem: Problem, separate: dict):
     own (the data-centred ``eps_K`` at 0, the conditional posterior's centre for a
     series that its normal approximation describes; classic: its log K_z, eps_K_v
     0); the spreads at the prior's bulk."""
-    from jax.flatten_util import ravel_pytree
-
-    values = dict(pot.unravel(pot.start(problem)))
+    values = pot.layout.unravel(pot.start(problem))  # NumPy: nothing compiled op by op
     for name, value in separate.items():
         if name in values and np.shape(values[name]) == np.shape(value):
-            values[name] = jnp.asarray(value)
+            values[name] = np.asarray(value, dtype=float)
     own_v = np.asarray(separate[sites.LOG_K_V_EXPERIMENT])
     own_z = np.asarray(separate[sites.LOG_K_Z_EXPERIMENT])
     if sites.ETA_K in values:  # the population means whitened: at the series' pooled mean
-        values[sites.ETA_K] = jnp.zeros_like(values[sites.ETA_K])
+        values[sites.ETA_K] = np.zeros_like(values[sites.ETA_K])
     else:
-        values[sites.LOG_K_V] = jnp.asarray(np.mean(own_v))
-        values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z))
+        values[sites.LOG_K_V] = np.mean(own_v)
+        values[sites.LOG_K_Z] = np.mean(own_z)
     if sites.LOG_K_Z_JANSSEN in values:  # per-law: each population at its own series' mean
         confined = np.asarray(problem.confined)
-        values[sites.LOG_K_Z] = jnp.asarray(np.mean(own_z[~confined]))
-        values[sites.LOG_K_Z_JANSSEN] = jnp.asarray(np.mean(own_z[confined]))
+        values[sites.LOG_K_Z] = np.mean(own_z[~confined])
+        values[sites.LOG_K_Z_JANSSEN] = np.mean(own_z[confined])
     if sites.EPS_K in values:
-        values[sites.EPS_K] = jnp.zeros_like(values[sites.EPS_K])
+        values[sites.EPS_K] = np.zeros_like(values[sites.EPS_K])
     if sites.EPS_K_V in values:
-        values[sites.EPS_K_V] = jnp.zeros_like(values[sites.EPS_K_V])
-    return ravel_pytree(values)[0]  # the sites of the start, nothing added: its layout
+        values[sites.EPS_K_V] = np.zeros_like(values[sites.EPS_K_V])
+    return pot.layout.ravel(values)  # the sites of the start, nothing added: its layout
 
 
 NEWTON_DECREMENT = 1e-6
@@ -98,10 +95,13 @@ Hessian: a statement about the point, not an optimiser's stopping flag."""
 
 
 def finite_difference_hessian(grad, x, step: float = 1e-5):
-    """Central differences of the exact gradient, symmetrised."""
-    eye = jnp.eye(x.size)
-    hessian = jnp.stack([(grad(x + step * e) - grad(x - step * e)) / (2 * step) for e in eye])
-    return np.asarray(0.5 * (hessian + hessian.T), dtype=float)
+    """Central differences of the exact gradient, symmetrised. The points are made in
+    NumPy (in JAX each sum and row was a small compiled program of its own)."""
+    x = np.asarray(x, dtype=float)
+    eye = np.eye(x.size)
+    hessian = np.stack([(np.asarray(grad(x + step * e)) - np.asarray(grad(x - step * e)))
+                        / (2 * step) for e in eye])
+    return 0.5 * (hessian + hessian.T)
 
 
 def saddle_free(hessian, floor: float = 1.0, power: float = 1.0):
@@ -133,15 +133,15 @@ def mode_and_hessian(pot: Potential, problem: Problem, start=None, newton_steps:
     def grad(x):
         return pot.value_and_grad(problem, x)[1]
 
-    def objective(x):
-        value, gradient = pot.value_and_grad(problem, jnp.asarray(x))
+    def objective(x):  # NumPy in and out: the compiled program takes it as it is
+        value, gradient = pot.value_and_grad(problem, np.asarray(x, dtype=float))
         return float(value), np.asarray(gradient, dtype=float)
 
     x = np.asarray(pot.start(problem) if start is None else start, dtype=float)
     value, gradient = objective(x)
     if not np.isfinite(value):
-        return jnp.asarray(x), finite_difference_hessian(grad, jnp.asarray(x)), False
-    inverse = saddle_free(finite_difference_hessian(grad, jnp.asarray(x)), power=-1.0)
+        return x, finite_difference_hessian(grad, x), False
+    inverse = saddle_free(finite_difference_hessian(grad, x), power=-1.0)
     result = minimize(objective, x, jac=True, method="BFGS",
                       options={"maxiter": 1000, "gtol": 1e-8,
                                "hess_inv0": inverse})
@@ -149,7 +149,7 @@ def mode_and_hessian(pot: Potential, problem: Problem, start=None, newton_steps:
         x, (value, gradient) = result.x, objective(result.x)
     converged = False
     for _ in range(newton_steps):
-        hessian = finite_difference_hessian(grad, jnp.asarray(x))
+        hessian = finite_difference_hessian(grad, x)
         eigenvalues = np.linalg.eigvalsh(hessian)
         definite = bool(np.all(eigenvalues > 0))
         direction = np.linalg.solve(hessian if definite else saddle_free(hessian), gradient)
@@ -168,8 +168,8 @@ def mode_and_hessian(pot: Potential, problem: Problem, start=None, newton_steps:
             break  # no descent along the direction: not converged
         x, value, gradient = trial, trial_value, trial_gradient
     else:
-        hessian = finite_difference_hessian(grad, jnp.asarray(x))
-    return jnp.asarray(x), jnp.asarray(hessian), converged
+        hessian = finite_difference_hessian(grad, x)
+    return np.asarray(x, dtype=float), hessian, converged
 
 
 __all__ = ["NEWTON_DECREMENT", "LaplaceStart", "finite_difference_hessian", "laplace_start",

@@ -4,6 +4,7 @@ gradient, the constraining maps), cached, and the constrained draws.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -23,11 +24,33 @@ def shape_key(problem: Problem):
     return treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
 
 
+class Layout(NamedTuple):
+    """Where each sample site lies in the flat unconstrained vector, for host code:
+    :meth:`unravel` and :meth:`ravel` in NumPy (JAX's ``ravel_pytree`` run eagerly
+    compiled a small program per reshape and concatenation: about 20 of the 115
+    eager compilations of an empty-cache fit)."""
+
+    names: tuple  # in the flat vector's order (the pytree's, sorted keys)
+    shapes: tuple
+
+    def unravel(self, flat) -> dict:
+        flat = np.asarray(flat)
+        sizes = [math.prod(shape) for shape in self.shapes]
+        pieces = np.split(flat, np.cumsum(sizes)[:-1], axis=-1)
+        return {name: piece.reshape(flat.shape[:-1] + shape)
+                for name, shape, piece in zip(self.names, self.shapes, pieces, strict=True)}
+
+    def ravel(self, values: dict) -> np.ndarray:
+        return np.concatenate([np.ravel(np.asarray(values[name], dtype=float))
+                               for name in self.names])
+
+
 class Potential(NamedTuple):
     """Compiled pieces of one model on data of one shape (see :func:`potential`)."""
 
     start: object  # problem -> flat unconstrained start (init_to_prior_bulk)
-    unravel: object
+    unravel: object  # traced code's (JAX); host code uses layout
+    layout: Layout
     energy: object  # (problem, x) -> potential energy (traced by the sampler)
     value_and_grad: object  # (problem, x) -> (potential, gradient)
     constrain: object  # (problem, x) -> constrained sample-site values
@@ -52,8 +75,13 @@ def potential(model, problem: Problem) -> Potential:
         return _POTENTIALS[key]
     start_values = start_function(model)
     values = start_values(problem)
-    _, unravel = ravel_pytree(values)
+    # the layout from the shapes alone: ravel_pytree traced, not run op by op
+    unravelled = []
+    jax.eval_shape(lambda v: unravelled.append(ravel_pytree(v)[1]) or 0.0, values)
+    unravel = unravelled[0]
     names = tuple(values)
+    layout = Layout(tuple(sorted(values)),  # a dict's leaves in JAX's order: sorted keys
+                    tuple(np.shape(values[name]) for name in sorted(values)))
 
     def start(data):
         return ravel_pytree(start_values(data))[0]
@@ -108,7 +136,7 @@ def potential(model, problem: Problem) -> Potential:
 
     if len(_POTENTIALS) > 16:
         _POTENTIALS.clear()
-    _POTENTIALS[key] = Potential(start, unravel, energy, value_and_grad, constrain,
+    _POTENTIALS[key] = Potential(start, unravel, layout, energy, value_and_grad, constrain,
                                   constrain_all, energies)
     return _POTENTIALS[key]
 
@@ -131,4 +159,4 @@ def constrained(pot: Potential, problem: Problem, xs) -> dict:
     return {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
 
 
-__all__ = ["CONSTRAIN_BLOCK", "Potential", "constrained", "potential", "shape_key"]
+__all__ = ["CONSTRAIN_BLOCK", "Layout", "Potential", "constrained", "potential", "shape_key"]
