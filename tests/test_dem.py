@@ -232,6 +232,28 @@ def test_bad_specs_are_refused_naming_the_entry(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_blow_measurement_settings_are_checked_and_recorded_only_when_changed(tmp_path):
+    """``[run] trace``, ``first_stop_after_s`` and ``stop_check_s``: refused when out of
+    range (naming the key), absent from a state's settings at their defaults (so the
+    states written before they existed resume), recorded when changed (so a series
+    never mixes two force records)."""
+    from granular_hammer.dem.store import run_settings
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC)
+    plain = run_settings(load_campaign(spec))
+    assert not {"trace", "first_stop_after_s", "stop_check_s"} & set(plain)
+    spec.write_text(SPEC.replace("[run]\n", '[run]\ntrace = "averaged"\nstop_check_s = 5e-5\n'))
+    changed = run_settings(load_campaign(spec))
+    assert changed["trace"] == "averaged" and changed["stop_check_s"] == 5e-5
+    assert "first_stop_after_s" not in changed
+    for line, key in (('trace = "smoothed"', "trace"), ("stop_check_s = 0.0", "stop_check_s"),
+                      ("first_stop_after_s = -1e-3", "first_stop_after_s")):
+        spec.write_text(SPEC.replace("[run]\n", f"[run]\n{line}\n"))
+        with pytest.raises(SpecError, match=rf"\[run\]: {key}"):
+            load_campaign(spec)
+
+
 def test_impactor_shell_is_a_cylinder_with_a_60_degree_cone():
     import math
 

@@ -83,7 +83,9 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
         trace_path = Path(scratch) / "trace.txt"
         lmp.command(f"velocity imp set 0 0 {-impact_velocity(series):.10g} units box")
         lmp.command("fix body imp rigid single force * off off on torque * off off off")
-        lmp.command(f"fix trace all ave/time {every} 1 {every} v_zc v_vz v_fz "
+        # sampled: the step at each interval's end; averaged: the mean over its steps
+        spacing, repeat = (1, every) if campaign.trace == "averaged" else (every, 1)
+        lmp.command(f"fix trace all ave/time {spacing} {repeat} {every} v_zc v_vz v_fz "
                     f"file {trace_path}")
         runner = _Runner(lmp, dt, campaign, series, state)
         try:
@@ -150,14 +152,17 @@ class _Runner:
                          f"{self.campaign.max_blow_time_s} s")
 
     def penetrate(self) -> None:
-        """Until the impactor first stops going down (after at least 1 ms), or goes
-        down slower than the rest speed (a bed that creeps under it)."""
-        chunk = max(1, int(2.5e-4 / self.dt))
+        """Until the impactor first stops going down (looked for every
+        ``stop_check_s`` from ``first_stop_after_s`` on: 0.25 ms and 1 ms by default,
+        so that a stiff blow's first stop reads 1.25 ms), or goes down slower than the
+        rest speed (a bed that creeps under it)."""
+        chunk = max(1, int(self.campaign.stop_check_s / self.dt))
         setup = True
         while True:
             self.run(chunk, setup)
             setup = False
-            if self.vz() >= -self.campaign.rest_speed_m_s and self.steps * self.dt > 1e-3:
+            if (self.vz() >= -self.campaign.rest_speed_m_s
+                    and self.steps * self.dt > self.campaign.first_stop_after_s):
                 break
             if self.steps * self.dt > self.campaign.max_blow_time_s:
                 self.fail(abs(self.vz()))

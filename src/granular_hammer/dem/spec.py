@@ -104,6 +104,19 @@ class Campaign:
     relaxation_time_s: float = 0.01  # damping time of the drag to rest; 0: no drag
     rest_check_s: float = 0.0  # > 0: every rest_check_every-th blow runs this much longer
     rest_check_every: int = 5
+    # the force trace (blow.TRACE_EVERY_S apart): "sampled", the step at each interval's
+    # end (too coarse once a grain contact is shorter than the interval: the energy
+    # check falls); "averaged", the mean over every step of each interval
+    trace: str = "sampled"
+    first_stop_after_s: float = 1e-3  # the first stop is looked for from this time on ...
+    stop_check_s: float = 2.5e-4  # ... every this long (penetration_seconds' resolution)
+
+
+TRACES = ("sampled", "averaged")
+"""The force trace's kinds (``[run] trace``)."""
+BLOW_DEFAULTS = {"trace": "sampled", "first_stop_after_s": 1e-3, "stop_check_s": 2.5e-4}
+"""The blow-measurement settings as the first campaigns ran them: a state records one
+only where the spec changes it (older states lack the keys)."""
 
 
 def _build(cls, table: dict, where: str):
@@ -179,7 +192,11 @@ def load_campaign(path) -> Campaign:
     extra = _build(_RunOptions, run, f"{path} [run]")
     for name in ("max_blow_time_s", "rest_speed_m_s", "rest_check_every"):
         _positive(getattr(extra, name), f"{path} [run]", name)
-    for name in ("relaxation_time_s", "rest_check_s"):
+    if extra.trace not in TRACES:
+        raise SpecError(f"{path} [run]: trace must be one of {list(TRACES)}, got "
+                        f"{extra.trace!r}")
+    _positive(extra.stop_check_s, f"{path} [run]", "stop_check_s")
+    for name in ("relaxation_time_s", "rest_check_s", "first_stop_after_s"):
         value = getattr(extra, name)
         if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
             raise SpecError(f"{path} [run]: {name} must be a number >= 0 (0: off), "
@@ -195,6 +212,10 @@ class _RunOptions:
     relaxation_time_s: float = 0.01
     rest_check_s: float = 0.0
     rest_check_every: int = 5
+    trace: str = "sampled"
+    first_stop_after_s: float = 1e-3
+    stop_check_s: float = 2.5e-4
 
 
-__all__ = ["Bed", "Campaign", "Material", "Series", "SpecError", "load_campaign"]
+__all__ = ["BLOW_DEFAULTS", "TRACES", "Bed", "Campaign", "Material", "Series", "SpecError",
+           "load_campaign"]
