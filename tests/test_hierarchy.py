@@ -483,6 +483,7 @@ def test_host_layout_is_jax_s_ravel_of_the_sites():
     values = pot.layout.unravel(flat)
     reference = pot.unravel(flat)
     assert list(values) == sorted(reference) and len(values) > 5
+    assert pot.layout.size == flat.size
     for name, value in reference.items():
         np.testing.assert_array_equal(values[name], np.asarray(value))
     np.testing.assert_array_equal(pot.layout.ravel(values), ravel_pytree(reference)[0])

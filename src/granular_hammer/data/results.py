@@ -66,7 +66,8 @@ def write_netcdf(idata, path) -> Path:
     ``InferenceData.to_netcdf`` writes it (``az.from_netcdf`` reads it back), but each
     variable stored in one chunk, uncompressed: h5netcdf's default chunks made the
     1000 x 1200 predictive and log-likelihood of a 12-series fit 0.8 s each to write,
-    one chunk 0.14 s; zlib shrank the file by nothing (float draws do not compress)."""
+    one chunk 0.14 s. ArviZ's own writer gave 20.3 MB with and without its zlib
+    option; this one 23.0 MB, for 0.7 s of writing instead of 1.8 s."""
     import xarray as xr
 
     path = Path(path)

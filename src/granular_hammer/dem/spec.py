@@ -114,9 +114,6 @@ class Campaign:
 
 TRACES = ("sampled", "averaged")
 """The force trace's kinds (``[run] trace``)."""
-BLOW_DEFAULTS = {"trace": "sampled", "first_stop_after_s": 1e-3, "stop_check_s": 2.5e-4}
-"""The blow-measurement settings as the first campaigns ran them: a state records one
-only where the spec changes it (older states lack the keys)."""
 
 
 def _build(cls, table: dict, where: str):
@@ -215,6 +212,12 @@ class _RunOptions:
     trace: str = "sampled"
     first_stop_after_s: float = 1e-3
     stop_check_s: float = 2.5e-4
+
+
+BLOW_DEFAULTS = {f.name: f.default for f in fields(_RunOptions)
+                 if f.name in ("trace", "first_stop_after_s", "stop_check_s")}
+"""The blow-measurement settings as the first campaigns ran them: a state records one
+only where the spec changes it (older states lack the keys)."""
 
 
 __all__ = ["BLOW_DEFAULTS", "TRACES", "Bed", "Campaign", "Material", "Series", "SpecError",

@@ -10,7 +10,7 @@ import shutil
 from dataclasses import asdict
 from pathlib import Path
 
-from granular_hammer.dem.spec import Campaign
+from granular_hammer.dem.spec import BLOW_DEFAULTS, Campaign
 
 STATE = "state"
 
@@ -66,8 +66,6 @@ def run_settings(campaign: Campaign) -> dict:
     if campaign.rest_check_s > 0:  # recorded only when on: older states lack the keys
         settings.update(rest_check_s=campaign.rest_check_s,
                         rest_check_every=campaign.rest_check_every)
-    from granular_hammer.dem.spec import BLOW_DEFAULTS
-
     settings.update({name: getattr(campaign, name) for name, default in BLOW_DEFAULTS.items()
                      if getattr(campaign, name) != default})  # likewise
     return settings

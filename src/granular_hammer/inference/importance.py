@@ -114,8 +114,7 @@ def sign_flips(pot: Potential, problem: Problem) -> np.ndarray:
         flip((sites.TAU_K_Z_SIGNED, None), (sites.EPS_K, 1))
     else:
         flip((sites.TAU_K_V_SIGNED, None), (sites.EPS_K_V, None))
-    return np.array([g for g in groups if np.any(g < 0)]).reshape(
-        -1, pot.layout.ravel(values).size)
+    return np.array([g for g in groups if np.any(g < 0)]).reshape(-1, pot.layout.size)
 
 
 SLICE_POINTS = 24
@@ -128,7 +127,7 @@ def scale_coordinates(pot: Potential, problem: Problem) -> list[int]:
     """The flat unconstrained coordinates of the signed scales (sites ending in
     ``_signed``: the spreads, the increment scatter, a half-normal law parameter):
     where the Laplace approximation at the mode is poorest (a spike with long tails)."""
-    index = pot.layout.unravel(np.arange(np.size(pot.start(problem)), dtype=float))
+    index = pot.layout.unravel(np.arange(pot.layout.size, dtype=float))
     return [int(j) for name, value in index.items() if name.endswith("_signed")
             for j in np.atleast_1d(np.asarray(value, dtype=int)).ravel()]
 

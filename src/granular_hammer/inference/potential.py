@@ -26,12 +26,17 @@ def shape_key(problem: Problem):
 
 class Layout(NamedTuple):
     """Where each sample site lies in the flat unconstrained vector, for host code:
-    :meth:`unravel` and :meth:`ravel` in NumPy (JAX's ``ravel_pytree`` run eagerly
-    compiled a small program per reshape and concatenation: about 20 of the 115
-    eager compilations of an empty-cache fit)."""
+    :meth:`unravel` and :meth:`ravel` in NumPy (JAX's ``ravel_pytree`` and its
+    unravel, run eagerly, compiled a small program per reshape, split and
+    concatenation; with the rest of the host code in NumPy an empty-cache fit compiled
+    55 small programs instead of 115)."""
 
     names: tuple  # in the flat vector's order (the pytree's, sorted keys)
     shapes: tuple
+
+    @property
+    def size(self) -> int:
+        return sum(math.prod(shape) for shape in self.shapes)
 
     def unravel(self, flat) -> dict:
         flat = np.asarray(flat)
@@ -75,10 +80,17 @@ def potential(model, problem: Problem) -> Potential:
         return _POTENTIALS[key]
     start_values = start_function(model)
     values = start_values(problem)
-    # the layout from the shapes alone: ravel_pytree traced, not run op by op
-    unravelled = []
-    jax.eval_shape(lambda v: unravelled.append(ravel_pytree(v)[1]) or 0.0, values)
-    unravel = unravelled[0]
+    # JAX's unravel depends on the shapes alone: take it from ravel_pytree traced
+    # (eval_shape), not run op by op
+    unravels = []
+
+    def flat(v):
+        ravelled, unravel_fn = ravel_pytree(v)
+        unravels.append(unravel_fn)
+        return ravelled
+
+    jax.eval_shape(flat, values)
+    unravel = unravels[0]
     names = tuple(values)
     layout = Layout(tuple(sorted(values)),  # a dict's leaves in JAX's order: sorted keys
                     tuple(np.shape(values[name]) for name in sorted(values)))
