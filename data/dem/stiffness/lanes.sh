@@ -13,7 +13,8 @@
 # 4 minutes; the pour is deterministic: made again on 2026-12-22 it was the same to
 # every digit). Every 10 minutes the small files (states, data sets, provenance, the
 # beds' JSON) are committed; the compact checkpoints (about 1 MB a series) once, at
-# CHECKPOINTS_AT (anything `date -d` reads), the lanes' own series only, so that a
+# CHECKPOINTS_AT (anything `date -d` reads, in the future: a full date, since "01:25"
+# read before midnight is the day gone), the lanes' own series only, so that a
 # later session resumes each series from there (at most one such commit per series
 # and session).
 set -uo pipefail
@@ -25,7 +26,14 @@ if [ "${1:-}" = "--after" ]; then
   while kill -0 "$2" 2>/dev/null; do sleep 30; done
   shift 2
 fi
-checkpoints_at=$(date -d "$1" +%s)
+checkpoints_at=$(date -d "$1" +%s) || exit 2
+if [ "$checkpoints_at" -le "$(date +%s)" ]; then
+  # `date -d "01:25"` before midnight reads the day already gone: refuse, rather than
+  # commit the checkpoints at once (a session's one compact commit per series).
+  echo "lanes.sh: CHECKPOINTS_AT '$1' is $(date -d "@$checkpoints_at") - in the past;" \
+       "give a full date, e.g. \"$(date -d '+2 hours' '+%Y-%m-%d %H:%M')\"" >&2
+  exit 2
+fi
 shift
 
 keep_pour() {
