@@ -31,6 +31,26 @@ def test_weighted_ess_of_equal_and_of_one_dominant_weight():
     assert importance.weighted_ess(h, w / w.sum()) < 1.01
 
 
+def test_fold_turns_mirror_modes_to_one_side_and_leaves_one_mode_at_zero():
+    """A signed scale (coordinate 1) flipped together with coordinate 0: draws of a mode
+    at 3 sd are turned to its side (the weighted mean then recovers it), while draws of
+    a mode at 0 are left as drawn (a standard normal stays one, not a half-normal), and
+    the lead of the flip is the scale, not the group's first coordinate."""
+    rng = np.random.default_rng(0)
+    flips = np.array([[-1.0, -1.0, 1.0]])
+    x = rng.standard_normal((4000, 3))
+    x *= np.where(rng.random((4000, 1)) < 0.5, flips, 1.0)  # both mirror images
+    cov = np.eye(3)
+    assert np.array_equal(importance.fold(x, np.zeros(3), cov, flips, [1]), x)
+    away = x + np.array([0.0, 3.0, 0.0])
+    away *= np.where(rng.random((4000, 1)) < 0.5, flips, 1.0)
+    folded = importance.fold(away, np.array([0.0, 3.0, 0.0]), cov, flips, [1])
+    assert np.all(folded[:, 1] > 0)
+    assert abs(np.mean(folded[:, 1]) - 3.0) < 0.1
+    assert abs(np.mean(folded[:, 0])) < 0.1  # the other member: not forced to one sign
+    np.testing.assert_array_equal(folded[:, 2], away[:, 2])
+
+
 def test_the_split_proposal_draws_from_its_own_density():
     """The split proposal's draws follow the density it reports: the scale coordinate
     a Student-t of NU_SCALE degrees of freedom at its sd (Kolmogorov-Smirnov), the rest

@@ -247,6 +247,29 @@ def judged_ess(pot: Potential, problem: Problem, x: np.ndarray, weights: np.ndar
     return out
 
 
+def fold(x: np.ndarray, mean: np.ndarray, covariance: np.ndarray, flips: np.ndarray,
+         scales) -> np.ndarray:
+    """``x`` with each symmetry group of ``flips`` turned to the side of ``mean``'s signed
+    scale, where that scale lies more than two proposal sds from 0 (two mirror modes:
+    unfolded, they cancel in the weighted mean). A scale whose posterior peaks at 0 is
+    one symmetric mode and is left as drawn: folding it at its own sign (or, as until
+    2026-12-24, at the group's first coordinate, an ``eps_K`` entry) turns a standard
+    normal into a half-normal, and the moved proposal, symmetrised again, into two
+    bumps at +-0.8 sd (on four clean tubes the moments so folded put ``eps_K[0]`` at
+    -0.96 and +1.00 with sds 0.78-0.82, against 0 and 1.2 for the others)."""
+    folded = np.array(x, dtype=float, copy=True)
+    scales = set(int(j) for j in scales)
+    for flip in flips:
+        negative = flip < 0
+        leads = [j for j in np.flatnonzero(negative) if j in scales]
+        lead = leads[0] if leads else int(np.argmax(negative))
+        if abs(mean[lead]) <= 2.0 * math.sqrt(max(covariance[lead, lead], 0.0)):
+            continue
+        wrong = np.sign(folded[:, lead]) != np.sign(mean[lead])
+        folded[np.ix_(wrong, negative)] *= -1.0
+    return folded
+
+
 def _judge(pot: Potential, problem: Problem, x, log_q, energy, mean, cov, flips,
            ess_target: float, round_: int, start: float) -> ImportanceResult:
     """One round's verdict on draws ``x`` of the proposal ``(mean, cov)``: PSIS weights,
@@ -273,14 +296,8 @@ def _judge(pot: Potential, problem: Problem, x, log_q, energy, mean, cov, flips,
     log.info(f"  importance round {round_}: {n} draws, Pareto k-hat {k:.2f}, min ESS "
              f"{ess.get(worst, 0):.0f} ({worst}), {time.perf_counter() - start:.1f} s")
     # the weighted moments, for the next round (or NUTS's start), shrunk towards the
-    # proposal's so that a few heavy draws cannot collapse it; each symmetry group
-    # folded to the mode's sign first, or the mirror images cancel in the mean
-    folded = x.copy()
-    for flip in flips:
-        negative = flip < 0
-        lead = np.argmax(negative)
-        wrong = np.sign(folded[:, lead]) != np.sign(mean[lead] if mean[lead] else 1.0)
-        folded[np.ix_(wrong, negative)] *= -1.0
+    # proposal's so that a few heavy draws cannot collapse it
+    folded = fold(x, mean, cov, flips, scale_coordinates(pot, problem))
     w_mean = weights @ folded
     centred = folded - w_mean
     w_cov = (centred * weights[:, None]).T @ centred
@@ -365,5 +382,6 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
 
 __all__ = ["BLOCK", "BUDGET", "MAX_PROPOSALS", "MAX_SCALE", "PARETO_K_MAX", "PROPOSALS",
            "REFERENCE_BLOWS", "ROUNDS", "SLICE_POINTS", "SLICE_REACH", "ImportanceResult",
-           "draw_limits", "importance_sample", "judged_ess", "potential_energies", "resample",
-           "scale_coordinates", "sign_flips", "weighted_ess", "weighted_quantiles", "widened"]
+           "draw_limits", "fold", "importance_sample", "judged_ess", "potential_energies",
+           "resample", "scale_coordinates", "sign_flips", "weighted_ess", "weighted_quantiles",
+           "widened"]
