@@ -16,8 +16,8 @@ from granular_hammer.dem.lammps import (
     axis_offsets,
     box_commands,
     common_setup,
-    contact_args,
     new_instance,
+    pair_commands,
     read_restart,
     settle,
     sphere_arrays,
@@ -151,9 +151,8 @@ def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = 
             progress["poured_s"] = settle(lmp, material, 0.02, POUR_S, threshold,
                                            progress["poured_s"], after_chunk)
             # The working friction, then settle again under it.
-            lmp.command(f"pair_style gran/hooke/history "
-                        f"{contact_args(material, material.friction)}")
-            lmp.command("pair_coeff * *")
+            for command in pair_commands(material, material.friction):
+                lmp.command(command)
             lmp.command("unfix floor")
             if bed.shape == "cylinder":
                 lmp.command("unfix side")

@@ -14,11 +14,12 @@ from granular_hammer.dem.lammps import (
     GRAVITY,
     IMPACTOR,
     bed_centre,
-    contact_args,
     new_instance,
+    pair_commands,
     settle,
     sphere_arrays,
     start_session,
+    wall_model,
 )
 from granular_hammer.dem.series import open_restart
 from granular_hammer.dem.spec import Bed, Material
@@ -102,12 +103,12 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
         c = material.contact()
         lmp.command(f"neighbor {0.3 * d_max} bin")
         lmp.command("neigh_modify delay 0 every 1 check yes")
-        lmp.command(f"pair_style gran/hooke/history {contact_args(material, material.friction)}")
-        lmp.command("pair_coeff * *")
+        for command in pair_commands(material, material.friction):
+            lmp.command(command)
         lmp.command(f"timestep {c['time_step']:.8g}")
-        contact = contact_args(material, material.friction)
-        lmp.command(f"fix walls all wall/gran hooke/history {contact} xplane 0.0 {length}")
-        lmp.command(f"fix floorwall all wall/gran hooke/history {contact} zplane 0.0 NULL")
+        contact = wall_model(material, material.friction)
+        lmp.command(f"fix walls all wall/gran {contact} xplane 0.0 {length}")
+        lmp.command(f"fix floorwall all wall/gran {contact} zplane 0.0 NULL")
         lmp.command(f"group moving type {GRAIN}")
         lmp.command(f"fix grav moving gravity {GRAVITY} vector 0 0 -1")
         lmp.command("fix integrate moving nve/sphere")
@@ -141,4 +142,48 @@ def repose_angle(material: Material, seed: int = 1, threads: int = 1) -> dict:
         lmp.close()
 
 
-__all__ = ["drop_ball", "repose_angle"]
+def collide_pair(material: Material, speed: float, diameter: float | None = None) -> dict:
+    """Two grains of ``diameter`` (default the smallest) meeting head-on at the relative
+    speed ``speed``, alone and without gravity, integrated with the campaign's contact
+    law and time step: the normal restitution (separating over approaching speed) and
+    the contact's duration (from the first step with overlap to the last), against
+    which a contact law is checked (``tests/test_dem_contacts.py``)."""
+    d = material.grain_diameter_min_m if diameter is None else diameter
+    dt = material.contact()["time_step"]
+    lmp = new_instance(None)
+    try:
+        start_session(lmp)
+        for command in ("boundary f f f", f"region box block {-4 * d} {4 * d} {-2 * d} "
+                        f"{2 * d} {-2 * d} {2 * d} units box", "create_box 2 box",
+                        f"create_atoms {GRAIN} single {-0.5 * d - 1e-6} 0 0 units box",
+                        f"create_atoms {GRAIN} single {0.5 * d + 1e-6} 0 0 units box",
+                        f"set group all diameter {d}",
+                        f"set group all density {material.grain_density_kg_m3}",
+                        f"neighbor {0.3 * d} bin", *pair_commands(material, material.friction),
+                        f"timestep {dt:.10g}", "fix integrate all nve/sphere",
+                        "velocity all set 0 0 0 units box",
+                        "group left id 1", "group right id 2",
+                        f"velocity left set {0.5 * speed:.10g} 0 0 units box",
+                        f"velocity right set {-0.5 * speed:.10g} 0 0 units box",
+                        "variable gap equal x[2]-x[1]", "variable vrel equal vx[2]-vx[1]"):
+            lmp.command(command)
+        first = last = None
+        for step in range(1, 200000):
+            lmp.command("run 1 pre no post no")
+            touching = float(lmp.extract_variable("gap")) < d
+            if touching and first is None:
+                first = step
+            if touching:
+                last = step
+            elif first is not None:
+                break
+        separating = float(lmp.extract_variable("vrel"))
+    finally:
+        lmp.close()
+    if first is None or last is None:
+        raise RuntimeError("collide_pair: the grains never touched")
+    return {"restitution": separating / speed, "duration_s": (last - first + 1) * dt,
+            "time_step_s": dt, "steps_in_contact": last - first + 1}
+
+
+__all__ = ["collide_pair", "drop_ball", "repose_angle"]

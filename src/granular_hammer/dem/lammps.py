@@ -57,8 +57,33 @@ def new_instance(log: Path | None, threads: int = 1):
 
 
 def contact_args(material: Material, friction: float) -> str:
+    """The arguments of ``gran/hooke/history`` (Hooke contacts)."""
     c = material.contact()
     return f"{c['k_n']:.8g} {c['k_t']:.8g} {c['gamma_n']:.8g} {c['gamma_t']:.8g} {friction:.6g} 1"
+
+
+def granular_model(material: Material, friction: float) -> str:
+    """The contact model of LAMMPS's ``granular`` styles for Hertz contacts:
+    Hertz with the grains' modulus and Poisson ratio, the normal restitution at every
+    speed (``damping coeff_restitution``), Mindlin friction (its stiffness from the
+    modulus, ``NULL``; tangential damping as the normal, 1.0)."""
+    return (f"hertz/material {material.young_modulus_pa:.8g} {material.restitution:.6g} "
+            f"{material.poisson_ratio:.6g} tangential mindlin NULL 1.0 {friction:.6g} "
+            "damping coeff_restitution")
+
+
+def pair_commands(material: Material, friction: float) -> tuple[str, str]:
+    """The ``pair_style`` and ``pair_coeff`` commands of the material's contact law."""
+    if material.contact_law == "hertz":
+        return "pair_style granular", f"pair_coeff * * {granular_model(material, friction)}"
+    return f"pair_style gran/hooke/history {contact_args(material, friction)}", "pair_coeff * *"
+
+
+def wall_model(material: Material, friction: float) -> str:
+    """The contact law of a ``fix wall/gran`` (the same as between grains)."""
+    if material.contact_law == "hertz":
+        return f"granular {granular_model(material, friction)}"
+    return f"hooke/history {contact_args(material, friction)}"
 
 
 def box_commands(bed: Bed, material: Material, top: float) -> tuple[str, str]:
@@ -71,20 +96,20 @@ def box_commands(bed: Bed, material: Material, top: float) -> tuple[str, str]:
 
 
 def walls(lmp, bed: Bed, material: Material, friction: float, top: float) -> None:
-    contact = contact_args(material, friction)
-    lmp.command(f"fix floor all wall/gran hooke/history {contact} zplane 0.0 NULL")
+    contact = wall_model(material, friction)
+    lmp.command(f"fix floor all wall/gran {contact} zplane 0.0 NULL")
     if bed.shape == "cylinder":
         lmp.command(f"region container cylinder z 0 0 {0.5 * bed.width_m} 0 {top} side in "
                     "units box")
-        lmp.command(f"fix side all wall/gran/region hooke/history {contact} region container")
+        lmp.command(f"fix side all wall/gran/region {contact} region container")
 
 
 def common_setup(lmp, bed: Bed, material: Material, friction: float, top: float) -> None:
     c = material.contact()
     lmp.command(f"neighbor {0.3 * material.grain_diameter_max_m} bin")
     lmp.command("neigh_modify delay 0 every 1 check yes")
-    lmp.command(f"pair_style gran/hooke/history {contact_args(material, friction)}")
-    lmp.command("pair_coeff * *")
+    for command in pair_commands(material, friction):
+        lmp.command(command)
     lmp.command(f"timestep {c['time_step']:.8g}")
     walls(lmp, bed, material, friction, top)
     lmp.command(f"fix grav all gravity {GRAVITY} vector 0 0 -1")
@@ -167,7 +192,7 @@ def settle(lmp, material: Material, chunk_s: float, max_s: float, threshold: flo
 
 
 __all__ = ["GRAIN", "GRAVITY", "IMPACTOR", "DemUnavailable", "axis_offsets", "bed_centre",
-           "box_commands",
-           "common_setup", "contact_args", "engine_version", "kinetic_energy_per_grain",
-           "load_lammps", "new_instance", "read_bodies", "read_restart", "settle",
-           "sphere_arrays", "start_session", "walls"]
+           "box_commands", "common_setup", "contact_args", "engine_version", "granular_model",
+           "kinetic_energy_per_grain", "load_lammps", "new_instance", "pair_commands",
+           "read_bodies", "read_restart", "settle", "sphere_arrays", "start_session", "walls",
+           "wall_model"]

@@ -14,7 +14,7 @@ import pandas as pd
 from granular_hammer.dem import blow as blows
 from granular_hammer.dem import engine
 from granular_hammer.dem.spec import Campaign
-from granular_hammer.dem.store import STATE, write_json_file
+from granular_hammer.dem.store import STATE, material_settings, write_json_file
 
 
 def series_states(campaign: Campaign, out: Path) -> dict:
@@ -62,6 +62,19 @@ def write_dataset_from_states(campaign: Campaign, out: Path) -> Path:
     return out
 
 
+def contact_description(material) -> str:
+    """The contact law in words, for a data set's provenance."""
+    if material.contact_law == "hertz":
+        return ("Hertz-Mindlin (LAMMPS pair granular: hertz/material E, restitution, nu; "
+                "tangential mindlin, its stiffness from E and nu; damping "
+                "coeff_restitution, the normal restitution at every speed), Coulomb "
+                "friction; same law against the floor and the container wall; gravity on "
+                "all bodies")
+    return ("linear spring-dashpot with history (LAMMPS gran/hooke/history), k_t = 2/7 k_n, "
+            "gamma_t = gamma_n / 2, Coulomb friction; same law against the floor and the "
+            "container wall; gravity on all bodies")
+
+
 def provenance(campaign: Campaign, states: dict) -> dict:
     material = campaign.material
     beds = {}
@@ -77,11 +90,9 @@ def provenance(campaign: Campaign, states: dict) -> dict:
         "what": "virtual experiments: discrete-element simulations, not measurements",
         "engine": version,
         "spec": campaign.source,
-        "material": asdict(material),
+        "material": material_settings(campaign),
         "contact": material.contact(),
-        "contact_model": "linear spring-dashpot with history (LAMMPS gran/hooke/history), "
-                         "k_t = 2/7 k_n, gamma_t = gamma_n / 2, Coulomb friction; same law "
-                         "against the floor and the container wall; gravity on all bodies",
+        "contact_model": contact_description(material),
         "impactor": "rigid shell of spheres: cylinder with a 60-degree conical tip, moves "
                     "vertically only; mass m_0 + m_i during and between blows; each blow "
                     "sets its velocity to v_i = sqrt(2 g h) m_i / (m_0 + m_i)",

@@ -19,9 +19,21 @@ class SpecError(ValueError):
     """A campaign spec that cannot be run; the message names the file and the entry."""
 
 
+CONTACT_LAWS = ("hooke", "hertz")
+"""``hooke``: a linear spring-dashpot of stiffness ``normal_stiffness_n_m`` (LAMMPS
+``gran/hooke/history``); ``hertz``: Hertz-Mindlin contacts of grains of Young's modulus
+``young_modulus_pa`` and Poisson ratio ``poisson_ratio`` (LAMMPS ``granular``,
+``hertz/material`` with ``tangential mindlin`` and ``damping coeff_restitution``: the
+normal restitution is ``restitution`` at every speed)."""
+
+HERTZ_KEYS = ("contact_law", "young_modulus_pa", "poisson_ratio", "hertz_reference_speed_m_s")
+"""The keys that only Hertz contacts use: a Hooke material's settings leave them out,
+as every state recorded before they existed does."""
+
+
 @dataclass(frozen=True)
 class Material:
-    """Grains and contacts (linear spring-dashpot with Coulomb friction)."""
+    """Grains and contacts (Hooke or Hertz, with Coulomb friction: :data:`CONTACT_LAWS`)."""
 
     grain_diameter_min_m: float = 1.8e-3
     grain_diameter_max_m: float = 2.2e-3
@@ -31,17 +43,42 @@ class Material:
     friction: float = 0.5  # grain-grain, grain-impactor and grain-wall
     preparation_friction: float = 0.1  # while pouring: a denser bed, as tapping gives
     time_step_fraction: float = 1.0 / 15.0  # time step = this x the contact duration
+    contact_law: str = "hooke"
+    young_modulus_pa: float = 63e9  # Hertz only (soda-lime glass)
+    poisson_ratio: float = 0.23  # Hertz only
+    hertz_reference_speed_m_s: float = 1.0
+    """Hertz only: the collision speed whose contact duration sets the time step (the
+    duration shrinks as speed^-1/5; a blow's impact speed, sqrt(2 g h) m_h / (m_0 +
+    m_h), stays below 1 m/s up to drops of 11 cm with a hammer twice the impactor's
+    mass)."""
 
     @property
     def grain_diameter_m(self) -> float:
         return 0.5 * (self.grain_diameter_min_m + self.grain_diameter_max_m)
 
-    def contact(self) -> dict:
-        """Spring, damping and time step of the linear contact model (SI).
+    def hertz_duration(self, diameter: float, speed: float) -> float:
+        """The duration of an elastic Hertz collision of two grains of ``diameter``
+        meeting at ``speed``: ``2.87 (m*^2 / (R* E*^2 v))^(1/5)`` with ``m* = m / 2``,
+        ``R* = d / 4`` and ``E* = E / (2 (1 - nu^2))`` (Johnson, Contact Mechanics)."""
+        mass = self.grain_density_kg_m3 * math.pi / 6.0 * diameter**3
+        e_star = self.young_modulus_pa / (2.0 * (1.0 - self.poisson_ratio**2))
+        return 2.87 * ((0.5 * mass) ** 2 / (0.25 * diameter * e_star**2 * speed)) ** 0.2
 
-        ``gamma_n`` is LAMMPS's damping per unit effective mass for a pair of mean
-        grains, chosen for the normal restitution; the time step resolves the contact
-        duration of the smallest pair with ``time_step_fraction``."""
+    def contact(self) -> dict:
+        """The contact model's constants and the time step (SI).
+
+        Hooke: ``gamma_n`` is LAMMPS's damping per unit effective mass for a pair of
+        mean grains, chosen for the normal restitution; the time step resolves the
+        contact duration of the smallest pair with ``time_step_fraction``. Hertz: the
+        time step resolves the elastic collision of the smallest pair at
+        ``hertz_reference_speed_m_s`` (:meth:`hertz_duration`; damping lengthens it)."""
+        if self.contact_law == "hertz":
+            duration = self.hertz_duration(self.grain_diameter_min_m,
+                                           self.hertz_reference_speed_m_s)
+            return {"young_modulus_pa": self.young_modulus_pa,
+                    "poisson_ratio": self.poisson_ratio, "restitution": self.restitution,
+                    "time_step": self.time_step_fraction * duration,
+                    "contact_duration": duration}
         d = self.grain_diameter_m
         mass = self.grain_density_kg_m3 * math.pi / 6.0 * d**3
         m_eff = 0.5 * mass
@@ -145,8 +182,14 @@ def load_campaign(path) -> Campaign:
     if unknown:
         raise SpecError(f"{path}: unknown table(s) {sorted(unknown)}")
     material = _build(Material, raw.get("material", {}), f"{path} [material]")
+    if material.contact_law not in CONTACT_LAWS:
+        raise SpecError(f"{path} [material]: contact_law must be one of {list(CONTACT_LAWS)}, "
+                        f"got {material.contact_law!r}")
     for f in fields(Material):
-        _positive(getattr(material, f.name), f"{path} [material]", f.name)
+        if f.name != "contact_law":
+            _positive(getattr(material, f.name), f"{path} [material]", f.name)
+    if not material.poisson_ratio < 0.5:
+        raise SpecError(f"{path} [material]: poisson_ratio must be in (0, 0.5)")
     if not material.grain_diameter_min_m <= material.grain_diameter_max_m:
         raise SpecError(f"{path} [material]: grain_diameter_min_m > grain_diameter_max_m")
     if not 0 < material.restitution < 1:
@@ -220,5 +263,5 @@ BLOW_DEFAULTS = {f.name: f.default for f in fields(_RunOptions)
 only where the spec changes it (older states lack the keys)."""
 
 
-__all__ = ["BLOW_DEFAULTS", "TRACES", "Bed", "Campaign", "Material", "Series", "SpecError",
-           "load_campaign"]
+__all__ = ["BLOW_DEFAULTS", "CONTACT_LAWS", "HERTZ_KEYS", "TRACES", "Bed", "Campaign",
+           "Material", "Series", "SpecError", "load_campaign"]

@@ -10,7 +10,7 @@ import shutil
 from dataclasses import asdict
 from pathlib import Path
 
-from granular_hammer.dem.spec import BLOW_DEFAULTS, Campaign
+from granular_hammer.dem.spec import BLOW_DEFAULTS, HERTZ_KEYS, Campaign
 
 STATE = "state"
 
@@ -53,8 +53,14 @@ class CannotResume(ValueError):
 
 
 def material_settings(campaign: Campaign) -> dict:
-    """What a prepared bed depends on: grains and contacts."""
-    return asdict(campaign.material)
+    """What a prepared bed depends on: grains and contacts (a Hooke material without
+    the Hertz-only keys, :data:`~granular_hammer.dem.spec.HERTZ_KEYS`: the states
+    recorded before Hertz contacts existed lack them)."""
+    settings = asdict(campaign.material)
+    if campaign.material.contact_law == "hooke":
+        for name in HERTZ_KEYS:
+            del settings[name]
+    return settings
 
 
 def run_settings(campaign: Campaign) -> dict:
