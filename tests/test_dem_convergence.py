@@ -117,3 +117,20 @@ def test_a_gain_that_still_bends_in_k_to_the_minus_half_is_not_extrapolated(tmp_
     assert not result["extrapolation_valid"] and not result["converged"]
     page = convergence.verdict_markdown(result)
     assert "No rigid limit can be read yet" in page and "**not converged**" in page
+
+
+def test_a_series_short_of_the_common_blows_is_left_out_and_named(tmp_path):
+    """Asked for 6 common blows, a series that has run 4 is left out of the verdict
+    (which the others then decide) and named, instead of making it NaN."""
+    folders = []
+    for name, k, gain, n in (("k1", 12000.0, 0.0100, 6), ("k4", 48000.0, 0.0102, 6),
+                             ("k16", 192000.0, 0.0150, 4)):
+        z, deep = _series(gain, n=n)
+        folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * n))
+    result = convergence.verdict(convergence.study_table(folders, blows=6))
+    assert result["stiffnesses_n_m"] == [12000.0, 48000.0]
+    assert result["short_of_common_blows"] == ["k16 (4 blows)"]
+    assert result["stiffest_pair_difference"] == pytest.approx(0.0002 / 0.0101, rel=1e-9)
+    assert result["converged"]
+    assert "Left out, short of those blows: k16 (4 blows)." in convergence.verdict_markdown(
+        result)

@@ -130,12 +130,19 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
     :data:`TOLERANCE`; the ``control`` pair of folder names (same stiffness) gives
     the spread that chaos and settling again alone produce; and the extrapolation of
     the gain to the rigid limit in k^-1/2 (``gain_rigid_m`` and its
-    ``gain_rigid_sd_m``) where there are three or more stiffnesses."""
+    ``gain_rigid_sd_m``) where there are three or more stiffnesses. A folder short of
+    the common blows (``blows`` asked beyond what it has run) is left out of all of
+    it and named in ``short_of_common_blows``, rather than turning every figure into
+    NaN."""
     main = table[~table["folder"].isin(control[1:] if control else ())]
+    short = main[~np.isfinite(main["gain_m"])]  # not yet at the common blows: left out
+    main = main[np.isfinite(main["gain_m"])]
     by_k = main.groupby("normal_stiffness_n_m")["gain_m"].mean().sort_index()
     out = {"tolerance": TOLERANCE, "stiffnesses_n_m": [float(k) for k in by_k.index],
            "gains_m": [float(g) for g in by_k.to_numpy()],
-           "common_blows": int(table["common_blows"].iloc[0])}
+           "common_blows": int(table["common_blows"].iloc[0]),
+           "short_of_common_blows": [f"{r.folder} ({r.blows} blows)"
+                                     for r in short.itertuples(index=False)]}
     spread = 0.0
     if control is not None:
         gains = table.set_index("folder").loc[list(control), "gain_m"].to_numpy(float)
@@ -175,6 +182,9 @@ def verdict_markdown(result: dict) -> str:
     gains = ", ".join(f"{mm * g:.2f} mm at {kk:.0f} N/m"
                       for kk, g in zip(k, result["gains_m"], strict=True))
     lines = [f"Depth gained over blows 1-{result['common_blows']}: {gains}."]
+    if result.get("short_of_common_blows"):
+        lines.append("Left out, short of those blows: "
+                     f"{', '.join(result['short_of_common_blows'])}.")
     if "control_difference_m" in result:
         lines.append(f"The control (the same pour settled again at the same stiffness) "
                      f"differs by {mm * result['control_difference_m']:.2f} mm "
