@@ -161,13 +161,13 @@ def collide_pair(material: Material, speed: float, diameter: float | None = None
                         f"set group all density {material.grain_density_kg_m3}",
                         f"neighbor {0.3 * d} bin", *pair_commands(material, material.friction),
                         f"timestep {dt:.10g}", "fix integrate all nve/sphere",
-                        "velocity all set 0 0 0 units box",
                         "group left id 1", "group right id 2",
                         f"velocity left set {0.5 * speed:.10g} 0 0 units box",
                         f"velocity right set {-0.5 * speed:.10g} 0 0 units box",
                         "variable gap equal x[2]-x[1]", "variable vrel equal vx[2]-vx[1]"):
             lmp.command(command)
         first = last = None
+        parted = False
         for step in range(1, 200000):
             lmp.command("run 1 pre no post no")
             touching = float(lmp.extract_variable("gap")) < d
@@ -176,12 +176,15 @@ def collide_pair(material: Material, speed: float, diameter: float | None = None
             if touching:
                 last = step
             elif first is not None:
+                parted = True
                 break
         separating = float(lmp.extract_variable("vrel"))
     finally:
         lmp.close()
-    if first is None or last is None:
+    if first is None:
         raise RuntimeError("collide_pair: the grains never touched")
+    if not parted:
+        raise RuntimeError(f"collide_pair: the grains still touched after {step} steps")
     return {"restitution": separating / speed, "duration_s": (last - first + 1) * dt,
             "time_step_s": dt, "steps_in_contact": last - first + 1}
 

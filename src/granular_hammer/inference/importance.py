@@ -261,8 +261,8 @@ def fold(x: np.ndarray, mean: np.ndarray, covariance: np.ndarray, flips: np.ndar
     scales = set(int(j) for j in scales)
     for flip in flips:
         negative = flip < 0
-        leads = [j for j in np.flatnonzero(negative) if j in scales]
-        lead = leads[0] if leads else int(np.argmax(negative))
+        # every group of sign_flips holds its signed scale; no other coordinate may lead
+        lead = next(int(j) for j in np.flatnonzero(negative) if j in scales)
         if abs(mean[lead]) <= 2.0 * math.sqrt(max(covariance[lead, lead], 0.0)):
             continue
         wrong = np.sign(folded[:, lead]) != np.sign(mean[lead])
