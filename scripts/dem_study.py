@@ -43,6 +43,11 @@ def main() -> None:
     (args.study / f"study{args.tag}.md").write_text(text + "\n")
     convergence.depth_table(folders).to_csv(args.study / f"depths{args.tag}.csv",
                                             float_format="%.9g")
+    early = convergence.early_stop_table(folders)
+    if len(early):
+        text += ("\n\nA blow ended a fixed lag after its first stop, against the rest rule "
+                 "(issue 37.5; `depth_after_stop_m`):\n\n" + convergence.early_stop_markdown(early))
+        (args.study / f"study{args.tag}.md").write_text(text + "\n")
     print(text)
     print({k: v for k, v in result.items() if k != "folders"})
 

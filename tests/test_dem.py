@@ -81,6 +81,13 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     state = json.loads((out / "state" / "smoke" / "state.json").read_text())
     assert state["blows_done"] == 2 and state["depths_m"][0] == first
     assert state["depths_m"][1] > first  # the second blow drives it deeper
+    # the depths a lag after each first stop: never below the blow's deepest point
+    after = state["depth_after_stop_m"]
+    assert len(after) == 2 and all(set(a) == {"2.5 ms", "5 ms", "10 ms", "20 ms", "40 ms"}
+                                   for a in after)
+    for record, deepest in zip(after, state["deepest_m"], strict=True):
+        assert record["2.5 ms"] is not None
+        assert all(z <= deepest + 1e-9 for z in record.values() if z is not None)
     assert not list((out / "state" / "smoke").glob("*.restart.gz"))  # finished: dropped
     dataset = load_dataset(out)
     assert list(dataset.impacts["impact"]) == [1, 2]

@@ -134,3 +134,26 @@ def test_a_series_short_of_the_common_blows_is_left_out_and_named(tmp_path):
     assert result["converged"]
     assert "Left out, short of those blows: k16 (4 blows)." in convergence.verdict_markdown(
         result)
+
+
+def test_early_stop_table_reads_the_error_of_a_blow_ended_at_each_lag(tmp_path):
+    """Blows 1-2 run before the record existed (None); blows 3-4 record the depth 5 and
+    10 ms after the first stop, 30 and 10 um short of the rest depth at 5 ms, 0 and 2 um
+    at 10 ms; a lag past the rule's end (None) is left out."""
+    z, deepest = _series(0.01, n=4)
+    folder = _folder(tmp_path, "a", 12000.0, z, deepest, [5.0] * 4)
+    path = folder / "state" / "s" / "state.json"
+    state = json.loads(path.read_text())
+    state["depth_after_stop_m"] = [None, None,
+                                   {"5 ms": z[2] - 3e-5, "10 ms": z[2], "40 ms": None},
+                                   {"5 ms": z[3] + 1e-5, "10 ms": z[3] - 2e-6, "40 ms": None}]
+    path.write_text(json.dumps(state))
+    table = convergence.early_stop_table([folder]).set_index("lag_s")
+    assert list(table.index) == pytest.approx([5e-3, 1e-2])
+    assert table["blows"].tolist() == [2, 2] and table["first_blow"].tolist() == [3, 3]
+    assert table["max_error_m"].to_numpy() == pytest.approx([3e-5, 2e-6])
+    assert table["median_error_m"].to_numpy() == pytest.approx([2e-5, 1e-6])
+    assert table["within_tolerance"].tolist() == [1, 2]
+    assert table["simulated_s_lag"].to_numpy() == pytest.approx([0.009, 0.014])
+    assert "| `a` | 5 | 2 (3) | 30.0 | 20.0 | 1 of 2 | 9.0 / 50.0 |" in \
+        convergence.early_stop_markdown(table.reset_index())

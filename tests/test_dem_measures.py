@@ -96,3 +96,19 @@ def test_the_blow_measurement_reads_a_constant_force_as_mechanics_says():
     assert record["energy_check"] == pytest.approx(1.0, abs=2e-3)
     assert record["peak_force_n"] == pytest.approx(force)
     assert record["work_returned_j"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_heights_after_the_first_stop_read_the_last_sample_at_each_lag():
+    """On a trace sampled every 0.1 ms, z = t: the height a lag after a stop at 1.3 ms is
+    the last sample at or before it; a lag past the rest rule's end has none."""
+    from granular_hammer.dem.blow import STOP_LAGS_S, heights_after
+
+    t = np.arange(0.0, 0.03, 1e-4)
+    trace = np.column_stack([t, t, np.zeros_like(t), np.zeros_like(t)])
+    got = heights_after(trace, 1.3e-3, rest_s=0.02)
+    for lag, z in zip(STOP_LAGS_S, got, strict=True):
+        if 1.3e-3 + lag > 0.02:
+            assert z is None
+        else:
+            assert z == pytest.approx(np.floor((1.3e-3 + lag) / 1e-4 + 1e-9) * 1e-4)
+    assert got[:3] != [None] * 3 and got[-1] is None

@@ -19,7 +19,13 @@ the protocol puts on it); from that trace each blow records, beside its rest dep
   potential energy to the deepest point (1 when the trace resolves the blow);
 - ``surface_near_m``, ``surface_far_m``: the free surface after the blow next to the
   impactor and away from it (the heave is the first minus the surface before the
-  impactor went in).
+  impactor went in);
+- ``depth_after_stop_m``: the tip depth :data:`STOP_LAGS_S` after the first stop, keyed
+  by the lag (``"10 ms"``; the last sample at or before it; ``None`` where the blow had
+  come to rest before it, and in place of the record for blows run before it existed):
+  what the rest depth would have been under a rule that ends a blow that long after
+  its first stop, to be set against the rest rule's own depth (issue 37.5: a cheaper
+  end of the blow).
 
 How the blow comes to rest is the protocol (the spec's ``relaxation_time_s``):
 
@@ -59,6 +65,8 @@ TRACE_EVERY_S = 1e-5
 """[s] between samples of the force trace (a few per grain contact)."""
 AT_DEEPEST_S = 1e-4
 """[s]: the force at the deepest point is the mean over this span around it."""
+STOP_LAGS_S = (2.5e-3, 5e-3, 1e-2, 2e-2, 4e-2)
+"""[s] after the first stop at which ``depth_after_stop_m`` reads the tip depth."""
 
 
 class BlowFailed(RuntimeError):
@@ -118,6 +126,12 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
     for name, value in record.items():
         state.setdefault(name, []).append(value)
     state.setdefault("rest_shift_m", []).append(xcm - z_rest if check else None)
+    after = state.setdefault("depth_after_stop_m", [])
+    after.extend([None] * (state["blows_done"] - 1 - len(after)))  # blows run before it
+    heights = heights_after(trace, runner.penetration_s, steps_at_rest * dt)
+    after.append({f"{1e3 * lag:g} ms": None if z is None else
+                  state["surface_m"] - (state["tip0_z_m"] + (z - state["xcm0_z_m"]))
+                  for lag, z in zip(STOP_LAGS_S, heights, strict=True)})
     near, far = surface_near_and_far(lmp, campaign, series, state)
     state.setdefault("surface_near_m", []).append(near)
     state.setdefault("surface_far_m", []).append(far)
@@ -212,6 +226,19 @@ def _read_trace(path: Path, dt: float) -> np.ndarray:
     data = data[first]
     t = (data[:, 0] - data[0, 0]) * dt
     return np.column_stack([t, data[:, 1:4]])
+
+
+def heights_after(trace: np.ndarray, stop_s: float, rest_s: float) -> list:
+    """The impactor's height (trace rows t, z, ...) :data:`STOP_LAGS_S` after the first
+    stop at ``stop_s``: the last sample at or before each lag, ``None`` for a lag past
+    ``rest_s`` (the blow was over by then)."""
+    t, z = trace[:, 0], trace[:, 1]
+    out = []
+    for lag in STOP_LAGS_S:
+        at = stop_s + lag
+        i = int(np.searchsorted(t, at, side="right")) - 1
+        out.append(float(z[i]) if at <= rest_s and i >= 0 else None)
+    return out
 
 
 def measure(trace: np.ndarray, mass: float, gravity: float, drag: float, drag_from_s: float,
