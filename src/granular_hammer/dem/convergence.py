@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granular_hammer.dem.measures import blow_table, late_blows, read_states
+from granular_hammer.dem.measures import blow_table, late_blows, markdown_table, read_states
 
 TOLERANCE = 0.05
 """Converged: the two stiffest folders' gains over the common blows differ by at most
@@ -157,15 +157,14 @@ def early_stop_table(folders) -> pd.DataFrame:
 
 def early_stop_markdown(table: pd.DataFrame) -> str:
     """:func:`early_stop_table` as markdown."""
-    lines = ["| folder | lag after the first stop (ms) | blows (from) | max error (um) | "
-             "median error (um) | within 20 um | simulated ms: lag / rule |",
-             "|---|---|---|---|---|---|---|"]
-    for r in table.itertuples(index=False):
-        lines.append(f"| `{r.folder}` | {1e3 * r.lag_s:g} | {r.blows} ({r.first_blow}) | "
-                     f"{1e6 * r.max_error_m:.1f} | {1e6 * r.median_error_m:.1f} | "
-                     f"{r.within_tolerance} of {r.blows} | {1e3 * r.simulated_s_lag:.1f} / "
-                     f"{1e3 * r.simulated_s_rule:.1f} |")
-    return "\n".join(lines)
+    return markdown_table(
+        ["folder", "lag after the first stop (ms)", "blows (from)", "max error (um)",
+         "median error (um)", "within 20 um", "simulated ms: lag / rule"],
+        ([f"`{r.folder}`", f"{1e3 * r.lag_s:g}", f"{r.blows} ({r.first_blow})",
+          f"{1e6 * r.max_error_m:.1f}", f"{1e6 * r.median_error_m:.1f}",
+          f"{r.within_tolerance} of {r.blows}",
+          f"{1e3 * r.simulated_s_lag:.1f} / {1e3 * r.simulated_s_rule:.1f}"]
+         for r in table.itertuples(index=False)))
 
 
 def depth_table(folders) -> pd.DataFrame:

@@ -109,17 +109,22 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
     return frame.sort_values("experiment_id", ignore_index=True) if rows else frame
 
 
+def markdown_table(header: list[str], rows) -> str:
+    """A markdown table: the ``header``'s cells, then each row's (strings)."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
 def rebound_markdown(summary: pd.DataFrame) -> str:
     """:func:`rebound_summary` as the markdown table the README and the report show."""
-    lines = ["| series | late blows | median set (mm) | median rebound (mm) | "
-             "median rebound/set | blows with rebound > set | penetration (ms) |",
-             "|---|---|---|---|---|---|---|"]
-    for row in summary.itertuples(index=False):
-        lines.append(f"| `{row.experiment_id}` | {row.blows} | {1e3 * row.median_set_m:.3f} | "
-                     f"{1e3 * row.median_rebound_m:.2f} | {row.median_rebound_over_set:.1f} | "
-                     f"{100 * row.share_rebound_above_set:.0f} % | "
-                     f"{1e3 * row.median_penetration_s:.1f} |")
-    return "\n".join(lines)
+    return markdown_table(
+        ["series", "late blows", "median set (mm)", "median rebound (mm)", "median rebound/set",
+         "blows with rebound > set", "penetration (ms)"],
+        ([f"`{row.experiment_id}`", f"{row.blows}", f"{1e3 * row.median_set_m:.3f}",
+          f"{1e3 * row.median_rebound_m:.2f}", f"{row.median_rebound_over_set:.1f}",
+          f"{100 * row.share_rebound_above_set:.0f} %", f"{1e3 * row.median_penetration_s:.1f}"]
+         for row in summary.itertuples(index=False)))
 
 
 def read_states(folder) -> dict[str, dict]:
@@ -146,4 +151,4 @@ def folder_summary(folder, fraction: float = LATE_FRACTION) -> pd.DataFrame:
 
 
 __all__ = ["ELASTIC_ABOVE", "FORCE_FIELDS", "LATE_FRACTION", "blow_table", "folder_summary",
-           "late_blows", "read_states", "rebound_markdown", "rebound_summary"]
+           "late_blows", "markdown_table", "read_states", "rebound_markdown", "rebound_summary"]
