@@ -121,7 +121,9 @@ def test_a_gain_that_still_bends_in_k_to_the_minus_half_is_not_extrapolated(tmp_
 
 def test_a_series_short_of_the_common_blows_is_left_out_and_named(tmp_path):
     """Asked for 6 common blows, a series that has run 4 is left out of the verdict
-    (which the others then decide) and named, instead of making it NaN."""
+    and named, instead of making it NaN. Being the stiffest, it leaves no verdict: the
+    two that agree are not the study's stiffest pair (until 2026-12-24 they were called
+    converged, while 768000 N/m, 13 % deeper, was short of 30 blows)."""
     folders = []
     for name, k, gain, n in (("k1", 12000.0, 0.0100, 6), ("k4", 48000.0, 0.0102, 6),
                              ("k16", 192000.0, 0.0150, 4)):
@@ -131,9 +133,23 @@ def test_a_series_short_of_the_common_blows_is_left_out_and_named(tmp_path):
     assert result["stiffnesses_n_m"] == [12000.0, 48000.0]
     assert result["short_of_common_blows"] == ["k16 (4 blows)"]
     assert result["stiffest_pair_difference"] == pytest.approx(0.0002 / 0.0101, rel=1e-9)
-    assert result["converged"]
-    assert "Left out, short of those blows: k16 (4 blows)." in convergence.verdict_markdown(
-        result)
+    assert result["stiffer_short"] == ["k16"] and not result["converged"]
+    text = convergence.verdict_markdown(result)
+    assert "Left out, short of those blows: k16 (4 blows)." in text
+    assert "**no verdict yet**" in text and "**converged**" not in text
+    # the same pair with the short series the softest: it decides
+    softer = _folder(tmp_path, "k0", 3000.0, *_series(0.0090, n=4), [0.5] * 4)
+    result = convergence.verdict(convergence.study_table(folders[:2] + [softer], blows=6))
+    assert result["stiffer_short"] == [] and result["converged"]
+    assert "**converged**" in convergence.verdict_markdown(result)
+    # a control that alone differs by more than the rule leaves too few blows to judge
+    twins = [_folder(tmp_path, n, 48000.0, *_series(g, n=6), [0.5] * 6, resettled=r)
+             for n, g, r in (("t1", 0.0100, False), ("t2", 0.0110, True))]
+    result = convergence.verdict(convergence.study_table(folders[:1] + twins, blows=6),
+                                 control=("t1", "t2"))
+    assert result["stiffest_pair_difference"] <= 0.05  # the pair agrees; the control does not
+    assert not result["resolvable"] and not result["converged"]
+    assert "**too few blows to judge**" in convergence.verdict_markdown(result)
 
 
 def test_early_stop_table_reads_the_error_of_a_blow_ended_at_each_lag(tmp_path):

@@ -206,7 +206,13 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
         a, b = by_k.iloc[-2], by_k.iloc[-1]
         out["stiffest_pair_n_m"] = [float(by_k.index[-2]), float(by_k.index[-1])]
         out["stiffest_pair_difference"] = float(abs(b - a) / (0.5 * (a + b)))
-        out["converged"] = bool(out["stiffest_pair_difference"] <= TOLERANCE)
+        # a stiffer folder still short of the common blows: the pair is not the stiffest
+        stiffer = short[short["normal_stiffness_n_m"] > by_k.index[-1]]
+        out["stiffer_short"] = [str(f) for f in stiffer["folder"]]
+        # a control that alone differs by more than the rule: too few blows to judge
+        out["resolvable"] = bool(out.get("control_relative_difference", 0.0) <= TOLERANCE)
+        out["converged"] = bool(out["stiffest_pair_difference"] <= TOLERANCE
+                                and not out["stiffer_short"] and out["resolvable"])
         out["above_control"] = bool(abs(b - a) > spread) if control is not None else None
     if len(by_k) >= 3:
         x, gains = by_k.index.to_numpy(float) ** -0.5, by_k.to_numpy(float)
@@ -245,10 +251,20 @@ def verdict_markdown(result: dict) -> str:
                      "chaos and settling alone.")
     if "stiffest_pair_difference" in result:
         a, b = result["stiffest_pair_n_m"]
-        lines.append(f"The two stiffest ({a:.0f} and {b:.0f} N/m) differ by "
-                     f"{100 * result['stiffest_pair_difference']:.1f} % against the "
-                     f"{100 * result['tolerance']:.0f} % rule: "
-                     + ("**converged**." if result["converged"] else "**not converged**."))
+        difference = (f"differ by {100 * result['stiffest_pair_difference']:.1f} % against "
+                      f"the {100 * result['tolerance']:.0f} % rule")
+        if result.get("stiffer_short"):
+            lines.append(f"The two stiffest that have run these blows ({a:.0f} and {b:.0f} "
+                         f"N/m) {difference}, but stiffer folders have not "
+                         f"({', '.join(result['stiffer_short'])}): **no verdict yet** "
+                         "(read them over fewer common blows).")
+        elif not result.get("resolvable", True):
+            lines.append(f"The two stiffest ({a:.0f} and {b:.0f} N/m) {difference}, but the "
+                         "control alone differs by more than the rule over these blows: "
+                         "**too few blows to judge**.")
+        else:
+            lines.append(f"The two stiffest ({a:.0f} and {b:.0f} N/m) {difference}: "
+                         + ("**converged**." if result["converged"] else "**not converged**."))
     if "gain_rigid_m" in result:
         slopes = ", ".join(f"{s:.3g}" for s in result["neighbour_slopes_m_sqrt_n_per_m"])
         fit = (f"a straight line in k^-1/2 gives {mm * result['gain_rigid_m']:.2f} +- "
