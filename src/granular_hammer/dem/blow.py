@@ -114,10 +114,8 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
     xcm = runner.z()
     record = measure(trace, mass, GRAVITY, drag, runner.penetration_s,
                      impact_velocity(series), steps_at_rest * dt)
-    tip = state["tip0_z_m"] + (xcm - state["xcm0_z_m"])
-    depth = state["surface_m"] - tip
-    deepest = state["surface_m"] - (state["tip0_z_m"] + (record.pop("z_deepest") -
-                                                         state["xcm0_z_m"]))
+    depth = tip_depth(state, xcm)
+    deepest = tip_depth(state, record.pop("z_deepest"))
     state["blows_done"] += 1
     state["depths_m"].append(depth)
     state["blow_seconds"].append(runner.steps * dt)
@@ -129,8 +127,7 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
     after = state.setdefault("depth_after_stop_m", [])
     after.extend([None] * (state["blows_done"] - 1 - len(after)))  # blows run before it
     heights = heights_after(trace, runner.penetration_s, steps_at_rest * dt)
-    after.append({f"{1e3 * lag:g} ms": None if z is None else
-                  state["surface_m"] - (state["tip0_z_m"] + (z - state["xcm0_z_m"]))
+    after.append({f"{1e3 * lag:g} ms": None if z is None else tip_depth(state, z)
                   for lag, z in zip(STOP_LAGS_S, heights, strict=True)})
     near, far = surface_near_and_far(lmp, campaign, series, state)
     state.setdefault("surface_near_m", []).append(near)
@@ -226,6 +223,12 @@ def _read_trace(path: Path, dt: float) -> np.ndarray:
     data = data[first]
     t = (data[:, 0] - data[0, 0]) * dt
     return np.column_stack([t, data[:, 1:4]])
+
+
+def tip_depth(state: dict, height: float) -> float:
+    """The tip's depth below the initial free surface [m] when the impactor's centre of
+    mass is at ``height``."""
+    return state["surface_m"] - (state["tip0_z_m"] + (height - state["xcm0_z_m"]))
 
 
 def heights_after(trace: np.ndarray, stop_s: float, rest_s: float) -> list:
