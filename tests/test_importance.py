@@ -140,6 +140,47 @@ def test_the_proposal_is_widened_along_the_scale_coordinates_only():
 
 
 @pytest.mark.slow
+def test_the_conditional_proposal_draws_from_its_own_density():
+    """The proposal that follows a signed scale (its rest's centre and covariance
+    interpolated between points along it, growing as u^2 beyond the last) draws from
+    the density it reports: on a grid over one scale and one rest coordinate, the
+    reported density (normalised on the grid) gives the same box probabilities and
+    moments of the rest, within |u| < 8, as 200,000 of its draws. And where its tables
+    are zero it is the split proposal."""
+    rng = np.random.default_rng(4)
+    mean = np.array([0.0, 1.0])
+    cov = np.array([[1.0, 0.3], [0.3, 0.5]])
+    split = proposals.SplitProposal.of(mean, cov, [0])
+    levels = np.array([[-3.0, -1.0, 0.0, 1.0, 3.0]])
+    shift = np.array([[[0.8], [0.2], [0.0], [-0.1], [-0.6]]])
+    change = np.array([[[[2.0]], [[0.3]], [[0.0]], [[0.5]], [[1.5]]]])
+    q = proposals.ConditionalProposal.of(split, levels, shift, change)
+    y = q.draw(rng, 200_000)
+    u = (y[:, 0] - mean[0]) / split.heavy_sd[0]
+    hs = np.linspace(-8, 8, 801) * split.heavy_sd[0]
+    rs = np.linspace(-12, 14, 1301)
+    grid = np.stack(np.broadcast_arrays(hs[:, None], rs[None, :]), axis=-1).reshape(-1, 2)
+    density = np.exp(q.log_density(grid)).reshape(hs.size, rs.size)
+    inside = np.abs(u) < 8
+    mass = density.sum()
+    for low, high in ((-8, -3), (-3, -1), (-1, 1), (1, 3), (3, 8)):
+        rows = (hs / split.heavy_sd[0] >= low) & (hs / split.heavy_sd[0] < high)
+        box = density[rows].sum() / mass
+        drawn = np.mean((u >= low) & (u < high)) / np.mean(inside)
+        assert box == pytest.approx(drawn, rel=0.03), (low, high)
+        if low in (-3, 3):
+            continue
+        weights = density[rows].sum(axis=0)
+        grid_mean = np.sum(weights * rs) / weights.sum()
+        grid_sd = np.sqrt(np.sum(weights * (rs - grid_mean) ** 2) / weights.sum())
+        in_box = (u >= low) & (u < high)
+        assert np.mean(y[in_box, 1]) == pytest.approx(grid_mean, abs=0.03), (low, high)
+        assert np.std(y[in_box, 1]) == pytest.approx(grid_sd, rel=0.03), (low, high)
+    flat = proposals.ConditionalProposal.of(split, levels, 0 * shift, 0 * change)
+    difference = flat.log_density(y) - split.log_density(y)
+    np.testing.assert_allclose(difference, difference[0], atol=1e-9)
+
+
 def test_four_clean_tubes_take_the_importance_path():
     """The confined regime of ``benchmarks/regimes.py`` (four tubes, d/D 0.30-0.40, no
     scatter), which fell back to NUTS before the population means were whitened

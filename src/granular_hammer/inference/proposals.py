@@ -114,4 +114,95 @@ def split_proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np
     return _symmetrised(rng, q.draw(rng, n), flips, q.log_density)
 
 
-__all__ = ["NU", "NU_SCALE", "SplitProposal", "proposal", "split_proposal"]
+class ConditionalProposal(NamedTuple):
+    """:class:`SplitProposal` whose rest follows the signed scales beyond the
+    regression: its centre shifted and its covariance changed as the conditional Laplace
+    approximation at points along each scale says (:func:`~granular_hammer.inference.
+    importance.conditional_laplace`), piecewise linear between those points, held
+    beyond the last, and summed over the scales. A signed scale's spread of the rest
+    widens with it (on four clean tubes the Laplace sd of the shared lambda/D and the
+    population means 1.3-1.9 times as wide at three scatter sds as at the mode, and
+    lambda/D's centre moves by 1.2 of its sd along tau_K_z), which a fixed conditional
+    covariance leaves uncovered where most of the posterior lies."""
+
+    split: SplitProposal
+    levels: np.ndarray  # (heavy, points) offsets of each scale, in its proposal sd, sorted
+    shift: np.ndarray  # (heavy, points, rest): conditional mode minus the regression's centre
+    change: np.ndarray  # (heavy, points, rest, rest): the conditional covariance's growth
+    growth: np.ndarray  # (heavy, 2, rest, rest): the first and last change
+
+    @classmethod
+    def of(cls, split: SplitProposal, levels, shift, change):
+        """Each change kept where it widens (its positive part: a sum of changes that
+        narrow, along two scales at once, left some covariances indefinite on four
+        clean tubes, and a proposal a little too wide only costs draws), and the
+        outermost ones again for beyond them."""
+        values, vectors = np.linalg.eigh(np.asarray(change, dtype=float))
+        change = (vectors * np.maximum(values, 0.0)[..., None, :]) @ np.swapaxes(vectors, -1, -2)
+        return cls(split, np.asarray(levels), np.asarray(shift), change, change[:, [0, -1]])
+
+    def _conditional(self, u):
+        """Centre offsets and Cholesky factors of the rest's covariance at the scales'
+        offsets ``u`` (rows, in proposal sds)."""
+        q = self.split
+        n, points = u.shape[0], self.levels.shape[1]
+        # each row's weight on every scale's points: the two around it (piecewise
+        # linear), or beyond the last the last alone, the covariance's change growing
+        # as u^2 there (a population mean's conditional variance grows as its spread's
+        # square) and the shift held
+        shift_w = np.zeros((n, q.heavy.size, points))
+        change_w = np.zeros((n, q.heavy.size, points))
+        growth_w = np.zeros((n, q.heavy.size, 2))
+        rows = np.arange(n)
+        for k in range(q.heavy.size):
+            levels = self.levels[k]
+            t = np.clip(u[:, k], levels[0], levels[-1])
+            right = np.clip(np.searchsorted(levels, t), 1, points - 1)
+            a = (t - levels[right - 1]) / (levels[right] - levels[right - 1])
+            for w in (shift_w, change_w):
+                w[rows, k, right - 1] = 1.0 - a
+                w[rows, k, right] = a
+            side = (u[:, k] > 0).astype(int)
+            grow = u[:, k] ** 2 / levels[np.where(side == 1, -1, 0)] ** 2
+            growth_w[rows, k, side] = np.maximum(grow - 1.0, 0.0)
+        rest = q.rest.size
+        shift = shift_w.reshape(n, -1) @ self.shift.reshape(-1, rest)
+        covariance = (np.concatenate([change_w.reshape(n, -1), growth_w.reshape(n, -1)], axis=1)
+                      @ np.concatenate([self.change.reshape(-1, rest * rest),
+                                        self.growth.reshape(-1, rest * rest)])
+                      ).reshape(n, rest, rest) + q.chol @ q.chol.T
+        return shift, np.linalg.cholesky(covariance)  # the mode's plus growths: definite
+
+    def draw(self, rng, n: int) -> np.ndarray:
+        q = self.split
+        h = q.heavy_sd * rng.standard_t(NU_SCALE, size=(n, q.heavy.size))
+        shift, chol = self._conditional(h / q.heavy_sd)
+        z = rng.standard_normal((n, q.rest.size)) * np.sqrt(NU / rng.chisquare(NU, size=n))[:, None]
+        y = np.empty((n, q.mean.size))
+        y[:, q.heavy] = q.mean[q.heavy] + h
+        y[:, q.rest] = (q.mean[q.rest] + h @ q.slope.T + shift
+                        + np.einsum("nij,nj->ni", chol, z))
+        return y
+
+    def log_density(self, y) -> np.ndarray:
+        """Up to a constant shared by every draw and flip."""
+        q = self.split
+        offset = y[..., q.heavy] - q.mean[q.heavy]
+        h = offset / q.heavy_sd
+        heavy = -0.5 * (NU_SCALE + 1.0) * np.sum(np.log1p(h**2 / NU_SCALE), axis=-1)
+        shift, chol = self._conditional(h)
+        r = y[..., q.rest] - (q.mean[q.rest] + offset @ q.slope.T + shift)
+        z = np.linalg.solve(chol, r[..., None])[..., 0]
+        log_det = np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
+        rest = -0.5 * (NU + q.rest.size) * np.log1p(np.sum(z**2, axis=-1) / NU)
+        return heavy + rest - log_det
+
+
+def conditional_proposal(rng: np.random.Generator, q: ConditionalProposal, n: int,
+                         flips: np.ndarray):
+    """Like :func:`proposal`, with :class:`ConditionalProposal` ``q`` unflipped."""
+    return _symmetrised(rng, q.draw(rng, n), flips, q.log_density)
+
+
+__all__ = ["NU", "NU_SCALE", "ConditionalProposal", "SplitProposal", "conditional_proposal",
+           "proposal", "split_proposal"]
