@@ -488,6 +488,7 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
 __all__ = ["BLOCK", "BUDGET", "CONDITIONAL", "CONDITIONAL_LEVELS", "CONDITIONAL_WIDENING",
            "MAX_PROPOSALS", "MAX_SCALE", "PARETO_K_MAX", "PROPOSALS",
            "REFERENCE_BLOWS", "ROUNDS", "SLICE_POINTS", "SLICE_REACH", "ImportanceResult",
-           "conditional_laplace", "draw_limits", "fold", "importance_sample", "judged_ess", "potential_energies",
+           "conditional_laplace", "draw_limits", "fold", "importance_sample", "judged_ess",
+           "potential_energies",
            "resample", "scale_coordinates", "sign_flips", "weighted_ess", "weighted_quantiles",
            "widened"]
