@@ -440,6 +440,10 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
             x, log_q = proposal(rng, mean, cov, n, flips)
         return x, log_q, potential_energies(pot, problem, x)
 
+    if conditional is not None:
+        # its draws are cheap where it is used (a few short tubes) and its k-hat on 4000
+        # was noisy: 0.57-0.78 at four seeds, each of which then moved it (and lost it)
+        proposals = int(proposals * draw_limits(problem, 1, 1)[0])
     x, log_q, energy = draw(proposals)
     drawn = proposals
     moved, before = False, 0.0  # the last round moved the proposal; ESS per draw before
