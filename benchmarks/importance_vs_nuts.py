@@ -19,7 +19,9 @@ default): a row passes where its difference is within the target or within twice
 two runs' combined error (NUTS's ``mcse_mean``/``mcse_sd``; the importance path's the
 same scaled by sqrt(NUTS's ESS / its own), the shape of the posterior being the same),
 and ``--nuts-seeds 2`` runs a second long NUTS to show what the reference itself can
-tell (NUTS against NUTS, the same rule).
+tell (NUTS against NUTS, the same rule). ``--importance-seeds 0,1,2`` runs the
+importance path at several seeds against the same long run (a bias shows as the same
+sign at every seed; chance does not).
 """
 
 from __future__ import annotations
@@ -100,6 +102,9 @@ def main() -> None:
                         help="also write every row's differences here (csv)")
     parser.add_argument("--nuts-seeds", type=int, default=1,
                         help="long NUTS runs (a second one: NUTS against NUTS)")
+    parser.add_argument("--importance-seeds", default=None,
+                        help="the importance path at each of these seeds (comma-separated; "
+                        "default: --seed), each against the same long NUTS run")
     args = parser.parse_args()
     import numpyro
 
@@ -109,10 +114,13 @@ def main() -> None:
     for name in args.data.split(","):
         data = (load_dataset(shipped_data_dir()) if name == "replica"
                 else campaign(*REGIMES[name], confined=name == "confined"))
-        quick = infer(data, replace(base, sampler="importance"))
+        seeds = ([int(v) for v in args.importance_seeds.split(",")] if args.importance_seeds
+                 else [args.seed])
+        quick = [infer(data, replace(base, sampler="importance", seed=seed)) for seed in seeds]
         longs = [infer(data, replace(base, sampler="nuts", warmup=500, draws=2000,
                                      seed=args.seed + 1 + i)) for i in range(args.nuts_seeds)]
-        pairs = [("importance", quick, longs[0])]
+        pairs = [("importance" if len(seeds) == 1 else f"importance seed {seed}", fit, longs[0])
+                 for seed, fit in zip(seeds, quick, strict=True)]
         pairs += [(f"nuts seed {args.seed + 2 + i}", other, longs[0])
                   for i, other in enumerate(longs[1:])]
         for label, fit, long in pairs:
