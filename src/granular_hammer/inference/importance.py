@@ -10,7 +10,8 @@ follow them by the covariance's regression (on three clean four-tube campaigns t
 plain t passed on one and fell back to NUTS on two, 100-160 s, the split one passed
 on all three in 8-11 s, and on twelve series its k-hat was 0.22-0.24 instead of 0.44).
 On confined data the rest's centre and covariance also follow each scale, from the
-conditional Laplace approximation at points along it (:func:`conditional_laplace`):
+conditional Laplace approximation at points along it
+(:func:`~granular_hammer.inference.proposals.conditional_laplace`):
 there the posterior's spread in every other coordinate grows with the scales, and a
 fixed conditional covariance left the tubes' sds a few per cent narrow (:data:`CONDITIONAL`).
 It is made symmetric under the model's exact sign symmetries (a signed scale and the
@@ -44,7 +45,12 @@ import numpy as np
 from granular_hammer.inference import sites
 from granular_hammer.inference.potential import Potential, constrained
 from granular_hammer.inference.problem import Problem
-from granular_hammer.inference.proposals import conditional_proposal, proposal, split_proposal
+from granular_hammer.inference.proposals import (
+    conditional_laplace,
+    conditional_proposal,
+    proposal,
+    split_proposal,
+)
 
 PARETO_K_MAX = 0.7
 """PSIS is trusted below this ``k-hat`` (Vehtari et al. 2024)."""
@@ -181,95 +187,13 @@ def widened(pot: Potential, problem: Problem, mode, covariance) -> np.ndarray:
 
 CONDITIONAL = True
 """Whether the proposal on confined data (a shared lambda/D) follows the signed scales
-(:func:`conditional_laplace`) until a round moves it, rather than holding the rest's
-conditional covariance fixed at the mode's. Only there: on four clean tubes the
-fixed one was narrow in every sd (K_z's 1.8-10.5 % short of a long NUTS run's over six
-seeds, the increment scatter's up to 17.5 %, k-hat not flagging it), the one that
-follows within 4.5 % (K_z) and 5 % (the scatter), but at about 1.2 s of Hessians
-and 0.2 s per 4000 draws more; on unbounded data the fixed one agrees with NUTS."""
-CONDITIONAL_LEVELS = (1.0, 2.5, 5.0, 10.0)
-CONDITIONAL_WIDENING = 1.0
-"""The scales' own t in :class:`~granular_hammer.inference.proposals.ConditionalProposal`,
-in the slice's sd (:func:`widened`); 2 gave a lower k-hat on 100,000 draws but fell
-back to NUTS at one of five seeds."""
-"""Offsets of each signed scale (in its proposal sd, each side) at which
-:func:`conditional_laplace` takes the rest's conditional Laplace approximation."""
-
-
-def conditional_laplace(pot: Potential, problem: Problem, mean, covariance, flips,
-                        levels=CONDITIONAL_LEVELS, newton_steps: int = 1):
-    """:class:`~granular_hammer.inference.proposals.ConditionalProposal` at the Laplace
-    approximation ``(mean, covariance)`` (already widened): at each offset of each
-    signed scale (the others at the mean, the rest at the regression's centre) one
-    Newton step of the rest towards its conditional mode and the inverse of the rest's
-    block of the Hessian there. A scale at the mode within a tenth of its sd of 0 (its
-    posterior's mirror point) is taken on one side only, the other its mirror image
-    under the scale's sign flip (exact: the posterior is symmetric under it)."""
-    from granular_hammer.inference.mode import finite_difference_hessian
-    from granular_hammer.inference.proposals import ConditionalProposal, SplitProposal
-
-    mean = np.asarray(mean, dtype=float)
-    heavy = scale_coordinates(pot, problem)
-    q = SplitProposal.of(mean, np.asarray(covariance, dtype=float), heavy)
-    rest = q.rest
-    base = q.chol @ q.chol.T
-
-    def grad(x):
-        return np.asarray(pot.value_and_grad(problem, x)[1])
-
-    def at(k, u, reference=None):
-        offset = np.zeros(q.heavy.size)
-        offset[k] = u * q.heavy_sd[k]
-        x = mean.copy()
-        x[q.heavy] += offset
-        x[rest] += q.slope @ offset
-        centre = x[rest].copy()
-        for step in range(newton_steps + 1):
-            hessian = finite_difference_hessian(grad, x)
-            block = hessian[np.ix_(rest, rest)]
-            try:
-                chol = np.linalg.cholesky(block)
-            except np.linalg.LinAlgError:
-                if step == 0:
-                    return np.zeros(rest.size), np.zeros((rest.size, rest.size))
-                break
-            if step < newton_steps:
-                x[rest] -= np.linalg.solve(block, grad(x)[rest])
-        inverse = np.linalg.inv(chol)
-        return x[rest] - centre, inverse.T @ inverse - (0.0 if reference is None else reference)
-
-    # the changes from the same finite-difference curvature at the mode (the covariance
-    # handed in may be floored or moved)
-    reference = at(0, 0.0)[1] if q.heavy.size else None
-    if q.heavy.size:
-        reference = reference if np.any(reference) else base
-
-    positive = np.asarray(levels, dtype=float)
-    all_levels, shifts, changes = [], [], []
-    for k, j in enumerate(q.heavy):
-        group = next((f for f in flips if f[j] < 0), None)
-        mirror = group is not None and abs(mean[j]) < 0.1 * q.heavy_sd[k]
-        right = [at(k, u, reference) for u in positive]
-        if mirror:
-            signs = group[rest]
-            # the mirror point's conditional mode is the flipped one; the regression's
-            # centre there is mean - slope u (the mean's flipped coordinates are ~0)
-            left = []
-            for u, (shift, change) in zip(positive, right, strict=True):
-                centre = mean[rest] + q.slope[:, k] * u * q.heavy_sd[k]
-                mirrored = signs * (centre + shift)
-                left.append((mirrored - (mean[rest] - q.slope[:, k] * u * q.heavy_sd[k]),
-                             np.outer(signs, signs) * (change + reference) - reference))
-        else:
-            left = [at(k, -u, reference) for u in positive]
-        points = left[::-1] + [(np.zeros(rest.size), np.zeros((rest.size, rest.size)))] + right
-        all_levels.append(np.concatenate([-positive[::-1], [0.0], positive]))
-        shifts.append(np.stack([p[0] for p in points]))
-        changes.append(np.stack([p[1] for p in points]))
-    # the scales' own t twice as wide as the slice's sd, the points where they were
-    c = CONDITIONAL_WIDENING
-    return ConditionalProposal.of(q._replace(heavy_sd=c * q.heavy_sd),
-                                  np.array(all_levels) / c, np.array(shifts), np.array(changes))
+(:func:`~granular_hammer.inference.proposals.conditional_laplace`) until a round moves
+it, rather than holding the rest's conditional covariance fixed at the mode's. Only
+there: on four clean tubes the fixed one was narrow in every sd (K_z's about 7 % short
+of long NUTS runs' at each of six seeds, the increment scatter's up to 17.5 %, k-hat
+not flagging it); the one that follows was within 10 % at five of the six (at the
+sixth, k-hat 0.61, 10-14 % narrow), at about 1.2 s of Hessians and 0.2 s per 4000
+draws more. On unbounded data the fixed one agrees with NUTS."""
 
 
 def draw_limits(problem: Problem, max_proposals: int = MAX_PROPOSALS,
@@ -427,7 +351,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     cov = widened(pot, problem, mean, covariance)
 
     heavy = scale_coordinates(pot, problem)
-    conditional = (conditional_laplace(pot, problem, mean, cov, flips)
+    conditional = (conditional_laplace(pot, problem, mean, cov, flips, heavy)
                    if len(heavy) and CONDITIONAL and sites.LAMBDA_OVER_D in pot.layout.names
                    else None)
 
@@ -489,10 +413,9 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
     return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
 
 
-__all__ = ["BLOCK", "BUDGET", "CONDITIONAL", "CONDITIONAL_LEVELS", "CONDITIONAL_WIDENING",
-           "MAX_PROPOSALS", "MAX_SCALE", "PARETO_K_MAX", "PROPOSALS",
+__all__ = ["BLOCK", "BUDGET", "CONDITIONAL", "MAX_PROPOSALS", "MAX_SCALE", "PARETO_K_MAX",
+           "PROPOSALS",
            "REFERENCE_BLOWS", "ROUNDS", "SLICE_POINTS", "SLICE_REACH", "ImportanceResult",
-           "conditional_laplace", "draw_limits", "fold", "importance_sample", "judged_ess",
-           "potential_energies",
+           "draw_limits", "fold", "importance_sample", "judged_ess", "potential_energies",
            "resample", "scale_coordinates", "sign_flips", "weighted_ess", "weighted_quantiles",
            "widened"]

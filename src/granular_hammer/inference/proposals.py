@@ -117,9 +117,9 @@ def split_proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np
 class ConditionalProposal(NamedTuple):
     """:class:`SplitProposal` whose rest follows the signed scales beyond the
     regression: its centre shifted and its covariance changed as the conditional Laplace
-    approximation at points along each scale says (:func:`~granular_hammer.inference.
-    importance.conditional_laplace`), piecewise linear between those points, held
-    beyond the last, and summed over the scales. A signed scale's spread of the rest
+    approximation at points along each scale says (:func:`conditional_laplace`),
+    piecewise linear between those points, held beyond the last, and summed over the
+    scales. A signed scale's spread of the rest
     widens with it (on four clean tubes the Laplace sd of the shared lambda/D and the
     population means 1.3-1.9 times as wide at three scatter sds as at the mode, and
     lambda/D's centre moves by 1.2 of its sd along tau_K_z), which a fixed conditional
@@ -204,5 +204,90 @@ def conditional_proposal(rng: np.random.Generator, q: ConditionalProposal, n: in
     return _symmetrised(rng, q.draw(rng, n), flips, q.log_density)
 
 
-__all__ = ["NU", "NU_SCALE", "ConditionalProposal", "SplitProposal", "conditional_proposal",
-           "proposal", "split_proposal"]
+CONDITIONAL_LEVELS = (1.0, 2.5, 5.0, 10.0)
+"""Offsets of each signed scale (in its proposal sd, each side) at which
+:func:`conditional_laplace` takes the rest's conditional Laplace approximation."""
+CONDITIONAL_WIDENING = 1.0
+"""The scales' own t in :class:`ConditionalProposal`, in the slice's sd
+(:func:`~granular_hammer.inference.importance.widened`); 2 gave a lower k-hat on
+100,000 draws but fell back to NUTS at one of five seeds."""
+
+
+def conditional_laplace(pot, problem, mean, covariance, flips, heavy,
+                        levels=CONDITIONAL_LEVELS, newton_steps: int = 1):
+    """:class:`ConditionalProposal` at the Laplace approximation ``(mean, covariance)``
+    (already widened) of the potential ``pot`` on ``problem``, the signed scales at the
+    flat coordinates ``heavy``: at each offset of each signed scale (the others at the
+    mean, the rest at the regression's centre) one Newton step of the rest towards its
+    conditional mode and the inverse of the rest's block of the Hessian there. A scale
+    at the mode within a tenth of its sd of 0 (its posterior's mirror point) is taken
+    on one side only, the other its mirror image under the scale's sign flip (exact:
+    the posterior is symmetric under it)."""
+    from granular_hammer.inference.mode import finite_difference_hessian
+
+    mean = np.asarray(mean, dtype=float)
+    q = SplitProposal.of(mean, np.asarray(covariance, dtype=float), heavy)
+    rest = q.rest
+    base = q.chol @ q.chol.T
+
+    def grad(x):
+        return np.asarray(pot.value_and_grad(problem, x)[1])
+
+    def at(k, u, reference=None):
+        offset = np.zeros(q.heavy.size)
+        offset[k] = u * q.heavy_sd[k]
+        x = mean.copy()
+        x[q.heavy] += offset
+        x[rest] += q.slope @ offset
+        centre = x[rest].copy()
+        for step in range(newton_steps + 1):
+            hessian = finite_difference_hessian(grad, x)
+            block = hessian[np.ix_(rest, rest)]
+            try:
+                chol = np.linalg.cholesky(block)
+            except np.linalg.LinAlgError:
+                if step == 0:
+                    return np.zeros(rest.size), np.zeros((rest.size, rest.size))
+                break
+            if step < newton_steps:
+                x[rest] -= np.linalg.solve(block, grad(x)[rest])
+        inverse = np.linalg.inv(chol)
+        return x[rest] - centre, inverse.T @ inverse - (0.0 if reference is None else reference)
+
+    # the changes from the same finite-difference curvature at the mode (the covariance
+    # handed in may be floored or moved)
+    reference = at(0, 0.0)[1] if q.heavy.size else None
+    if q.heavy.size:
+        reference = reference if np.any(reference) else base
+
+    positive = np.asarray(levels, dtype=float)
+    all_levels, shifts, changes = [], [], []
+    for k, j in enumerate(q.heavy):
+        group = next((f for f in flips if f[j] < 0), None)
+        mirror = group is not None and abs(mean[j]) < 0.1 * q.heavy_sd[k]
+        right = [at(k, u, reference) for u in positive]
+        if mirror:
+            signs = group[rest]
+            # the mirror point's conditional mode is the flipped one; the regression's
+            # centre there is mean - slope u (the mean's flipped coordinates are ~0)
+            left = []
+            for u, (shift, change) in zip(positive, right, strict=True):
+                centre = mean[rest] + q.slope[:, k] * u * q.heavy_sd[k]
+                mirrored = signs * (centre + shift)
+                left.append((mirrored - (mean[rest] - q.slope[:, k] * u * q.heavy_sd[k]),
+                             np.outer(signs, signs) * (change + reference) - reference))
+        else:
+            left = [at(k, -u, reference) for u in positive]
+        points = left[::-1] + [(np.zeros(rest.size), np.zeros((rest.size, rest.size)))] + right
+        all_levels.append(np.concatenate([-positive[::-1], [0.0], positive]))
+        shifts.append(np.stack([p[0] for p in points]))
+        changes.append(np.stack([p[1] for p in points]))
+    # the scales' own t twice as wide as the slice's sd, the points where they were
+    c = CONDITIONAL_WIDENING
+    return ConditionalProposal.of(q._replace(heavy_sd=c * q.heavy_sd),
+                                  np.array(all_levels) / c, np.array(shifts), np.array(changes))
+
+
+__all__ = ["CONDITIONAL_LEVELS", "CONDITIONAL_WIDENING", "NU", "NU_SCALE",
+           "ConditionalProposal", "SplitProposal", "conditional_laplace",
+           "conditional_proposal", "proposal", "split_proposal"]
