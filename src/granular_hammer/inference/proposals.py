@@ -150,8 +150,7 @@ class ConditionalProposal(NamedTuple):
         # linear), or beyond the last the last alone, the covariance's change growing
         # as u^2 there (a population mean's conditional variance grows as its spread's
         # square) and the shift held
-        shift_w = np.zeros((n, q.heavy.size, points))
-        change_w = np.zeros((n, q.heavy.size, points))
+        weights = np.zeros((n, q.heavy.size, points))
         growth_w = np.zeros((n, q.heavy.size, 2))
         rows = np.arange(n)
         for k in range(q.heavy.size):
@@ -159,15 +158,14 @@ class ConditionalProposal(NamedTuple):
             t = np.clip(u[:, k], levels[0], levels[-1])
             right = np.clip(np.searchsorted(levels, t), 1, points - 1)
             a = (t - levels[right - 1]) / (levels[right] - levels[right - 1])
-            for w in (shift_w, change_w):
-                w[rows, k, right - 1] = 1.0 - a
-                w[rows, k, right] = a
+            weights[rows, k, right - 1] = 1.0 - a
+            weights[rows, k, right] = a
             side = (u[:, k] > 0).astype(int)
             grow = u[:, k] ** 2 / levels[np.where(side == 1, -1, 0)] ** 2
             growth_w[rows, k, side] = np.maximum(grow - 1.0, 0.0)
         rest = q.rest.size
-        shift = shift_w.reshape(n, -1) @ self.shift.reshape(-1, rest)
-        covariance = (np.concatenate([change_w.reshape(n, -1), growth_w.reshape(n, -1)], axis=1)
+        shift = weights.reshape(n, -1) @ self.shift.reshape(-1, rest)
+        covariance = (np.concatenate([weights.reshape(n, -1), growth_w.reshape(n, -1)], axis=1)
                       @ np.concatenate([self.change.reshape(-1, rest * rest),
                                         self.growth.reshape(-1, rest * rest)])
                       ).reshape(n, rest, rest) + q.chol @ q.chol.T
