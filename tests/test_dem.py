@@ -261,6 +261,79 @@ def test_blow_measurement_settings_are_checked_and_recorded_only_when_changed(tm
             load_campaign(spec)
 
 
+def test_a_blow_ends_a_lag_after_its_first_stop_where_the_impactor_is_then_still(spec,
+                                                                                  tmp_path):
+    """``[run] end_after_stop_s`` (issue 37.5): a blow whose impactor is slower than the
+    rest speed at that lag after its first stop ends there (its simulated time is the
+    penetration plus the lag), else the rest rule ends it; ``ended_after_stop`` says
+    which, the rest check measures how far it moved after, and the setting is recorded
+    in the state (so a series never mixes two rules)."""
+    lag, check = 0.02, 0.05
+    early = tmp_path / "early.toml"
+    early.write_text(SPEC.replace("[run]\n", f"[run]\nend_after_stop_s = {lag}\n"
+                                  f"rest_check_s = {check}\nrest_check_every = 1\n"))
+    out = tmp_path / "out"
+    assert main(["dem", str(early), "--out", str(out)]) == 0
+    state = json.loads((out / "state" / "smoke" / "state.json").read_text())
+    assert state["settings"]["end_after_stop_s"] == lag
+    ended = state["ended_after_stop"]
+    assert len(ended) == 2 and all(isinstance(e, bool) for e in ended)
+    dt = json.loads((out / "provenance.json").read_text())["contact"]["time_step"]
+    for e, total, stop in zip(ended, state["blow_seconds"], state["penetration_seconds"],
+                              strict=True):
+        if e:
+            assert total - check == pytest.approx(stop + lag, abs=3 * dt)
+        else:
+            assert total - check > stop + lag
+    assert all(shift is not None and abs(shift) < 1e-3 for shift in state["rest_shift_m"])
+    assert "after the impactor first stops" in json.loads(
+        (out / "provenance.json").read_text())["rest"]["relaxation"]
+    # without the key the state's settings lack it: states written before it resume
+    from granular_hammer.dem.store import run_settings
+
+    assert "end_after_stop_s" not in run_settings(load_campaign(spec))
+
+
+def test_the_early_end_falls_back_to_the_rest_rule_where_the_impactor_still_moves():
+    """No engine needed: the blow's phases on a stand-in whose impactor moves at a
+    given speed. Slower than the rest speed at the lag: it ends there; faster: the rest
+    rule runs on (here it fails at once, so the test sees it was called)."""
+    from dataclasses import replace
+
+    from granular_hammer.dem import blow as blows
+    from granular_hammer.dem.spec import load_campaign as load
+
+    class Engine:
+        def __init__(self, speed):
+            self.speed, self.commands = speed, []
+
+        def command(self, text):
+            self.commands.append(text)
+
+        def extract_variable(self, name):
+            return {"vz": self.speed, "zc": 0.0}[name]
+
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "spec.toml"
+        path.write_text(SPEC)
+        campaign = replace(load(path), end_after_stop_s=0.02, max_blow_time_s=1e-9)
+    series, state = campaign.series[0], {"blows_done": 0}
+    dt = 1e-5
+    slow = blows._Runner(Engine(-0.5 * campaign.rest_speed_m_s), dt, campaign, series, state)
+    assert slow.to_rest() is True and slow.steps == int(0.02 / dt)
+    moving = blows._Runner(Engine(-2 * campaign.rest_speed_m_s), dt, campaign, series, state)
+    with pytest.raises(blows.BlowFailed, match="still moves"):
+        moving.to_rest()
+    assert moving.steps > int(0.02 / dt)
+    off = blows._Runner(Engine(0.0), dt, replace(campaign, end_after_stop_s=0.0), series, state)
+    with pytest.raises(blows.BlowFailed):
+        off.to_rest()  # the rest rule at once: fails here at max_blow_time_s
+    assert off.steps < int(0.02 / dt)
+
+
 def test_impactor_shell_is_a_cylinder_with_a_60_degree_cone():
     import math
 

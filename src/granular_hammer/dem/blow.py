@@ -33,11 +33,15 @@ How the blow comes to rest is the protocol (the spec's ``relaxation_time_s``):
 - ``tau > 0``: from the first stop on, a viscous drag of damping time ``tau`` on every
   body (the first campaign's rule; its rest depth moves with ``tau``).
 
-Either way the blow ends when the impactor is still: over each of two consecutive
-windows of :data:`STILL_WINDOW` its height spans less than :data:`STILL_DISPLACEMENT`
-and its speed stays below the spec's rest speed. ``rest_check_s > 0`` in the spec
-checks that rule: every ``rest_check_every``-th blow then runs on that much longer
-and records how far the impactor moved after the rule had stopped it
+Either way the blow ends when the impactor is still (the rest rule): over each of two
+consecutive windows of :data:`STILL_WINDOW` its height spans less than
+:data:`STILL_DISPLACEMENT` and its speed stays below the spec's rest speed. With
+``end_after_stop_s > 0`` in the spec it ends instead that long after the first stop,
+where the impactor is then slower than the rest speed (else the rest rule ends it;
+``ended_after_stop`` records which, per blow): the cheaper end of issue 37.5, chosen
+from ``depth_after_stop_m`` of series run to rest. ``rest_check_s > 0`` in the spec
+checks whichever rule ended the blow: every ``rest_check_every``-th blow then runs on
+that much longer and records how far the impactor moved after the rule had stopped it
 (``rest_shift_m``).
 """
 
@@ -99,7 +103,7 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
         try:
             runner.penetrate()
             drag = runner.start_relaxation(mass)
-            runner.until_still()
+            early = runner.to_rest()
             check = (campaign.rest_check_s > 0
                      and (state["blows_done"] + 1) % campaign.rest_check_every == 0)
             z_rest = runner.z()
@@ -124,6 +128,10 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
     for name, value in record.items():
         state.setdefault(name, []).append(value)
     state.setdefault("rest_shift_m", []).append(xcm - z_rest if check else None)
+    if campaign.end_after_stop_s > 0:
+        ended = state.setdefault("ended_after_stop", [])
+        ended.extend([None] * (state["blows_done"] - 1 - len(ended)))  # blows before it
+        ended.append(early)
     after = state.setdefault("depth_after_stop_m", [])
     after.extend([None] * (state["blows_done"] - 1 - len(after)))  # blows run before it
     heights = heights_after(trace, runner.penetration_s, steps_at_rest * dt)
@@ -192,6 +200,17 @@ class _Runner:
         self.lmp.command(f"fix relax all viscous {gamma:.8g} scale {IMPACTOR} "
                          f"{atom_mass / grain_mass:.8g}")
         return mass / tau
+
+    def to_rest(self) -> bool:
+        """Bring the blow to its end (see the module's docstring); True where the
+        spec's ``end_after_stop_s`` ended it, False where the rest rule did."""
+        lag = self.campaign.end_after_stop_s
+        if lag > 0:
+            self.run_for(lag)
+            if abs(self.vz()) < self.campaign.rest_speed_m_s:
+                return True
+        self.until_still()
+        return False
 
     def until_still(self) -> None:
         sub = max(1, self.window // SUB_WINDOWS)

@@ -113,6 +113,9 @@ def rest_rule(campaign: Campaign) -> str:
     still = (f"until the impactor's height spanned less than {blows.STILL_DISPLACEMENT} m "
              f"over each of two consecutive {blows.STILL_WINDOW} s windows with its speed "
              "below speed_m_s")
+    if campaign.end_after_stop_s > 0:
+        still = (f"{campaign.end_after_stop_s} s after the impactor first stops going "
+                 f"down if its speed is then below speed_m_s, else {still}")
     if campaign.relaxation_time_s > 0:
         return ("after the impactor first stops going down, a viscous drag on every body "
                 f"(damping time {campaign.relaxation_time_s} s) {still}")

@@ -147,6 +147,9 @@ class Campaign:
     trace: str = "sampled"
     first_stop_after_s: float = 1e-3  # the first stop is looked for from this time on ...
     stop_check_s: float = 2.5e-4  # ... every this long (penetration_seconds' resolution)
+    # > 0: a blow ends this long after its first stop, if the impactor is then slower
+    # than the rest speed (else by the rest rule); 0: by the rest rule (blow.py)
+    end_after_stop_s: float = 0.0
 
 
 TRACES = ("sampled", "averaged")
@@ -236,7 +239,7 @@ def load_campaign(path) -> Campaign:
         raise SpecError(f"{path} [run]: trace must be one of {list(TRACES)}, got "
                         f"{extra.trace!r}")
     _positive(extra.stop_check_s, f"{path} [run]", "stop_check_s")
-    for name in ("relaxation_time_s", "rest_check_s", "first_stop_after_s"):
+    for name in ("relaxation_time_s", "rest_check_s", "first_stop_after_s", "end_after_stop_s"):
         value = getattr(extra, name)
         if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
             raise SpecError(f"{path} [run]: {name} must be a number >= 0 (0: off), "
@@ -255,10 +258,11 @@ class _RunOptions:
     trace: str = "sampled"
     first_stop_after_s: float = 1e-3
     stop_check_s: float = 2.5e-4
+    end_after_stop_s: float = 0.0
 
 
 BLOW_DEFAULTS = {f.name: f.default for f in fields(_RunOptions)
-                 if f.name in ("trace", "first_stop_after_s", "stop_check_s")}
+                 if f.name in ("trace", "first_stop_after_s", "stop_check_s", "end_after_stop_s")}
 """The blow-measurement settings as the first campaigns ran them: a state records one
 only where the spec changes it (older states lack the keys)."""
 
