@@ -15,10 +15,22 @@ NU = 7.0
 """Degrees of freedom of the Student-t proposal."""
 
 
+def _t_kernel(z, nu=NU):
+    """The Student-t's log density in whitened coordinates ``z`` (last axis), up to a
+    constant shared by every draw and flip."""
+    return -0.5 * (nu + z.shape[-1]) * np.log1p(np.sum(z**2, axis=-1) / nu)
+
+
 def _student_t_log_density(y, mean, chol_inverse, nu):
     """Up to a constant shared by every draw and flip."""
-    z = (y - mean) @ chol_inverse.T
-    return -0.5 * (nu + y.shape[-1]) * np.log1p(np.sum(z**2, axis=-1) / nu)
+    return _t_kernel((y - mean) @ chol_inverse.T, nu)
+
+
+def _t_normals(rng: np.random.Generator, n: int, dim: int, nu=NU) -> np.ndarray:
+    """``n`` whitened Student-t draws in ``dim`` coordinates (normals over a shared
+    chi)."""
+    z = rng.standard_normal((n, dim))
+    return z * np.sqrt(nu / rng.chisquare(nu, size=n))[:, None]
 
 
 def proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np.ndarray,
@@ -30,9 +42,7 @@ def proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np.ndarr
 
     chol = whitening_factor(np.asarray(covariance))
     chol_inverse = np.linalg.inv(chol)
-    z = rng.standard_normal((n, mean.size))
-    scale = np.sqrt(nu / rng.chisquare(nu, size=n))
-    y = mean + (z * scale[:, None]) @ chol.T
+    y = mean + _t_normals(rng, n, mean.size, nu) @ chol.T
     return _symmetrised(rng, y, flips,
                         lambda v: _student_t_log_density(v, mean, chol_inverse, nu))
 
@@ -87,24 +97,34 @@ class SplitProposal(NamedTuple):
         chol = whitening_factor(0.5 * (conditional + conditional.T))
         return cls(mean, heavy, rest, np.sqrt(np.diag(c_hh)), slope, chol, np.linalg.inv(chol))
 
-    def draw(self, rng, n: int) -> np.ndarray:
-        h = self.heavy_sd * rng.standard_t(NU_SCALE, size=(n, self.heavy.size))
-        z = rng.standard_normal((n, self.rest.size))
-        scale = np.sqrt(NU / rng.chisquare(NU, size=n))
-        y = np.empty((n, self.mean.size))
+    def draw_heavy(self, rng, n: int) -> np.ndarray:
+        """``n`` offsets of the scales from the mean, each its own t."""
+        return self.heavy_sd * rng.standard_t(NU_SCALE, size=(n, self.heavy.size))
+
+    def heavy_part(self, y):
+        """The scales' offsets from the mean in ``y`` and their log density (up to a
+        constant)."""
+        offset = y[..., self.heavy] - self.mean[self.heavy]
+        h = offset / self.heavy_sd
+        return offset, -0.5 * (NU_SCALE + 1.0) * np.sum(np.log1p(h**2 / NU_SCALE), axis=-1)
+
+    def assemble(self, h, rest) -> np.ndarray:
+        """Draws from the scales' offsets ``h`` and the rest's values."""
+        y = np.empty((h.shape[0], self.mean.size))
         y[:, self.heavy] = self.mean[self.heavy] + h
-        y[:, self.rest] = (self.mean[self.rest] + h @ self.slope.T
-                           + (z * scale[:, None]) @ self.chol.T)
+        y[:, self.rest] = rest
         return y
+
+    def draw(self, rng, n: int) -> np.ndarray:
+        h = self.draw_heavy(rng, n)
+        return self.assemble(h, self.mean[self.rest] + h @ self.slope.T
+                             + _t_normals(rng, n, self.rest.size) @ self.chol.T)
 
     def log_density(self, y) -> np.ndarray:
         """Up to a constant shared by every draw and flip."""
-        offset = y[..., self.heavy] - self.mean[self.heavy]
-        h = offset / self.heavy_sd
-        heavy = -0.5 * (NU_SCALE + 1.0) * np.sum(np.log1p(h**2 / NU_SCALE), axis=-1)
+        offset, heavy = self.heavy_part(y)
         centre = self.mean[self.rest] + offset @ self.slope.T
-        rest = _student_t_log_density(y[..., self.rest], centre, self.chol_inverse, NU)
-        return heavy + rest
+        return heavy + _student_t_log_density(y[..., self.rest], centre, self.chol_inverse, NU)
 
 
 def split_proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np.ndarray,
@@ -173,27 +193,21 @@ class ConditionalProposal(NamedTuple):
 
     def draw(self, rng, n: int) -> np.ndarray:
         q = self.split
-        h = q.heavy_sd * rng.standard_t(NU_SCALE, size=(n, q.heavy.size))
+        h = q.draw_heavy(rng, n)
         shift, chol = self._conditional(h / q.heavy_sd)
-        z = rng.standard_normal((n, q.rest.size)) * np.sqrt(NU / rng.chisquare(NU, size=n))[:, None]
-        y = np.empty((n, q.mean.size))
-        y[:, q.heavy] = q.mean[q.heavy] + h
-        y[:, q.rest] = (q.mean[q.rest] + h @ q.slope.T + shift
-                        + np.einsum("nij,nj->ni", chol, z))
-        return y
+        z = _t_normals(rng, n, q.rest.size)
+        return q.assemble(h, q.mean[q.rest] + h @ q.slope.T + shift
+                          + np.einsum("nij,nj->ni", chol, z))
 
     def log_density(self, y) -> np.ndarray:
         """Up to a constant shared by every draw and flip."""
         q = self.split
-        offset = y[..., q.heavy] - q.mean[q.heavy]
-        h = offset / q.heavy_sd
-        heavy = -0.5 * (NU_SCALE + 1.0) * np.sum(np.log1p(h**2 / NU_SCALE), axis=-1)
-        shift, chol = self._conditional(h)
+        offset, heavy = q.heavy_part(y)
+        shift, chol = self._conditional(offset / q.heavy_sd)
         r = y[..., q.rest] - (q.mean[q.rest] + offset @ q.slope.T + shift)
         z = np.linalg.solve(chol, r[..., None])[..., 0]
         log_det = np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
-        rest = -0.5 * (NU + q.rest.size) * np.log1p(np.sum(z**2, axis=-1) / NU)
-        return heavy + rest - log_det
+        return heavy + _t_kernel(z) - log_det
 
 
 def conditional_proposal(rng: np.random.Generator, q: ConditionalProposal, n: int,
@@ -231,39 +245,46 @@ def conditional_laplace(pot, problem, mean, covariance, flips, heavy,
     def grad(x):
         return np.asarray(pot.value_and_grad(problem, x)[1])
 
-    def at(k, u, reference=None):
+    def at(k, u):
+        """The rest's conditional centre minus the regression's, and its conditional
+        covariance (``None`` where the Hessian's block is not definite there), at
+        scale ``k``'s offset ``u`` (in its sd)."""
         offset = np.zeros(q.heavy.size)
         offset[k] = u * q.heavy_sd[k]
         x = mean.copy()
         x[q.heavy] += offset
         x[rest] += q.slope @ offset
-        centre = x[rest].copy()
+        centre, chol = x[rest].copy(), None
         for step in range(newton_steps + 1):
-            hessian = finite_difference_hessian(grad, x)
-            block = hessian[np.ix_(rest, rest)]
+            block = finite_difference_hessian(grad, x)[np.ix_(rest, rest)]
             try:
                 chol = np.linalg.cholesky(block)
             except np.linalg.LinAlgError:
                 if step == 0:
-                    return np.zeros(rest.size), np.zeros((rest.size, rest.size))
-                break
+                    return np.zeros(rest.size), None
+                break  # the last definite step's curvature, at its point
             if step < newton_steps:
                 x[rest] -= np.linalg.solve(block, grad(x)[rest])
         inverse = np.linalg.inv(chol)
-        return x[rest] - centre, inverse.T @ inverse - (0.0 if reference is None else reference)
+        return x[rest] - centre, inverse.T @ inverse
 
-    # the changes from the same finite-difference curvature at the mode (the covariance
-    # handed in may be floored or moved)
-    reference = at(0, 0.0)[1] if q.heavy.size else None
-    if q.heavy.size:
-        reference = reference if np.any(reference) else base
+    # the changes are taken from the same finite-difference curvature at the mode (the
+    # covariance handed in may be floored or moved), else from the regression's
+    at_mode = at(0, 0.0)[1] if q.heavy.size else None
+    reference = base if at_mode is None else at_mode
+
+    def changed_at(k, u):
+        shift, covariance = at(k, u)
+        if covariance is None:
+            return shift, np.zeros((rest.size, rest.size))
+        return shift, covariance - reference
 
     positive = np.asarray(levels, dtype=float)
     all_levels, shifts, changes = [], [], []
     for k, j in enumerate(q.heavy):
         group = next((f for f in flips if f[j] < 0), None)
         mirror = group is not None and abs(mean[j]) < 0.1 * q.heavy_sd[k]
-        right = [at(k, u, reference) for u in positive]
+        right = [changed_at(k, u) for u in positive]
         if mirror:
             signs = group[rest]
             # the mirror point's conditional mode is the flipped one; the regression's
@@ -275,12 +296,13 @@ def conditional_laplace(pot, problem, mean, covariance, flips, heavy,
                 left.append((mirrored - (mean[rest] - q.slope[:, k] * u * q.heavy_sd[k]),
                              np.outer(signs, signs) * (change + reference) - reference))
         else:
-            left = [at(k, -u, reference) for u in positive]
+            left = [changed_at(k, -u) for u in positive]
         points = left[::-1] + [(np.zeros(rest.size), np.zeros((rest.size, rest.size)))] + right
         all_levels.append(np.concatenate([-positive[::-1], [0.0], positive]))
         shifts.append(np.stack([p[0] for p in points]))
         changes.append(np.stack([p[1] for p in points]))
-    # the scales' own t twice as wide as the slice's sd, the points where they were
+    # the scales' own t CONDITIONAL_WIDENING times the slice's sd, the points where
+    # they were
     c = CONDITIONAL_WIDENING
     return ConditionalProposal.of(q._replace(heavy_sd=c * q.heavy_sd),
                                   np.array(all_levels) / c, np.array(shifts), np.array(changes))
