@@ -255,7 +255,10 @@ def test_blow_measurement_settings_are_checked_and_recorded_only_when_changed(tm
     assert changed["trace"] == "averaged" and changed["stop_check_s"] == 5e-5
     assert "first_stop_after_s" not in changed
     for line, key in (('trace = "smoothed"', "trace"), ("stop_check_s = 0.0", "stop_check_s"),
-                      ("first_stop_after_s = -1e-3", "first_stop_after_s")):
+                      ("first_stop_after_s = -1e-3", "first_stop_after_s"),
+                      ("end_after_stop_s = -0.01", "end_after_stop_s"),
+                      ('insertion = "drill"', "insertion"),
+                      ("push_speed_m_s = 0", "push_speed_m_s")):
         spec.write_text(SPEC.replace("[run]\n", f"[run]\n{line}\n"))
         with pytest.raises(SpecError, match=rf"\[run\]: {key}"):
             load_campaign(spec)
@@ -292,6 +295,49 @@ def test_a_blow_ends_a_lag_after_its_first_stop_where_the_impactor_is_then_still
     from granular_hammer.dem.store import run_settings
 
     assert "end_after_stop_s" not in run_settings(load_campaign(spec))
+
+
+def test_a_pushed_impactor_goes_in_without_deleting_the_grains_in_its_way(tmp_path):
+    """``[run] insertion = "push"`` (issue 37.5): the impactor is driven down from one
+    grain above the surface to z0 instead of created there with the grains in its way
+    deleted. It removes no grain (deletion removes dozens here), starts within a few
+    grains above the surface, takes its travel / v of simulated time, leaves no grain
+    inside the impactor, and is recorded in the state."""
+    from granular_hammer.dem.lammps import bed_centre, read_bodies
+    from granular_hammer.dem.store import gunzip_file, run_settings
+
+    speed = 0.1
+    push = tmp_path / "push.toml"
+    push.write_text(SPEC.replace("[run]\n", f'[run]\ninsertion = "push"\n'
+                                 f"push_speed_m_s = {speed}\n"))
+    plain = tmp_path / "plain.toml"
+    plain.write_text(SPEC)
+    states = {}
+    for name, spec in (("plain", plain), ("push", push)):
+        out = tmp_path / name
+        assert main(["dem", str(spec), "--out", str(out), "--max-blows", "1"]) == 0
+        states[name] = json.loads((out / "state" / "smoke" / "state.json").read_text())
+    pushed, deleted = states["push"], states["plain"]
+    assert "insertion" not in deleted and "insertion" not in run_settings(load_campaign(plain))
+    assert pushed["insertion"] == "push" and pushed["settings"]["insertion"] == "push"
+    assert pushed["settings"]["push_speed_m_s"] == speed
+    campaign = load_campaign(push)
+    dt = campaign.material.contact()["time_step"]
+    travel = pushed["push_start_m"] - pushed["tip0_z_m"]
+    assert 0 < travel - campaign.series[0].initial_depth_m < 3 * campaign.material.grain_diameter_m
+    assert pushed["push_seconds"] == pytest.approx(travel / speed, abs=dt)
+    assert deleted["grains_removed"] > 30 and pushed["grains_removed"] == 0
+    assert pushed["depths_m"][0] > campaign.series[0].initial_depth_m  # the blow drove it on
+    # no grain's centre inside the impactor's cylinder after the blow
+    x, r, kind = read_bodies(gunzip_file(tmp_path / "push" / "state" / "smoke" /
+                                         pushed["restart"], tmp_path))
+    cx, cy = bed_centre(campaign.beds["cup"])
+    tip = pushed["surface_m"] - pushed["depths_m"][0]
+    radius = 0.5 * campaign.series[0].impactor_diameter_m
+    grain = kind == 1
+    inside = ((np.hypot(x[:, 0] - cx, x[:, 1] - cy) < radius - r)
+              & (x[:, 2] > tip + radius * 3**0.5) & (x[:, 2] < pushed["surface_m"]))
+    assert not np.any(inside & grain)
 
 
 def test_the_early_end_falls_back_to_the_rest_rule_where_the_impactor_still_moves():

@@ -14,12 +14,14 @@ from granular_hammer.dem.lammps import (
     GRAIN,
     GRAVITY,
     IMPACTOR,
+    axis_offsets,
     bed_centre,
     box_commands,
     common_setup,
     new_instance,
     read_restart,
     settle,
+    sphere_arrays,
     start_session,
 )
 from granular_hammer.dem.spec import Bed, Campaign, Material, Series
@@ -101,31 +103,56 @@ class SeriesState(dict):
     """What a series has done so far (a JSON object on disk, rewritten per blow)."""
 
 
+def start_height(lmp, bed: Bed, series: Series, material: Material, surface: float) -> float:
+    """Where a pushed impactor's tip starts: a tenth of a grain above the highest grain
+    within a grain of its footprint (so that its shell overlaps none), and at least at
+    the measured surface."""
+    x, r, kind = sphere_arrays(lmp)
+    grain = kind == GRAIN
+    dx, dy = axis_offsets(x[grain], bed)
+    near = np.hypot(dx, dy) < 0.5 * series.impactor_diameter_m + material.grain_diameter_max_m
+    top = float(np.max(x[grain][near, 2] + r[grain][near])) if np.any(near) else surface
+    return max(top, surface) + 0.1 * material.grain_diameter_m
+
+
 def start_series(campaign: Campaign, series: Series, bed_restart: Path, bed_info: dict,
                  log: Path | None = None, threads: int = 1):
     """Open the bed, put the impactor in with its tip ``initial_depth_m`` below the
-    measured free surface (grains in its way removed), let the grains settle around
-    the held impactor, and return ``(lmp, state)`` ready for the first blow."""
+    measured free surface, let the grains settle around the held impactor, and return
+    ``(lmp, state)`` ready for the first blow.
+
+    The spec's ``insertion`` says how it goes in: ``"delete"``, created in place with
+    the grains in its way removed (the first campaigns: about 600 grains where its
+    volume holds about 440, which loosens the bed around it); ``"push"``, created with
+    its tip just above the grains under it (:func:`start_height`) and driven down at a
+    constant ``push_speed_m_s`` to z0 (prescribed motion, the grains pushed aside by
+    contact), no grain removed."""
     material, bed = campaign.material, campaign.beds[series.bed]
     top = bed_info["box_top_m"]
     lmp = open_restart(bed_restart, bed, material, top, log, threads)
     surface = bed_info["surface_m"]
     tip = surface - series.initial_depth_m
     length = surface - tip + 0.5 * (top - surface)
-    points, diameter = impactor_shell(series, material, tip, length)
+    push = campaign.insertion == "push"
+    travel = start_height(lmp, bed, series, material, surface) - tip if push else 0.0
+    if push and tip + travel + length >= top:
+        raise ValueError(f"series {series.id!r}: the impactor pushed in from above the "
+                         f"surface would reach the box's top ({top:.4g} m)")
+    points, diameter = impactor_shell(series, material, tip + travel, length)
     cx, cy = bed_centre(bed)
     points[:, 0] += cx
     points[:, 1] += cy
     before = lmp.get_natoms()
-    radius = 0.5 * series.impactor_diameter_m
-    cone = radius / math.tan(CONE_HALF_ANGLE)
-    apex = points[0, 2] - 0.5 * diameter / math.sin(CONE_HALF_ANGLE)
-    lmp.command(f"region inside_cyl cylinder z {cx} {cy} {radius} {apex + cone} {top} "
-                "units box")
-    lmp.command(f"region inside_cone cone z {cx} {cy} 0 {radius} {apex} {apex + cone} "
-                "units box")
-    lmp.command("region inside union 2 inside_cyl inside_cone")
-    lmp.command("delete_atoms region inside compress no")
+    if not push:
+        radius = 0.5 * series.impactor_diameter_m
+        cone = radius / math.tan(CONE_HALF_ANGLE)
+        apex = points[0, 2] - 0.5 * diameter / math.sin(CONE_HALF_ANGLE)
+        lmp.command(f"region inside_cyl cylinder z {cx} {cy} {radius} {apex + cone} {top} "
+                    "units box")
+        lmp.command(f"region inside_cone cone z {cx} {cy} 0 {radius} {apex} {apex + cone} "
+                    "units box")
+        lmp.command("region inside union 2 inside_cyl inside_cone")
+        lmp.command("delete_atoms region inside compress no")
     n = len(points)
     lmp.create_atoms(n, None, [IMPACTOR] * n, points.ravel().tolist())
     lmp.command(f"group imp type {IMPACTOR}")
@@ -135,6 +162,18 @@ def start_series(campaign: Campaign, series: Series, bed_restart: Path, bed_info
     cutoff = 0.5 * material.grain_diameter_max_m + 0.5 * diameter
     lmp.command(f"delete_atoms overlap {cutoff:.8g} grains imp compress no")
     removed = before + n - lmp.get_natoms()
+    push_s = 0.0
+    if push:  # prescribed motion: the shell goes down whatever the grains' force on it
+        dt = material.contact()["time_step"]
+        steps = max(1, round(travel / campaign.push_speed_m_s / dt))
+        lmp.command(f"fix push imp move linear 0.0 0.0 {-campaign.push_speed_m_s:.10g} "
+                    "units box")
+        lmp.command(f"run {steps}")
+        lmp.command("unfix push")
+        lmp.command("velocity imp set 0.0 0.0 0.0 units box")
+        push_s = steps * dt
+        start = tip + travel
+        tip = start - campaign.push_speed_m_s * push_s  # where it stopped (to a step)
     # The grains settle around the held impactor (not integrated: it does not move).
     settle(lmp, material, 0.005, 0.05, 1e-5 * material.grain_density_kg_m3 * math.pi / 6
             * material.grain_diameter_m**3 * GRAVITY * material.grain_diameter_m)
@@ -145,6 +184,8 @@ def start_series(campaign: Campaign, series: Series, bed_restart: Path, bed_info
         xcm0_z_m=xcm, grains_removed=int(removed), impactor_spheres=n,
         impactor_sphere_diameter_m=diameter, impactor_length_m=length,
         impact_velocity_m_s=impact_velocity(series), box_top_m=top)
+    if push:  # recorded only then: the states written before it lack the keys
+        state.update(insertion="push", push_seconds=push_s, push_start_m=start)
     return lmp, state
 
 
@@ -188,4 +229,4 @@ def tip_height(state: SeriesState) -> float:
 
 __all__ = ["CONE_HALF_ANGLE", "SHELL_FRACTION", "SHELL_SPACING", "SeriesState", "impactor_shell",
            "open_compact", "open_restart", "resume_series", "series_setup",
-           "start_series", "tip_height"]
+           "start_height", "start_series", "tip_height"]

@@ -150,10 +150,16 @@ class Campaign:
     # > 0: a blow ends this long after its first stop, if the impactor is then slower
     # than the rest speed (else by the rest rule); 0: by the rest rule (blow.py)
     end_after_stop_s: float = 0.0
+    # how the impactor is put in at z0 (series.py): "delete", the grains in its way
+    # deleted; "push", driven down from above the surface at push_speed_m_s
+    insertion: str = "delete"
+    push_speed_m_s: float = 0.1
 
 
 TRACES = ("sampled", "averaged")
 """The force trace's kinds (``[run] trace``)."""
+INSERTIONS = ("delete", "push")
+"""How the impactor is put into the bed (``[run] insertion``)."""
 
 
 def _build(cls, table: dict, where: str):
@@ -239,6 +245,10 @@ def load_campaign(path) -> Campaign:
         raise SpecError(f"{path} [run]: trace must be one of {list(TRACES)}, got "
                         f"{extra.trace!r}")
     _positive(extra.stop_check_s, f"{path} [run]", "stop_check_s")
+    _positive(extra.push_speed_m_s, f"{path} [run]", "push_speed_m_s")
+    if extra.insertion not in INSERTIONS:
+        raise SpecError(f"{path} [run]: insertion must be one of {list(INSERTIONS)}, got "
+                        f"{extra.insertion!r}")
     for name in ("relaxation_time_s", "rest_check_s", "first_stop_after_s", "end_after_stop_s"):
         value = getattr(extra, name)
         if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
@@ -259,13 +269,17 @@ class _RunOptions:
     first_stop_after_s: float = 1e-3
     stop_check_s: float = 2.5e-4
     end_after_stop_s: float = 0.0
+    insertion: str = "delete"
+    push_speed_m_s: float = 0.1
 
 
 BLOW_DEFAULTS = {f.name: f.default for f in fields(_RunOptions)
-                 if f.name in ("trace", "first_stop_after_s", "stop_check_s", "end_after_stop_s")}
-"""The blow-measurement settings as the first campaigns ran them: a state records one
-only where the spec changes it (older states lack the keys)."""
+                 if f.name in ("trace", "first_stop_after_s", "stop_check_s", "end_after_stop_s",
+                               "insertion", "push_speed_m_s")}
+"""The settings of a blow's measurement and end and of the impactor's insertion as the
+first campaigns ran them: a state records one only where the spec changes it (older
+states lack the keys)."""
 
 
-__all__ = ["BLOW_DEFAULTS", "CONTACT_LAWS", "HERTZ_KEYS", "TRACES", "Bed", "Campaign",
-           "Material", "Series", "SpecError", "load_campaign"]
+__all__ = ["BLOW_DEFAULTS", "CONTACT_LAWS", "HERTZ_KEYS", "INSERTIONS", "TRACES", "Bed",
+           "Campaign", "Material", "Series", "SpecError", "load_campaign"]

@@ -74,6 +74,8 @@ def run_settings(campaign: Campaign) -> dict:
                         rest_check_every=campaign.rest_check_every)
     settings.update({name: getattr(campaign, name) for name, default in BLOW_DEFAULTS.items()
                      if getattr(campaign, name) != default})  # likewise
+    if campaign.insertion == "push":  # its speed then matters, at its default too
+        settings["push_speed_m_s"] = campaign.push_speed_m_s
     return settings
 
 
