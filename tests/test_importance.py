@@ -304,12 +304,12 @@ def test_a_moved_proposal_that_does_worse_stops_the_rounds(monkeypatch):
         script, judged = iter(rounds), []
 
         def scripted(pot, problem, x, log_q, energy, mean, cov, flips, target, round_,
-                     begin):
+                     begin, k_max=importance.PARETO_K_MAX):
             k, ess = next(script)
             judged.append(x.shape[0])
             return importance.ImportanceResult(x, np.full(x.shape[0], 1 / x.shape[0]), k,
                                                {"K_v": ess}, energy, round_, 0.0,
-                                               ess >= target and k < 0.7, f"round {round_}",
+                                               ess >= target and k < k_max, f"round {round_}",
                                                mean, cov)
 
         monkeypatch.setattr(importance, "_judge", scripted)

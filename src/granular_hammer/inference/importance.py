@@ -19,7 +19,8 @@ coordinates it multiplies change sign together: :func:`sign_flips`), so a poster
 whose signed spreads have two mirror modes is covered by both. Each draw is weighed by the
 model's own density (the potential that NUTS would use) over the proposal's, the
 weights are smoothed by ArviZ's PSIS, and the result is accepted only when the
-Pareto ``k-hat`` is below :data:`PARETO_K_MAX` and every judged quantity has an
+Pareto ``k-hat`` is below :data:`PARETO_K_MAX` (:data:`CONFINED_K_MAX` on confined
+data) and every judged quantity has an
 importance-sampling ESS of at least the target. A round that fails draws more from
 the same proposal where only its ESS falls short, or moves the proposal to the weighted
 mean and covariance of its own draws (the Laplace curvature underestimates a
@@ -54,6 +55,12 @@ from granular_hammer.inference.proposals import (
 
 PARETO_K_MAX = 0.7
 """PSIS is trusted below this ``k-hat`` (Vehtari et al. 2024)."""
+CONFINED_K_MAX = 0.5
+"""On confined data (a shared lambda/D) a round is accepted only below this k-hat, where
+the weights' variance is finite (above 0.5 PSIS still converges, but slowly): on three
+clean four-tube data sets at four seeds each, the rounds accepted at k-hat 0.56-0.61
+had K_z's sd 10 % short of NUTS's (0.1277 against 0.1418, 0.1264 against 0.1318),
+those accepted below 0.5 within 7 %."""
 PROPOSALS = 4000
 """Draws of the proposal in the first round; each later round draws twice as many (a
 round costs forward evaluations only: 4000 draws of a 6 x 60 campaign take about 2 s)."""
@@ -292,7 +299,8 @@ def fold(x: np.ndarray, mean: np.ndarray, covariance: np.ndarray, flips: np.ndar
 
 
 def _judge(pot: Potential, problem: Problem, x, log_q, energy, mean, cov, flips,
-           ess_target: float, round_: int, start: float) -> ImportanceResult:
+           ess_target: float, round_: int, start: float,
+           k_max: float = PARETO_K_MAX) -> ImportanceResult:
     """One round's verdict on draws ``x`` of the proposal ``(mean, cov)``: PSIS weights,
     k-hat, the judged ESS, and the weighted moments for a next proposal."""
     import arviz as az
@@ -310,8 +318,8 @@ def _judge(pot: Potential, problem: Problem, x, log_q, energy, mean, cov, flips,
     k = float(k)
     ess = judged_ess(pot, problem, x, weights)
     worst = min(ess, key=ess.get) if ess else ""
-    ok = k < PARETO_K_MAX and (not ess or ess[worst] >= ess_target)
-    why = "" if ok else (f"round {round_}: Pareto k-hat {k:.2f} (want < {PARETO_K_MAX})"
+    ok = k < k_max and (not ess or ess[worst] >= ess_target)
+    why = "" if ok else (f"round {round_}: Pareto k-hat {k:.2f} (want < {k_max})"
                          f", min ESS {ess.get(worst, 0):.0f} ({worst}; want >= "
                          f"{ess_target:.0f})")
     log.info(f"  importance round {round_}: {n} draws, Pareto k-hat {k:.2f}, min ESS "
@@ -351,9 +359,10 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     cov = widened(pot, problem, mean, covariance)
 
     heavy = scale_coordinates(pot, problem)
+    confined = sites.LAMBDA_OVER_D in pot.layout.names
+    k_max = CONFINED_K_MAX if confined else PARETO_K_MAX
     conditional = (conditional_laplace(pot, problem, mean, cov, flips, heavy)
-                   if len(heavy) and CONDITIONAL and sites.LAMBDA_OVER_D in pot.layout.names
-                   else None)
+                   if len(heavy) and CONDITIONAL and confined else None)
 
     def draw(n):
         if conditional is not None:
@@ -373,7 +382,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     moved, before = False, 0.0  # the last round moved the proposal; ESS per draw before
     for round_ in range(1, rounds + 1):
         result = _judge(pot, problem, x, log_q, energy, mean, cov, flips, ess_target,
-                        round_, start)
+                        round_, start, k_max)
         if result.accepted or round_ == rounds or not result.ess:
             return result
         per_draw = result.min_ess / x.shape[0]
@@ -381,7 +390,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
             return result._replace(why=result.why + "; the moved proposal did worse per "
                                    f"draw ({per_draw:.4f} against {before:.4f}): stopped")
         wanted = (math.ceil(1.25 * ess_target / per_draw) if per_draw > 0 else math.inf)
-        extend = result.pareto_k < PARETO_K_MAX and wanted <= max_proposals
+        extend = result.pareto_k < k_max and wanted <= max_proposals
         # at most three times the draws so far: a small first sample's ESS is noisy
         # (on 12 x 100 with 15 % scatter: 85 of 4000, then 900 of 23431)
         n = (min(wanted, 3 * x.shape[0]) - x.shape[0] if extend
@@ -399,7 +408,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
         # the ESS of a round whose k-hat failed is no yardstick: its weights are not
         # trusted (four clean tubes, seed 1: 79 of 4000 at k-hat 0.81, then 109 of
         # 8000 at 0.58 after the move, which stopped the rounds here)
-        before = per_draw if result.pareto_k < PARETO_K_MAX else 0.0
+        before = per_draw if result.pareto_k < k_max else 0.0
         mean = result.mean
         conditional = None  # the moved proposal: the split one at the draws' moments
         cov = result.covariance * 1.2  # a little wider than what the draws say
@@ -413,9 +422,8 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
     return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
 
 
-__all__ = ["BLOCK", "BUDGET", "CONDITIONAL", "MAX_PROPOSALS", "MAX_SCALE", "PARETO_K_MAX",
-           "PROPOSALS",
-           "REFERENCE_BLOWS", "ROUNDS", "SLICE_POINTS", "SLICE_REACH", "ImportanceResult",
-           "draw_limits", "fold", "importance_sample", "judged_ess", "potential_energies",
-           "resample", "scale_coordinates", "sign_flips", "weighted_ess", "weighted_quantiles",
-           "widened"]
+__all__ = ["BLOCK", "BUDGET", "CONDITIONAL", "CONFINED_K_MAX", "MAX_PROPOSALS",
+           "MAX_SCALE", "PARETO_K_MAX", "PROPOSALS", "REFERENCE_BLOWS", "ROUNDS",
+           "SLICE_POINTS", "SLICE_REACH", "ImportanceResult", "draw_limits", "fold",
+           "importance_sample", "judged_ess", "potential_energies", "resample",
+           "scale_coordinates", "sign_flips", "weighted_ess", "weighted_quantiles", "widened"]
