@@ -7,6 +7,10 @@ rigid-limit extrapolation. Writes study.json, study.md and depths.csv.
         --control tube40_k012000,tube40_k012000_resettled
     .venv/bin/python scripts/dem_study.py data/dem/stiffness \
         --pattern "tube40_k[01][49][28]000" --tag _stiffest   # 48000 and 192000 only
+    .venv/bin/python scripts/dem_study.py data/dem/stiffness \
+        --control tube40_k012000,tube40_k012000_resettled \
+        --check damping=tube40_k768000,tube40_k768000_tau10 \
+        --check "time step=tube40_k768000,tube40_k768000_dt24"
 """
 
 from __future__ import annotations
@@ -28,18 +32,33 @@ def main() -> None:
     parser.add_argument("--blows", type=int, default=None, help="common blows (default: all)")
     parser.add_argument("--tag", default="", help="written as study<TAG>.json/.md (and "
                         "depths<TAG>.csv), e.g. _stiffest for a pair read apart")
+    parser.add_argument("--check", action="append", default=[], metavar="NAME=A,B",
+                        help="a protocol check: folders A and B at one stiffness that "
+                        "differ in one setting (the drag, the time step), judged over the "
+                        "common blows and left out of the stiffness verdict; repeatable")
     args = parser.parse_args()
     folders = sorted(p for p in args.study.glob(args.pattern)
                      if (p / "experiments.csv").exists())
     control = tuple(args.control.split(",")) if args.control else None
     if control and not all((args.study / c / "experiments.csv").exists() for c in control):
         control = None  # the control has not run yet
+    checks = [(name, tuple(pair.split(","))) for name, pair in
+              (c.split("=", 1) for c in args.check)]
+    checks = [(name, pair) for name, pair in checks
+              if all((args.study / f / "experiments.csv").exists() for f in pair)]
     table = convergence.study_table(folders, args.blows)
-    result = convergence.verdict(table, control)
+    # a check's second folder is the same stiffness under another protocol: not a
+    # stiffness of the study
+    protocol = {pair[1] for _, pair in checks}
+    result = convergence.verdict(table[~table["folder"].isin(protocol)], control)
+    result["checks"] = {name: convergence.pair_check(table, pair, control)
+                        for name, pair in checks}
     result["control"] = list(control) if control else None
     result["folders"] = table.to_dict(orient="records")
     (args.study / f"study{args.tag}.json").write_text(json.dumps(result, indent=2) + "\n")
     text = convergence.study_markdown(table) + "\n\n" + convergence.verdict_markdown(result)
+    for name, check in result["checks"].items():
+        text += "\n\n" + convergence.pair_check_markdown(name, check)
     (args.study / f"study{args.tag}.md").write_text(text + "\n")
     convergence.depth_table(folders).to_csv(args.study / f"depths{args.tag}.csv",
                                             float_format="%.9g")

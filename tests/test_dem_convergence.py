@@ -173,3 +173,34 @@ def test_early_stop_table_reads_the_error_of_a_blow_ended_at_each_lag(tmp_path):
     assert table["simulated_s_lag"].to_numpy() == pytest.approx([0.009, 0.014])
     assert "| `a` | 5 | 2 (3) | 30.0 | 20.0 | 1 of 2 | 9.0 / 50.0 |" in \
         convergence.early_stop_markdown(table.reset_index())
+
+
+def test_a_protocol_check_compares_two_folders_against_the_rule_and_the_control(tmp_path):
+    """The damping (or time-step) check: two folders at one stiffness, their gains'
+    relative difference against 5 % and the control's over the same blows; None while
+    one is short of the common blows or the control does not resolve the rule."""
+    folders = []
+    for name, k, gain in (("k1", 12000.0, 0.0100), ("k1b", 12000.0, 0.0101),
+                          ("k8", 96000.0, 0.0150), ("k8_tau10", 96000.0, 0.0160)):
+        z, deep = _series(gain)
+        folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * 6))
+    table = convergence.study_table(folders)
+    check = convergence.pair_check(table, ("k8", "k8_tau10"), ("k1", "k1b"))
+    assert check["relative_difference"] == pytest.approx(0.0010 / 0.0155, rel=1e-9)
+    assert check["control_relative_difference"] == pytest.approx(0.0001 / 0.01005, rel=1e-9)
+    assert check["passes"] is False  # 6.5 % > 5 %
+    assert "6.5 % apart" in convergence.pair_check_markdown("damping", check)
+    z, deep = _series(0.0153)
+    folders[-1] = _folder(tmp_path, "k8_tau10b", 96000.0, z, deep, [0.5] * 6)
+    table = convergence.study_table(folders)
+    assert convergence.pair_check(table, ("k8", "k8_tau10b"), ("k1", "k1b"))["passes"] is True
+    # a control 10 % apart cannot resolve a 5 % rule
+    z, deep = _series(0.0111)
+    folders[1] = _folder(tmp_path, "k1c", 12000.0, z, deep, [0.5] * 6)
+    table = convergence.study_table(folders)
+    assert convergence.pair_check(table, ("k8", "k8_tau10b"), ("k1", "k1c"))["passes"] is None
+    # short of the common blows
+    z, deep = _series(0.0153, n=3)
+    folders[-1] = _folder(tmp_path, "k8_short", 96000.0, z, deep, [0.5] * 3)
+    table = convergence.study_table(folders, blows=6)
+    assert convergence.pair_check(table, ("k8", "k8_short"))["passes"] is None

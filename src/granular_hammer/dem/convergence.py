@@ -234,6 +234,47 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
     return out
 
 
+def pair_check(table: pd.DataFrame, pair: tuple[str, str],
+               control: tuple[str, str] | None = None) -> dict:
+    """A protocol check on a :func:`study_table` (issue 37.3: the damping that ends a
+    blow, the time step): two folders at the same stiffness that differ in one
+    setting, their gains over the common blows, and their relative difference against
+    :data:`TOLERANCE` and the ``control``'s over the same blows (chaos and settling
+    again alone). ``passes`` needs both within the rule and a control that resolves it;
+    None while either folder is short of the common blows."""
+    rows = table.set_index("folder")
+    gains = rows.loc[list(pair), "gain_m"].to_numpy(float)
+    out = {"pair": list(pair), "common_blows": int(table["common_blows"].iloc[0]),
+           "gains_m": [float(g) for g in gains]}
+    if not np.all(np.isfinite(gains)):
+        out["passes"] = None
+        return out
+    out["relative_difference"] = float(abs(gains[0] - gains[1]) / np.mean(gains))
+    resolvable = True
+    if control is not None:
+        c = rows.loc[list(control), "gain_m"].to_numpy(float)
+        out["control_relative_difference"] = float(abs(c[0] - c[1]) / np.mean(c))
+        resolvable = out["control_relative_difference"] <= TOLERANCE
+    out["resolvable"] = bool(resolvable)
+    out["passes"] = (bool(out["relative_difference"] <= TOLERANCE) if resolvable else None)
+    return out
+
+
+def pair_check_markdown(name: str, result: dict) -> str:
+    a, b = result["pair"]
+    n = result["common_blows"]
+    if result.get("relative_difference") is None:
+        return f"**{name}** (`{a}` against `{b}`): not yet at {n} common blows."
+    text = (f"**{name}** (`{a}` against `{b}`, blows 1-{n}): gains "
+            f"{1e3 * result['gains_m'][0]:.2f} and {1e3 * result['gains_m'][1]:.2f} mm, "
+            f"{100 * result['relative_difference']:.1f} % apart (rule {100 * TOLERANCE:g} %)")
+    if "control_relative_difference" in result:
+        control = 100 * result["control_relative_difference"]
+        text += f"; the control over the same blows {control:.1f} %"
+    verdict = {True: "passes", False: "fails", None: "too few blows to judge"}[result["passes"]]
+    return text + f": **{verdict}**."
+
+
 def verdict_markdown(result: dict) -> str:
     """The verdict of :func:`verdict` in sentences, for the study's page."""
     mm = 1e3
@@ -299,5 +340,6 @@ def study_markdown(table: pd.DataFrame) -> str:
 
 
 __all__ = ["EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE", "common_blows",
-           "depth_table", "early_stop_markdown", "early_stop_table", "read_folder",
-           "study_markdown", "study_table", "verdict", "verdict_markdown"]
+           "depth_table", "early_stop_markdown", "early_stop_table", "pair_check",
+           "pair_check_markdown", "read_folder", "study_markdown", "study_table", "verdict",
+           "verdict_markdown"]
