@@ -46,13 +46,18 @@ def main() -> None:
               (c.split("=", 1) for c in args.check)]
     checks = [(name, pair) for name, pair in checks
               if all((args.study / f / "experiments.csv").exists() for f in pair)]
-    table = convergence.study_table(folders, args.blows)
     # a check's second folder is the same stiffness under another protocol: not a
-    # stiffness of the study
+    # stiffness of the study, and its blows do not set the study's common blows
     protocol = {pair[1] for _, pair in checks}
+    stiffnesses = [f for f in folders if f.name not in protocol]
+    blows = args.blows or convergence.common_blows(stiffnesses)
+    table = convergence.study_table(folders, blows)
     result = convergence.verdict(table[~table["folder"].isin(protocol)], control)
-    result["checks"] = {name: convergence.pair_check(table, pair, control)
-                        for name, pair in checks}
+    result["checks"] = {}
+    for name, pair in checks:  # each over its own pair's (and the control's) common blows
+        members = [args.study / f for f in dict.fromkeys([*pair, *(control or ())])]
+        result["checks"][name] = convergence.pair_check(
+            convergence.study_table(members), pair, control)
     result["control"] = list(control) if control else None
     result["folders"] = table.to_dict(orient="records")
     (args.study / f"study{args.tag}.json").write_text(json.dumps(result, indent=2) + "\n")

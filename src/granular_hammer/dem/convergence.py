@@ -271,7 +271,8 @@ def pair_check_markdown(name: str, result: dict) -> str:
     if "control_relative_difference" in result:
         control = 100 * result["control_relative_difference"]
         text += f"; the control over the same blows {control:.1f} %"
-    verdict = {True: "passes", False: "fails", None: "too few blows to judge"}[result["passes"]]
+    verdict = {True: "passes over these blows", False: "fails over these blows",
+               None: "too few blows to judge"}[result["passes"]]
     return text + f": **{verdict}**."
 
 
