@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import io
 import logging
+import math
 import re
 import sys
 import time
@@ -61,7 +62,7 @@ def main() -> None:
         if args.nuts_reference:
             runs.append((float("nan"), 0, "nuts"))
         for k_max, seed, sampler in runs:
-            importance.CONFINED_K_MAX = default if k_max != k_max else k_max
+            importance.CONFINED_K_MAX = default if math.isnan(k_max) else k_max
             log.truncate(0)
             log.seek(0)
             start = time.perf_counter()

@@ -129,20 +129,25 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
         state.setdefault(name, []).append(value)
     state.setdefault("rest_shift_m", []).append(xcm - z_rest if check else None)
     if campaign.end_after_stop_s > 0:
-        ended = state.setdefault("ended_after_stop", [])
-        ended.extend([None] * (state["blows_done"] - 1 - len(ended)))  # blows before it
-        ended.append(early)
-    after = state.setdefault("depth_after_stop_m", [])
-    after.extend([None] * (state["blows_done"] - 1 - len(after)))  # blows run before it
+        _append_after_gap(state, "ended_after_stop", early)
     heights = heights_after(trace, runner.penetration_s, steps_at_rest * dt)
-    after.append({f"{1e3 * lag:g} ms": None if z is None else tip_depth(state, z)
-                  for lag, z in zip(STOP_LAGS_S, heights, strict=True)})
+    _append_after_gap(state, "depth_after_stop_m",
+                      {f"{1e3 * lag:g} ms": None if z is None else tip_depth(state, z)
+                       for lag, z in zip(STOP_LAGS_S, heights, strict=True)})
     near, far = surface_near_and_far(lmp, campaign, series, state)
     state.setdefault("surface_near_m", []).append(near)
     state.setdefault("surface_far_m", []).append(far)
     state["steps"].append(runner.steps)
     state["wall_clock_s"].append(time.perf_counter() - started)
     return depth
+
+
+def _append_after_gap(state: dict, name: str, value) -> None:
+    """Append this blow's ``value`` to the record ``name``, first ``None`` for the blows
+    run before the record existed (``blows_done`` counts this blow already)."""
+    record = state.setdefault(name, [])
+    record.extend([None] * (state["blows_done"] - 1 - len(record)))
+    record.append(value)
 
 
 class _Runner:

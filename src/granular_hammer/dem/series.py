@@ -134,11 +134,11 @@ def start_series(campaign: Campaign, series: Series, bed_restart: Path, bed_info
     tip = surface - series.initial_depth_m
     length = surface - tip + 0.5 * (top - surface)
     push = campaign.insertion == "push"
-    travel = start_height(lmp, bed, series, material, surface) - tip if push else 0.0
-    if push and tip + travel + length >= top:
+    start = start_height(lmp, bed, series, material, surface) if push else tip
+    if start + length >= top:
         raise ValueError(f"series {series.id!r}: the impactor pushed in from above the "
                          f"surface would reach the box's top ({top:.4g} m)")
-    points, diameter = impactor_shell(series, material, tip + travel, length)
+    points, diameter = impactor_shell(series, material, start, length)
     cx, cy = bed_centre(bed)
     points[:, 0] += cx
     points[:, 1] += cy
@@ -165,14 +165,13 @@ def start_series(campaign: Campaign, series: Series, bed_restart: Path, bed_info
     push_s = 0.0
     if push:  # prescribed motion: the shell goes down whatever the grains' force on it
         dt = material.contact()["time_step"]
-        steps = max(1, round(travel / campaign.push_speed_m_s / dt))
+        steps = max(1, round((start - tip) / campaign.push_speed_m_s / dt))
         lmp.command(f"fix push imp move linear 0.0 0.0 {-campaign.push_speed_m_s:.10g} "
                     "units box")
         lmp.command(f"run {steps}")
         lmp.command("unfix push")
         lmp.command("velocity imp set 0.0 0.0 0.0 units box")
         push_s = steps * dt
-        start = tip + travel
         tip = start - campaign.push_speed_m_s * push_s  # where it stopped (to a step)
     # The grains settle around the held impactor (not integrated: it does not move).
     settle(lmp, material, 0.005, 0.05, 1e-5 * material.grain_density_kg_m3 * math.pi / 6

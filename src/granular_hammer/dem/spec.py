@@ -173,6 +173,11 @@ def _build(cls, table: dict, where: str):
         raise SpecError(f"{where}: {err}") from None
 
 
+def _one_of(value, choices, where: str, name: str):
+    if value not in choices:
+        raise SpecError(f"{where}: {name} must be one of {list(choices)}, got {value!r}")
+
+
 def _positive(value, where: str, name: str):
     if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
         raise SpecError(f"{where}: {name} must be a positive number, got {value!r}")
@@ -191,9 +196,7 @@ def load_campaign(path) -> Campaign:
     if unknown:
         raise SpecError(f"{path}: unknown table(s) {sorted(unknown)}")
     material = _build(Material, raw.get("material", {}), f"{path} [material]")
-    if material.contact_law not in CONTACT_LAWS:
-        raise SpecError(f"{path} [material]: contact_law must be one of {list(CONTACT_LAWS)}, "
-                        f"got {material.contact_law!r}")
+    _one_of(material.contact_law, CONTACT_LAWS, f"{path} [material]", "contact_law")
     for f in fields(Material):
         if f.name != "contact_law":
             _positive(getattr(material, f.name), f"{path} [material]", f.name)
@@ -241,14 +244,10 @@ def load_campaign(path) -> Campaign:
     extra = _build(_RunOptions, run, f"{path} [run]")
     for name in ("max_blow_time_s", "rest_speed_m_s", "rest_check_every"):
         _positive(getattr(extra, name), f"{path} [run]", name)
-    if extra.trace not in TRACES:
-        raise SpecError(f"{path} [run]: trace must be one of {list(TRACES)}, got "
-                        f"{extra.trace!r}")
+    _one_of(extra.trace, TRACES, f"{path} [run]", "trace")
     _positive(extra.stop_check_s, f"{path} [run]", "stop_check_s")
     _positive(extra.push_speed_m_s, f"{path} [run]", "push_speed_m_s")
-    if extra.insertion not in INSERTIONS:
-        raise SpecError(f"{path} [run]: insertion must be one of {list(INSERTIONS)}, got "
-                        f"{extra.insertion!r}")
+    _one_of(extra.insertion, INSERTIONS, f"{path} [run]", "insertion")
     for name in ("relaxation_time_s", "rest_check_s", "first_stop_after_s", "end_after_stop_s"):
         value = getattr(extra, name)
         if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:

@@ -59,8 +59,9 @@ CONFINED_K_MAX = 0.5
 """On confined data (a shared lambda/D) a round is accepted only below this k-hat, where
 the weights' variance is finite (above 0.5 PSIS still converges, but slowly): on three
 clean four-tube data sets at four seeds each, the rounds accepted at k-hat 0.56-0.61
-had K_z's sd 10 % short of NUTS's (0.1277 against 0.1418, 0.1264 against 0.1318),
-those accepted below 0.5 within 7 %."""
+had K_z's sd about 10 % short of NUTS's (0.1277 against 0.1418, 0.1264 against
+0.1318), those accepted below 0.5 within 5 % of the nearest NUTS run's
+(``benchmarks/importance_k_rule.py``)."""
 PROPOSALS = 4000
 """Draws of the proposal in the first round; each later round draws twice as many (a
 round costs forward evaluations only: 4000 draws of a 6 x 60 campaign take about 2 s)."""
