@@ -55,7 +55,7 @@ def test_the_split_proposal_draws_from_its_own_density():
     """The split proposal's draws follow the density it reports: the scale coordinate
     a Student-t of NU_SCALE degrees of freedom at its sd (Kolmogorov-Smirnov), the rest
     its conditional t around the regression line (scipy's multivariate_t), and the
-    reported log density equal to those two, up to one constant for every draw."""
+    reported log density, normalised, equal to the sum of those two."""
     from scipy import stats
 
     rng = np.random.default_rng(3)
@@ -76,8 +76,30 @@ def test_the_split_proposal_draws_from_its_own_density():
     reference = (stats.t(proposals.NU_SCALE, mean[2], np.sqrt(cov[2, 2])).logpdf(y[:, 2])
                  + stats.multivariate_t(np.zeros(3), conditional, df=proposals.NU).logpdf(
                      y[:, rest] - centre))
-    difference = q.log_density(y) - reference
-    np.testing.assert_allclose(difference, difference[0], atol=1e-9)
+    np.testing.assert_allclose(q.log_density(y), reference, atol=1e-9)
+
+
+def test_the_symmetrised_t_is_normalised_and_averages_the_flips():
+    """The plain proposal's density is scipy's multivariate t, and symmetrised it is the
+    average of the t and its mirror image, normalised (its draws' mean of a density
+    over it, integrated by importance, is 1)."""
+    from scipy import stats
+
+    rng = np.random.default_rng(5)
+    mean, cov = np.array([1.5, -0.2, 0.4]), np.array([[1.0, 0.3, 0.0], [0.3, 0.8, 0.1],
+                                                       [0.0, 0.1, 0.5]])
+    t = proposals.StudentT.of(mean, cov)
+    y = t.draw(rng, 4000)
+    reference = stats.multivariate_t(mean, cov, df=proposals.NU)
+    np.testing.assert_allclose(t.log_density(y), reference.logpdf(y), atol=1e-9)
+    flips = np.array([[-1.0, -1.0, 1.0]])
+    q = proposals.Symmetrised(t, flips)
+    mirrored = 0.5 * (reference.pdf(y) + reference.pdf(y * flips[0]))
+    np.testing.assert_allclose(q.log_density(y), np.log(mirrored), atol=1e-9)
+    z = q.draw(rng, 200_000)
+    target = stats.multivariate_normal(np.zeros(3), np.eye(3)).logpdf(z)
+    assert np.mean(np.exp(target - q.log_density(z))) == pytest.approx(1.0, abs=0.02)
+    assert abs(np.mean(np.sign(z[:, 0]))) < 0.02  # each draw flipped with probability 1/2
 
 
 def test_the_sign_flips_are_exact_symmetries_of_the_potential():
@@ -177,8 +199,7 @@ def test_the_conditional_proposal_draws_from_its_own_density():
         assert np.mean(y[in_box, 1]) == pytest.approx(grid_mean, abs=0.03), (low, high)
         assert np.std(y[in_box, 1]) == pytest.approx(grid_sd, rel=0.03), (low, high)
     flat = proposals.ConditionalProposal.of(split, levels, 0 * shift, 0 * change)
-    difference = flat.log_density(y) - split.log_density(y)
-    np.testing.assert_allclose(difference, difference[0], atol=1e-9)
+    np.testing.assert_allclose(flat.log_density(y), split.log_density(y), atol=1e-9)
 
 
 def test_four_clean_tubes_take_the_importance_path():

@@ -47,10 +47,10 @@ from granular_hammer.inference import sites
 from granular_hammer.inference.potential import Potential, constrained
 from granular_hammer.inference.problem import Problem
 from granular_hammer.inference.proposals import (
+    SplitProposal,
+    StudentT,
+    Symmetrised,
     conditional_laplace,
-    conditional_proposal,
-    proposal,
-    split_proposal,
 )
 
 PARETO_K_MAX = 0.7
@@ -345,13 +345,12 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
 
     After a round that fails, the next one either draws more from the same proposal
     (where its k-hat passes and its ESS, grown in proportion to the draws, would reach
-    the target within ``max_proposals``: the draws of one proposal pool into one
-    importance sample) or moves the proposal to the round's weighted moments with twice
-    the draws. The rounds stop early, for NUTS, where a moved proposal did worse per
-    draw than the one before it, if that one's k-hat passed (on the replica the first
-    round had ESS 155 of 4000 draws at k-hat 0.50, the moved ones 21 of 8000 and 43 of
-    16000, 20 s for nothing), or where the next round would take the draws of all
-    rounds past ``budget``."""
+    the target within ``max_proposals``) or moves the proposal to the round's weighted
+    moments with twice the draws. The rounds stop early, for NUTS, where a moved
+    proposal did worse per draw than the one before it, if that one's k-hat passed (on
+    the replica the first round had ESS 155 of 4000 draws at k-hat 0.50, the moved ones
+    21 of 8000 and 43 of 16000, 20 s for nothing), or where the next round would take
+    the draws of all rounds past ``budget``."""
     start = time.perf_counter()
     max_proposals, budget = draw_limits(problem, max_proposals, budget)
     rng = np.random.default_rng(seed)
@@ -362,32 +361,32 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     heavy = scale_coordinates(pot, problem)
     confined = sites.LAMBDA_OVER_D in pot.layout.names
     k_max = CONFINED_K_MAX if confined else PARETO_K_MAX
-    conditional = (conditional_laplace(pot, problem, mean, cov, flips, heavy)
-                   if len(heavy) and CONDITIONAL and confined else None)
 
-    def draw(n):
-        if conditional is not None:
-            x, log_q = conditional_proposal(rng, conditional, n, flips)
-        elif len(heavy):
-            x, log_q = split_proposal(rng, mean, cov, n, flips, heavy)
-        else:
-            x, log_q = proposal(rng, mean, cov, n, flips)
-        return x, log_q, potential_energies(pot, problem, x)
+    def moved(mean, cov):
+        base = SplitProposal.of(mean, cov, heavy) if len(heavy) else StudentT.of(mean, cov)
+        return Symmetrised(base, flips)
 
-    if conditional is not None:
+    def draw(q, n):
+        x = q.draw(rng, n)
+        return x, q.log_density(x), potential_energies(pot, problem, x)
+
+    if len(heavy) and CONDITIONAL and confined:
+        q = Symmetrised(conditional_laplace(pot, problem, mean, cov, flips, heavy), flips)
         # its draws are cheap where it is used (a few short tubes) and its k-hat on 4000
-        # was noisy: 0.57-0.78 at four seeds, each of which then moved it (and lost it)
+        # was noisy: 0.57-0.78 at four seeds, each of which then moved it
         proposals = int(proposals * draw_limits(problem, 1, 1)[0])
-    x, log_q, energy = draw(proposals)
+    else:
+        q = moved(mean, cov)
+    x, log_q, energy = draw(q, proposals)
     drawn = proposals
-    moved, before = False, 0.0  # the last round moved the proposal; ESS per draw before
+    moving, before = False, 0.0  # the last round moved the proposal; ESS per draw before
     for round_ in range(1, rounds + 1):
         result = _judge(pot, problem, x, log_q, energy, mean, cov, flips, ess_target,
                         round_, start, k_max)
         if result.accepted or round_ == rounds or not result.ess:
             return result
         per_draw = result.min_ess / x.shape[0]
-        if moved and per_draw < before:
+        if moving and per_draw < before:
             return result._replace(why=result.why + "; the moved proposal did worse per "
                                    f"draw ({per_draw:.4f} against {before:.4f}): stopped")
         wanted = (math.ceil(1.25 * ess_target / per_draw) if per_draw > 0 else math.inf)
@@ -400,9 +399,9 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
             return result._replace(why=result.why + f"; {n} more draws would pass the budget "
                                    f"of {budget}: stopped")
         drawn += n
-        moved = not extend
+        moving = not extend
         if extend:
-            more = draw(n)  # the same proposal: one importance sample
+            more = draw(q, n)  # the same proposal: one importance sample
             x, log_q, energy = (np.concatenate(pair) for pair in zip((x, log_q, energy), more,
                                                                      strict=True))
             continue
@@ -411,9 +410,9 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
         # 8000 at 0.58 after the move, which stopped the rounds here)
         before = per_draw if result.pareto_k < k_max else 0.0
         mean = result.mean
-        conditional = None  # the moved proposal: the split one at the draws' moments
         cov = result.covariance * 1.2  # a little wider than what the draws say
-        x, log_q, energy = draw(n)
+        q = moved(mean, cov)  # the split one at the draws' moments
+        x, log_q, energy = draw(q, n)
     return result
 
 

@@ -1,8 +1,9 @@
 """The proposals of the importance path (:mod:`granular_hammer.inference.importance`):
 a multivariate Student-t at the Laplace approximation, or the split one whose signed
 scales have heavier tails of their own, each made symmetric under the model's exact
-sign flips. Draws and log densities (up to a constant shared by every draw), in
-NumPy: the potentials of the draws are the compiled part."""
+sign flips (:class:`Symmetrised`). Draws and normalised log densities, in NumPy (the
+potentials of the draws are the compiled part): normalised, so that the draws of
+several proposals pool into one importance sample under their mixture's density."""
 
 from __future__ import annotations
 
@@ -15,15 +16,22 @@ NU = 7.0
 """Degrees of freedom of the Student-t proposal."""
 
 
+def _t_constant(nu: float, dim: int) -> float:
+    """The log normalising constant of a standard Student-t in ``dim`` coordinates."""
+    return (math.lgamma(0.5 * (nu + dim)) - math.lgamma(0.5 * nu)
+            - 0.5 * dim * math.log(nu * math.pi))
+
+
 def _t_kernel(z, nu=NU):
-    """The Student-t's log density in whitened coordinates ``z`` (last axis), up to a
-    constant shared by every draw and flip."""
-    return -0.5 * (nu + z.shape[-1]) * np.log1p(np.sum(z**2, axis=-1) / nu)
+    """The standard Student-t's log density at whitened coordinates ``z`` (last axis)."""
+    d = z.shape[-1]
+    return _t_constant(nu, d) - 0.5 * (nu + d) * np.log1p(np.sum(z**2, axis=-1) / nu)
 
 
 def _student_t_log_density(y, mean, chol_inverse, nu):
-    """Up to a constant shared by every draw and flip."""
-    return _t_kernel((y - mean) @ chol_inverse.T, nu)
+    """The Student-t at ``mean`` with scale ``inv(chol_inverse) inv(chol_inverse)^T``."""
+    return (_t_kernel((y - mean) @ chol_inverse.T, nu)
+            + np.sum(np.log(np.abs(np.diag(chol_inverse)))))
 
 
 def _t_normals(rng: np.random.Generator, n: int, dim: int, nu=NU) -> np.ndarray:
@@ -33,34 +41,50 @@ def _t_normals(rng: np.random.Generator, n: int, dim: int, nu=NU) -> np.ndarray:
     return z * np.sqrt(nu / rng.chisquare(nu, size=n))[:, None]
 
 
-def proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np.ndarray,
-             nu: float = NU):
-    """``n`` draws of the sign-symmetrised Student-t and their log densities (up to a
-    constant): the t at ``mean`` with scale ``covariance``, each symmetry group flipped
-    with probability 1/2, the density the average over the ``2^groups`` flips."""
-    from granular_hammer.inference.sampling import whitening_factor
+class StudentT(NamedTuple):
+    """The multivariate Student-t (:data:`NU`) at ``mean`` with scale ``chol chol^T``."""
 
-    chol = whitening_factor(np.asarray(covariance))
-    chol_inverse = np.linalg.inv(chol)
-    y = mean + _t_normals(rng, n, mean.size, nu) @ chol.T
-    return _symmetrised(rng, y, flips,
-                        lambda v: _student_t_log_density(v, mean, chol_inverse, nu))
+    mean: np.ndarray
+    chol: np.ndarray
+    chol_inverse: np.ndarray
+
+    @classmethod
+    def of(cls, mean, covariance):
+        from granular_hammer.inference.sampling import whitening_factor
+
+        chol = whitening_factor(np.asarray(covariance, dtype=float))
+        return cls(np.asarray(mean, dtype=float), chol, np.linalg.inv(chol))
+
+    def draw(self, rng, n: int) -> np.ndarray:
+        return self.mean + _t_normals(rng, n, self.mean.size) @ self.chol.T
+
+    def log_density(self, y) -> np.ndarray:
+        return _student_t_log_density(y, self.mean, self.chol_inverse, NU)
 
 
-def _symmetrised(rng: np.random.Generator, y, flips: np.ndarray, log_density):
-    """Draws ``y`` of a density, each symmetry group of ``flips`` flipped with
-    probability 1/2, and the log density of the mixture: the average over the
-    ``2^groups`` flips."""
-    if not flips.size:
-        return y, log_density(y)
-    n = y.shape[0]
-    signs = np.prod(np.where(rng.random((n, flips.shape[0], 1)) < 0.5, flips[None], 1.0),
-                    axis=1)
-    y = y * signs
-    combos = np.array([np.prod(np.where(np.array(bits)[:, None], flips, 1.0), axis=0)
-                       for bits in np.ndindex(*(2,) * flips.shape[0])])
-    terms = np.stack([log_density(y * c) for c in combos])
-    return y, np.logaddexp.reduce(terms, axis=0) - math.log(len(combos))
+class Symmetrised(NamedTuple):
+    """A proposal ``base`` (``draw(rng, n)``, ``log_density(y)``) made symmetric under
+    the sign flips ``flips`` (``(groups, dim)`` +-1): each draw's groups flipped with
+    probability 1/2, the density the average of the base's over the ``2^groups``
+    flips (normalised where the base's is: a flip preserves volume)."""
+
+    base: object
+    flips: np.ndarray
+
+    def draw(self, rng, n: int) -> np.ndarray:
+        y = self.base.draw(rng, n)
+        if not self.flips.size:
+            return y
+        chosen = rng.random((n, self.flips.shape[0], 1)) < 0.5
+        return y * np.prod(np.where(chosen, self.flips[None], 1.0), axis=1)
+
+    def log_density(self, y) -> np.ndarray:
+        if not self.flips.size:
+            return self.base.log_density(y)
+        combos = np.array([np.prod(np.where(np.array(bits)[:, None], self.flips, 1.0), axis=0)
+                           for bits in np.ndindex(*(2,) * self.flips.shape[0])])
+        terms = np.stack([self.base.log_density(y * c) for c in combos])
+        return np.logaddexp.reduce(terms, axis=0) - math.log(len(combos))
 
 
 NU_SCALE = 1.5
@@ -102,11 +126,11 @@ class SplitProposal(NamedTuple):
         return self.heavy_sd * rng.standard_t(NU_SCALE, size=(n, self.heavy.size))
 
     def heavy_part(self, y):
-        """The scales' offsets from the mean in ``y`` and their log density (up to a
-        constant)."""
+        """The scales' offsets from the mean in ``y`` and their log density."""
         offset = y[..., self.heavy] - self.mean[self.heavy]
         h = offset / self.heavy_sd
-        return offset, -0.5 * (NU_SCALE + 1.0) * np.sum(np.log1p(h**2 / NU_SCALE), axis=-1)
+        return offset, (self.heavy.size * _t_constant(NU_SCALE, 1) - np.sum(np.log(self.heavy_sd))
+                        - 0.5 * (NU_SCALE + 1.0) * np.sum(np.log1p(h**2 / NU_SCALE), axis=-1))
 
     def assemble(self, h, rest) -> np.ndarray:
         """Draws from the scales' offsets ``h`` and the rest's values."""
@@ -121,17 +145,9 @@ class SplitProposal(NamedTuple):
                              + _t_normals(rng, n, self.rest.size) @ self.chol.T)
 
     def log_density(self, y) -> np.ndarray:
-        """Up to a constant shared by every draw and flip."""
         offset, heavy = self.heavy_part(y)
         centre = self.mean[self.rest] + offset @ self.slope.T
         return heavy + _student_t_log_density(y[..., self.rest], centre, self.chol_inverse, NU)
-
-
-def split_proposal(rng: np.random.Generator, mean, covariance, n: int, flips: np.ndarray,
-                   heavy):
-    """Like :func:`proposal`, with :class:`SplitProposal` for the unflipped density."""
-    q = SplitProposal.of(mean, np.asarray(covariance, dtype=float), heavy)
-    return _symmetrised(rng, q.draw(rng, n), flips, q.log_density)
 
 
 class ConditionalProposal(NamedTuple):
@@ -200,7 +216,6 @@ class ConditionalProposal(NamedTuple):
                           + np.einsum("nij,nj->ni", chol, z))
 
     def log_density(self, y) -> np.ndarray:
-        """Up to a constant shared by every draw and flip."""
         q = self.split
         offset, heavy = q.heavy_part(y)
         shift, chol = self._conditional(offset / q.heavy_sd)
@@ -208,12 +223,6 @@ class ConditionalProposal(NamedTuple):
         z = np.linalg.solve(chol, r[..., None])[..., 0]
         log_det = np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)
         return heavy + _t_kernel(z) - log_det
-
-
-def conditional_proposal(rng: np.random.Generator, q: ConditionalProposal, n: int,
-                         flips: np.ndarray):
-    """Like :func:`proposal`, with :class:`ConditionalProposal` ``q`` unflipped."""
-    return _symmetrised(rng, q.draw(rng, n), flips, q.log_density)
 
 
 CONDITIONAL_LEVELS = (1.0, 2.5, 5.0, 10.0)
@@ -309,5 +318,5 @@ def conditional_laplace(pot, problem, mean, covariance, flips, heavy,
 
 
 __all__ = ["CONDITIONAL_LEVELS", "CONDITIONAL_WIDENING", "NU", "NU_SCALE",
-           "ConditionalProposal", "SplitProposal", "conditional_laplace",
-           "conditional_proposal", "proposal", "split_proposal"]
+           "ConditionalProposal", "SplitProposal", "StudentT", "Symmetrised",
+           "conditional_laplace"]
