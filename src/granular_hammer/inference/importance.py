@@ -345,8 +345,11 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
 
     After a round that fails, the next one either draws more from the same proposal
     (where its k-hat passes and its ESS, grown in proportion to the draws, would reach
-    the target within ``max_proposals``) or moves the proposal to the round's weighted
-    moments with twice the draws. The rounds stop early, for NUTS, where a moved
+    the target within ``max_proposals``: the draws of one proposal pool into one
+    importance sample) or moves the proposal to the round's weighted moments with twice
+    the draws (the draws of earlier proposals are then left out: pooled with the moved
+    one's under the two proposals' mixture they raised k-hat on four clean tubes,
+    ``benchmarks/importance_moves.py``). The rounds stop early, for NUTS, where a moved
     proposal did worse per draw than the one before it, if that one's k-hat passed (on
     the replica the first round had ESS 155 of 4000 draws at k-hat 0.50, the moved ones
     21 of 8000 and 43 of 16000, 20 s for nothing), or where the next round would take
@@ -362,7 +365,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     confined = sites.LAMBDA_OVER_D in pot.layout.names
     k_max = CONFINED_K_MAX if confined else PARETO_K_MAX
 
-    def moved(mean, cov):
+    def split_t(mean, cov):
         base = SplitProposal.of(mean, cov, heavy) if len(heavy) else StudentT.of(mean, cov)
         return Symmetrised(base, flips)
 
@@ -373,10 +376,10 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     if len(heavy) and CONDITIONAL and confined:
         q = Symmetrised(conditional_laplace(pot, problem, mean, cov, flips, heavy), flips)
         # its draws are cheap where it is used (a few short tubes) and its k-hat on 4000
-        # was noisy: 0.57-0.78 at four seeds, each of which then moved it
+        # was noisy: 0.57-0.78 at four seeds, each of which then moved it (and lost it)
         proposals = int(proposals * draw_limits(problem, 1, 1)[0])
     else:
-        q = moved(mean, cov)
+        q = split_t(mean, cov)
     x, log_q, energy = draw(q, proposals)
     drawn = proposals
     moving, before = False, 0.0  # the last round moved the proposal; ESS per draw before
@@ -411,7 +414,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
         before = per_draw if result.pareto_k < k_max else 0.0
         mean = result.mean
         cov = result.covariance * 1.2  # a little wider than what the draws say
-        q = moved(mean, cov)  # the split one at the draws' moments
+        q = split_t(mean, cov)  # the split one at the draws' moments
         x, log_q, energy = draw(q, n)
     return result
 
