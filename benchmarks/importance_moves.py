@@ -43,9 +43,9 @@ from regimes import campaign  # noqa: E402
 import granular_hammer as gh  # noqa: E402
 from granular_hammer.inference import importance as imp  # noqa: E402
 from granular_hammer.inference.fit import InferenceSettings  # noqa: E402
-from granular_hammer.inference.hierarchy import choose_parameterisation, no_pooling  # noqa: E402
+from granular_hammer.inference.mcmc import sampled_problem  # noqa: E402
 from granular_hammer.inference.mode import laplace_start  # noqa: E402
-from granular_hammer.inference.model import Priors, splits_friction  # noqa: E402
+from granular_hammer.inference.model import Priors  # noqa: E402
 from granular_hammer.inference.potential import constrained, potential  # noqa: E402
 from granular_hammer.inference.problem import prepare  # noqa: E402
 from granular_hammer.inference.proposals import SplitProposal, Symmetrised  # noqa: E402
@@ -56,12 +56,7 @@ def setup(data_seed: int, settings: InferenceSettings, priors: Priors):
     """The potential, problem and Laplace start that ``infer`` would use."""
     problem = prepare(campaign(0.0, 0.0, confined=True, seed=data_seed), settings.model,
                       settings.law)
-    centred, separate = no_pooling(problem, settings, priors)
-    split = splits_friction(problem, settings.friction_population)
-    use, _ = choose_parameterisation(centred, settings.hierarchy,
-                                     np.asarray(problem.confined) if split else None)
-    if use == "data-centred":
-        problem = centred
+    problem, separate, _ = sampled_problem(problem, settings, priors)
     pot = potential(model_of(settings, priors, problem), problem)
     return pot, problem, laplace_start(problem, settings, priors, separate)
 

@@ -59,24 +59,7 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
     compiled program (only the first pays for compilation)."""
     from granular_hammer.inference.sampling import SamplerConfig, run_nuts
 
-    notes, separate = (), None
-    if settings.hierarchical:
-        # the model samples the data-centred form exactly when the problem carries
-        # centring constants: set them (or drop them) here, and say which
-        if settings.hierarchy == "classic":
-            problem = replace(problem, centre=None, centre_precision=None,
-                              centre_slope=None, centre_log_ratio=None)
-            use, why = "classic", "requested"
-        elif problem.centre is not None:
-            use, why = "data-centred", "centring constants given"
-        else:
-            centred, separate = no_pooling(problem, settings, priors)
-            split = splits_friction(problem, settings.friction_population)
-            use, why = choose_parameterisation(centred, settings.hierarchy,
-                                               np.asarray(problem.confined) if split else None)
-            if use == "data-centred":
-                problem = centred
-        notes = (f"hierarchy: {use} parameterisation ({why})",)
+    problem, separate, notes = sampled_problem(problem, settings, priors)
     model = model_of(settings, priors, problem)
     pot = potential(model, problem)
     start = laplace_start(problem, settings, priors, separate)
@@ -131,6 +114,31 @@ def run_mcmc(problem: Problem, settings: InferenceSettings, priors: Priors = Pri
              "accept_prob": draws.accept_prob, "potential_energy": draws.potential_energy}
     return Fit(samples, stats, settings.noise, chain_method, seconds,
                draws.warmup_num_steps, settings.include_weight, notes, target_accept, before)
+
+
+def sampled_problem(problem: Problem, settings: InferenceSettings, priors: Priors = Priors()):
+    """``(problem, separate, notes)``: the problem as the sampler sees it, with the
+    hierarchy's centring constants set or dropped (the model samples the data-centred
+    form exactly when the problem carries them), the no-pooling fit's unconstrained
+    values where it was run (the mode search starts there), and the note that says
+    which parameterisation and why."""
+    if not settings.hierarchical:
+        return problem, None, ()
+    separate = None
+    if settings.hierarchy == "classic":
+        problem = replace(problem, centre=None, centre_precision=None,
+                          centre_slope=None, centre_log_ratio=None)
+        use, why = "classic", "requested"
+    elif problem.centre is not None:
+        use, why = "data-centred", "centring constants given"
+    else:
+        centred, separate = no_pooling(problem, settings, priors)
+        split = splits_friction(problem, settings.friction_population)
+        use, why = choose_parameterisation(centred, settings.hierarchy,
+                                           np.asarray(problem.confined) if split else None)
+        if use == "data-centred":
+            problem = centred
+    return problem, separate, (f"hierarchy: {use} parameterisation ({why})",)
 
 
 def uses_importance(settings: InferenceSettings) -> bool:
@@ -262,5 +270,5 @@ def until_converged(pot: Potential, problem: Problem, settings: InferenceSetting
 
 
 __all__ = ["IMPORTANCE_DRAWS", "JUDGED_PER_EXPERIMENT", "Fit", "convergence",
-           "first_auto_draws", "importance_fit", "judged_draws", "run_mcmc", "until_converged",
-           "uses_importance"]
+           "first_auto_draws", "importance_fit", "judged_draws", "run_mcmc", "sampled_problem",
+           "until_converged", "uses_importance"]
