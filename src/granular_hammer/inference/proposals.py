@@ -2,8 +2,9 @@
 a multivariate Student-t at the Laplace approximation, or the split one whose signed
 scales have heavier tails of their own, each made symmetric under the model's exact
 sign flips (:class:`Symmetrised`). Draws and normalised log densities, in NumPy (the
-potentials of the draws are the compiled part): normalised, so that the draws of
-several proposals pool into one importance sample under their mixture's density."""
+potentials of the draws are the compiled part). Normalised, so that two proposals'
+densities compare (``benchmarks/importance_moves.py`` pools two rounds under their
+mixture; the package judges each proposal's draws alone)."""
 
 from __future__ import annotations
 
