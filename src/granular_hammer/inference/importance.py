@@ -72,6 +72,13 @@ MAX_PROPOSALS = 32000
 two cores): a round whose ESS would need more moves the proposal instead."""
 BUDGET = 40000
 """The most draws of all rounds together: a round that would pass it is not drawn."""
+EXTENSION = 2.0
+"""More draws of a proposal whose k-hat passes (only the ESS fell short) may take its
+draws to this many times :data:`MAX_PROPOSALS`, and all rounds' to this many times
+:data:`BUDGET`: those draws are trusted ones, where a move starts afresh. On four clean
+tubes (data set 1 of ``regimes.py``) two of four seeds had stopped at the budget after
+48,000 draws with k-hat 0.46-0.50 and ESS 173-188, and fell back to NUTS (150-220 s
+against 10-60 s; ``benchmarks/importance_tails.py``)."""
 REFERENCE_BLOWS = 1200
 """The campaign size (blows observed) that :data:`MAX_PROPOSALS` and :data:`BUDGET` are
 for: a smaller campaign's draws cost less, and it gets up to :data:`MAX_SCALE` times as
@@ -345,7 +352,7 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
 
     After a round that fails, the next one either draws more from the same proposal
     (where its k-hat passes and its ESS, grown in proportion to the draws, would reach
-    the target within ``max_proposals``: the draws of one proposal pool into one
+    the target within :data:`EXTENSION` x ``max_proposals``: the draws of one proposal pool into one
     importance sample) or moves the proposal to the round's weighted moments with twice
     the draws (the draws of earlier proposals are then left out: pooled with the moved
     one's under the two proposals' mixture they raised k-hat on four clean tubes,
@@ -353,7 +360,8 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
     proposal did worse per draw than the one before it, if that one's k-hat passed (on
     the replica the first round had ESS 155 of 4000 draws at k-hat 0.50, the moved ones
     21 of 8000 and 43 of 16000, 20 s for nothing), or where the next round would take
-    the draws of all rounds past ``budget``."""
+    the draws of all rounds past ``budget`` (:data:`EXTENSION` x ``budget`` where it
+    draws more of a proposal whose k-hat passes)."""
     start = time.perf_counter()
     max_proposals, budget = draw_limits(problem, max_proposals, budget)
     rng = np.random.default_rng(seed)
@@ -393,12 +401,12 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
             return result._replace(why=result.why + "; the moved proposal did worse per "
                                    f"draw ({per_draw:.4f} against {before:.4f}): stopped")
         wanted = (math.ceil(1.25 * ess_target / per_draw) if per_draw > 0 else math.inf)
-        extend = result.pareto_k < k_max and wanted <= max_proposals
+        extend = result.pareto_k < k_max and wanted <= EXTENSION * max_proposals
         # at most three times the draws so far: a small first sample's ESS is noisy
         # (on 12 x 100 with 15 % scatter: 85 of 4000, then 900 of 23431)
         n = (min(wanted, 3 * x.shape[0]) - x.shape[0] if extend
              else proposals * 2 ** round_)
-        if drawn + n > budget:
+        if drawn + n > (EXTENSION * budget if extend else budget):
             return result._replace(why=result.why + f"; {n} more draws would pass the budget "
                                    f"of {budget}: stopped")
         drawn += n
@@ -425,7 +433,7 @@ def resample(result: ImportanceResult, chains: int, draws: int, seed: int) -> np
     return rng.choice(result.x.shape[0], size=(chains, draws), p=result.weights)
 
 
-__all__ = ["BLOCK", "BUDGET", "CONDITIONAL", "CONFINED_K_MAX", "MAX_PROPOSALS",
+__all__ = ["BLOCK", "BUDGET", "CONDITIONAL", "CONFINED_K_MAX", "EXTENSION", "MAX_PROPOSALS",
            "MAX_SCALE", "PARETO_K_MAX", "PROPOSALS", "REFERENCE_BLOWS", "ROUNDS",
            "SLICE_POINTS", "SLICE_REACH", "ImportanceResult", "draw_limits", "fold",
            "importance_sample", "judged_ess", "potential_energies", "resample",
