@@ -150,10 +150,9 @@ def main() -> None:
                 print(pd.DataFrame(rows[-1:]).to_string(index=False, header=len(rows) == 1,
                                                         float_format="%.4g"), flush=True)
     use_tails("t7")
-    frame = pd.DataFrame(rows)
-    if args.out is not None:
+    if args.out is not None:  # one row per fit
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        frame.to_csv(args.out, index=False)
+        pd.DataFrame(rows).to_csv(args.out, index=False)
 
 
 if __name__ == "__main__":
