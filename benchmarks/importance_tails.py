@@ -41,6 +41,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).parent))  # the moves benchmark's set-up
 
+from importance_k_rule import ROUND  # noqa: E402
 from importance_moves import k_z, setup  # noqa: E402
 
 import granular_hammer as gh  # noqa: E402
@@ -95,10 +96,9 @@ class Rounds(logging.Handler):
         self.rounds = []
 
     def emit(self, record):
-        message = record.getMessage()
-        if "importance round" in message:
-            draws = message.split(": ")[1].split(" draws")[0]
-            self.rounds.append(f"{draws}@{message.split('k-hat ')[1].split(',')[0]}")
+        found = ROUND.search(record.getMessage())
+        if found:
+            self.rounds.append(f"{found[2]}@{found[3]}")
 
 
 def replica_setup(settings: InferenceSettings, priors: Priors):

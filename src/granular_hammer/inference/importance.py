@@ -77,8 +77,8 @@ EXTENSION = 2.0
 draws to this many times :data:`MAX_PROPOSALS`, and all rounds' to this many times
 :data:`BUDGET`: those draws are trusted ones, where a move starts afresh. On four clean
 tubes (data set 1 of ``regimes.py``) two of four seeds had stopped at the budget after
-48,000 draws with k-hat 0.46-0.50 and ESS 173-188, and fell back to NUTS (150-220 s
-against 10-60 s; ``benchmarks/importance_tails.py``)."""
+48,000 draws with k-hat 0.49-0.50 and ESS 173-188, and fell back to NUTS (150-220 s;
+``benchmarks/importance_tails.py``, ``importance_k_rule.py``)."""
 REFERENCE_BLOWS = 1200
 """The campaign size (blows observed) that :data:`MAX_PROPOSALS` and :data:`BUDGET` are
 for: a smaller campaign's draws cost less, and it gets up to :data:`MAX_SCALE` times as
@@ -352,16 +352,16 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
 
     After a round that fails, the next one either draws more from the same proposal
     (where its k-hat passes and its ESS, grown in proportion to the draws, would reach
-    the target within :data:`EXTENSION` x ``max_proposals``: the draws of one proposal pool into one
-    importance sample) or moves the proposal to the round's weighted moments with twice
-    the draws (the draws of earlier proposals are then left out: pooled with the moved
-    one's under the two proposals' mixture they raised k-hat on four clean tubes,
-    ``benchmarks/importance_moves.py``). The rounds stop early, for NUTS, where a moved
-    proposal did worse per draw than the one before it, if that one's k-hat passed (on
-    the replica the first round had ESS 155 of 4000 draws at k-hat 0.50, the moved ones
-    21 of 8000 and 43 of 16000, 20 s for nothing), or where the next round would take
-    the draws of all rounds past ``budget`` (:data:`EXTENSION` x ``budget`` where it
-    draws more of a proposal whose k-hat passes)."""
+    the target within :data:`EXTENSION` x ``max_proposals``: the draws of one proposal
+    pool into one importance sample) or moves the proposal to the round's weighted
+    moments with twice the draws (the draws of earlier proposals are then left out:
+    pooled with the moved one's under the two proposals' mixture they raised k-hat on
+    four clean tubes, ``benchmarks/importance_moves.py``). The rounds stop early, for
+    NUTS, where a moved proposal did worse per draw than the one before it, if that
+    one's k-hat passed (on the replica the first round had ESS 155 of 4000 draws at
+    k-hat 0.50, the moved ones 21 of 8000 and 43 of 16000, 20 s for nothing), or where
+    the next round would take the draws of all rounds past ``budget`` (:data:`EXTENSION`
+    x ``budget`` where it draws more of a proposal whose k-hat passes)."""
     start = time.perf_counter()
     max_proposals, budget = draw_limits(problem, max_proposals, budget)
     rng = np.random.default_rng(seed)
@@ -406,9 +406,10 @@ def importance_sample(pot: Potential, problem: Problem, mode, covariance, seed: 
         # (on 12 x 100 with 15 % scatter: 85 of 4000, then 900 of 23431)
         n = (min(wanted, 3 * x.shape[0]) - x.shape[0] if extend
              else proposals * 2 ** round_)
-        if drawn + n > (EXTENSION * budget if extend else budget):
+        limit = EXTENSION * budget if extend else budget
+        if drawn + n > limit:
             return result._replace(why=result.why + f"; {n} more draws would pass the budget "
-                                   f"of {budget}: stopped")
+                                   f"of {limit:.0f}: stopped")
         drawn += n
         moving = not extend
         if extend:
