@@ -12,6 +12,7 @@ import pytest
 from granular_hammer.dem import convergence
 
 RHO, D = 1500.0, 0.016
+M_I, M_H, H = 0.010, 0.020, 0.06  # impactor, hammer [kg], drop height [m]
 
 
 def _folder(root, name, k_n, depths, deepest, force, resettled=True):
@@ -27,8 +28,9 @@ def _folder(root, name, k_n, depths, deepest, force, resettled=True):
              "settings": {"material": {"normal_stiffness_n_m": k_n}, "relaxation_time_s": 0.0},
              "bed_info": {"resettled_from": {"bed": "x"}} if resettled else {}}
     (state_dir / "state.json").write_text(json.dumps(state))
-    pd.DataFrame([{"experiment_id": "s", "impactor_diameter_m": D,
-                   "bulk_density_kg_m3": RHO}]).to_csv(folder / "experiments.csv", index=False)
+    pd.DataFrame([{"experiment_id": "s", "impactor_diameter_m": D, "bulk_density_kg_m3": RHO,
+                   "impactor_mass_kg": M_I, "hammer_mass_kg": M_H, "drop_height_m": H}]
+                 ).to_csv(folder / "experiments.csv", index=False)
     return folder
 
 
@@ -38,7 +40,7 @@ def _series(gain, n=6, rebound=2e-4):
 
 
 def test_table_reads_gains_rebound_and_force_based_kz_as_computed_by_hand(tmp_path):
-    z, deep = _series(0.010)
+    z, deep = _series(0.010, rebound=2e-3)  # every late blow bounces: force reading
     force = [0.5] * 6
     soft = _folder(tmp_path, "soft", 12000.0, z, deep, force, resettled=False)
     z2, deep2 = _series(0.011, n=8)
@@ -52,15 +54,40 @@ def test_table_reads_gains_rebound_and_force_based_kz_as_computed_by_hand(tmp_pa
     # late blows: the last third (blows 5-6 of 6): rebound 0.2 mm, set from the depths
     sets = np.diff(z)[-2:]
     assert row.loc["soft", "median_set_m"] == pytest.approx(np.median(sets), rel=1e-12)
-    assert row.loc["soft", "median_rebound_m"] == pytest.approx(2e-4, rel=1e-9)
+    assert row.loc["soft", "median_rebound_m"] == pytest.approx(2e-3, rel=1e-9)
     assert row.loc["soft", "median_rebound_over_set"] == pytest.approx(
-        np.median(2e-4 / sets), rel=1e-9)
+        np.median(2e-3 / sets), rel=1e-9)
     k_z = 0.5 / (RHO * 9.81 * D * np.asarray(deep[-2:]) ** 2)
     assert row.loc["soft", "median_k_z_force"] == pytest.approx(np.median(k_z), rel=1e-12)
+    assert row.loc["soft", "force_blows"] == 2 and row.loc["soft", "energy_blows"] == 0
+    assert math.isnan(row.loc["soft", "median_k_z_energy"])
     assert row.loc["soft", "max_rest_shift_m"] == pytest.approx(3e-6)
     assert not row.loc["soft", "resettled"] and row.loc["stiff", "resettled"]
     assert row.loc["stiff", "wall_s_per_blow"] == pytest.approx(40.0)
     assert "| `soft` | 12000 | 6 | 10.00 |" in convergence.study_markdown(table)
+
+
+def test_a_blow_that_does_not_bounce_is_read_by_its_energy_not_its_resting_force(tmp_path):
+    """Without rebound the deepest point is the rest, where the grains hold only the
+    impactor's weight: the force there is no resistance, the energy balance is."""
+    z, deep = _series(0.010, n=9, rebound=1e-5)  # rebound far below the sets
+    weight = (M_I + M_H) * 9.81
+    plastic = _folder(tmp_path, "plastic", 1536000.0, z, deep, [weight] * 9)
+    row = convergence.study_table([plastic]).iloc[0]
+    assert row["force_blows"] == 0 and math.isnan(row["median_k_z_force"])
+    # by hand: the blow's energy, hammer and impactor sharing its momentum, plus the
+    # weight's work over the set, against the integral of rho g d z^2 over the set
+    v_i = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)
+    depths = np.asarray(z)
+    expected = []
+    for k in (6, 7, 8):  # the late third of 9 blows
+        dz = depths[k] - depths[k - 1]
+        energy = 0.5 * (M_I + M_H) * v_i**2 + (M_I + M_H) * 9.81 * dz
+        integral = RHO * 9.81 * D * (depths[k] ** 3 - depths[k - 1] ** 3) / 3
+        expected.append(energy / integral)
+    assert row["energy_blows"] == 3
+    assert row["median_k_z_energy"] == pytest.approx(np.median(expected), rel=1e-12)
+    assert "| - | " in convergence.study_markdown(convergence.study_table([plastic]))
 
 
 def test_verdict_applies_the_five_percent_rule_against_the_control(tmp_path):

@@ -6,12 +6,23 @@ reports what a reviewer asks of each stiffness:
 
 - the depth against blow (``depths_m``, and ``gain_m``: the depth gained over the
   blows that every folder of the study has run, the *common* blows);
-- the late-blow median rebound/set (:mod:`granular_hammer.dem.measures`);
-- the force-based resistance: at the deepest point of a blow the impactor is still,
-  so the inertial drag ``K_v rho d^2 v^2`` vanishes and the grains' force there is the
-  quasi-static friction, read as ``K_z = F / (rho g d z^2)`` (``F`` =
-  ``force_at_deepest_n``, ``z`` the deepest tip depth, ``rho`` the bed's bulk
-  density, ``d`` the impactor's diameter); its late-blow median;
+- the late-blow median rebound/set (:mod:`granular_hammer.dem.measures`), the late
+  blows being the last third of the common blows, so that every folder is read over
+  the same blows;
+- the resistance, read per late blow by the one reading that blow allows, normalised
+  as the paper's friction ``K_z = F / (rho g d z^2)`` (``rho`` the bed's bulk density,
+  ``d`` the impactor's diameter), and the late-blow median of each with its count:
+
+  - *force* where the blow bounced (rebound above its set, :data:`ELASTIC_ABOVE`): at
+    the deepest point the impactor turns round, still, so the inertial drag
+    ``K_v rho d^2 v^2`` vanishes and ``F`` is the grains' force there
+    (``force_at_deepest_n``), ``z`` the deepest tip depth;
+  - *energy* where it did not (rebound at most the set): the deepest point is then
+    where the impactor came to rest, with only its weight left on the grains, so the
+    force there says nothing of the resistance; but the energy balance holds, all of
+    the impactor's loss ``E = m v_i^2 / 2 + m g dz`` spent along the set against the
+    grains: ``K_z = 3 E / (rho g d (z_N^3 - z_(N-1)^3))`` (an upper bound where the
+    drag takes a share, :func:`granular_hammer.analysis.resistance_per_blow`);
 - the energy check of the force trace, the rest rule's check (``rest_shift_m``), and
   the cost: wall-clock and simulated seconds per blow.
 
@@ -36,7 +47,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from granular_hammer.dem.measures import blow_table, late_blows, markdown_table, read_states
+from granular_hammer.dem.measures import (
+    ELASTIC_ABOVE,
+    blow_table,
+    late_blows,
+    markdown_table,
+    read_states,
+)
 
 TOLERANCE = 0.05
 """Converged: the two stiffest folders' gains over the common blows differ by at most
@@ -82,13 +99,10 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
     for r in read:
         state, row = r["state"], r["experiment"]
         table = blow_table({r["series"]: state})
-        late = late_blows(table)
+        late = late_blows(table[table["blow"] <= n])  # the same blows in every folder
         z0 = float(state["surface_m"]) - float(state["tip0_z_m"])
         depths = np.asarray(state["depths_m"], float)
-        deepest = late["deepest_m"].to_numpy(float)
-        force = late["force_at_deepest_n"].to_numpy(float)
-        k_z = force / (row["bulk_density_kg_m3"] * GRAVITY * row["impactor_diameter_m"]
-                       * deepest**2)
+        k_z_force, k_z_energy = late_resistance(late, row)
         shifts = [abs(s) for s in state.get("rest_shift_m", []) if s is not None]
         rows.append({
             "folder": r["folder"].name,
@@ -102,8 +116,10 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
             "median_set_m": float(np.median(late["set_m"])),
             "median_rebound_m": float(np.median(late["rebound_m"])),
             "median_rebound_over_set": float(np.median(late["rebound_over_set"])),
-            "median_k_z_force": float(np.nanmedian(k_z)) if np.isfinite(k_z).any()
-            else math.nan,
+            "median_k_z_force": _median(k_z_force),
+            "force_blows": int(np.isfinite(k_z_force).sum()),
+            "median_k_z_energy": _median(k_z_energy),
+            "energy_blows": int(np.isfinite(k_z_energy).sum()),
             "energy_check_min": float(np.nanmin(state["energy_check"]))
             if state.get("energy_check") else math.nan,
             "max_rest_shift_m": max(shifts) if shifts else math.nan,
@@ -112,6 +128,32 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
         })
     return pd.DataFrame(rows).sort_values(["normal_stiffness_n_m", "resettled"],
                                           ignore_index=True)
+
+
+def late_resistance(late: pd.DataFrame, experiment: pd.Series) -> tuple[np.ndarray, np.ndarray]:
+    """K_z per late blow (rows of :func:`~granular_hammer.dem.measures.blow_table`) read
+    from the force at the deepest point where the blow bounced, and from the energy
+    balance where it did not (see the module's docstring); NaN where that reading does
+    not apply. ``experiment``: the series' row of ``experiments.csv``."""
+    scale = (experiment["bulk_density_kg_m3"] * GRAVITY * experiment["impactor_diameter_m"])
+    ratio = late["rebound_over_set"].to_numpy(float)
+    set_m = late["set_m"].to_numpy(float)
+    depth = late["depth_m"].to_numpy(float)
+    deepest = late["deepest_m"].to_numpy(float)
+    bounced = ratio > ELASTIC_ABOVE
+    force = late["force_at_deepest_n"].to_numpy(float)
+    k_z_force = np.where(bounced, force / (scale * deepest**2), math.nan)
+    mass = experiment["impactor_mass_kg"] + experiment["hammer_mass_kg"]
+    v_i = math.sqrt(2 * GRAVITY * experiment["drop_height_m"]) * experiment["hammer_mass_kg"] / mass
+    energy = 0.5 * mass * v_i**2 + mass * GRAVITY * set_m
+    plastic = ~bounced & (set_m > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k_z_energy = 3 * energy / (scale * (depth**3 - (depth - set_m) ** 3))
+    return k_z_force, np.where(plastic, k_z_energy, math.nan)
+
+
+def _median(values: np.ndarray) -> float:
+    return float(np.nanmedian(values)) if np.isfinite(values).any() else math.nan
 
 
 EARLY_STOP_TOLERANCE_M = 2e-5
@@ -327,20 +369,26 @@ def study_markdown(table: pd.DataFrame) -> str:
     """:func:`study_table` as the markdown table of the docs and the issue."""
     lines = ["| folder | k_n (N/m) | blows | gain over blows 1-{n} (mm) | late blows | "
              "median set (mm) | median rebound (mm) | median rebound/set | "
-             "force-based K_z | energy check | max rest shift (um) | wall s / blow | "
+             "K_z from the force (blows) | K_z from the energy (blows) | energy check | "
+             "max rest shift (um) | wall s / blow | "
              "simulated ms / blow |".format(n=int(table["common_blows"].iloc[0])),
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table.itertuples(index=False):
         lines.append(
             f"| `{r.folder}` | {r.normal_stiffness_n_m:.0f} | {r.blows} | {1e3 * r.gain_m:.2f} | "
             f"{r.late_blows} | {1e3 * r.median_set_m:.3f} | {1e3 * r.median_rebound_m:.3f} | "
-            f"{r.median_rebound_over_set:.2f} | {r.median_k_z_force:.2f} | "
+            f"{r.median_rebound_over_set:.2f} | {_reading(r.median_k_z_force, r.force_blows)} | "
+            f"{_reading(r.median_k_z_energy, r.energy_blows)} | "
             f"{r.energy_check_min:.4f} | {1e6 * r.max_rest_shift_m:.1f} | "
             f"{r.wall_s_per_blow:.0f} | {1e3 * r.simulated_s_per_blow:.1f} |")
     return "\n".join(lines)
 
 
+def _reading(value: float, blows: int) -> str:
+    return f"{value:.1f} ({blows})" if blows else "-"
+
+
 __all__ = ["EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE", "common_blows",
-           "depth_table", "early_stop_markdown", "early_stop_table", "pair_check",
-           "pair_check_markdown", "read_folder", "study_markdown", "study_table", "verdict",
-           "verdict_markdown"]
+           "depth_table", "early_stop_markdown", "early_stop_table", "late_resistance",
+           "pair_check", "pair_check_markdown", "read_folder", "study_markdown", "study_table",
+           "verdict", "verdict_markdown"]
