@@ -15,7 +15,7 @@ RHO, D = 1500.0, 0.016
 M_I, M_H, H = 0.010, 0.020, 0.06  # impactor, hammer [kg], drop height [m]
 
 
-def _folder(root, name, k_n, depths, deepest, force, resettled=True):
+def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=None):
     """A campaign folder of one series, as the runner writes it (only what is read)."""
     folder = root / name
     state_dir = folder / "state" / "s"
@@ -27,6 +27,8 @@ def _folder(root, name, k_n, depths, deepest, force, resettled=True):
              "wall_clock_s": [10.0 * k_n / 12000] * n, "blow_seconds": [0.05] * n,
              "settings": {"material": {"normal_stiffness_n_m": k_n}, "relaxation_time_s": 0.0},
              "bed_info": {"resettled_from": {"bed": "x"}} if resettled else {}}
+    if after_stop is not None:
+        state["depth_after_stop_m"] = after_stop
     (state_dir / "state.json").write_text(json.dumps(state))
     pd.DataFrame([{"experiment_id": "s", "impactor_diameter_m": D, "bulk_density_kg_m3": RHO,
                    "impactor_mass_kg": M_I, "hammer_mass_kg": M_H, "drop_height_m": H}]
@@ -72,9 +74,14 @@ def test_a_blow_that_does_not_bounce_is_read_by_its_energy_not_its_resting_force
     impactor's weight: the force there is no resistance, the energy balance is."""
     z, deep = _series(0.010, n=9, rebound=1e-5)  # rebound far below the sets
     weight = (M_I + M_H) * 9.81
-    plastic = _folder(tmp_path, "plastic", 1536000.0, z, deep, [weight] * 9)
+    # and after the first stop the tip was at most 1 um above its rest
+    after = [{"2.5 ms": depth - 1e-6, "5 ms": depth} for depth in z]
+    plastic = _folder(tmp_path, "plastic", 1536000.0, z, deep, [weight] * 9, after_stop=after)
     row = convergence.study_table([plastic]).iloc[0]
     assert row["force_blows"] == 0 and math.isnan(row["median_k_z_force"])
+    # without that record the energy balance cannot be shown to apply: no reading
+    unknown = _folder(tmp_path, "unknown", 1536000.0, z, deep, [weight] * 9)
+    assert convergence.study_table([unknown]).iloc[0]["unread_blows"] == 3
     # by hand: the blow's energy, hammer and impactor sharing its momentum, plus the
     # weight's work over the set, against the integral of rho g d z^2 over the set
     v_i = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)
@@ -88,6 +95,27 @@ def test_a_blow_that_does_not_bounce_is_read_by_its_energy_not_its_resting_force
     assert row["energy_blows"] == 3
     assert row["median_k_z_energy"] == pytest.approx(np.median(expected), rel=1e-12)
     assert "| - | " in convergence.study_markdown(convergence.study_table([plastic]))
+
+
+def test_a_blow_that_rose_after_its_first_stop_by_more_than_its_set_is_not_read(tmp_path):
+    """Resting at its deepest point does not make a blow plastic: where the tip was
+    above its rest after the first stop by more than the set (it rose and fell back),
+    neither the force at rest nor the energy balance reads its resistance."""
+    z, deep = _series(0.010, n=9, rebound=0.0)
+    sets = np.diff(np.r_[0.024, z])
+    # blows 7 and 9: 2 sets above the rest 2.5 ms after the first stop; blow 8: half a set
+    after = [None] * 6 + [{"2.5 ms": z[6] - 2 * sets[6], "5 ms": z[6]},
+                          {"2.5 ms": z[7] - 0.5 * sets[7], "5 ms": None},
+                          {"2.5 ms": z[8] - 2 * sets[8]}]
+    folder = _folder(tmp_path, "rises", 1536000.0, z, deep, [0.3] * 9, after_stop=after)
+    row = convergence.study_table([folder]).iloc[0]
+    assert (row["force_blows"], row["energy_blows"], row["unread_blows"]) == (0, 1, 2)
+    assert row["median_rise_after_stop_m"] == pytest.approx(
+        np.median([2 * sets[6], 0.5 * sets[7], 2 * sets[8]]), rel=1e-9)
+    v_i = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)
+    energy = 0.5 * (M_I + M_H) * v_i**2 + (M_I + M_H) * 9.81 * sets[7]
+    expected = energy / (RHO * 9.81 * D * (z[7] ** 3 - z[6] ** 3) / 3)
+    assert row["median_k_z_energy"] == pytest.approx(expected, rel=1e-12)
 
 
 def test_verdict_applies_the_five_percent_rule_against_the_control(tmp_path):

@@ -17,12 +17,19 @@ reports what a reviewer asks of each stiffness:
     the deepest point the impactor turns round, still, so the inertial drag
     ``K_v rho d^2 v^2`` vanishes and ``F`` is the grains' force there
     (``force_at_deepest_n``), ``z`` the deepest tip depth;
-  - *energy* where it did not (rebound at most the set): the deepest point is then
-    where the impactor came to rest, with only its weight left on the grains, so the
-    force there says nothing of the resistance; but the energy balance holds, all of
-    the impactor's loss ``E = m v_i^2 / 2 + m g dz`` spent along the set against the
-    grains: ``K_z = 3 E / (rho g d (z_N^3 - z_(N-1)^3))`` (an upper bound where the
-    drag takes a share, :func:`granular_hammer.analysis.resistance_per_blow`);
+  - *energy* where the tip moved by at most the set after its first stop (neither its
+    rebound nor its rise after the first stop, ``rise_after_stop_m``, above the set;
+    a blow run before the rise was recorded cannot show that, and is not read so):
+    the deepest point is then where the impactor came to rest, with only its weight
+    left on the grains, so the force there says nothing of the resistance; but the
+    energy balance holds, all of the impactor's loss ``E = m v_i^2 / 2 + m g dz``
+    spent along the set against the grains: ``K_z = 3 E / (rho g d (z_N^3 -
+    z_(N-1)^3))`` (an upper bound where the drag and the bed's collisions take a
+    share, :func:`granular_hammer.analysis.resistance_per_blow`);
+  - *neither* where the tip rested at its deepest point but had been above it after
+    its first stop by more than the set (it rose off the bed and fell back, or sank
+    on after stopping): the force at rest is the weight and the energy was not all
+    spent along one plastic advance; no reading (counted in ``unread_blows``);
 - the energy check of the force trace, the rest rule's check (``rest_shift_m``), and
   the cost: wall-clock and simulated seconds per blow.
 
@@ -120,6 +127,8 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
             "force_blows": int(np.isfinite(k_z_force).sum()),
             "median_k_z_energy": _median(k_z_energy),
             "energy_blows": int(np.isfinite(k_z_energy).sum()),
+            "unread_blows": int(np.sum(~np.isfinite(k_z_force) & ~np.isfinite(k_z_energy))),
+            "median_rise_after_stop_m": _median(late["rise_after_stop_m"].to_numpy(float)),
             "energy_check_min": float(np.nanmin(state["energy_check"]))
             if state.get("energy_check") else math.nan,
             "max_rest_shift_m": max(shifts) if shifts else math.nan,
@@ -133,8 +142,9 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
 def late_resistance(late: pd.DataFrame, experiment: pd.Series) -> tuple[np.ndarray, np.ndarray]:
     """K_z per late blow (rows of :func:`~granular_hammer.dem.measures.blow_table`) read
     from the force at the deepest point where the blow bounced, and from the energy
-    balance where it did not (see the module's docstring); NaN where that reading does
-    not apply. ``experiment``: the series' row of ``experiments.csv``."""
+    balance where the tip moved by at most the set after its first stop (see the
+    module's docstring); NaN where that reading does not apply (both NaN: no reading).
+    ``experiment``: the series' row of ``experiments.csv``."""
     scale = (experiment["bulk_density_kg_m3"] * GRAVITY * experiment["impactor_diameter_m"])
     ratio = late["rebound_over_set"].to_numpy(float)
     set_m = late["set_m"].to_numpy(float)
@@ -146,7 +156,11 @@ def late_resistance(late: pd.DataFrame, experiment: pd.Series) -> tuple[np.ndarr
     mass = experiment["impactor_mass_kg"] + experiment["hammer_mass_kg"]
     v_i = math.sqrt(2 * GRAVITY * experiment["drop_height_m"]) * experiment["hammer_mass_kg"] / mass
     energy = 0.5 * mass * v_i**2 + mass * GRAVITY * set_m
-    plastic = ~bounced & (set_m > 0)
+    rebound = late["rebound_m"].to_numpy(float)
+    rise = late["rise_after_stop_m"].to_numpy(float) if "rise_after_stop_m" in late else (
+        np.full(len(late), math.nan))
+    # a blow run before the rise was recorded cannot show it moved less than its set
+    plastic = ~bounced & (set_m > 0) & (rebound <= set_m) & (rise <= set_m)
     with np.errstate(divide="ignore", invalid="ignore"):
         k_z_energy = 3 * energy / (scale * (depth**3 - (depth - set_m) ** 3))
     return k_z_force, np.where(plastic, k_z_energy, math.nan)
@@ -369,16 +383,19 @@ def study_markdown(table: pd.DataFrame) -> str:
     """:func:`study_table` as the markdown table of the docs and the issue."""
     lines = ["| folder | k_n (N/m) | blows | gain over blows 1-{n} (mm) | late blows | "
              "median set (mm) | median rebound (mm) | median rebound/set | "
-             "K_z from the force (blows) | K_z from the energy (blows) | energy check | "
+             "median rise after the first stop (mm) | "
+             "K_z from the force (blows) | K_z from the energy (blows) | no reading | "
+             "energy check | "
              "max rest shift (um) | wall s / blow | "
              "simulated ms / blow |".format(n=int(table["common_blows"].iloc[0])),
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table.itertuples(index=False):
         lines.append(
             f"| `{r.folder}` | {r.normal_stiffness_n_m:.0f} | {r.blows} | {1e3 * r.gain_m:.2f} | "
             f"{r.late_blows} | {1e3 * r.median_set_m:.3f} | {1e3 * r.median_rebound_m:.3f} | "
-            f"{r.median_rebound_over_set:.2f} | {_reading(r.median_k_z_force, r.force_blows)} | "
-            f"{_reading(r.median_k_z_energy, r.energy_blows)} | "
+            f"{r.median_rebound_over_set:.2f} | {_mm(r.median_rise_after_stop_m)} | "
+            f"{_reading(r.median_k_z_force, r.force_blows)} | "
+            f"{_reading(r.median_k_z_energy, r.energy_blows)} | {r.unread_blows} | "
             f"{r.energy_check_min:.4f} | {1e6 * r.max_rest_shift_m:.1f} | "
             f"{r.wall_s_per_blow:.0f} | {1e3 * r.simulated_s_per_blow:.1f} |")
     return "\n".join(lines)
@@ -386,6 +403,10 @@ def study_markdown(table: pd.DataFrame) -> str:
 
 def _reading(value: float, blows: int) -> str:
     return f"{value:.1f} ({blows})" if blows else "-"
+
+
+def _mm(value: float) -> str:
+    return f"{1e3 * value:.3f}" if math.isfinite(value) else "-"
 
 
 __all__ = ["EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE", "common_blows",

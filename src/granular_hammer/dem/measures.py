@@ -41,7 +41,8 @@ FORCE_FIELDS = ("peak_force_n", "force_at_deepest_n", "impulse_loading_n_s", "wo
 def blow_table(states: dict[str, dict], depths: dict[str, np.ndarray] | None = None
                ) -> pd.DataFrame:
     """One row per blow of every series: rest depth, set, deepest point, rebound,
-    rebound/set, penetration time and, where recorded, the force measurement.
+    rebound/set, penetration time, the rise after the first stop (where recorded:
+    :func:`_rise_after_stop`) and, where recorded, the force measurement.
 
     ``states`` maps a series id to its state (``state/<id>/state.json``) or to its
     entry in ``provenance.json`` (which leaves out ``depths_m``; give the depths
@@ -65,6 +66,7 @@ def blow_table(states: dict[str, dict], depths: dict[str, np.ndarray] | None = N
                    "deepest_m": deepest[k] if len(deepest) else math.nan,
                    "penetration_s": penetration[k] if k < len(penetration) else math.nan}
             row["rebound_m"] = row["deepest_m"] - z[k]
+            row["rise_after_stop_m"] = _rise_after_stop(state, k, z[k])
             row["rebound_over_set"] = (row["rebound_m"] / row["set_m"] if row["set_m"] > 0
                                        else math.inf)
             for name in FORCE_FIELDS:
@@ -76,6 +78,18 @@ def blow_table(states: dict[str, dict], depths: dict[str, np.ndarray] | None = N
                 row["heave_m"] = math.nan
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _rise_after_stop(state: dict, k: int, rest: float) -> float:
+    """How far above its rest depth the tip was after blow ``k``'s first stop, the most
+    over the lags that ``depth_after_stop_m`` recorded (NaN where none): the motion
+    after the first stop that ``rebound_m`` cannot see where the tip came back down to
+    rest at its deepest point (it rose off the bed and fell back, or sank on after
+    stopping)."""
+    records = state.get("depth_after_stop_m") or []
+    record = records[k] if k < len(records) else None
+    depths = [v for v in (record or {}).values() if v is not None]
+    return float(rest - min(depths)) if depths else math.nan
 
 
 def late_blows(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
