@@ -39,6 +39,23 @@ def test_a_blow_that_sets_nothing_has_an_infinite_ratio_and_a_plastic_series_is_
     assert not measures.rebound_summary(plastic)["elastic_dominated"].iloc[0]
 
 
+def test_a_tip_that_rose_after_its_first_stop_and_came_back_down_is_not_plastic():
+    """Resting at its deepest point (no rebound) with the tip 2 mm above its rest after
+    the first stop, against sets of 0.5-5 mm: the rise, not the rebound, judges it."""
+    depths = [0.025, 0.027, 0.0275]
+    state = _state(depths, depths)  # rebound 0
+    state["depth_after_stop_m"] = [{"2.5 ms": z - 0.002, "40 ms": None} for z in depths]
+    table = measures.blow_table({"s": state})
+    np.testing.assert_allclose(table["rise_after_stop_m"], [0.002] * 3, rtol=1e-9)
+    row = measures.rebound_summary(table).iloc[0]  # blow 3: set 0.5 mm
+    assert row.median_rebound_over_set == 0.0
+    assert row.median_motion_over_set == pytest.approx(4.0) and row.elastic_dominated
+    # without the record the rebound alone judges (and finds nothing)
+    del state["depth_after_stop_m"]
+    row = measures.rebound_summary(measures.blow_table({"s": state})).iloc[0]
+    assert math.isnan(row.median_motion_over_set) and not row.elastic_dominated
+
+
 def test_provenance_and_states_give_the_same_summary_and_the_readme_shows_it():
     """The shipped campaign's rebound table, as the README prints it, is what the
     package computes from the campaign's states; provenance.json + impacts.csv (what

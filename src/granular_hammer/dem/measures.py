@@ -104,12 +104,25 @@ def late_blows(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataF
 def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
     """Per series, over its late blows (:func:`late_blows`): how many, the median
     set and rebound [m], the median rebound/set, the share of blows whose rebound
-    exceeds the set, the median penetration time, and whether the series is
-    elastic-dominated (median rebound/set above :data:`ELASTIC_ABOVE`). Rows in
-    the order of the series ids."""
+    exceeds the set, the median penetration time, the median rise after the first stop
+    and the median of the larger of rebound and rise over the set (``motion_over_set``,
+    where every late blow recorded its rise, else NaN), and whether the series is
+    elastic-dominated: that median above :data:`ELASTIC_ABOVE` where it is known, else
+    the median rebound/set (a tip that rose off the bed and came back down to rest at
+    its deepest point has no rebound, but its blow was not plastic). Rows in the order
+    of the series ids."""
     rows = []
     for series, group in late_blows(table, fraction).groupby("experiment_id", sort=False):
         ratio = group["rebound_over_set"].to_numpy(float)
+        rise = (group["rise_after_stop_m"].to_numpy(float) if "rise_after_stop_m" in group
+                else np.full(len(group), math.nan))
+        set_m = group["set_m"].to_numpy(float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            motion = np.where(set_m > 0, np.fmax(group["rebound_m"].to_numpy(float), rise)
+                              / set_m, math.inf)
+        motion_ratio = (float(np.median(motion)) if np.isfinite(rise).all() and len(rise)
+                        else math.nan)
+        judged = motion_ratio if math.isfinite(motion_ratio) else float(np.median(ratio))
         rows.append({"experiment_id": series, "blows": f"{int(group['blow'].min())}-"
                                                        f"{int(group['blow'].max())}",
                      "median_set_m": float(np.median(group["set_m"])),
@@ -118,7 +131,10 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
                      "share_rebound_above_set": float(np.mean(ratio > 1.0)),
                      "median_penetration_s": float(np.nanmedian(group["penetration_s"]))
                      if np.isfinite(group["penetration_s"]).any() else math.nan,
-                     "elastic_dominated": bool(np.median(ratio) > ELASTIC_ABOVE)})
+                     "median_rise_after_stop_m": float(np.nanmedian(rise))
+                     if np.isfinite(rise).any() else math.nan,
+                     "median_motion_over_set": motion_ratio,
+                     "elastic_dominated": bool(judged > ELASTIC_ABOVE)})
     frame = pd.DataFrame(rows)
     return frame.sort_values("experiment_id", ignore_index=True) if rows else frame
 

@@ -150,10 +150,19 @@ def rebound_lines(dataset: Dataset, provenance: dict) -> list[str]:
         lines = ["Rebound against set over the last third of each series (the rebound: "
                  "deepest point of a blow minus its rest depth; the set: what the blow added "
                  "to the rest depth):", "", measures.rebound_markdown(summary), ""]
+        known = summary.dropna(subset=["median_motion_over_set"])
+        if len(known):
+            lines += ["Where every late blow recorded the tip after its first stop, the "
+                      "larger of its rebound and its rise above the rest after that stop "
+                      "judges it (a tip that rose off the bed and came back down to rest at "
+                      "its deepest point has no rebound): median over the set " + ", ".join(
+                          f"{r.median_motion_over_set:.2f} (`{r.experiment_id}`)"
+                          for r in known.itertuples()) + ".", ""]
         elastic = int(summary["elastic_dominated"].sum())
         if elastic:
             lines += [f"**{elastic} of {len(summary)} series are dominated by elastic "
-                      f"rebound** (median rebound/set above {measures.ELASTIC_ABOVE:g}): "
+                      f"rebound** (median rebound/set, or where recorded the larger of "
+                      f"rebound and rise over the set, above {measures.ELASTIC_ABOVE:g}): "
                       "their late blows mostly bounce. An energy balance on their depths "
                       "(section 4) books each blow's whole energy as plastic work, which "
                       "such a bounce denies, and their rest depths depend on how each "
