@@ -414,6 +414,43 @@ def test_uehara_depth_by_hand():
     assert uehara_depth(0.4, 7800, 2500, 0.016, 0.12) == pytest.approx(by_hand, rel=1e-12)
 
 
+def test_a_pour_resumes_from_its_compact_save_where_its_restart_is_gone(spec, tmp_path):
+    """Each save of a pour also writes the spheres alone (``.compact.npz``, what git
+    keeps): a checkout without the restart file goes on from it, in the phase it was
+    saved in, to a bed of the same grains."""
+    from granular_hammer.dem import bed_store
+    from granular_hammer.dem import checkpoint as compacts
+
+    campaign = load_campaign(spec)
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_first_save(line):
+        if "pour saved" in line:
+            raise Stop(line)
+
+    beds = tmp_path / "checkout" / "beds"
+    restart, info_path = beds / "cup.restart.gz", beds / "cup.json"
+    with pytest.raises(Stop):
+        bed_store.prepare(campaign, "cup", info_path, restart, 1, stop_at_first_save,
+                          checkpoint_every_s=0.0)
+    saved = beds / "cup.pour_001.restart.gz"
+    compact = beds / f"cup.pour_001{compacts.SUFFIX}"
+    assert saved.exists() and compact.exists()
+    assert bed_store.saved_pours(beds, "cup")[0][1] == saved  # the restart where both are
+    saved.unlink()  # what a fresh checkout holds
+    assert bed_store.saved_pours(beds, "cup")[0][1] == compact
+    arrays = compacts.load(compact)
+    lines = []
+    resumed = bed_store.prepare(campaign, "cup", info_path, restart, 1, lines.append,
+                                checkpoint_every_s=1e9)
+    assert any("pour resumed from save 1 (pour" in line for line in lines)
+    assert resumed["grains"] == len(arrays["id"]) and resumed["resumed_pour"] is True
+    assert 0.5 < resumed["packing_fraction"] < 0.66
+    assert sorted(p.name for p in beds.iterdir()) == ["cup.json", "cup.restart.gz"]
+
+
 def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     """A pour is saved while it runs (here after every chunk); stopped after its first
     save, it goes on from that save, ends with a bed like an unbroken pour's, and

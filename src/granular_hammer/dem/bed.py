@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granular_hammer.dem import checkpoint as compacts
 from granular_hammer.dem.lammps import (
     GRAIN,
     GRAVITY,
@@ -128,7 +129,8 @@ def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = 
         lmp, progress["box_top_m"] = pour_start(material, bed, mean_volume, log, threads)
     else:
         raw, progress = resume[0], dict(resume[1])
-        lmp = read_restart(raw, log, threads)
+        lmp = (open_compact_bed(raw, bed, material, progress["box_top_m"], log, threads)
+               if raw.name.endswith(compacts.SUFFIX) else read_restart(raw, log, threads))
         friction = (material.preparation_friction if progress["phase"] == "pour"
                     else material.friction)
         common_setup(lmp, bed, material, friction, progress["box_top_m"])
@@ -177,6 +179,27 @@ def prepare_bed(material: Material, bed: Bed, restart: Path, log: Path | None = 
         return info
     finally:
         lmp.close()
+
+
+def open_compact_bed(path: Path, bed: Bed, material: Material, top: float, log=None,
+                     threads: int = 1):
+    """A LAMMPS instance holding a compact save of a pour
+    (:mod:`granular_hammer.dem.checkpoint`): its box and spheres with their masses and
+    velocities (not their spins, nor the contacts' tangential history), ready for
+    :func:`common_setup` as a restart is."""
+    arrays = compacts.load(path)
+    lmp = new_instance(log, threads)
+    try:
+        start_session(lmp)
+        boundary, box = box_commands(bed, material, top)
+        lmp.command(boundary)
+        lmp.command(box)
+        lmp.command("create_box 2 box")
+        compacts.create(lmp, arrays)
+    except BaseException:
+        lmp.close()
+        raise
+    return lmp
 
 
 def integrate_all(lmp) -> None:
@@ -231,5 +254,5 @@ def pour_start(material: Material, bed: Bed, mean_volume: float, log, threads):
     return lmp, top
 
 
-__all__ = ["POUR_S", "SETTLE_S", "integrate_all", "packing_fraction", "packing_near_impactor",
-           "pour_start", "prepare_bed", "surface_height"]
+__all__ = ["POUR_S", "SETTLE_S", "integrate_all", "open_compact_bed", "packing_fraction",
+           "packing_near_impactor", "pour_start", "prepare_bed", "surface_height"]

@@ -12,6 +12,7 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from granular_hammer.dem import checkpoint as compacts
 from granular_hammer.dem import engine
 from granular_hammer.dem.records import series_states
 from granular_hammer.dem.spec import Campaign
@@ -87,22 +88,35 @@ def bed_ready(campaign: Campaign, name: str, out: Path, threads: int, say) -> di
 
 
 def saved_pours(folder: Path, name: str) -> list[tuple[int, Path, Path]]:
-    """A pour's saves, newest first: (number, restart, progress) where both exist."""
+    """A pour's saves, newest first: (number, restart or compact save, progress) where
+    both exist; the restart where both kinds are there (a checkout holds the compact
+    only: the restart stays out of git)."""
     found = []
     for progress in folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"):
         number = int(progress.name[len(name) + 6:len(name) + 9])
-        restart = folder / f"{name}.pour_{number:03d}.restart.gz"
-        if restart.exists():
-            found.append((number, restart, progress))
+        stem = folder / f"{name}.pour_{number:03d}"
+        for saved in (stem.with_name(stem.name + ".restart.gz"),
+                      stem.with_name(stem.name + compacts.SUFFIX)):
+            if saved.exists():
+                found.append((number, saved, progress))
+                break
     return sorted(found, reverse=True)
+
+
+def _save_files(folder: Path, name: str) -> list[Path]:
+    """Every file of the pour's saves: progress, restart and compact save."""
+    return [path for pattern in (".json", ".restart.gz", compacts.SUFFIX)
+            for path in folder.glob(f"{name}.pour_[0-9][0-9][0-9]{pattern}")]
 
 
 def prepare(campaign, name, info_path, restart, threads, say,
              checkpoint_every_s: float = 600.0) -> dict:
     """Pour the bed, saving the pour every ``checkpoint_every_s`` of wall clock as
-    ``<bed>.pour_NNN.restart.gz`` with its progress in ``<bed>.pour_NNN.json`` (the
-    restart first, then its progress, then the older saves removed), and resuming
-    from the newest complete save when one exists. A checkout of a progress commit
+    ``<bed>.pour_NNN.restart.gz`` and ``<bed>.pour_NNN.compact.npz`` (the spheres
+    alone, :mod:`granular_hammer.dem.checkpoint`: small enough to commit) with its
+    progress in ``<bed>.pour_NNN.json`` (the saves first, then their progress, then
+    the older saves removed), and resuming from the newest complete save when one
+    exists (its restart, else its compact save). A checkout of a progress commit
     may hold newer progress files than restarts: the newest pair that is complete
     is the one used."""
     bed = campaign.beds[name]
@@ -118,7 +132,8 @@ def prepare(campaign, name, info_path, restart, threads, say,
             progress = json.loads(progress_path.read_text())
             check_settings(progress.get("settings"), settings, progress_path)
             check_settings(progress.get("bed"), geometry, progress_path)
-            resume = (gunzip_file(saved, scratch), progress)
+            resume = ((saved if saved.name.endswith(compacts.SUFFIX)
+                       else gunzip_file(saved, scratch)), progress)
             say(f"bed {name}: pour resumed from save {number} ({progress['phase']}, "
                 f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated, "
                 f"{progress['wall_clock_s']:.0f} s so far)")
@@ -136,12 +151,14 @@ def prepare(campaign, name, info_path, restart, threads, say,
             number += 1
             stem = f"{name}.pour_{number:03d}"
             write_restart(lmp, folder / f"{stem}.restart.gz", scratch)
+            # and a compact one (about 1 MB for the tube, what git keeps: a settling
+            # under stiff contacts outlasts a session, and its restart file does not)
+            compacts.save(lmp, folder / f"{stem}{compacts.SUFFIX}")
             write_json_file(folder / f"{stem}.json", {**progress, "settings": settings,
                                                   "bed": geometry})
-            for _, old_restart, old_progress in saved_pours(folder, name):
-                if old_restart.name != f"{stem}.restart.gz":
-                    old_restart.unlink()
-                    old_progress.unlink()
+            for old in _save_files(folder, name):
+                if not old.name.startswith(f"{stem}."):
+                    old.unlink()
             say(f"bed {name}: pour saved ({progress['phase']}, "
                 f"{progress['poured_s'] + progress['settled_s']:.2f} s simulated)")
 
@@ -154,8 +171,7 @@ def prepare(campaign, name, info_path, restart, threads, say,
     info["settings"] = settings
     info["geometry"] = geometry
     write_json_file(info_path, info)
-    for stale in [*folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"),
-                  *folder.glob(f"{name}.pour_[0-9][0-9][0-9].restart.gz")]:
+    for stale in _save_files(folder, name):
         stale.unlink()
     say(f"bed {name}: {info['grains']} grains, packing fraction {info['packing_fraction']:.3f}, "
         f"surface at {info['surface_m'] * 1e3:.1f} mm, {info['wall_clock_s']:.0f} s")
