@@ -414,6 +414,24 @@ def test_uehara_depth_by_hand():
     assert uehara_depth(0.4, 7800, 2500, 0.016, 0.12) == pytest.approx(by_hand, rel=1e-12)
 
 
+class _Stop(Exception):
+    pass
+
+
+def _stopped_at_first_save(campaign, beds):
+    """Pour the spec's bed into ``beds``, saving after every chunk, and stop it at its
+    first save (as a session that ends would)."""
+    from granular_hammer.dem import bed_store
+
+    def stop_at_first_save(line):
+        if "pour saved" in line:
+            raise _Stop(line)
+
+    with pytest.raises(_Stop):
+        bed_store.prepare(campaign, "cup", beds / "cup.json", beds / "cup.restart.gz", 1,
+                          stop_at_first_save, checkpoint_every_s=0.0)
+
+
 def test_a_pour_resumes_from_its_compact_save_where_its_restart_is_gone(spec, tmp_path):
     """Each save of a pour also writes the spheres alone (``.compact.npz``, what git
     keeps): a checkout without the restart file goes on from it, in the phase it was
@@ -422,19 +440,9 @@ def test_a_pour_resumes_from_its_compact_save_where_its_restart_is_gone(spec, tm
     from granular_hammer.dem import checkpoint as compacts
 
     campaign = load_campaign(spec)
-
-    class Stop(Exception):
-        pass
-
-    def stop_at_first_save(line):
-        if "pour saved" in line:
-            raise Stop(line)
-
     beds = tmp_path / "checkout" / "beds"
     restart, info_path = beds / "cup.restart.gz", beds / "cup.json"
-    with pytest.raises(Stop):
-        bed_store.prepare(campaign, "cup", info_path, restart, 1, stop_at_first_save,
-                          checkpoint_every_s=0.0)
+    _stopped_at_first_save(campaign, beds)
     saved = beds / "cup.pour_001.restart.gz"
     compact = beds / f"cup.pour_001{compacts.SUFFIX}"
     assert saved.exists() and compact.exists()
@@ -460,18 +468,9 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     campaign = load_campaign(spec)
     settings = store.material_settings(campaign)
 
-    class Stop(Exception):
-        pass
-
-    def stop_at_first_save(line):
-        if "pour saved" in line:
-            raise Stop(line)
-
     beds = tmp_path / "stopped" / "beds"
     restart, info_path = beds / "cup.restart.gz", beds / "cup.json"
-    with pytest.raises(Stop):
-        bed_store.prepare(campaign, "cup", info_path, restart, 1, stop_at_first_save,
-                        checkpoint_every_s=0.0)
+    _stopped_at_first_save(campaign, beds)
     assert not restart.exists() and not info_path.exists()
     saves = bed_store.saved_pours(beds, "cup")
     assert [n for n, _, _ in saves] == [1]
@@ -493,10 +492,7 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     assert resumed["surface_m"] == pytest.approx(whole["surface_m"], abs=2.2e-3)
     # a save from the settling under the working friction resumes in that phase (here
     # the pour's save relabelled, which runs the same commands as a real one)
-    with pytest.raises(Stop):
-        bed_store.prepare(campaign, "cup", tmp_path / "late" / "cup.json",
-                        tmp_path / "late" / "cup.restart.gz", 1, stop_at_first_save,
-                        checkpoint_every_s=0.0)
+    _stopped_at_first_save(campaign, tmp_path / "late")
     saved_path = bed_store.saved_pours(tmp_path / "late", "cup")[0][2]
     saved_path.write_text(json.dumps({**json.loads(saved_path.read_text()), "phase": "settle"}))
     lines = []
@@ -505,10 +501,7 @@ def test_a_stopped_pour_resumes_from_its_last_save(spec, tmp_path):
     assert any("pour resumed from save 1 (settle" in line for line in lines)
     assert late["grains"] == whole["grains"] and 0.5 < late["packing_fraction"] < 0.66
     # a save made under other grains or contacts is refused, naming the file
-    with pytest.raises(Stop):
-        bed_store.prepare(campaign, "cup", tmp_path / "other" / "cup.json",
-                        tmp_path / "other" / "cup.restart.gz", 1, stop_at_first_save,
-                        checkpoint_every_s=0.0)
+    _stopped_at_first_save(campaign, tmp_path / "other")
     saved_path = bed_store.saved_pours(tmp_path / "other", "cup")[0][2]
     changed = json.loads(saved_path.read_text())
     changed["settings"]["friction"] = 0.9

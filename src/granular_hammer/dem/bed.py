@@ -15,14 +15,13 @@ from granular_hammer.dem.lammps import (
     GRAIN,
     GRAVITY,
     axis_offsets,
-    box_commands,
     common_setup,
+    create_bed_box,
     new_instance,
     pair_commands,
     read_restart,
     settle,
     sphere_arrays,
-    start_session,
     walls,
 )
 from granular_hammer.dem.spec import Bed, Material
@@ -190,11 +189,7 @@ def open_compact_bed(path: Path, bed: Bed, material: Material, top: float, log=N
     arrays = compacts.load(path)
     lmp = new_instance(log, threads)
     try:
-        start_session(lmp)
-        boundary, box = box_commands(bed, material, top)
-        lmp.command(boundary)
-        lmp.command(box)
-        lmp.command("create_box 2 box")
+        create_bed_box(lmp, bed, material, top)
         compacts.create(lmp, arrays)
     except BaseException:
         lmp.close()
@@ -228,11 +223,7 @@ def pour_start(material: Material, bed: Bed, mean_volume: float, log, threads):
     top = fill_top + 2 * d_max
     lmp = new_instance(log, threads)
     try:
-        start_session(lmp)
-        boundary, box = box_commands(bed, material, top)
-        lmp.command(boundary)
-        lmp.command(box)
-        lmp.command("create_box 2 box")
+        create_bed_box(lmp, bed, material, top)
         lmp.command(f"lattice sc {spacing:.8g}")
         if lateral is not None:
             lmp.command(f"region fill block {lateral} {d_max} {fill_top} units box")

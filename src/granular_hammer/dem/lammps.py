@@ -95,6 +95,15 @@ def box_commands(bed: Bed, material: Material, top: float) -> tuple[str, str]:
     return "boundary f f fm", f"region box block {-r - pad} {r + pad} {-r - pad} {r + pad} 0 {top}"
 
 
+def create_bed_box(lmp, bed: Bed, material: Material, top: float) -> None:
+    """Open a session on ``lmp`` (:func:`start_session`) and create the bed's box, empty,
+    with room for the two sphere types (grains, the impactor's shell)."""
+    start_session(lmp)
+    for command in box_commands(bed, material, top):
+        lmp.command(command)
+    lmp.command("create_box 2 box")
+
+
 def walls(lmp, bed: Bed, material: Material, friction: float, top: float) -> None:
     contact = wall_model(material, friction)
     lmp.command(f"fix floor all wall/gran {contact} zplane 0.0 NULL")
@@ -192,7 +201,7 @@ def settle(lmp, material: Material, chunk_s: float, max_s: float, threshold: flo
 
 
 __all__ = ["GRAIN", "GRAVITY", "IMPACTOR", "DemUnavailable", "axis_offsets", "bed_centre",
-           "box_commands", "common_setup", "contact_args", "engine_version", "granular_model",
-           "kinetic_energy_per_grain", "load_lammps", "new_instance", "pair_commands",
-           "read_bodies", "read_restart", "settle", "sphere_arrays", "start_session", "walls",
-           "wall_model"]
+           "box_commands", "common_setup", "contact_args", "create_bed_box", "engine_version",
+           "granular_model", "kinetic_energy_per_grain", "load_lammps", "new_instance",
+           "pair_commands", "read_bodies", "read_restart", "settle", "sphere_arrays",
+           "start_session", "walls", "wall_model"]

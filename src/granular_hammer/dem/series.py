@@ -16,13 +16,12 @@ from granular_hammer.dem.lammps import (
     IMPACTOR,
     axis_offsets,
     bed_centre,
-    box_commands,
     common_setup,
+    create_bed_box,
     new_instance,
     read_restart,
     settle,
     sphere_arrays,
-    start_session,
 )
 from granular_hammer.dem.spec import Bed, Campaign, Material, Series
 
@@ -206,11 +205,7 @@ def open_compact(campaign: Campaign, series: Series, path: Path, state: SeriesSt
     arrays = checkpoint.load(path)
     lmp = new_instance(log, threads)
     try:
-        start_session(lmp)
-        boundary, box = box_commands(bed, material, state["box_top_m"])
-        lmp.command(boundary)
-        lmp.command(box)
-        lmp.command("create_box 2 box")
+        create_bed_box(lmp, bed, material, state["box_top_m"])
         checkpoint.create(lmp, arrays)
         series_setup(lmp, bed, material, state["box_top_m"])
     except BaseException:
