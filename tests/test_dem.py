@@ -88,6 +88,12 @@ def test_runner_writes_a_valid_data_set_and_resumes_where_it_stopped(spec, tmp_p
     for record, deepest in zip(after, state["deepest_m"], strict=True):
         assert record["2.5 ms"] is not None
         assert all(z <= deepest + 1e-9 for z in record.values() if z is not None)
+    # the first stop and the least depth after it: neither below the deepest point,
+    # the least depth no deeper than the stop, nor than any lag's depth
+    for k, (stop, shallowest) in enumerate(zip(state["first_stop_depth_m"],
+                                               state["shallowest_after_stop_m"], strict=True)):
+        assert shallowest <= stop + 1e-12 and stop <= state["deepest_m"][k] + 1e-9
+        assert all(shallowest <= z + 1e-12 for z in after[k].values() if z is not None)
     assert not list((out / "state" / "smoke").glob("*.restart.gz"))  # finished: dropped
     dataset = load_dataset(out)
     assert list(dataset.impacts["impact"]) == [1, 2]

@@ -50,6 +50,11 @@ def test_a_tip_that_rose_after_its_first_stop_and_came_back_down_is_not_plastic(
     row = measures.rebound_summary(table).iloc[0]  # blow 3: set 0.5 mm
     assert row.median_rebound_over_set == 0.0
     assert row.median_motion_over_set == pytest.approx(4.0) and row.elastic_dominated
+    # the least depth after the stop, where recorded, beats the lags' (a lower bound)
+    state["shallowest_after_stop_m"] = [z - 0.003 for z in depths]
+    np.testing.assert_allclose(measures.blow_table({"s": state})["rise_after_stop_m"],
+                               [0.003] * 3, rtol=1e-9)
+    del state["shallowest_after_stop_m"]
     # without the record the rebound alone judges (and finds nothing)
     del state["depth_after_stop_m"]
     row = measures.rebound_summary(measures.blow_table({"s": state})).iloc[0]

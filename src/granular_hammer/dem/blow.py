@@ -20,6 +20,10 @@ the protocol puts on it); from that trace each blow records, beside its rest dep
 - ``surface_near_m``, ``surface_far_m``: the free surface after the blow next to the
   impactor and away from it (the heave is the first minus the surface before the
   impactor went in);
+- ``first_stop_depth_m`` and ``shallowest_after_stop_m``: the tip depth at the first
+  stop and the least depth from there to rest (``None`` for blows run before they
+  existed): a tip that bounced rose above its rest after the stop, one that sank on
+  stopped above its rest and stayed below that stop;
 - ``depth_after_stop_m``: the tip depth :data:`STOP_LAGS_S` after the first stop, keyed
   by the lag (``"10 ms"``; the last sample at or before it; ``None`` where the blow had
   come to rest before it, and in place of the record for blows run before it existed):
@@ -130,6 +134,9 @@ def blow(lmp, campaign: Campaign, series: Series, state: dict) -> float:
     state.setdefault("rest_shift_m", []).append(xcm - z_rest if check else None)
     if campaign.end_after_stop_s > 0:
         _append_after_gap(state, "ended_after_stop", early)
+    at_stop, highest = around_first_stop(trace, runner.penetration_s, steps_at_rest * dt)
+    _append_after_gap(state, "first_stop_depth_m", tip_depth(state, at_stop))
+    _append_after_gap(state, "shallowest_after_stop_m", tip_depth(state, highest))
     heights = heights_after(trace, runner.penetration_s, steps_at_rest * dt)
     _append_after_gap(state, "depth_after_stop_m",
                       {f"{1e3 * lag:g} ms": None if z is None else tip_depth(state, z)
@@ -255,6 +262,17 @@ def tip_depth(state: dict, height: float) -> float:
     return state["surface_m"] - (state["tip0_z_m"] + (height - state["xcm0_z_m"]))
 
 
+def around_first_stop(trace: np.ndarray, stop_s: float, rest_s: float) -> tuple[float, float]:
+    """The impactor's height (trace rows t, z, ...) at its first stop (the last sample at
+    or before ``stop_s``) and the highest it reached from there to ``rest_s``: whether
+    the tip rose off the bed after the stop and fell back (the highest above the rest)
+    or sank on from it (the stop above the rest, nothing higher after it)."""
+    t, z = trace[:, 0], trace[:, 1]
+    i = max(int(np.searchsorted(t, stop_s, side="right")) - 1, 0)
+    after = z[i:][t[i:] <= rest_s]
+    return float(z[i]), float(np.max(after)) if after.size else float(z[i])
+
+
 def heights_after(trace: np.ndarray, stop_s: float, rest_s: float) -> list:
     """The impactor's height (trace rows t, z, ...) :data:`STOP_LAGS_S` after the first
     stop at ``stop_s``: the last sample at or before each lag, ``None`` for a lag past
@@ -326,5 +344,5 @@ def _cell_median_top(dx, dy, top, sel, cell) -> float:
     return float(np.median(np.maximum.reduceat(tops, starts)))
 
 
-__all__ = ["AT_DEEPEST_S", "BlowFailed", "STILL_DISPLACEMENT", "STILL_WINDOW", "blow",
-           "impact_velocity", "measure", "surface_near_and_far"]
+__all__ = ["AT_DEEPEST_S", "BlowFailed", "STILL_DISPLACEMENT", "STILL_WINDOW", "around_first_stop",
+           "blow", "impact_velocity", "measure", "surface_near_and_far"]

@@ -81,11 +81,15 @@ def blow_table(states: dict[str, dict], depths: dict[str, np.ndarray] | None = N
 
 
 def _rise_after_stop(state: dict, k: int, rest: float) -> float:
-    """How far above its rest depth the tip was after blow ``k``'s first stop, the most
-    over the lags that ``depth_after_stop_m`` recorded (NaN where none): the motion
-    after the first stop that ``rebound_m`` cannot see where the tip came back down to
-    rest at its deepest point (it rose off the bed and fell back, or sank on after
-    stopping)."""
+    """How far above its rest depth the tip was after blow ``k``'s first stop: from the
+    least depth after the stop (``shallowest_after_stop_m``) where the blow recorded
+    it, else the most over the lags that ``depth_after_stop_m`` recorded (a lower
+    bound), else NaN. The motion after the first stop that ``rebound_m`` cannot see
+    where the tip came back down to rest at its deepest point (it rose off the bed and
+    fell back, or sank on after stopping)."""
+    shallowest = state.get("shallowest_after_stop_m") or []
+    if k < len(shallowest) and shallowest[k] is not None:
+        return float(rest - shallowest[k])
     records = state.get("depth_after_stop_m") or []
     record = records[k] if k < len(records) else None
     depths = [v for v in (record or {}).values() if v is not None]
