@@ -237,23 +237,26 @@ def test_a_protocol_check_compares_two_folders_against_the_rule_and_the_control(
     folders = []
     for name, k, gain in (("k1", 12000.0, 0.0100), ("k1b", 12000.0, 0.0101),
                           ("k8", 96000.0, 0.0150), ("k8_tau10", 96000.0, 0.0160)):
-        z, deep = _series(gain)
-        folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * 6))
+        z, deep = _series(gain, n=12)
+        folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * 12))
     table = convergence.study_table(folders)
     check = convergence.pair_check(table, ("k8", "k8_tau10"), ("k1", "k1b"))
     assert check["relative_difference"] == pytest.approx(0.0010 / 0.0155, rel=1e-9)
     assert check["control_relative_difference"] == pytest.approx(0.0001 / 0.01005, rel=1e-9)
     assert check["passes"] is False  # 6.5 % > 5 %
     assert "6.5 % apart" in convergence.pair_check_markdown("damping", check)
-    z, deep = _series(0.0153)
-    folders[-1] = _folder(tmp_path, "k8_tau10b", 96000.0, z, deep, [0.5] * 6)
+    z, deep = _series(0.0153, n=12)
+    folders[-1] = _folder(tmp_path, "k8_tau10b", 96000.0, z, deep, [0.5] * 12)
     table = convergence.study_table(folders)
     assert convergence.pair_check(table, ("k8", "k8_tau10b"), ("k1", "k1b"))["passes"] is True
     # a control 10 % apart cannot resolve a 5 % rule
-    z, deep = _series(0.0111)
-    folders[1] = _folder(tmp_path, "k1c", 12000.0, z, deep, [0.5] * 6)
+    z, deep = _series(0.0111, n=12)
+    folders[1] = _folder(tmp_path, "k1c", 12000.0, z, deep, [0.5] * 12)
     table = convergence.study_table(folders)
     assert convergence.pair_check(table, ("k8", "k8_tau10b"), ("k1", "k1c"))["passes"] is None
+    # over fewer than CHECK_MIN_BLOWS blows no check is read (a pair 1 % apart)
+    early = convergence.study_table(folders, blows=convergence.CHECK_MIN_BLOWS - 1)
+    assert convergence.pair_check(early, ("k8", "k8_tau10b"))["passes"] is None
     # short of the common blows
     z, deep = _series(0.0153, n=3)
     folders[-1] = _folder(tmp_path, "k8_short", 96000.0, z, deep, [0.5] * 3)

@@ -290,14 +290,22 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
     return out
 
 
+CHECK_MIN_BLOWS = 10
+"""A protocol check is read over at least this many blows: over the first few the
+control cannot show the spread of chaos, since two settled copies of one pour have not
+yet drifted apart (the tube's control: 0.0 % after 1 blow, 5-6 % after 4-9, 4.7 % after
+10, within the rule from there on)."""
+
+
 def pair_check(table: pd.DataFrame, pair: tuple[str, str],
                control: tuple[str, str] | None = None) -> dict:
     """A protocol check on a :func:`study_table` (issue 37.3: the damping that ends a
     blow, the time step): two folders at the same stiffness that differ in one
     setting, their gains over the common blows, and their relative difference against
     :data:`TOLERANCE` and the ``control``'s over the same blows (chaos and settling
-    again alone). ``passes`` needs both within the rule and a control that resolves it;
-    None while either folder is short of the common blows."""
+    again alone). ``passes`` needs both within the rule and a control that resolves it,
+    over at least :data:`CHECK_MIN_BLOWS` blows; None while either folder is short of
+    the common blows, or the blows are fewer."""
     rows = table.set_index("folder")
     gains = rows.loc[list(pair), "gain_m"].to_numpy(float)
     out = {"pair": list(pair), "common_blows": int(table["common_blows"].iloc[0]),
@@ -311,6 +319,7 @@ def pair_check(table: pd.DataFrame, pair: tuple[str, str],
         c = rows.loc[list(control), "gain_m"].to_numpy(float)
         out["control_relative_difference"] = float(abs(c[0] - c[1]) / np.mean(c))
         resolvable = out["control_relative_difference"] <= TOLERANCE
+    resolvable &= out["common_blows"] >= CHECK_MIN_BLOWS
     out["resolvable"] = bool(resolvable)
     out["passes"] = (bool(out["relative_difference"] <= TOLERANCE) if resolvable else None)
     return out
@@ -409,7 +418,7 @@ def _mm(value: float) -> str:
     return f"{1e3 * value:.3f}" if math.isfinite(value) else "-"
 
 
-__all__ = ["EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE", "common_blows",
+__all__ = ["CHECK_MIN_BLOWS", "EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE", "common_blows",
            "depth_table", "early_stop_markdown", "early_stop_table", "late_resistance",
            "pair_check", "pair_check_markdown", "read_folder", "study_markdown", "study_table",
            "verdict", "verdict_markdown"]
