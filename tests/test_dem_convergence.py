@@ -13,6 +13,7 @@ from granular_hammer.dem import convergence
 
 RHO, D = 1500.0, 0.016
 M_I, M_H, H = 0.010, 0.020, 0.06  # impactor, hammer [kg], drop height [m]
+V_I = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)  # the hammer's momentum shared
 
 
 def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=None):
@@ -26,7 +27,8 @@ def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=
              "penetration_seconds": [0.004] * n, "rest_shift_m": [None, 3e-6] * (n // 2),
              "wall_clock_s": [10.0 * k_n / 12000] * n, "blow_seconds": [0.05] * n,
              "settings": {"material": {"normal_stiffness_n_m": k_n}, "relaxation_time_s": 0.0},
-             "bed_info": {"resettled_from": {"bed": "x"}} if resettled else {}}
+             "bed_info": {"resettled_from": {"bed": "x"}} if resettled else {},
+             "impact_velocity_m_s": V_I}
     if after_stop is not None:
         state["depth_after_stop_m"] = after_stop
     (state_dir / "state.json").write_text(json.dumps(state))
@@ -84,12 +86,11 @@ def test_a_blow_that_does_not_bounce_is_read_by_its_energy_not_its_resting_force
     assert convergence.study_table([unknown]).iloc[0]["unread_blows"] == 3
     # by hand: the blow's energy, hammer and impactor sharing its momentum, plus the
     # weight's work over the set, against the integral of rho g d z^2 over the set
-    v_i = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)
     depths = np.asarray(z)
     expected = []
     for k in (6, 7, 8):  # the late third of 9 blows
         dz = depths[k] - depths[k - 1]
-        energy = 0.5 * (M_I + M_H) * v_i**2 + (M_I + M_H) * 9.81 * dz
+        energy = 0.5 * (M_I + M_H) * V_I**2 + (M_I + M_H) * 9.81 * dz
         integral = RHO * 9.81 * D * (depths[k] ** 3 - depths[k - 1] ** 3) / 3
         expected.append(energy / integral)
     assert row["energy_blows"] == 3
@@ -112,8 +113,7 @@ def test_a_blow_that_rose_after_its_first_stop_by_more_than_its_set_is_not_read(
     assert (row["force_blows"], row["energy_blows"], row["unread_blows"]) == (0, 1, 2)
     assert row["median_rise_after_stop_m"] == pytest.approx(
         np.median([2 * sets[6], 0.5 * sets[7], 2 * sets[8]]), rel=1e-9)
-    v_i = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)
-    energy = 0.5 * (M_I + M_H) * v_i**2 + (M_I + M_H) * 9.81 * sets[7]
+    energy = 0.5 * (M_I + M_H) * V_I**2 + (M_I + M_H) * 9.81 * sets[7]
     expected = energy / (RHO * 9.81 * D * (z[7] ** 3 - z[6] ** 3) / 3)
     assert row["median_k_z_energy"] == pytest.approx(expected, rel=1e-12)
 

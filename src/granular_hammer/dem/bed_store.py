@@ -94,9 +94,8 @@ def saved_pours(folder: Path, name: str) -> list[tuple[int, Path, Path]]:
     found = []
     for progress in folder.glob(f"{name}.pour_[0-9][0-9][0-9].json"):
         number = int(progress.name[len(name) + 6:len(name) + 9])
-        stem = folder / f"{name}.pour_{number:03d}"
-        for saved in (stem.with_name(stem.name + ".restart.gz"),
-                      stem.with_name(stem.name + compacts.SUFFIX)):
+        for suffix in (".restart.gz", compacts.SUFFIX):
+            saved = folder / f"{name}.pour_{number:03d}{suffix}"
             if saved.exists():
                 found.append((number, saved, progress))
                 break

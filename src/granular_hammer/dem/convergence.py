@@ -109,7 +109,7 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
         late = late_blows(table[table["blow"] <= n])  # the same blows in every folder
         z0 = float(state["surface_m"]) - float(state["tip0_z_m"])
         depths = np.asarray(state["depths_m"], float)
-        k_z_force, k_z_energy = late_resistance(late, row)
+        k_z_force, k_z_energy = late_resistance(late, row, float(state["impact_velocity_m_s"]))
         shifts = [abs(s) for s in state.get("rest_shift_m", []) if s is not None]
         rows.append({
             "folder": r["folder"].name,
@@ -139,28 +139,26 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
                                           ignore_index=True)
 
 
-def late_resistance(late: pd.DataFrame, experiment: pd.Series) -> tuple[np.ndarray, np.ndarray]:
+def late_resistance(late: pd.DataFrame, experiment: pd.Series,
+                    impact_velocity: float) -> tuple[np.ndarray, np.ndarray]:
     """K_z per late blow (rows of :func:`~granular_hammer.dem.measures.blow_table`) read
     from the force at the deepest point where the blow bounced, and from the energy
     balance where the tip moved by at most the set after its first stop (see the
     module's docstring); NaN where that reading does not apply (both NaN: no reading).
-    ``experiment``: the series' row of ``experiments.csv``."""
+    ``experiment``: the series' row of ``experiments.csv``; ``impact_velocity``: the
+    velocity each blow gave impactor and hammer (the state's ``impact_velocity_m_s``)."""
     scale = (experiment["bulk_density_kg_m3"] * GRAVITY * experiment["impactor_diameter_m"])
-    ratio = late["rebound_over_set"].to_numpy(float)
     set_m = late["set_m"].to_numpy(float)
     depth = late["depth_m"].to_numpy(float)
     deepest = late["deepest_m"].to_numpy(float)
-    bounced = ratio > ELASTIC_ABOVE
+    bounced = late["rebound_over_set"].to_numpy(float) > ELASTIC_ABOVE
     force = late["force_at_deepest_n"].to_numpy(float)
     k_z_force = np.where(bounced, force / (scale * deepest**2), math.nan)
     mass = experiment["impactor_mass_kg"] + experiment["hammer_mass_kg"]
-    v_i = math.sqrt(2 * GRAVITY * experiment["drop_height_m"]) * experiment["hammer_mass_kg"] / mass
-    energy = 0.5 * mass * v_i**2 + mass * GRAVITY * set_m
-    rebound = late["rebound_m"].to_numpy(float)
-    rise = late["rise_after_stop_m"].to_numpy(float) if "rise_after_stop_m" in late else (
-        np.full(len(late), math.nan))
-    # a blow run before the rise was recorded cannot show it moved less than its set
-    plastic = ~bounced & (set_m > 0) & (rebound <= set_m) & (rise <= set_m)
+    energy = 0.5 * mass * impact_velocity**2 + mass * GRAVITY * set_m
+    # NaN (not plastic) for a blow run before the rise was recorded: it cannot show it
+    # moved less than its set
+    plastic = late["motion_over_set"].to_numpy(float) <= ELASTIC_ABOVE
     with np.errstate(divide="ignore", invalid="ignore"):
         k_z_energy = 3 * energy / (scale * (depth**3 - (depth - set_m) ** 3))
     return k_z_force, np.where(plastic, k_z_energy, math.nan)

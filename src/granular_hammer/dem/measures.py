@@ -69,6 +69,7 @@ def blow_table(states: dict[str, dict], depths: dict[str, np.ndarray] | None = N
             row["rise_after_stop_m"] = _rise_after_stop(state, k, z[k])
             row["rebound_over_set"] = (row["rebound_m"] / row["set_m"] if row["set_m"] > 0
                                        else math.inf)
+            row["motion_over_set"] = _motion_over_set(row)
             for name in FORCE_FIELDS:
                 values = state.get(name, [])
                 row[name] = values[k] if k < len(values) and values[k] is not None else math.nan
@@ -96,6 +97,16 @@ def _rise_after_stop(state: dict, k: int, rest: float) -> float:
     return float(rest - min(depths)) if depths else math.nan
 
 
+def _motion_over_set(row: dict) -> float:
+    """The larger of a blow's rebound and its rise after the first stop, over its set
+    (inf where it set nothing; NaN where either is unknown): at most 1 for a blow whose
+    tip moved by at most its set once it had first stopped."""
+    moved = (row["rebound_m"], row["rise_after_stop_m"])
+    if not all(math.isfinite(m) for m in moved):
+        return math.nan
+    return max(moved) / row["set_m"] if row["set_m"] > 0 else math.inf
+
+
 def late_blows(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
     """The rows of each series' last ``fraction`` of blows (at least one)."""
     keep = []
@@ -109,8 +120,9 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
     """Per series, over its late blows (:func:`late_blows`): how many, the median
     set and rebound [m], the median rebound/set, the share of blows whose rebound
     exceeds the set, the median penetration time, the median rise after the first stop
-    and the median of the larger of rebound and rise over the set (``motion_over_set``,
-    where every late blow recorded its rise, else NaN), and whether the series is
+    and the median of the larger of rebound and rise over the set (``motion_over_set``
+    of :func:`blow_table`, where every late blow recorded its rise, else NaN), and
+    whether the series is
     elastic-dominated: that median above :data:`ELASTIC_ABOVE` where it is known, else
     the median rebound/set (a tip that rose off the bed and came back down to rest at
     its deepest point has no rebound, but its blow was not plastic). Rows in the order
@@ -118,14 +130,9 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
     rows = []
     for series, group in late_blows(table, fraction).groupby("experiment_id", sort=False):
         ratio = group["rebound_over_set"].to_numpy(float)
-        rise = (group["rise_after_stop_m"].to_numpy(float) if "rise_after_stop_m" in group
-                else np.full(len(group), math.nan))
-        set_m = group["set_m"].to_numpy(float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            motion = np.where(set_m > 0, np.fmax(group["rebound_m"].to_numpy(float), rise)
-                              / set_m, math.inf)
-        motion_ratio = (float(np.median(motion)) if np.isfinite(rise).all() and len(rise)
-                        else math.nan)
+        rise = group["rise_after_stop_m"].to_numpy(float)
+        motion = group["motion_over_set"].to_numpy(float)
+        motion_ratio = float(np.median(motion)) if not np.isnan(motion).any() else math.nan
         judged = motion_ratio if math.isfinite(motion_ratio) else float(np.median(ratio))
         rows.append({"experiment_id": series, "blows": f"{int(group['blow'].min())}-"
                                                        f"{int(group['blow'].max())}",
