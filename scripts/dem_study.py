@@ -10,7 +10,12 @@ rigid-limit extrapolation. Writes study.json, study.md and depths.csv.
     .venv/bin/python scripts/dem_study.py data/dem/stiffness \
         --control tube40_k012000,tube40_k012000_resettled \
         --check damping=tube40_k768000,tube40_k768000_tau10 \
-        --check "time step=tube40_k768000,tube40_k768000_dt24"
+        --check "time step=tube40_k768000,tube40_k768000_dt24" \
+        --compare "Hertz at glass's modulus=tube40_k1536000,tube40_hertz_e63"
+
+The stiffness ladder (and its common blows) is the Hooke folders'; a Hertz folder is
+in the table and compared by ``--compare`` (no rule judges that pair: it says where
+glass's own elasticity puts the depth against the stiffest Hooke contacts).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("study", type=Path, help="folder holding the study's campaign folders")
-    parser.add_argument("--pattern", default="tube40_k*", help="campaign folders to read")
+    parser.add_argument("--pattern", default="tube40_*", help="campaign folders to read")
     parser.add_argument("--control", default=None,
                         help="two folders at the same stiffness, comma separated")
     parser.add_argument("--blows", type=int, default=None, help="common blows (default: all)")
@@ -36,20 +41,27 @@ def main() -> None:
                         help="a protocol check: folders A and B at one stiffness that "
                         "differ in one setting (the drag, the time step), judged over the "
                         "common blows and left out of the stiffness verdict; repeatable")
+    parser.add_argument("--compare", action="append", default=[], metavar="NAME=A,B",
+                        help="two folders side by side over their common blows, with the "
+                        "control's spread, judged by no rule (e.g. a Hertz folder against "
+                        "the stiffest Hooke one); repeatable")
     args = parser.parse_args()
     folders = sorted(p for p in args.study.glob(args.pattern)
                      if (p / "experiments.csv").exists())
     control = tuple(args.control.split(",")) if args.control else None
     if control and not all((args.study / c / "experiments.csv").exists() for c in control):
         control = None  # the control has not run yet
-    checks = [(name, tuple(pair.split(","))) for name, pair in
-              (c.split("=", 1) for c in args.check)]
-    checks = [(name, pair) for name, pair in checks
-              if all((args.study / f / "experiments.csv").exists() for f in pair)]
+    checks, compared = ([(name, pair) for name, pair in
+                         ((n, tuple(pair.split(","))) for n, pair in
+                          (c.split("=", 1) for c in given))
+                         if all((args.study / f / "experiments.csv").exists() for f in pair)]
+                        for given in (args.check, args.compare))
     # a check's second folder is the same stiffness under another protocol: not a
-    # stiffness of the study, and its blows do not set the study's common blows
+    # stiffness of the study, and its blows do not set the study's common blows; nor
+    # do a Hertz folder's (the ladder is the Hooke folders')
     protocol = {pair[1] for _, pair in checks}
-    stiffnesses = [f for f in folders if f.name not in protocol]
+    stiffnesses = [f for f in folders if f.name not in protocol
+                   and convergence.contact_law(convergence.read_folder(f)["state"]) == "hooke"]
     blows = args.blows or convergence.common_blows(stiffnesses)
     table = convergence.study_table(folders, blows)
     result = convergence.verdict(table[~table["folder"].isin(protocol)], control)
@@ -58,12 +70,19 @@ def main() -> None:
         members = [args.study / f for f in dict.fromkeys([*pair, *(control or ())])]
         result["checks"][name] = convergence.pair_check(
             convergence.study_table(members), pair, control)
+    result["comparisons"] = {}
+    for name, pair in compared:
+        members = [args.study / f for f in dict.fromkeys([*pair, *(control or ())])]
+        result["comparisons"][name] = convergence.pair_check(
+            convergence.study_table(members), pair, control)
     result["control"] = list(control) if control else None
     result["folders"] = table.to_dict(orient="records")
     (args.study / f"study{args.tag}.json").write_text(json.dumps(result, indent=2) + "\n")
     text = convergence.study_markdown(table) + "\n\n" + convergence.verdict_markdown(result)
     for name, check in result["checks"].items():
         text += "\n\n" + convergence.pair_check_markdown(name, check)
+    for name, comparison in result["comparisons"].items():
+        text += "\n\n" + convergence.pair_check_markdown(name, comparison, judged=False)
     (args.study / f"study{args.tag}.md").write_text(text + "\n")
     convergence.depth_table(folders).to_csv(args.study / f"depths{args.tag}.csv",
                                             float_format="%.9g")

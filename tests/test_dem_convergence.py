@@ -16,7 +16,8 @@ M_I, M_H, H = 0.010, 0.020, 0.06  # impactor, hammer [kg], drop height [m]
 V_I = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)  # the hammer's momentum shared
 
 
-def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=None):
+def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=None,
+            modulus=None):
     """A campaign folder of one series, as the runner writes it (only what is read)."""
     folder = root / name
     state_dir = folder / "state" / "s"
@@ -31,6 +32,8 @@ def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=
              "impact_velocity_m_s": V_I}
     if after_stop is not None:
         state["depth_after_stop_m"] = after_stop
+    if modulus is not None:  # Hertz contacts (k_n then only the pour's)
+        state["settings"]["material"].update(contact_law="hertz", young_modulus_pa=modulus)
     (state_dir / "state.json").write_text(json.dumps(state))
     pd.DataFrame([{"experiment_id": "s", "impactor_diameter_m": D, "bulk_density_kg_m3": RHO,
                    "impactor_mass_kg": M_I, "hammer_mass_kg": M_H, "drop_height_m": H}]
@@ -116,6 +119,23 @@ def test_a_blow_that_rose_after_its_first_stop_by_more_than_its_set_is_not_read(
     energy = 0.5 * (M_I + M_H) * V_I**2 + (M_I + M_H) * 9.81 * sets[7]
     expected = energy / (RHO * 9.81 * D * (z[7] ** 3 - z[6] ** 3) / 3)
     assert row["median_k_z_energy"] == pytest.approx(expected, rel=1e-12)
+
+
+def test_a_blow_that_moved_by_nothing_is_read_neither_by_force_nor_by_energy(tmp_path):
+    """A late blow that set, rebounded and rose by less than the resolution (a refusal)
+    did not bounce: the force at its deepest point is the weight at rest; nor did it
+    spend its energy along a set. No reading, and no ratio in the median."""
+    z, deep = _series(0.010, n=9, rebound=1e-5)
+    z[7] = z[6] + 2e-7  # blow 8 sets 0.2 um, rebounds 0.1 um, rises by nothing
+    deep[7] = z[7] + 1e-7
+    weight = (M_I + M_H) * 9.81
+    after = [{"2.5 ms": depth, "5 ms": depth} for depth in z]
+    folder = _folder(tmp_path, "refusal", 1536000.0, z, deep, [weight] * 9, after_stop=after)
+    row = convergence.study_table([folder]).iloc[0]
+    assert (row["force_blows"], row["energy_blows"], row["unread_blows"]) == (0, 2, 1)
+    sets = np.diff(np.r_[0.024, z])
+    assert row["median_rebound_over_set"] == pytest.approx(
+        np.median([1e-5 / sets[6], 1e-5 / sets[8]]), rel=1e-9)
 
 
 def test_verdict_applies_the_five_percent_rule_against_the_control(tmp_path):
@@ -262,3 +282,27 @@ def test_a_protocol_check_compares_two_folders_against_the_rule_and_the_control(
     folders[-1] = _folder(tmp_path, "k8_short", 96000.0, z, deep, [0.5] * 3)
     table = convergence.study_table(folders, blows=6)
     assert convergence.pair_check(table, ("k8", "k8_short"))["passes"] is None
+
+
+def test_a_hertz_folder_is_in_the_table_but_not_on_the_stiffness_ladder(tmp_path):
+    """Hertz contacts have no one stiffness: the row names the modulus, the verdict's
+    stiffest pair stays the Hooke folders', and a comparison reads no rule."""
+    folders = []
+    for name, k, gain in (("k1", 12000.0, 0.0100), ("k4", 48000.0, 0.0110),
+                          ("k16", 192000.0, 0.0113)):
+        z, deep = _series(gain, n=12)
+        folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * 12))
+    z, deep = _series(0.0150, n=12)
+    folders.append(_folder(tmp_path, "hertz", 12000.0, z, deep, [0.5] * 12, modulus=63e9))
+    table = convergence.study_table(folders)
+    row = table.set_index("folder").loc["hertz"]
+    assert row["contact_law"] == "hertz" and math.isnan(row["normal_stiffness_n_m"])
+    assert row["young_modulus_pa"] == 63e9
+    assert "| `hertz` | Hertz, E = 63 GPa | 12 |" in convergence.study_markdown(table)
+    result = convergence.verdict(table)
+    assert result["stiffnesses_n_m"] == [12000.0, 48000.0, 192000.0]
+    assert result["stiffest_pair_difference"] == pytest.approx(0.0003 / 0.01115, rel=1e-9)
+    compared = convergence.pair_check(table, ("k16", "hertz"))
+    assert compared["relative_difference"] == pytest.approx(0.0037 / 0.01315, rel=1e-9)
+    text = convergence.pair_check_markdown("Hertz", compared, judged=False)
+    assert "28.1 % apart." in text and "rule" not in text and "passes" not in text

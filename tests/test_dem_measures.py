@@ -35,6 +35,17 @@ def test_blow_table_sets_and_rebounds_by_hand():
 def test_a_blow_that_sets_nothing_has_an_infinite_ratio_and_a_plastic_series_is_not_flagged():
     table = measures.blow_table({"s": _state([0.03, 0.03], [0.031, 0.0301])})
     assert math.isinf(table["rebound_over_set"].iloc[1])
+    # set and rebound both below the resolution: no ratio, counted neither way; the
+    # series' median is taken over the blows that moved
+    still = _state([0.03, 0.03 + 2e-7, 0.0302, 0.0302 + 1e-7],
+                   [0.0305, 0.03 + 4e-7, 0.03025, 0.0302 + 3e-7])
+    table = measures.blow_table({"s": still})
+    ratio = table["rebound_over_set"].to_numpy()
+    assert math.isnan(ratio[1]) and math.isnan(ratio[3])
+    np.testing.assert_allclose(ratio[2], 0.05e-3 / (0.0302 - 0.03 - 2e-7), rtol=1e-9)
+    row = measures.rebound_summary(table, fraction=1.0).iloc[0]
+    assert row.median_rebound_over_set == pytest.approx(np.median([0.5e-3 / 0.01, ratio[2]]))
+    assert row.share_rebound_above_set == 0.0 and not row.elastic_dominated
     plastic = measures.blow_table({"p": _state([0.03, 0.035, 0.038], [0.0301, 0.0351, 0.0381])})
     assert not measures.rebound_summary(plastic)["elastic_dominated"].iloc[0]
 

@@ -59,6 +59,7 @@ from granular_hammer.dem.measures import (
     blow_table,
     late_blows,
     markdown_table,
+    median_known,
     read_states,
 )
 
@@ -113,7 +114,8 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
         shifts = [abs(s) for s in state.get("rest_shift_m", []) if s is not None]
         rows.append({
             "folder": r["folder"].name,
-            "normal_stiffness_n_m": float(state["settings"]["material"]["normal_stiffness_n_m"]),
+            "contact_law": contact_law(state),
+            **_stiffness_settings(state),
             "relaxation_time_s": float(state["settings"]["relaxation_time_s"]),
             "resettled": "resettled_from" in state.get("bed_info", {}),
             "blows": len(depths),
@@ -122,7 +124,7 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
             "late_blows": f"{int(late['blow'].min())}-{int(late['blow'].max())}",
             "median_set_m": float(np.median(late["set_m"])),
             "median_rebound_m": float(np.median(late["rebound_m"])),
-            "median_rebound_over_set": float(np.median(late["rebound_over_set"])),
+            "median_rebound_over_set": median_known(late["rebound_over_set"].to_numpy(float)),
             "median_k_z_force": _median(k_z_force),
             "force_blows": int(np.isfinite(k_z_force).sum()),
             "median_k_z_energy": _median(k_z_energy),
@@ -137,6 +139,20 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
         })
     return pd.DataFrame(rows).sort_values(["normal_stiffness_n_m", "resettled"],
                                           ignore_index=True)
+
+
+def contact_law(state: dict) -> str:
+    """The contact law a series ran under (``hooke`` for states from before the choice)."""
+    return str(state["settings"]["material"].get("contact_law", "hooke"))
+
+
+def _stiffness_settings(state: dict) -> dict:
+    """``normal_stiffness_n_m`` of a Hooke series, ``young_modulus_pa`` of a Hertz one
+    (whose stiffness grows with the overlap, set by the modulus); NaN the other."""
+    material = state["settings"]["material"]
+    hertz = contact_law(state) == "hertz"
+    return {"normal_stiffness_n_m": math.nan if hertz else float(material["normal_stiffness_n_m"]),
+            "young_modulus_pa": float(material["young_modulus_pa"]) if hertz else math.nan}
 
 
 def late_resistance(late: pd.DataFrame, experiment: pd.Series,
@@ -192,10 +208,9 @@ def early_stop_table(folders) -> pd.DataFrame:
             if not diffs:
                 continue
             stops = [state["penetration_seconds"][i] for i, _ in blows]
-            material = state["settings"]["material"]
             rows.append({
                 "folder": r["folder"].name,
-                "normal_stiffness_n_m": float(material["normal_stiffness_n_m"]),
+                **_stiffness_settings(state),
                 "lag_s": lag_s,
                 "blows": len(diffs),
                 "first_blow": blows[0][0] + 1,
@@ -241,7 +256,10 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
     the common blows (``blows`` asked beyond what it has run) is left out of all of
     it and named in ``short_of_common_blows``, rather than turning every figure into
     NaN."""
+    # the stiffness ladder is the Hooke folders' (a Hertz folder is compared apart)
     main = table[~table["folder"].isin(control[1:] if control else ())]
+    if "contact_law" in main:
+        main = main[main["contact_law"] == "hooke"]
     short = main[~np.isfinite(main["gain_m"])]  # not yet at the common blows: left out
     main = main[np.isfinite(main["gain_m"])]
     by_k = main.groupby("normal_stiffness_n_m")["gain_m"].mean().sort_index()
@@ -323,17 +341,22 @@ def pair_check(table: pd.DataFrame, pair: tuple[str, str],
     return out
 
 
-def pair_check_markdown(name: str, result: dict) -> str:
+def pair_check_markdown(name: str, result: dict, judged: bool = True) -> str:
+    """A :func:`pair_check` in a sentence; ``judged=False`` for a comparison that no
+    rule judges (the gains side by side, with the control's spread)."""
     a, b = result["pair"]
     n = result["common_blows"]
     if result.get("relative_difference") is None:
         return f"**{name}** (`{a}` against `{b}`): not yet at {n} common blows."
     text = (f"**{name}** (`{a}` against `{b}`, blows 1-{n}): gains "
             f"{1e3 * result['gains_m'][0]:.2f} and {1e3 * result['gains_m'][1]:.2f} mm, "
-            f"{100 * result['relative_difference']:.1f} % apart (rule {100 * TOLERANCE:g} %)")
+            f"{100 * result['relative_difference']:.1f} % apart"
+            + (f" (rule {100 * TOLERANCE:g} %)" if judged else ""))
     if "control_relative_difference" in result:
         control = 100 * result["control_relative_difference"]
         text += f"; the control over the same blows {control:.1f} %"
+    if not judged:
+        return text + "."
     verdict = {True: "passes over these blows", False: "fails over these blows",
                None: "too few blows to judge"}[result["passes"]]
     return text + f": **{verdict}**."
@@ -398,7 +421,7 @@ def study_markdown(table: pd.DataFrame) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table.itertuples(index=False):
         lines.append(
-            f"| `{r.folder}` | {r.normal_stiffness_n_m:.0f} | {r.blows} | {1e3 * r.gain_m:.2f} | "
+            f"| `{r.folder}` | {_stiffness(r)} | {r.blows} | {1e3 * r.gain_m:.2f} | "
             f"{r.late_blows} | {1e3 * r.median_set_m:.3f} | {1e3 * r.median_rebound_m:.3f} | "
             f"{r.median_rebound_over_set:.2f} | {_mm(r.median_rise_after_stop_m)} | "
             f"{_reading(r.median_k_z_force, r.force_blows)} | "
@@ -406,6 +429,12 @@ def study_markdown(table: pd.DataFrame) -> str:
             f"{r.energy_check_min:.4f} | {1e6 * r.max_rest_shift_m:.1f} | "
             f"{r.wall_s_per_blow:.0f} | {1e3 * r.simulated_s_per_blow:.1f} |")
     return "\n".join(lines)
+
+
+def _stiffness(row) -> str:
+    if getattr(row, "contact_law", "hooke") == "hertz":
+        return f"Hertz, E = {1e-9 * row.young_modulus_pa:g} GPa"
+    return f"{row.normal_stiffness_n_m:.0f}"
 
 
 def _reading(value: float, blows: int) -> str:
@@ -416,7 +445,7 @@ def _mm(value: float) -> str:
     return f"{1e3 * value:.3f}" if math.isfinite(value) else "-"
 
 
-__all__ = ["CHECK_MIN_BLOWS", "EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE", "common_blows",
-           "depth_table", "early_stop_markdown", "early_stop_table", "late_resistance",
-           "pair_check", "pair_check_markdown", "read_folder", "study_markdown", "study_table",
-           "verdict", "verdict_markdown"]
+__all__ = ["CHECK_MIN_BLOWS", "EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE",
+           "common_blows", "contact_law", "depth_table", "early_stop_markdown",
+           "early_stop_table", "late_resistance", "pair_check", "pair_check_markdown",
+           "read_folder", "study_markdown", "study_table", "verdict", "verdict_markdown"]

@@ -32,6 +32,12 @@ LATE_FRACTION = 1.0 / 3.0
 """The late blows of a series: its last third (blows ``N - N // 3 + 1`` to ``N``)."""
 ELASTIC_ABOVE = 1.0
 """A series whose late blows have a median rebound/set above this is elastic-dominated."""
+RESOLUTION_M = 1e-6
+"""[m]: a set, rebound or rise smaller than this is no motion (the rest rule's own
+span, :data:`granular_hammer.dem.blow.STILL_DISPLACEMENT`: the rest depth is not known
+closer). A blow that set less than this has no ratio to its set: infinite where it
+bounced or rose by more, NaN (no reading) where it moved by nothing measurable, so that
+a blow that did nothing is counted neither elastic nor plastic."""
 
 FORCE_FIELDS = ("peak_force_n", "force_at_deepest_n", "impulse_loading_n_s", "work_loading_j",
                 "work_returned_j", "surface_near_m", "surface_far_m")
@@ -67,8 +73,7 @@ def blow_table(states: dict[str, dict], depths: dict[str, np.ndarray] | None = N
                    "penetration_s": penetration[k] if k < len(penetration) else math.nan}
             row["rebound_m"] = row["deepest_m"] - z[k]
             row["rise_after_stop_m"] = _rise_after_stop(state, k, z[k])
-            row["rebound_over_set"] = (row["rebound_m"] / row["set_m"] if row["set_m"] > 0
-                                       else math.inf)
+            row["rebound_over_set"] = _over_set(row["rebound_m"], row["set_m"])
             row["motion_over_set"] = _motion_over_set(row)
             for name in FORCE_FIELDS:
                 values = state.get(name, [])
@@ -97,14 +102,22 @@ def _rise_after_stop(state: dict, k: int, rest: float) -> float:
     return float(rest - min(depths)) if depths else math.nan
 
 
+def _over_set(moved: float, set_m: float) -> float:
+    """``moved / set_m``, where the set is at least :data:`RESOLUTION_M`; else inf where
+    the blow moved by more than that, NaN where by nothing measurable either."""
+    if set_m >= RESOLUTION_M:
+        return moved / set_m
+    return math.inf if moved >= RESOLUTION_M else math.nan
+
+
 def _motion_over_set(row: dict) -> float:
     """The larger of a blow's rebound and its rise after the first stop, over its set
-    (inf where it set nothing; NaN where either is unknown): at most 1 for a blow whose
-    tip moved by at most its set once it had first stopped."""
+    (:func:`_over_set`; NaN where either is unknown): at most 1 for a blow whose tip
+    moved by at most its set once it had first stopped."""
     moved = (row["rebound_m"], row["rise_after_stop_m"])
     if not all(math.isfinite(m) for m in moved):
         return math.nan
-    return max(moved) / row["set_m"] if row["set_m"] > 0 else math.inf
+    return _over_set(max(moved), row["set_m"])
 
 
 def late_blows(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.DataFrame:
@@ -132,13 +145,16 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
         ratio = group["rebound_over_set"].to_numpy(float)
         rise = group["rise_after_stop_m"].to_numpy(float)
         motion = group["motion_over_set"].to_numpy(float)
-        motion_ratio = float(np.median(motion)) if not np.isnan(motion).any() else math.nan
-        judged = motion_ratio if math.isfinite(motion_ratio) else float(np.median(ratio))
+        # NaN motion: not recorded (then no median), or a blow that moved by nothing
+        # (set, rebound and rise all below RESOLUTION_M: left out of the medians)
+        recorded = np.isfinite(group["rise_after_stop_m"].to_numpy(float))
+        motion_ratio = median_known(motion) if recorded.all() else math.nan
+        judged = motion_ratio if not math.isnan(motion_ratio) else median_known(ratio)
         rows.append({"experiment_id": series, "blows": f"{int(group['blow'].min())}-"
                                                        f"{int(group['blow'].max())}",
                      "median_set_m": float(np.median(group["set_m"])),
                      "median_rebound_m": float(np.median(group["rebound_m"])),
-                     "median_rebound_over_set": float(np.median(ratio)),
+                     "median_rebound_over_set": median_known(ratio),
                      "share_rebound_above_set": float(np.mean(ratio > 1.0)),
                      "median_penetration_s": float(np.nanmedian(group["penetration_s"]))
                      if np.isfinite(group["penetration_s"]).any() else math.nan,
@@ -148,6 +164,12 @@ def rebound_summary(table: pd.DataFrame, fraction: float = LATE_FRACTION) -> pd.
                      "elastic_dominated": bool(judged > ELASTIC_ABOVE)})
     frame = pd.DataFrame(rows)
     return frame.sort_values("experiment_id", ignore_index=True) if rows else frame
+
+
+def median_known(values: np.ndarray) -> float:
+    """The median of the values that are not NaN (inf counts), NaN where none is."""
+    kept = values[~np.isnan(values)]
+    return float(np.median(kept)) if kept.size else math.nan
 
 
 def markdown_table(header: list[str], rows) -> str:
@@ -191,5 +213,6 @@ def folder_summary(folder, fraction: float = LATE_FRACTION) -> pd.DataFrame:
     return rebound_summary(blow_table(read_states(folder)), fraction)
 
 
-__all__ = ["ELASTIC_ABOVE", "FORCE_FIELDS", "LATE_FRACTION", "blow_table", "folder_summary",
-           "late_blows", "markdown_table", "read_states", "rebound_markdown", "rebound_summary"]
+__all__ = ["ELASTIC_ABOVE", "FORCE_FIELDS", "LATE_FRACTION", "RESOLUTION_M", "blow_table",
+           "folder_summary", "late_blows", "markdown_table", "median_known", "read_states",
+           "rebound_markdown", "rebound_summary"]
