@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -27,17 +28,20 @@ from granular_hammer.dem.spec import load_campaign
 from granular_hammer.dem.store import gunzip_file
 
 HERE = Path(__file__).resolve().parent.parent / "data" / "dem" / "stiffness"
-MODELS = {  # label -> spec whose material it takes
-    "hooke 768000 N/m": "tube40_k768000.toml",
-    "hooke 1536000 N/m": "tube40_k1536000.toml",
-    "hertz E = 63 GPa": "tube40_hertz_e63.toml",
+MODELS = {  # label -> spec whose material it takes, and the contact law put in it
+    "hooke 768000 N/m": ("tube40_k768000.toml", None),
+    "hooke 1536000 N/m": ("tube40_k1536000.toml", None),
+    "hertz E = 63 GPa": ("tube40_hertz_e63.toml", None),
+    "hertz_viscoelastic E = 63 GPa": ("tube40_hertz_e63.toml", "hertz_viscoelastic"),
 }
 
 
-def step_cost(spec: Path, restart: Path, steps: int) -> dict:
+def step_cost(spec: Path, restart: Path, steps: int, law: str | None = None) -> dict:
     campaign = load_campaign(spec)
     bed = next(iter(campaign.beds.values()))
     material = campaign.material
+    if law is not None:
+        material = replace(material, contact_law=law)
     lmp = read_restart(restart)
     try:
         top = lmp.extract_box()[1][2]
@@ -58,11 +62,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--out", default=None)
+    parser.add_argument("--restart", type=Path, default=HERE / "beds" / "tube40_k012000.restart.gz",
+                        help="the bed (a .restart.gz), e.g. the pour settled again under Hertz "
+                        "contacts: tube40_hertz_e63/state/beds/tube40.restart.gz")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
-        raw = gunzip_file(HERE / "beds" / "tube40_k012000.restart.gz", Path(scratch))
-        rows = [{"model": label, **step_cost(HERE / spec, raw, args.steps)}
-                for label, spec in MODELS.items()]
+        raw = gunzip_file(args.restart, Path(scratch))
+        rows = [{"model": label, **step_cost(HERE / spec, raw, args.steps, law)}
+                for label, (spec, law) in MODELS.items()]
     table = pd.DataFrame(rows)
     reference = table.loc[0, "wall_s_per_simulated_ms"]
     table["cost_per_simulated_ms_vs_hooke_768000"] = table["wall_s_per_simulated_ms"] / reference

@@ -62,6 +62,7 @@ from granular_hammer.dem.measures import (
     median_known,
     read_states,
 )
+from granular_hammer.dem.spec import HERTZ_LAWS
 
 TOLERANCE = 0.05
 """Converged: the two stiffest folders' gains over the common blows differ by at most
@@ -150,7 +151,7 @@ def _stiffness_settings(state: dict) -> dict:
     """``normal_stiffness_n_m`` of a Hooke series, ``young_modulus_pa`` of a Hertz one
     (whose stiffness grows with the overlap, set by the modulus); NaN the other."""
     material = state["settings"]["material"]
-    hertz = contact_law(state) == "hertz"
+    hertz = contact_law(state) in HERTZ_LAWS
     return {"normal_stiffness_n_m": math.nan if hertz else float(material["normal_stiffness_n_m"]),
             "young_modulus_pa": float(material["young_modulus_pa"]) if hertz else math.nan}
 
@@ -432,8 +433,10 @@ def study_markdown(table: pd.DataFrame) -> str:
 
 
 def _stiffness(row) -> str:
-    if getattr(row, "contact_law", "hooke") == "hertz":
-        return f"Hertz, E = {1e-9 * row.young_modulus_pa:g} GPa"
+    law = getattr(row, "contact_law", "hooke")
+    if law in HERTZ_LAWS:
+        kind = "Hertz" if law == "hertz" else "viscoelastic Hertz"
+        return f"{kind}, E = {1e-9 * row.young_modulus_pa:g} GPa"
     return f"{row.normal_stiffness_n_m:.0f}"
 
 

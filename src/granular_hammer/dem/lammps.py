@@ -72,17 +72,30 @@ def granular_model(material: Material, friction: float) -> str:
             "damping coeff_restitution")
 
 
+def viscoelastic_args(material: Material, friction: float) -> str:
+    """The arguments of ``gran/hertz/history`` (``hertz_viscoelastic`` contacts:
+    :meth:`~granular_hammer.dem.spec.Material.viscoelastic_constants`)."""
+    c = material.viscoelastic_constants()
+    return f"{c['k_n']:.8g} {c['k_t']:.8g} {c['gamma_n']:.8g} {c['gamma_t']:.8g} {friction:.6g} 1"
+
+
 def pair_commands(material: Material, friction: float) -> tuple[str, str]:
     """The ``pair_style`` and ``pair_coeff`` commands of the material's contact law."""
     if material.contact_law == "hertz":
         return "pair_style granular", f"pair_coeff * * {granular_model(material, friction)}"
+    if material.contact_law == "hertz_viscoelastic":
+        return (f"pair_style gran/hertz/history {viscoelastic_args(material, friction)}",
+                "pair_coeff * *")
     return f"pair_style gran/hooke/history {contact_args(material, friction)}", "pair_coeff * *"
 
 
 def wall_model(material: Material, friction: float) -> str:
-    """The contact law of a ``fix wall/gran`` (the same as between grains)."""
+    """The contact law of a ``fix wall/gran`` (the same as between grains; against a
+    wall ``R*`` is the grain's radius and ``m*`` its mass)."""
     if material.contact_law == "hertz":
         return f"granular {granular_model(material, friction)}"
+    if material.contact_law == "hertz_viscoelastic":
+        return f"hertz/history {viscoelastic_args(material, friction)}"
     return f"hooke/history {contact_args(material, friction)}"
 
 

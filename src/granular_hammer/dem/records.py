@@ -70,6 +70,12 @@ def contact_description(material) -> str:
                 "coeff_restitution, the normal restitution at every speed), Coulomb "
                 "friction; same law against the floor and the container wall; gravity on "
                 "all bodies")
+    if material.contact_law == "hertz_viscoelastic":
+        return ("viscoelastic Hertz-Mindlin (LAMMPS gran/hertz/history: k_n = 4/3 E*, k_t = 8 "
+                "G*, the normal and tangential damping both times sqrt(R* delta), set for "
+                "the restitution of two mean grains at the reference speed, lower above "
+                "it and higher below), Coulomb friction; same law against the floor and the "
+                "container wall; gravity on all bodies")
     return ("linear spring-dashpot with history (LAMMPS gran/hooke/history), k_t = 2/7 k_n, "
             "gamma_t = gamma_n / 2, Coulomb friction; same law against the floor and the "
             "container wall; gravity on all bodies")

@@ -9,6 +9,7 @@ blows, and the bed it goes into). ``data/dem/spec.toml`` is the committed campai
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, fields
@@ -19,12 +20,23 @@ class SpecError(ValueError):
     """A campaign spec that cannot be run; the message names the file and the entry."""
 
 
-CONTACT_LAWS = ("hooke", "hertz")
+CONTACT_LAWS = ("hooke", "hertz", "hertz_viscoelastic")
 """``hooke``: a linear spring-dashpot of stiffness ``normal_stiffness_n_m`` (LAMMPS
 ``gran/hooke/history``); ``hertz``: Hertz-Mindlin contacts of grains of Young's modulus
 ``young_modulus_pa`` and Poisson ratio ``poisson_ratio`` (LAMMPS ``granular``,
 ``hertz/material`` with ``tangential mindlin`` and ``damping coeff_restitution``: the
-normal restitution is ``restitution`` at every speed)."""
+normal restitution is ``restitution`` at every speed); ``hertz_viscoelastic``: the same
+Hertz force and Mindlin's tangential stiffness (``k_n = 4/3 E*``, ``k_t = 8 G*``, both
+times ``sqrt(R* delta)``) with a normal damping that grows as ``sqrt(delta)`` too
+(LAMMPS ``gran/hertz/history``: the viscoelastic sphere's law, whose restitution falls
+slowly with the speed, as ``1 - e`` in ``v^(1/5)``), ``restitution`` being that of two
+mean grains meeting at ``hertz_reference_speed_m_s``. The second costs 1.75-1.95 times
+fewer seconds a step than the first on the stiffness study's tube
+(``benchmarks/dem_step_cost.py``): the ``granular`` style's generality, not Hertz's
+law, is what costs."""
+
+HERTZ_LAWS = ("hertz", "hertz_viscoelastic")
+"""The contact laws set by the grains' modulus (no stiffness of their own)."""
 
 HERTZ_KEYS = ("contact_law", "young_modulus_pa", "poisson_ratio", "hertz_reference_speed_m_s")
 """The keys that only Hertz contacts use: a Hooke material's settings leave them out,
@@ -50,7 +62,8 @@ class Material:
     """Hertz only: the collision speed whose contact duration sets the time step (the
     duration shrinks as speed^-1/5; a blow's impact speed, sqrt(2 g h) m_h / (m_0 +
     m_h), stays below 1 m/s up to drops of 11 cm with a hammer twice the impactor's
-    mass)."""
+    mass); for ``hertz_viscoelastic`` also the speed at which two mean grains part
+    with ``restitution``."""
 
     @property
     def grain_diameter_m(self) -> float:
@@ -64,6 +77,26 @@ class Material:
         e_star = self.young_modulus_pa / (2.0 * (1.0 - self.poisson_ratio**2))
         return 2.87 * ((0.5 * mass) ** 2 / (0.25 * diameter * e_star**2 * speed)) ** 0.2
 
+    def viscoelastic_constants(self) -> dict:
+        """``k_n``, ``k_t``, ``gamma_n``, ``gamma_t`` of LAMMPS's ``gran/hertz/history``
+        for ``hertz_viscoelastic``, whose normal force on an overlap ``delta`` is
+        ``(k_n delta - m* gamma_n v_n) sqrt(R* delta)``: ``k_n = 4/3 E*`` (Hertz, ``E* = E
+        / (2 (1 - nu^2))``), ``k_t = 8 G*`` (Mindlin, ``G* = G / (2 (2 - nu))``), and
+        ``gamma_n`` such that two mean grains meeting at the reference speed part with
+        ``restitution`` (:func:`viscoelastic_damping`); ``gamma_t = gamma_n``, as the
+        ``hertz`` law damps the tangential motion like the normal one."""
+        nu = self.poisson_ratio
+        e_star = self.young_modulus_pa / (2.0 * (1.0 - nu**2))
+        g_star = self.young_modulus_pa / (2.0 * (1.0 + nu)) / (2.0 * (2.0 - nu))
+        k_n = 4.0 / 3.0 * e_star
+        d = self.grain_diameter_m
+        m_star = 0.5 * self.grain_density_kg_m3 * math.pi / 6.0 * d**3
+        r_star = 0.25 * d
+        v = self.hertz_reference_speed_m_s
+        t0 = (m_star / (k_n * math.sqrt(r_star))) ** 0.4 * v**-0.2  # the collision's time
+        gamma_n = viscoelastic_damping(self.restitution) / (math.sqrt(r_star * v) * t0**1.5)
+        return {"k_n": k_n, "k_t": 8.0 * g_star, "gamma_n": gamma_n, "gamma_t": gamma_n}
+
     def contact(self) -> dict:
         """The contact model's constants and the time step (SI).
 
@@ -72,13 +105,16 @@ class Material:
         contact duration of the smallest pair with ``time_step_fraction``. Hertz: the
         time step resolves the elastic collision of the smallest pair at
         ``hertz_reference_speed_m_s`` (:meth:`hertz_duration`; damping lengthens it)."""
-        if self.contact_law == "hertz":
+        if self.contact_law in HERTZ_LAWS:
             duration = self.hertz_duration(self.grain_diameter_min_m,
                                            self.hertz_reference_speed_m_s)
-            return {"young_modulus_pa": self.young_modulus_pa,
-                    "poisson_ratio": self.poisson_ratio, "restitution": self.restitution,
-                    "time_step": self.time_step_fraction * duration,
-                    "contact_duration": duration}
+            out = {"young_modulus_pa": self.young_modulus_pa,
+                   "poisson_ratio": self.poisson_ratio, "restitution": self.restitution,
+                   "time_step": self.time_step_fraction * duration,
+                   "contact_duration": duration}
+            if self.contact_law == "hertz_viscoelastic":
+                out.update(self.viscoelastic_constants())
+            return out
         d = self.grain_diameter_m
         mass = self.grain_density_kg_m3 * math.pi / 6.0 * d**3
         m_eff = 0.5 * mass
@@ -93,6 +129,48 @@ class Material:
                 "gamma_n": gamma_n, "gamma_t": 0.5 * gamma_n,
                 "time_step": self.time_step_fraction * duration,
                 "contact_duration": duration}
+
+
+def viscoelastic_restitution(beta: float, steps: int = 4000) -> float:
+    """The restitution of a head-on collision under ``x'' = -x^(3/2) - beta sqrt(x) x'``
+    from ``x = 0``, ``x' = 1`` (the viscoelastic Hertz contact of
+    :meth:`Material.viscoelastic_constants` in units of the collision's own overlap and
+    time, ``t0 = (m* / (k_n sqrt(R*)))^(2/5) v^(-1/5)``, so that its restitution depends
+    on ``beta = gamma_n sqrt(R* v) t0^(3/2)`` alone): ``-x'`` where ``x`` returns to 0,
+    by fourth-order Runge-Kutta (the elastic collision lasts 3.218 of these units:
+    Johnson's 2.87 ``(m*^2 / (R* E*^2 v))^(1/5)``)."""
+    def accel(x, u):
+        root = math.sqrt(max(x, 0.0))
+        return -root * (x + beta * u)
+
+    h = 8.0 / steps
+    x, u = 0.0, 1.0
+    for _ in range(4 * steps):
+        k1x, k1u = u, accel(x, u)
+        k2x, k2u = u + 0.5 * h * k1u, accel(x + 0.5 * h * k1x, u + 0.5 * h * k1u)
+        k3x, k3u = u + 0.5 * h * k2u, accel(x + 0.5 * h * k2x, u + 0.5 * h * k2u)
+        k4x, k4u = u + h * k3u, accel(x + h * k3x, u + h * k3u)
+        x_new = x + h / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        u_new = u + h / 6.0 * (k1u + 2 * k2u + 2 * k3u + k4u)
+        if x_new <= 0.0 < x:
+            return -(u + (u_new - u) * x / (x - x_new))  # the speed where x crosses 0
+        x, u = x_new, u_new
+    raise ValueError(f"viscoelastic_restitution: beta = {beta} does not part the grains")
+
+
+@functools.cache
+def viscoelastic_damping(restitution: float) -> float:
+    """The ``beta`` of :func:`viscoelastic_restitution` that gives ``restitution``
+    (bisection to 1e-10)."""
+    if not 0.0 < restitution < 1.0:
+        raise ValueError(f"restitution must lie in (0, 1), got {restitution}")
+    low, high = 0.0, 1.0
+    while viscoelastic_restitution(high) > restitution:
+        low, high = high, 2.0 * high
+    while high - low > 1e-10 * high:
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if viscoelastic_restitution(mid) > restitution else (low, mid)
+    return 0.5 * (low + high)
 
 
 @dataclass(frozen=True)
@@ -280,5 +358,6 @@ first campaigns ran them: a state records one only where the spec changes it (ol
 states lack the keys)."""
 
 
-__all__ = ["BLOW_DEFAULTS", "CONTACT_LAWS", "HERTZ_KEYS", "INSERTIONS", "TRACES", "Bed",
-           "Campaign", "Material", "Series", "SpecError", "load_campaign"]
+__all__ = ["BLOW_DEFAULTS", "CONTACT_LAWS", "HERTZ_KEYS", "HERTZ_LAWS", "INSERTIONS", "TRACES",
+           "Bed", "Campaign", "Material", "Series", "SpecError", "load_campaign",
+           "viscoelastic_damping", "viscoelastic_restitution"]
