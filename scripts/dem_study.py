@@ -24,7 +24,7 @@ import argparse
 import json
 from pathlib import Path
 
-from granular_hammer.dem import convergence
+from granular_hammer.dem import convergence, early_stop
 
 
 def main() -> None:
@@ -86,10 +86,10 @@ def main() -> None:
     (args.study / f"study{args.tag}.md").write_text(text + "\n")
     convergence.depth_table(folders).to_csv(args.study / f"depths{args.tag}.csv",
                                             float_format="%.9g")
-    early = convergence.early_stop_table(folders)
+    early = early_stop.early_stop_table(folders)
     if len(early):
         text += ("\n\nA blow ended a fixed lag after its first stop, against the rest rule "
-                 "(issue 37.5; `depth_after_stop_m`):\n\n" + convergence.early_stop_markdown(early))
+                 "(issue 37.5; `depth_after_stop_m`):\n\n" + early_stop.early_stop_markdown(early))
         (args.study / f"study{args.tag}.md").write_text(text + "\n")
     print(text)
     print({k: v for k, v in result.items() if k != "folders"})

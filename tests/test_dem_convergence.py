@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from granular_hammer.dem import convergence
+from granular_hammer.dem import convergence, early_stop
 
 RHO, D = 1500.0, 0.016
 M_I, M_H, H = 0.010, 0.020, 0.06  # impactor, hammer [kg], drop height [m]
@@ -239,7 +239,7 @@ def test_early_stop_table_reads_the_error_of_a_blow_ended_at_each_lag(tmp_path):
                                    {"5 ms": z[2] - 3e-5, "10 ms": z[2], "40 ms": None},
                                    {"5 ms": z[3] + 1e-5, "10 ms": z[3] - 2e-6, "40 ms": None}]
     path.write_text(json.dumps(state))
-    table = convergence.early_stop_table([folder]).set_index("lag_s")
+    table = early_stop.early_stop_table([folder]).set_index("lag_s")
     assert list(table.index) == pytest.approx([5e-3, 1e-2])
     assert table["blows"].tolist() == [2, 2] and table["first_blow"].tolist() == [3, 3]
     assert table["max_error_m"].to_numpy() == pytest.approx([3e-5, 2e-6])
@@ -247,7 +247,7 @@ def test_early_stop_table_reads_the_error_of_a_blow_ended_at_each_lag(tmp_path):
     assert table["within_tolerance"].tolist() == [1, 2]
     assert table["simulated_s_lag"].to_numpy() == pytest.approx([0.009, 0.014])
     assert "| `a` | 5 | 2 (3) | 30.0 | 20.0 | 1 of 2 | 9.0 / 50.0 |" in \
-        convergence.early_stop_markdown(table.reset_index())
+        early_stop.early_stop_markdown(table.reset_index())
 
 
 def test_a_protocol_check_compares_two_folders_against_the_rule_and_the_control(tmp_path):

@@ -58,7 +58,6 @@ from granular_hammer.dem.measures import (
     ELASTIC_ABOVE,
     blow_table,
     late_blows,
-    markdown_table,
     median_known,
     read_states,
 )
@@ -116,7 +115,7 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
         rows.append({
             "folder": r["folder"].name,
             "contact_law": contact_law(state),
-            **_stiffness_settings(state),
+            **stiffness_settings(state),
             "relaxation_time_s": float(state["settings"]["relaxation_time_s"]),
             "resettled": "resettled_from" in state.get("bed_info", {}),
             "blows": len(depths),
@@ -147,7 +146,7 @@ def contact_law(state: dict) -> str:
     return str(state["settings"]["material"].get("contact_law", "hooke"))
 
 
-def _stiffness_settings(state: dict) -> dict:
+def stiffness_settings(state: dict) -> dict:
     """``normal_stiffness_n_m`` of a Hooke series, ``young_modulus_pa`` of a Hertz one
     (whose stiffness grows with the overlap, set by the modulus); NaN the other."""
     material = state["settings"]["material"]
@@ -183,58 +182,6 @@ def late_resistance(late: pd.DataFrame, experiment: pd.Series,
 
 def _median(values: np.ndarray) -> float:
     return float(np.nanmedian(values)) if np.isfinite(values).any() else math.nan
-
-
-EARLY_STOP_TOLERANCE_M = 2e-5
-"""A cheaper end of the blow must leave the rest depth unchanged within this (issue
-37.5: 0.02 mm)."""
-
-
-def early_stop_table(folders) -> pd.DataFrame:
-    """Would a blow ended a fixed lag after its first stop rest where the rest rule left
-    it? One row per folder and lag (``depth_after_stop_m``, :mod:`granular_hammer.dem.blow`):
-    the blows recorded, the largest and the median |depth at the lag - rest depth|, how
-    many of them within :data:`EARLY_STOP_TOLERANCE_M`, and the simulated time the lag
-    would take (first stop + lag) against the rule's (medians)."""
-    rows = []
-    for f in folders:
-        r = read_folder(f)
-        state = r["state"]
-        records = state.get("depth_after_stop_m") or []
-        blows = [(i, rec) for i, rec in enumerate(records) if rec]
-        for lag in (blows[0][1] if blows else {}):
-            lag_s = float(lag.split()[0]) * 1e-3
-            diffs = [abs(rec[lag] - state["depths_m"][i]) for i, rec in blows
-                     if rec.get(lag) is not None]
-            if not diffs:
-                continue
-            stops = [state["penetration_seconds"][i] for i, _ in blows]
-            rows.append({
-                "folder": r["folder"].name,
-                **_stiffness_settings(state),
-                "lag_s": lag_s,
-                "blows": len(diffs),
-                "first_blow": blows[0][0] + 1,
-                "max_error_m": float(np.max(diffs)),
-                "median_error_m": float(np.median(diffs)),
-                "within_tolerance": int(np.sum(np.asarray(diffs) <= EARLY_STOP_TOLERANCE_M)),
-                "simulated_s_lag": float(np.median(stops)) + lag_s,
-                "simulated_s_rule": float(np.median([state["blow_seconds"][i]
-                                                     for i, _ in blows])),
-            })
-    return pd.DataFrame(rows)
-
-
-def early_stop_markdown(table: pd.DataFrame) -> str:
-    """:func:`early_stop_table` as markdown."""
-    return markdown_table(
-        ["folder", "lag after the first stop (ms)", "blows (from)", "max error (um)",
-         "median error (um)", "within 20 um", "simulated ms: lag / rule"],
-        ([f"`{r.folder}`", f"{1e3 * r.lag_s:g}", f"{r.blows} ({r.first_blow})",
-          f"{1e6 * r.max_error_m:.1f}", f"{1e6 * r.median_error_m:.1f}",
-          f"{r.within_tolerance} of {r.blows}",
-          f"{1e3 * r.simulated_s_lag:.1f} / {1e3 * r.simulated_s_rule:.1f}"]
-         for r in table.itertuples(index=False)))
 
 
 def depth_table(folders) -> pd.DataFrame:
@@ -448,7 +395,7 @@ def _mm(value: float) -> str:
     return f"{1e3 * value:.3f}" if math.isfinite(value) else "-"
 
 
-__all__ = ["CHECK_MIN_BLOWS", "EARLY_STOP_TOLERANCE_M", "SLOPE_SPREAD", "TOLERANCE",
-           "common_blows", "contact_law", "depth_table", "early_stop_markdown",
-           "early_stop_table", "late_resistance", "pair_check", "pair_check_markdown",
-           "read_folder", "study_markdown", "study_table", "verdict", "verdict_markdown"]
+__all__ = ["CHECK_MIN_BLOWS", "SLOPE_SPREAD", "TOLERANCE", "common_blows", "contact_law",
+           "depth_table", "late_resistance", "pair_check", "pair_check_markdown",
+           "read_folder", "stiffness_settings", "study_markdown", "study_table", "verdict",
+           "verdict_markdown"]
