@@ -4,6 +4,7 @@ from its restart file where it stopped."""
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -544,3 +545,23 @@ def test_packing_near_impactor_on_a_cubic_lattice():
     regions = packing_near_impactor(points, radius, kind, bed, 0.1, 0.04, d)
     for name, value in regions.items():
         assert value == pytest.approx(np.pi / 6, rel=0.03), name
+
+
+def test_every_committed_spec_loads_and_every_study_state_resumes_under_its_spec():
+    """Each spec under ``data/dem`` loads, and each stiffness-study folder's committed
+    series states were computed with its spec's settings: a next session resumes every
+    series instead of meeting SpecChanged (a state's settings amended by hand, as the
+    Hertz series' end of blow was at blow 0, must match the spec it runs under)."""
+    from granular_hammer.dem.store import check_settings, run_settings
+
+    root = Path(__file__).parent.parent / "data" / "dem"
+    specs = sorted(root.rglob("*.toml"))
+    assert len(specs) > 10
+    resumable = 0
+    for spec in specs:
+        campaign = load_campaign(spec)
+        for state_path in sorted((spec.with_suffix("") / "state").glob("*/state.json")):
+            state = json.loads(state_path.read_text())
+            check_settings(state.get("settings"), run_settings(campaign), state_path)
+            resumable += 1
+    assert resumable >= 10
