@@ -56,10 +56,14 @@ def new_instance(log: Path | None, threads: int = 1):
         raise DemUnavailable(f"LAMMPS could not be started: {err}") from None
 
 
+def _gran_args(c: dict, friction: float) -> str:
+    """``Kn Kt gamma_n gamma_t xmu dampflag`` of LAMMPS's ``gran/*/history`` styles."""
+    return f"{c['k_n']:.8g} {c['k_t']:.8g} {c['gamma_n']:.8g} {c['gamma_t']:.8g} {friction:.6g} 1"
+
+
 def contact_args(material: Material, friction: float) -> str:
     """The arguments of ``gran/hooke/history`` (Hooke contacts)."""
-    c = material.contact()
-    return f"{c['k_n']:.8g} {c['k_t']:.8g} {c['gamma_n']:.8g} {c['gamma_t']:.8g} {friction:.6g} 1"
+    return _gran_args(material.contact(), friction)
 
 
 def granular_model(material: Material, friction: float) -> str:
@@ -75,8 +79,7 @@ def granular_model(material: Material, friction: float) -> str:
 def viscoelastic_args(material: Material, friction: float) -> str:
     """The arguments of ``gran/hertz/history`` (``hertz_viscoelastic`` contacts:
     :meth:`~granular_hammer.dem.spec.Material.viscoelastic_constants`)."""
-    c = material.viscoelastic_constants()
-    return f"{c['k_n']:.8g} {c['k_t']:.8g} {c['gamma_n']:.8g} {c['gamma_t']:.8g} {friction:.6g} 1"
+    return _gran_args(material.viscoelastic_constants(), friction)
 
 
 def pair_commands(material: Material, friction: float) -> tuple[str, str]:
