@@ -15,7 +15,10 @@ rigid-limit extrapolation. Writes study.json, study.md and depths.csv.
 
 The stiffness ladder (and its common blows) is the Hooke folders'; a Hertz folder is
 in the table and compared by ``--compare`` (no rule judges that pair: it says where
-glass's own elasticity puts the depth against the stiffest Hooke contacts).
+glass's own elasticity puts the depth against the stiffest Hooke contacts). The Hertz
+folders of one contact law are a ladder of their own, by Young's modulus
+(``tube40_hertzve_e04``, ``_e16``, ``_e63``), judged by the same rule over their own
+common blows (``ladders`` in study.json, a paragraph of study.md).
 """
 
 from __future__ import annotations
@@ -65,6 +68,15 @@ def main() -> None:
     blows = args.blows or convergence.common_blows(stiffnesses)
     table = convergence.study_table(folders, blows)
     result = convergence.verdict(table[~table["folder"].isin(protocol)], control)
+    result["ladders"] = {}
+    for law in sorted({convergence.contact_law(convergence.read_folder(f)["state"])
+                       for f in folders} - {"hooke"}):
+        members = [f for f in folders if f.name not in protocol and convergence.contact_law(
+            convergence.read_folder(f)["state"]) == law]
+        rows = convergence.study_table(
+            [*members, *(args.study / c for c in control or ())],
+            convergence.common_blows(members))
+        result["ladders"][law] = convergence.verdict(rows, control, law=law)
     result["checks"] = {}
     for name, pair in checks:  # each over its own pair's (and the control's) common blows
         members = [args.study / f for f in dict.fromkeys([*pair, *(control or ())])]
@@ -79,6 +91,10 @@ def main() -> None:
     result["folders"] = table.to_dict(orient="records")
     (args.study / f"study{args.tag}.json").write_text(json.dumps(result, indent=2) + "\n")
     text = convergence.study_markdown(table) + "\n\n" + convergence.verdict_markdown(result)
+    for law, ladder in result["ladders"].items():
+        name = {"hertz": "Hertz (pair granular)", "hertz_viscoelastic": "Viscoelastic Hertz"}
+        text += (f"\n\n**{name.get(law, law)} contacts, by Young's modulus** (the same "
+                 "rule, over their own common blows): " + convergence.verdict_markdown(ladder))
     for name, check in result["checks"].items():
         text += "\n\n" + convergence.pair_check_markdown(name, check)
     for name, comparison in result["comparisons"].items():

@@ -17,7 +17,7 @@ V_I = math.sqrt(2 * 9.81 * H) * M_H / (M_I + M_H)  # the hammer's momentum share
 
 
 def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=None,
-            modulus=None):
+            modulus=None, law="hertz"):
     """A campaign folder of one series, as the runner writes it (only what is read)."""
     folder = root / name
     state_dir = folder / "state" / "s"
@@ -33,7 +33,7 @@ def _folder(root, name, k_n, depths, deepest, force, resettled=True, after_stop=
     if after_stop is not None:
         state["depth_after_stop_m"] = after_stop
     if modulus is not None:  # Hertz contacts (k_n then only the pour's)
-        state["settings"]["material"].update(contact_law="hertz", young_modulus_pa=modulus)
+        state["settings"]["material"].update(contact_law=law, young_modulus_pa=modulus)
     (state_dir / "state.json").write_text(json.dumps(state))
     pd.DataFrame([{"experiment_id": "s", "impactor_diameter_m": D, "bulk_density_kg_m3": RHO,
                    "impactor_mass_kg": M_I, "hammer_mass_kg": M_H, "drop_height_m": H}]
@@ -146,7 +146,7 @@ def test_verdict_applies_the_five_percent_rule_against_the_control(tmp_path):
         folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * 6, resettled=name != "k1"))
     table = convergence.study_table(folders)
     result = convergence.verdict(table, control=("k1", "k1b"))
-    assert result["stiffnesses_n_m"] == [12000.0, 48000.0, 192000.0]
+    assert result["stiffnesses"] == [12000.0, 48000.0, 192000.0]
     assert result["gains_m"][0] == pytest.approx(0.0100)  # the control left out of the mean
     assert result["control_difference_m"] == pytest.approx(0.0002, rel=1e-9)
     assert result["stiffest_pair_difference"] == pytest.approx(0.0003 / 0.01115, rel=1e-9)
@@ -165,7 +165,7 @@ def test_rigid_limit_extrapolation_recovers_an_exact_inverse_square_root_law(tmp
         folders.append(_folder(tmp_path, f"k{k:.0f}", k, z, deep, [0.5] * 6))
     result = convergence.verdict(convergence.study_table(folders))
     assert result["gain_rigid_m"] == pytest.approx(g_inf, abs=1e-12)
-    assert result["slope_m_sqrt_n_per_m"] == pytest.approx(a, rel=1e-9)
+    assert result["slope"] == pytest.approx(a, rel=1e-9)
     assert result["gain_rigid_sd_m"] < 1e-12
     assert result["extrapolation_valid"]
     assert "Extrapolated: a straight line in k^-1/2 gives 12.00 +- 0.00 mm" in (
@@ -187,7 +187,7 @@ def test_a_gain_that_still_bends_in_k_to_the_minus_half_is_not_extrapolated(tmp_
         z, deep = _series(gain)
         folders.append(_folder(tmp_path, f"k{k:.0f}", k, z, deep, [0.5] * 6))
     result = convergence.verdict(convergence.study_table(folders))
-    slopes = result["neighbour_slopes_m_sqrt_n_per_m"]
+    slopes = result["neighbour_slopes"]
     assert slopes[1] / slopes[0] == pytest.approx(5.03, rel=0.01)
     assert not result["extrapolation_valid"] and not result["converged"]
     page = convergence.verdict_markdown(result)
@@ -205,7 +205,7 @@ def test_a_series_short_of_the_common_blows_is_left_out_and_named(tmp_path):
         z, deep = _series(gain, n=n)
         folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * n))
     result = convergence.verdict(convergence.study_table(folders, blows=6))
-    assert result["stiffnesses_n_m"] == [12000.0, 48000.0]
+    assert result["stiffnesses"] == [12000.0, 48000.0]
     assert result["short_of_common_blows"] == ["k16 (4 blows)"]
     assert result["stiffest_pair_difference"] == pytest.approx(0.0002 / 0.0101, rel=1e-9)
     assert result["stiffer_short"] == ["k16"] and not result["converged"]
@@ -300,9 +300,39 @@ def test_a_hertz_folder_is_in_the_table_but_not_on_the_stiffness_ladder(tmp_path
     assert row["young_modulus_pa"] == 63e9
     assert "| `hertz` | Hertz, E = 63 GPa | 12 |" in convergence.study_markdown(table)
     result = convergence.verdict(table)
-    assert result["stiffnesses_n_m"] == [12000.0, 48000.0, 192000.0]
+    assert result["stiffnesses"] == [12000.0, 48000.0, 192000.0]
     assert result["stiffest_pair_difference"] == pytest.approx(0.0003 / 0.01115, rel=1e-9)
     compared = convergence.pair_check(table, ("k16", "hertz"))
     assert compared["relative_difference"] == pytest.approx(0.0037 / 0.01315, rel=1e-9)
     text = convergence.pair_check_markdown("Hertz", compared, judged=False)
     assert "28.1 % apart." in text and "rule" not in text and "passes" not in text
+
+
+def test_a_hertz_modulus_ladder_is_judged_by_its_own_rule_and_read_in_e_to_the_minus_two_fifths(
+        tmp_path):
+    """Hertz folders at three moduli are their own ladder (the Hooke folders left out):
+    the stiffest pair by modulus, and an exact g_inf + a E^-2/5 law recovered."""
+    g_inf, a = 0.0150, -40.0  # gain = g_inf + a E^-2/5 (E in Pa): 3.4 mm less at 3.9 GPa
+    folders = []
+    for name, k, gain in (("k1", 12000.0, 0.0100), ("k4", 48000.0, 0.0110)):
+        z, deep = _series(gain, n=12)
+        folders.append(_folder(tmp_path, name, k, z, deep, [0.5] * 12))
+    for modulus in (3.9375e9, 15.75e9, 63e9):
+        z, deep = _series(g_inf + a * modulus**-0.4, n=12)
+        folders.append(_folder(tmp_path, f"ve{modulus:.0e}", 12000.0, z, deep, [0.5] * 12,
+                               modulus=modulus, law="hertz_viscoelastic"))
+    table = convergence.study_table(folders)
+    hooke = convergence.verdict(table)
+    assert hooke["stiffnesses"] == [12000.0, 48000.0] and "gain_rigid_m" not in hooke
+    ladder = convergence.verdict(table, law="hertz_viscoelastic")
+    assert ladder["stiffnesses"] == [3.9375e9, 15.75e9, 63e9]
+    assert ladder["stiffest_pair"] == [15.75e9, 63e9]
+    g16, g63 = (g_inf + a * e**-0.4 for e in (15.75e9, 63e9))
+    assert ladder["stiffest_pair_difference"] == pytest.approx(
+        abs(g63 - g16) / (0.5 * (g16 + g63)), rel=1e-9)
+    assert ladder["gain_rigid_m"] == pytest.approx(g_inf, abs=1e-12)
+    assert ladder["slope"] == pytest.approx(a, rel=1e-9)
+    assert ladder["extrapolation_valid"]
+    page = convergence.verdict_markdown(ladder)
+    assert "at 3.9375 GPa" in page and "(15.75 GPa and 63 GPa)" in page
+    assert "a straight line in E^-2/5 gives 15.00 +- 0.00 mm" in page and "Pa^2/5" in page

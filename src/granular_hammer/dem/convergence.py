@@ -41,7 +41,10 @@ the spread of a *control*: a folder at the same stiffness as another, differing 
 by the settling again that every stiffer bed got. Where the stiffest pair has not
 converged, the gain is extrapolated to the rigid limit as ``g(k) = g_inf + a k^-1/2``
 (least squares over all stiffnesses), its uncertainty the fit's standard error with
-the control's spread added.
+the control's spread added. A ladder is one contact law's (:data:`LADDERS`): Hooke
+folders by their stiffness, Hertz folders by their Young's modulus, extrapolated in
+``E^-2/5`` (a blow's elastic overlap at one contact scales as ``k^-1/2`` under Hooke,
+as ``E^-2/5`` under Hertz).
 
 Nothing here imports JAX or the DEM engine.
 """
@@ -50,6 +53,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -71,6 +75,22 @@ SLOPE_SPREAD = 2.0
 stiffnesses (in k^-1/2) have one sign and differ by at most this factor: a gain that
 still bends in k^-1/2 is not in its asymptotic regime."""
 GRAVITY = 9.81
+
+
+class Ladder(NamedTuple):
+    """How one contact law's folders are ordered and extrapolated (:func:`verdict`)."""
+
+    column: str  # the study table's setting
+    exponent: float  # the rigid limit is read in setting^-exponent
+    unit: str  # as the page writes the setting
+    scale: float  # SI -> unit
+    symbol: str
+
+
+LADDERS = {"hooke": Ladder("normal_stiffness_n_m", 0.5, "N/m", 1.0, "k"),
+           **{law: Ladder("young_modulus_pa", 0.4, "GPa", 1e-9, "E") for law in HERTZ_LAWS}}
+"""The ladder of each contact law: Hooke by k_n (extrapolated in k^-1/2), Hertz by the
+modulus (in E^-2/5)."""
 
 
 def _one_series(folder: Path) -> tuple[str, dict]:
@@ -194,24 +214,27 @@ def depth_table(folders) -> pd.DataFrame:
     return pd.DataFrame(columns).rename_axis("blow")
 
 
-def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict:
-    """The issue's rule on a :func:`study_table`: the relative difference of the gains
-    at the two largest stiffnesses (``stiffest_pair_difference``) against
-    :data:`TOLERANCE`; the ``control`` pair of folder names (same stiffness) gives
-    the spread that chaos and settling again alone produce; and the extrapolation of
-    the gain to the rigid limit in k^-1/2 (``gain_rigid_m`` and its
-    ``gain_rigid_sd_m``) where there are three or more stiffnesses. A folder short of
-    the common blows (``blows`` asked beyond what it has run) is left out of all of
+def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None,
+            law: str = "hooke") -> dict:
+    """The issue's rule on a :func:`study_table`, over the ladder of the contact
+    ``law`` (:data:`LADDERS`; the other laws' folders are left out): the relative
+    difference of the gains at the two largest settings (``stiffest_pair_difference``)
+    against :data:`TOLERANCE`; the ``control`` pair of folder names (same stiffness)
+    gives the spread that chaos and settling again alone produce; and the
+    extrapolation of the gain to the rigid limit in setting^-exponent (``gain_rigid_m``
+    and its ``gain_rigid_sd_m``) where there are three or more settings. A folder short
+    of the common blows (``blows`` asked beyond what it has run) is left out of all of
     it and named in ``short_of_common_blows``, rather than turning every figure into
-    NaN."""
-    # the stiffness ladder is the Hooke folders' (a Hertz folder is compared apart)
+    NaN. ``stiffnesses`` and ``stiffest_pair`` are in the ladder's SI setting (N/m, Pa)."""
+    ladder = LADDERS[law]
     main = table[~table["folder"].isin(control[1:] if control else ())]
     if "contact_law" in main:
-        main = main[main["contact_law"] == "hooke"]
+        main = main[main["contact_law"] == law]
     short = main[~np.isfinite(main["gain_m"])]  # not yet at the common blows: left out
     main = main[np.isfinite(main["gain_m"])]
-    by_k = main.groupby("normal_stiffness_n_m")["gain_m"].mean().sort_index()
-    out = {"tolerance": TOLERANCE, "stiffnesses_n_m": [float(k) for k in by_k.index],
+    by_k = main.groupby(ladder.column)["gain_m"].mean().sort_index()
+    out = {"law": law, "setting": ladder.column, "tolerance": TOLERANCE,
+           "stiffnesses": [float(k) for k in by_k.index],
            "gains_m": [float(g) for g in by_k.to_numpy()],
            "common_blows": int(table["common_blows"].iloc[0]),
            "short_of_common_blows": [f"{r.folder} ({r.blows} blows)"
@@ -224,10 +247,10 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
         out["control_relative_difference"] = float(spread / np.mean(gains))
     if len(by_k) >= 2:
         a, b = by_k.iloc[-2], by_k.iloc[-1]
-        out["stiffest_pair_n_m"] = [float(by_k.index[-2]), float(by_k.index[-1])]
+        out["stiffest_pair"] = [float(by_k.index[-2]), float(by_k.index[-1])]
         out["stiffest_pair_difference"] = float(abs(b - a) / (0.5 * (a + b)))
         # a stiffer folder still short of the common blows: the pair is not the stiffest
-        stiffer = short[short["normal_stiffness_n_m"] > by_k.index[-1]]
+        stiffer = short[short[ladder.column] > by_k.index[-1]]
         out["stiffer_short"] = [str(f) for f in stiffer["folder"]]
         # a control that alone differs by more than the rule: too few blows to judge
         out["resolvable"] = bool(out.get("control_relative_difference", 0.0) <= TOLERANCE)
@@ -235,7 +258,7 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
                                 and not out["stiffer_short"] and out["resolvable"])
         out["above_control"] = bool(abs(b - a) > spread) if control is not None else None
     if len(by_k) >= 3:
-        x, gains = by_k.index.to_numpy(float) ** -0.5, by_k.to_numpy(float)
+        x, gains = by_k.index.to_numpy(float) ** -ladder.exponent, by_k.to_numpy(float)
         design = np.column_stack([np.ones_like(x), x])
         coef, residual, *_ = np.linalg.lstsq(design, gains, rcond=None)
         dof = len(x) - 2
@@ -244,9 +267,9 @@ def verdict(table: pd.DataFrame, control: tuple[str, str] | None = None) -> dict
         cov = sigma2 * np.linalg.inv(design.T @ design)
         out["gain_rigid_m"] = float(coef[0])
         out["gain_rigid_sd_m"] = float(math.sqrt(cov[0, 0]))
-        out["slope_m_sqrt_n_per_m"] = float(coef[1])
+        out["slope"] = float(coef[1])  # m per unit of setting^-exponent (SI)
         slopes = np.diff(gains) / np.diff(x)  # x falls as k grows
-        out["neighbour_slopes_m_sqrt_n_per_m"] = [float(s) for s in slopes]
+        out["neighbour_slopes"] = [float(s) for s in slopes]
         same_sign = bool(np.all(slopes > 0) or np.all(slopes < 0))
         spread_of_slopes = (float(np.max(np.abs(slopes)) / np.min(np.abs(slopes)))
                             if same_sign else math.inf)
@@ -313,9 +336,15 @@ def pair_check_markdown(name: str, result: dict, judged: bool = True) -> str:
 def verdict_markdown(result: dict) -> str:
     """The verdict of :func:`verdict` in sentences, for the study's page."""
     mm = 1e3
-    k = result["stiffnesses_n_m"]
-    gains = ", ".join(f"{mm * g:.2f} mm at {kk:.0f} N/m"
-                      for kk, g in zip(k, result["gains_m"], strict=True))
+    ladder = LADDERS[result.get("law", "hooke")]
+
+    def at(value: float) -> str:
+        number = f"{value:.0f}" if ladder.unit == "N/m" else f"{ladder.scale * value:g}"
+        return f"{number} {ladder.unit}"
+
+    power = {0.5: "1/2", 0.4: "2/5"}.get(ladder.exponent, f"{ladder.exponent:g}")
+    gains = ", ".join(f"{mm * g:.2f} mm at {at(kk)}"
+                      for kk, g in zip(result["stiffnesses"], result["gains_m"], strict=True))
     lines = [f"Depth gained over blows 1-{result['common_blows']}: {gains}."]
     if result.get("short_of_common_blows"):
         lines.append("Left out, short of those blows: "
@@ -326,34 +355,36 @@ def verdict_markdown(result: dict) -> str:
                      f"({100 * result['control_relative_difference']:.1f} %): the spread of "
                      "chaos and settling alone.")
     if "stiffest_pair_difference" in result:
-        a, b = result["stiffest_pair_n_m"]
+        pair = " and ".join(at(v) for v in result["stiffest_pair"])
         difference = (f"differ by {100 * result['stiffest_pair_difference']:.1f} % against "
                       f"the {100 * result['tolerance']:.0f} % rule")
         if result.get("stiffer_short"):
-            lines.append(f"The two stiffest that have run these blows ({a:.0f} and {b:.0f} "
-                         f"N/m) {difference}, but stiffer folders have not "
+            lines.append(f"The two stiffest that have run these blows ({pair}) "
+                         f"{difference}, but stiffer folders have not "
                          f"({', '.join(result['stiffer_short'])}): **no verdict yet** "
                          "(read them over fewer common blows).")
         elif not result.get("resolvable", True):
-            lines.append(f"The two stiffest ({a:.0f} and {b:.0f} N/m) {difference}, but the "
+            lines.append(f"The two stiffest ({pair}) {difference}, but the "
                          "control alone differs by more than the rule over these blows: "
                          "**too few blows to judge**.")
         else:
-            lines.append(f"The two stiffest ({a:.0f} and {b:.0f} N/m) {difference}: "
+            lines.append(f"The two stiffest ({pair}) {difference}: "
                          + ("**converged**." if result["converged"] else "**not converged**."))
     if "gain_rigid_m" in result:
-        slopes = ", ".join(f"{s:.3g}" for s in result["neighbour_slopes_m_sqrt_n_per_m"])
-        fit = (f"a straight line in k^-1/2 gives {mm * result['gain_rigid_m']:.2f} +- "
+        unit = "(N/m)^1/2" if ladder.unit == "N/m" else f"Pa^{power}"
+        slopes = ", ".join(f"{s:.3g}" for s in result["neighbour_slopes"])
+        fit = (f"a straight line in {ladder.symbol}^-{power} gives "
+               f"{mm * result['gain_rigid_m']:.2f} +- "
                f"{mm * result['gain_rigid_sd_m']:.2f} mm in the rigid limit")
         if result["extrapolation_valid"]:
             lines.append(f"Extrapolated: {fit} (the slopes between neighbouring "
-                         f"stiffnesses, {slopes} m (N/m)^1/2, agree within a factor "
+                         f"stiffnesses, {slopes} m {unit}, agree within a factor "
                          f"{SLOPE_SPREAD:g}).")
         else:
             lines.append(f"No rigid limit can be read yet: {fit}, but the slopes between "
-                         f"neighbouring stiffnesses in k^-1/2 ({slopes} m (N/m)^1/2) "
-                         f"differ by more than a factor {SLOPE_SPREAD:g} or change sign, so "
-                         "the gain is not yet in its asymptotic regime.")
+                         f"neighbouring stiffnesses in {ladder.symbol}^-{power} ({slopes} m "
+                         f"{unit}) differ by more than a factor {SLOPE_SPREAD:g} or change "
+                         "sign, so the gain is not yet in its asymptotic regime.")
     return " ".join(lines)
 
 
@@ -395,7 +426,7 @@ def _mm(value: float) -> str:
     return f"{1e3 * value:.3f}" if math.isfinite(value) else "-"
 
 
-__all__ = ["CHECK_MIN_BLOWS", "SLOPE_SPREAD", "TOLERANCE", "common_blows", "contact_law",
-           "depth_table", "late_resistance", "pair_check", "pair_check_markdown",
+__all__ = ["CHECK_MIN_BLOWS", "LADDERS", "SLOPE_SPREAD", "TOLERANCE", "Ladder", "common_blows",
+           "contact_law", "depth_table", "late_resistance", "pair_check", "pair_check_markdown",
            "read_folder", "stiffness_settings", "study_markdown", "study_table", "verdict",
            "verdict_markdown"]
