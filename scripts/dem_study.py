@@ -1,7 +1,7 @@
 """Summarise a DEM stiffness study (issue 37.3): per folder the depth gained over the
 common blows, late-blow rebound/set, force-based K_z, energy check, rest-rule check and
 cost; the verdict (the two stiffest within 5 %, against the control's spread) and the
-rigid-limit extrapolation. Writes study.json, study.md and depths.csv.
+rigid-limit extrapolation. Writes study.json, study.md, depths.csv and study.png.
 
     .venv/bin/python scripts/dem_study.py data/dem/stiffness \
         --control tube40_k012000,tube40_k012000_resettled
@@ -28,6 +28,7 @@ import json
 from pathlib import Path
 
 from granular_hammer.dem import convergence, early_stop
+from granular_hammer.viz.dem_study import study_figure
 
 
 def main() -> None:
@@ -100,8 +101,10 @@ def main() -> None:
     for name, comparison in result["comparisons"].items():
         text += "\n\n" + convergence.pair_check_markdown(name, comparison, judged=False)
     (args.study / f"study{args.tag}.md").write_text(text + "\n")
-    convergence.depth_table(folders).to_csv(args.study / f"depths{args.tag}.csv",
-                                            float_format="%.9g")
+    depths = convergence.depth_table(folders)
+    depths.to_csv(args.study / f"depths{args.tag}.csv", float_format="%.9g")
+    study_figure(depths, table, {"hooke": result, **result["ladders"]},
+                 args.study / f"study{args.tag}.png")
     early = early_stop.early_stop_table(folders)
     if len(early):
         text += ("\n\nA blow ended a fixed lag after its first stop, against the rest rule "
