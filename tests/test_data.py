@@ -1,6 +1,7 @@
 """Data layer: every validation rule refuses a malformed data set with a message that
 names file, row and column; round trip; the replica generator."""
 
+import json
 import shutil
 import subprocess
 import sys
@@ -224,13 +225,29 @@ def test_replica_generator_is_deterministic_and_matches_shipped_data():
 
 def test_make_replica_script_regenerates_the_shipped_files(tmp_path):
     """``python data/make_replica.py`` (the command data/README.md gives) runs and
-    writes the shipped files again (depths to 1e-12 m, the rest unchanged)."""
+    writes the shipped files again: the same rows, columns and labels, depths to 1e-12 m
+    and every other number to 1e-13 of itself (a last digit may differ between
+    machines: a fresh clone on 2026-12-25 wrote one per-experiment K_z ...203258 where
+    the shipped file has ...203259)."""
     script = Path(__file__).resolve().parents[1] / "data" / "make_replica.py"
     subprocess.run([sys.executable, str(script), "--out", str(tmp_path)], check=True,
                    capture_output=True, text=True)
     shipped = shipped_data_dir()
-    for name in ("experiments.csv", "truth_per_experiment.csv", "truth.json"):
-        assert (tmp_path / name).read_text() == (shipped / name).read_text(), name
+    for name in ("experiments.csv", "truth_per_experiment.csv"):
+        ours, theirs = pd.read_csv(tmp_path / name), pd.read_csv(shipped / name)
+        assert list(ours.columns) == list(theirs.columns), name
+        numeric = ours.select_dtypes("number").columns
+        pd.testing.assert_frame_equal(ours.drop(columns=numeric), theirs.drop(columns=numeric))
+        np.testing.assert_allclose(ours[numeric], theirs[numeric], rtol=1e-13, atol=0,
+                                   err_msg=name)
+    ours, theirs = (json.loads((folder / "truth.json").read_text())
+                    for folder in (tmp_path, shipped))
+    assert ours.keys() == theirs.keys()
+    for key in ours:
+        if isinstance(ours[key], (int, float)) and not isinstance(ours[key], bool):
+            np.testing.assert_allclose(ours[key], theirs[key], rtol=1e-13, atol=0, err_msg=key)
+        else:
+            assert ours[key] == theirs[key], key
     ours, theirs = pd.read_csv(tmp_path / "impacts.csv"), pd.read_csv(shipped / "impacts.csv")
     pd.testing.assert_frame_equal(ours[["experiment_id", "impact"]],
                                   theirs[["experiment_id", "impact"]])
