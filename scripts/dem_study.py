@@ -17,8 +17,9 @@ The stiffness ladder (and its common blows) is the Hooke folders'; a Hertz folde
 in the table and compared by ``--compare`` (no rule judges that pair: it says where
 glass's own elasticity puts the depth against the stiffest Hooke contacts). The Hertz
 folders of one contact law are a ladder of their own, by Young's modulus
-(``tube40_hertzve_e04``, ``_e16``, ``_e63``), judged by the same rule over their own
-common blows (``ladders`` in study.json, a paragraph of study.md).
+(``tube40_hertzve_e04``, ``_e16``, ``_e63``), judged by the same rule over the blows
+its two stiffest members share (a softer one still short of them is left out and
+named; ``ladders`` in study.json, a paragraph of study.md).
 """
 
 from __future__ import annotations
@@ -74,9 +75,14 @@ def main() -> None:
                        for f in folders} - {"hooke"}):
         members = [f for f in folders if f.name not in protocol and convergence.contact_law(
             convergence.read_folder(f)["state"]) == law]
+        # over the blows its two stiffest share: a softer member still running is left
+        # out (and named) until it gets there, rather than cutting the verdict's blows
+        column = convergence.LADDERS[law].column
+        stiffest = sorted(members, key=lambda f: convergence.stiffness_settings(
+            convergence.read_folder(f)["state"])[column])[-2:]
         rows = convergence.study_table(
             [*members, *(args.study / c for c in control or ())],
-            convergence.common_blows(members))
+            convergence.common_blows(stiffest))
         result["ladders"][law] = convergence.verdict(rows, control, law=law)
     result["checks"] = {}
     for name, pair in checks:  # each over its own pair's (and the control's) common blows
@@ -95,7 +101,8 @@ def main() -> None:
     for law, ladder in result["ladders"].items():
         name = {"hertz": "Hertz (pair granular)", "hertz_viscoelastic": "Viscoelastic Hertz"}
         text += (f"\n\n**{name.get(law, law)} contacts, by Young's modulus** (the same "
-                 "rule, over their own common blows): " + convergence.verdict_markdown(ladder))
+                 "rule, over the blows its two stiffest share): "
+                 + convergence.verdict_markdown(ladder))
     for name, check in result["checks"].items():
         text += "\n\n" + convergence.pair_check_markdown(name, check)
     for name, comparison in result["comparisons"].items():

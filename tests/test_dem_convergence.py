@@ -338,10 +338,11 @@ def test_a_hertz_modulus_ladder_is_judged_by_its_own_rule_and_read_in_e_to_the_m
     assert "a straight line in E^-2/5 gives 15.00 +- 0.00 mm" in page and "Pa^2/5" in page
 
 
-def test_the_study_script_judges_each_ladder_over_its_own_common_blows(tmp_path, monkeypatch):
-    """``scripts/dem_study.py`` on a study of two Hooke folders (12 blows) and two
-    viscoelastic Hertz ones (8 and 6 blows): the Hooke verdict over 12 blows, the Hertz
-    ladder's over its own 6, both on the page, and the figure written."""
+def test_the_study_script_judges_each_ladder_over_its_stiffest_pairs_blows(tmp_path, monkeypatch):
+    """``scripts/dem_study.py`` on a study of two Hooke folders (12 blows) and three
+    viscoelastic Hertz ones (3, 8 and 6 blows, softest first): the Hooke verdict over 12
+    blows, the Hertz ladder's over the 6 that its two stiffest share (the softest, still
+    short of them, left out and named), both on the page, and the figure written."""
     import runpy
     import sys
     from pathlib import Path
@@ -349,7 +350,8 @@ def test_the_study_script_judges_each_ladder_over_its_own_common_blows(tmp_path,
     for name, k, gain in (("tube40_k1", 12000.0, 0.0100), ("tube40_k4", 48000.0, 0.0110)):
         z, deep = _series(gain, n=12)
         _folder(tmp_path, name, k, z, deep, [0.5] * 12)
-    for name, modulus, gain, n in (("tube40_ve16", 15.75e9, 0.0090, 8),
+    for name, modulus, gain, n in (("tube40_ve04", 3.9375e9, 0.0085, 3),
+                                   ("tube40_ve16", 15.75e9, 0.0090, 8),
                                    ("tube40_ve63", 63e9, 0.0093, 6)):
         z, deep = _series(gain, n=n)
         _folder(tmp_path, name, 12000.0, z, deep, [0.5] * n, modulus=modulus,
@@ -361,9 +363,11 @@ def test_the_study_script_judges_each_ladder_over_its_own_common_blows(tmp_path,
     assert result["common_blows"] == 12 and result["stiffnesses"] == [12000.0, 48000.0]
     ladder = result["ladders"]["hertz_viscoelastic"]
     assert ladder["common_blows"] == 6 and ladder["stiffnesses"] == [15.75e9, 63e9]
+    assert ladder["short_of_common_blows"] == ["tube40_ve04 (3 blows)"]
     g16 = _series(0.0090, n=8)[0][5] - 0.024  # blow 6 of the 8-blow series
     assert ladder["gains_m"] == pytest.approx([g16, 0.0093], rel=1e-9)
     page = (tmp_path / "study.md").read_text()
     assert "**Viscoelastic Hertz contacts, by Young's modulus**" in page
     assert "(15.75 GPa and 63 GPa)" in page
+    assert "Left out, short of those blows: tube40_ve04 (3 blows)." in page
     assert (tmp_path / "study.png").stat().st_size > 10_000
