@@ -65,21 +65,20 @@ def main() -> None:
     # stiffness of the study, and its blows do not set the study's common blows; nor
     # do a Hertz folder's (the ladder is the Hooke folders')
     protocol = {pair[1] for _, pair in checks}
-    stiffnesses = [f for f in folders if f.name not in protocol
-                   and convergence.contact_law(convergence.read_folder(f)["state"]) == "hooke"]
+    states = {f: convergence.read_folder(f)["state"] for f in folders}
+    laws = {f: convergence.contact_law(state) for f, state in states.items()}
+    stiffnesses = [f for f in folders if f.name not in protocol and laws[f] == "hooke"]
     blows = args.blows or convergence.common_blows(stiffnesses)
     table = convergence.study_table(folders, blows)
     result = convergence.verdict(table[~table["folder"].isin(protocol)], control)
     result["ladders"] = {}
-    for law in sorted({convergence.contact_law(convergence.read_folder(f)["state"])
-                       for f in folders} - {"hooke"}):
-        members = [f for f in folders if f.name not in protocol and convergence.contact_law(
-            convergence.read_folder(f)["state"]) == law]
+    for law in sorted(set(laws.values()) - {"hooke"}):
+        members = [f for f in folders if f.name not in protocol and laws[f] == law]
         # over the blows its two stiffest share: a softer member still running is left
         # out (and named) until it gets there, rather than cutting the verdict's blows
         column = convergence.LADDERS[law].column
         stiffest = sorted(members, key=lambda f: convergence.stiffness_settings(
-            convergence.read_folder(f)["state"])[column])[-2:]
+            states[f])[column])[-2:]
         rows = convergence.study_table(
             [*members, *(args.study / c for c in control or ())],
             convergence.common_blows(stiffest))
