@@ -7,11 +7,13 @@
 #
 # A LANE is spec stems joined by commas, run one after the other (a finished series
 # returns at once), e.g. tube40_k384000 or tube40_k048000,tube40_k012000. --after PID:
-# start once that process has ended (another run of the study). Every series but the
-# pour's own settles the 12000 N/m pour again (resettle_from); where the pour is missing
-# (a fresh machine) it is poured again first, in a scratch campaign of one blow (about
-# 4 minutes; the pour is deterministic: made again on 2026-12-22 it was the same to
-# every digit). Every 10 minutes the small files (states, data sets, provenance, the
+# start once that process has ended (another run of the study). Every series but a
+# pour's own settles a 12000 N/m pour again (resettle_from = "beds/<pour>.restart.gz",
+# <pour>.toml the spec that pours it: tube40_k012000 for the tube, wide16_k012000 for
+# the periodic bed); where a lane's pour is missing (a fresh machine) it is poured again
+# first, in a scratch campaign of one blow (the tube's about 4 minutes, the periodic
+# bed's about an hour; the pour is deterministic: the tube's, made again on 2026-12-22,
+# was the same to every digit). Every 10 minutes the small files (states, data sets, provenance, the
 # beds' JSON) are committed; the compact checkpoints (about 1 MB a series) once, at
 # CHECKPOINTS_AT (anything `date -d` reads, in the future: a full date, since "01:25"
 # read before midnight is the day gone), the lanes' own series only, so that a
@@ -36,14 +38,20 @@ if [ "$checkpoints_at" -le "$(date +%s)" ]; then
 fi
 shift
 
-keep_pour() {
-  local pour=$here/beds/tube40_k012000.restart.gz scratch=$here/beds/pour_k012000
-  if [ ! -e "$pour" ]; then
-    nice -n 10 "$gh" dem "$here/tube40_k012000.toml" --out "$scratch" --max-blows 1 \
-      || echo "keep_pour: exited with $?"
-    cp "$scratch/state/beds/tube40.restart.gz" "$pour" || echo "keep_pour: no pour to keep"
-    cp "$scratch/state/beds/tube40.json" "${pour%.restart.gz}.json"
-  fi
+keep_pour() {  # the pours that the lanes' specs settle again, each made once if missing
+  local stem from pour name bed scratch
+  for stem in $(printf '%s\n' "$@" | tr ',' '\n'); do
+    from=$(sed -n 's/^resettle_from *= *"\([^"]*\)".*/\1/p' "$here/$stem.toml" | head -n 1)
+    case $from in beds/*.restart.gz) ;; *) continue ;; esac
+    pour=$here/$from name=$(basename "$from" .restart.gz)
+    [ -e "$pour" ] && continue
+    bed=$(sed -n 's/^name *= *"\([^"]*\)".*/\1/p' "$here/$name.toml" | head -n 1)
+    scratch=$here/beds/pour_$name
+    nice -n 10 "$gh" dem "$here/$name.toml" --out "$scratch" --max-blows 1 \
+      || echo "keep_pour: $name exited with $?"
+    cp "$scratch/state/beds/$bed.restart.gz" "$pour" || echo "keep_pour: no pour of $name to keep"
+    cp "$scratch/state/beds/$bed.json" "${pour%.restart.gz}.json"
+  done
 }
 
 lane() {  # comma-separated spec stems, one after the other
@@ -68,7 +76,7 @@ commit() {  # message, paths...
   echo "commit failed: $message"
 }
 
-keep_pour
+keep_pour "$@"
 pids=() folders=()  # the lanes' own series: their checkpoints only, one commit a session
 for spec in "$@"; do
   for stem in ${spec//,/ }; do folders+=("$here/$stem"); done
