@@ -16,6 +16,7 @@ exec .venv/bin/python scripts/dem_study.py data/dem/stiffness \
   --check "time step=tube40_k768000,tube40_k768000_dt24" \
   --check "time step at glass's modulus=tube40_hertzve_e63,tube40_hertzve_e63_dt24" \
   --check "end of blow at 15.75 GPa=tube40_hertzve_e16,tube40_hertzve_e16_rest" \
+  --check "contacts' damping at glass's modulus=tube40_hertzve_e63,tube40_hertzve_e63_cor09" \
   --compare "Hertz (pair granular) at glass's modulus=tube40_k1536000,tube40_hertz_e63" \
   --compare "viscoelastic Hertz at glass's modulus=tube40_k1536000,tube40_hertzve_e63" \
   "$@"
