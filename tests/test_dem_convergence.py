@@ -72,6 +72,16 @@ def test_table_reads_gains_rebound_and_force_based_kz_as_computed_by_hand(tmp_pa
     assert not row.loc["soft", "resettled"] and row.loc["stiff", "resettled"]
     assert row.loc["stiff", "wall_s_per_blow"] == pytest.approx(40.0)
     assert "| `soft` | 12000 | 6 | 10.00 |" in convergence.study_markdown(table)
+    # the stiff folder's own last third (int(8 / 3) = 2 blows: 7-8) is read past the
+    # common blows
+    sets2 = np.diff(z2)[-2:]
+    assert row.loc["stiff", "own_late_blows"] == "7-8"
+    assert row.loc["stiff", "own_median_rebound_over_set"] == pytest.approx(
+        np.median(2e-4 / sets2), rel=1e-9)
+    assert row.loc["soft", "own_late_blows"] == "5-6"
+    assert row.loc["soft", "own_median_rebound_over_set"] == pytest.approx(
+        row.loc["soft", "median_rebound_over_set"], rel=1e-15)
+    assert f"| {np.median(2e-4 / sets2):.2f} (7-8) |" in convergence.study_markdown(table)
 
 
 def test_a_blow_that_does_not_bounce_is_read_by_its_energy_not_its_resting_force(tmp_path):

@@ -8,7 +8,10 @@ reports what a reviewer asks of each stiffness:
   blows that every folder of the study has run, the *common* blows);
 - the late-blow median rebound/set (:mod:`granular_hammer.dem.measures`), the late
   blows being the last third of the common blows, so that every folder is read over
-  the same blows;
+  the same blows; and the same median over the folder's own last third
+  (``own_median_rebound_over_set``, blows ``own_late_blows``), which for a folder run
+  past the common blows says how its own late blows end (at glass's modulus the tube's
+  blows 15-20 hardly bounced and its blows 21-30 did, at refusal);
 - the resistance, read per late blow by the one reading that blow allows, normalised
   as the paper's friction ``K_z = F / (rho g d z^2)`` (``rho`` the bed's bulk density,
   ``d`` the impactor's diameter), and the late-blow median of each with its count:
@@ -128,6 +131,7 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
         state, row = r["state"], r["experiment"]
         table = blow_table({r["series"]: state})
         late = late_blows(table[table["blow"] <= n])  # the same blows in every folder
+        own = late_blows(table)  # the folder's own last third, past the common blows too
         z0 = float(state["surface_m"]) - float(state["tip0_z_m"])
         depths = np.asarray(state["depths_m"], float)
         k_z_force, k_z_energy = late_resistance(late, row, float(state["impact_velocity_m_s"]))
@@ -145,6 +149,8 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
             "median_set_m": float(np.median(late["set_m"])),
             "median_rebound_m": float(np.median(late["rebound_m"])),
             "median_rebound_over_set": median_known(late["rebound_over_set"].to_numpy(float)),
+            "own_late_blows": f"{int(own['blow'].min())}-{int(own['blow'].max())}",
+            "own_median_rebound_over_set": median_known(own["rebound_over_set"].to_numpy(float)),
             "median_k_z_force": _median(k_z_force),
             "force_blows": int(np.isfinite(k_z_force).sum()),
             "median_k_z_energy": _median(k_z_energy),
@@ -396,8 +402,9 @@ def study_markdown(table: pd.DataFrame) -> str:
              "K_z from the force (blows) | K_z from the energy (blows) | no reading | "
              "energy check | "
              "max rest shift (um) | wall s / blow | "
-             "simulated ms / blow |".format(n=int(table["common_blows"].iloc[0])),
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "simulated ms / blow | own last third: median rebound/set (blows) |".format(
+                 n=int(table["common_blows"].iloc[0])),
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table.itertuples(index=False):
         lines.append(
             f"| `{r.folder}` | {_stiffness(r)} | {r.blows} | {1e3 * r.gain_m:.2f} | "
@@ -406,7 +413,8 @@ def study_markdown(table: pd.DataFrame) -> str:
             f"{_reading(r.median_k_z_force, r.force_blows)} | "
             f"{_reading(r.median_k_z_energy, r.energy_blows)} | {r.unread_blows} | "
             f"{r.energy_check_min:.4f} | {1e6 * r.max_rest_shift_m:.1f} | "
-            f"{r.wall_s_per_blow:.0f} | {1e3 * r.simulated_s_per_blow:.1f} |")
+            f"{r.wall_s_per_blow:.0f} | {1e3 * r.simulated_s_per_blow:.1f} | "
+            f"{r.own_median_rebound_over_set:.2f} ({r.own_late_blows}) |")
     return "\n".join(lines)
 
 
