@@ -565,3 +565,27 @@ def test_every_committed_spec_loads_and_every_study_state_resumes_under_its_spec
             check_settings(state.get("settings"), run_settings(campaign), state_path)
             resumable += 1
     assert resumable >= 10
+
+
+def test_every_pour_a_study_spec_settles_again_has_a_spec_that_pours_the_same_bed():
+    """``lanes.sh`` makes a missing pour ``beds/<pour>.restart.gz`` (a fresh machine) from
+    ``<pour>.toml`` beside the specs, keeping ``state/beds/<bed>.restart.gz`` of that
+    spec's bed: so each such pour needs that spec, pouring (not settling again) a bed of
+    the same shape, size and seed as the bed that settles it again."""
+    import dataclasses
+
+    here = Path(__file__).parent.parent / "data" / "dem" / "stiffness"
+    found = 0
+    for spec in sorted(here.glob("*.toml")):
+        for bed in load_campaign(spec).beds.values():
+            if not bed.resettle_from.startswith("beds/"):
+                continue
+            pour = here / (Path(bed.resettle_from).name.removesuffix(".restart.gz") + ".toml")
+            assert pour.exists(), f"{spec.name}: no {pour.name} to make {bed.resettle_from}"
+            poured = list(load_campaign(pour).beds.values())
+            assert len(poured) == 1 and not poured[0].resettle_from, pour.name
+            same = {"name": "", "resettle_from": ""}
+            assert (dataclasses.replace(poured[0], **same)
+                    == dataclasses.replace(bed, **same)), (spec.name, pour.name)
+            found += 1
+    assert found >= 10
