@@ -67,6 +67,7 @@ from granular_hammer.dem.measures import (
     late_blows,
     median_known,
     read_states,
+    rebound_summary,
 )
 from granular_hammer.dem.spec import HERTZ_LAWS
 
@@ -131,7 +132,7 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
         state, row = r["state"], r["experiment"]
         table = blow_table({r["series"]: state})
         late = late_blows(table[table["blow"] <= n])  # the same blows in every folder
-        own = late_blows(table)  # the folder's own last third, past the common blows too
+        own = rebound_summary(table).iloc[0]  # its own last third, past the common blows
         z0 = float(state["surface_m"]) - float(state["tip0_z_m"])
         depths = np.asarray(state["depths_m"], float)
         k_z_force, k_z_energy = late_resistance(late, row, float(state["impact_velocity_m_s"]))
@@ -149,8 +150,8 @@ def study_table(folders, blows: int | None = None) -> pd.DataFrame:
             "median_set_m": float(np.median(late["set_m"])),
             "median_rebound_m": float(np.median(late["rebound_m"])),
             "median_rebound_over_set": median_known(late["rebound_over_set"].to_numpy(float)),
-            "own_late_blows": f"{int(own['blow'].min())}-{int(own['blow'].max())}",
-            "own_median_rebound_over_set": median_known(own["rebound_over_set"].to_numpy(float)),
+            "own_late_blows": own["blows"],
+            "own_median_rebound_over_set": own["median_rebound_over_set"],
             "median_k_z_force": _median(k_z_force),
             "force_blows": int(np.isfinite(k_z_force).sum()),
             "median_k_z_energy": _median(k_z_energy),
